@@ -1,1 +1,2 @@
-fn main(){}
+//! The `hilewm` command line: argument parsing and printing only.
+fn main() {}

@@ -1,0 +1,1 @@
+//! CPU backend: batched, multi-threaded, over the reference math of `model`.

@@ -1,0 +1,121 @@
+//! The `WorldModel` seam: the only thing planners see. Both backends implement it and are
+//! tested against each other. All calls are batched over envs (E) and candidates (N);
+//! buffers are row-major f32.
+pub mod cpu;
+
+use crate::model::config::ModelConfig;
+use crate::{Error, Result};
+
+/// Uint8 RGB frames `[count, height, width, 3]`.
+#[derive(Clone, Debug)]
+pub struct Frames {
+    pub count: usize,
+    pub height: usize,
+    pub width: usize,
+    pub data: Vec<u8>,
+}
+
+/// Latent vectors `[rows, dim]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Latents {
+    pub rows: usize,
+    pub dim: usize,
+    pub data: Vec<f32>,
+}
+
+impl Latents {
+    pub fn new(rows: usize, dim: usize, data: Vec<f32>) -> Result<Self> {
+        if data.len() != rows * dim {
+            return Err(Error::Shape { what: "latents".into(), expected: vec![rows, dim], got: vec![data.len()] });
+        }
+        Ok(Latents { rows, dim, data })
+    }
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.data[i * self.dim..(i + 1) * self.dim]
+    }
+}
+
+/// Candidate batch shape: `[envs, cands, horizon, dim]` (dim = action block width for the low
+/// level, macro width d_l for the high level).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CandShape {
+    pub envs: usize,
+    pub cands: usize,
+    pub horizon: usize,
+    pub dim: usize,
+}
+
+impl CandShape {
+    pub fn len(&self) -> usize {
+        self.envs * self.cands * self.horizon * self.dim
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Action chunks for g: `[batch, max_len, dim]`, with a true length per row (1..=max_len).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChunkShape {
+    pub batch: usize,
+    pub max_len: usize,
+    pub dim: usize,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct BackendInfo {
+    /// "cpu" or "gpu".
+    pub backend: String,
+    /// Adapter or CPU description, e.g. "llvmpipe (Vulkan)" or "cpu x 2 threads".
+    pub device: String,
+    pub details: Vec<(String, String)>,
+}
+
+pub trait WorldModel {
+    fn describe(&self) -> BackendInfo;
+    fn config(&self) -> &ModelConfig;
+    /// `[B,H,W,3]` u8 -> `[B,D]` latents (encoder + projector).
+    fn encode(&mut self, frames: &Frames) -> Result<Latents>;
+    /// Terminal low-level costs `[E,N]` of normalized action-block candidates `[E,N,h,A]`
+    /// from context latents `[E,D]` toward goals `[E,D]`.
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>>;
+    /// Final predicted latents `[E*N, D]` of the same rollouts.
+    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents>;
+    /// Terminal high-level costs `[E,N]` of macro candidates `[E,N,h,d_l]`.
+    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>>;
+    /// Every predicted waypoint `[E*N*h, D]` (row (e*N + n)*h + k is z_{k+1}^).
+    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents>;
+    /// Macro latents `[B, d_l]` of normalized action chunks.
+    fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>>;
+}
+
+/// Shared argument checks, so both backends reject the same bad calls with the same words.
+pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandShape, high: bool) -> Result<()> {
+    let d = cfg.latent_dim();
+    let (dim, what) = if high {
+        let h = cfg.high.as_ref().ok_or_else(|| Error::input("this model has no high level (load a Hi-LeWM file)"))?;
+        (h.macro_encoder.latent_dim, "macro")
+    } else {
+        (cfg.block_dim(), "action-block")
+    };
+    if shape.envs == 0 || shape.cands == 0 || shape.horizon == 0 {
+        return Err(Error::input(format!("empty {what} candidate batch {shape:?}")));
+    }
+    if shape.dim != dim {
+        return Err(Error::input(format!("{what} candidates have width {}, the model expects {dim}", shape.dim)));
+    }
+    if cands.len() != shape.len() {
+        return Err(Error::Shape {
+            what: format!("{what} candidates"),
+            expected: vec![shape.envs, shape.cands, shape.horizon, shape.dim],
+            got: vec![cands.len()],
+        });
+    }
+    if ctx.dim != d || ctx.rows != shape.envs {
+        return Err(Error::Shape { what: "context latents".into(), expected: vec![shape.envs, d], got: vec![ctx.rows, ctx.dim] });
+    }
+    if let Some(i) = cands.iter().position(|v| !v.is_finite()) {
+        return Err(Error::input(format!("{what} candidate value {i} is not finite ({})", cands[i])));
+    }
+    Ok(())
+}

@@ -1,0 +1,1 @@
+//! Datasets of episodes and goal-offset evaluation sampling.

@@ -1,0 +1,2 @@
+//! Environments. Knows nothing of models or planning.
+pub mod pusht;

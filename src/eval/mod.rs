@@ -1,0 +1,1 @@
+//! Evaluation cells, sweeps and reports.

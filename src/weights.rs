@@ -1,0 +1,1 @@
+//! safetensors read/write, dtype widening, key aliases and validation reports.

@@ -1,0 +1,183 @@
+//! PushT subcommands: sim, render, collect, replay, expert-stats.
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use hilewm::data::{self, CollectOptions};
+use hilewm::env::pusht::expert::{expert_episode, offset_stats, ExpertConfig};
+use hilewm::env::pusht::{PushT, Renderer, State};
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+
+#[derive(clap::Subcommand)]
+pub enum EnvCmd {
+    /// Replay actions (safetensors `actions` [T,2]) from a state; write `states` [T+1,7] (f64;
+    /// row 0 = right after set_state, extra substep included) and optionally `frames`.
+    Sim {
+        /// "agent_x,agent_y,block_x,block_y,angle,agent_vx,agent_vy"
+        #[arg(long, allow_hyphen_values = true)]
+        state: String,
+        #[arg(long)]
+        actions: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        /// Also render every state at this size into `frames` [T+1,S,S,3] u8.
+        #[arg(long)]
+        frames: Option<usize>,
+    },
+    /// Render one state to a PNG.
+    Render {
+        #[arg(long, allow_hyphen_values = true)]
+        state: String,
+        #[arg(long, default_value_t = 224)]
+        size: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Collect scripted-expert episodes: one `.safetensors` file, or a resumable folder of shards.
+    Collect {
+        #[arg(long)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Store frames at this size (omit to store states only).
+        #[arg(long)]
+        image_size: Option<usize>,
+        #[arg(long, default_value_t = 200)]
+        shard_episodes: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write one dataset episode as an animated GIF (rendered from its states).
+    Replay {
+        dataset: PathBuf,
+        /// Position of the episode in the dataset (0-based).
+        #[arg(long)]
+        episode: usize,
+        #[arg(long, default_value_t = 224)]
+        size: usize,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Statistics of the scripted expert: block motion per goal offset, episode lengths.
+    ExpertStats {
+        #[arg(long, default_value_t = 300)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_delimiter = ',', default_value = "25,50,75")]
+        offsets: Vec<usize>,
+    },
+}
+
+fn parse_state(s: &str) -> anyhow::Result<State> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().with_context(|| format!("--state: {x:?} is not a number")))
+        .collect::<anyhow::Result<_>>()?;
+    if v.len() != 7 || v.iter().any(|x| !x.is_finite()) {
+        bail!("--state needs 7 finite comma-separated values (agent_x,agent_y,block_x,block_y,angle,agent_vx,agent_vy), got {}", v.len());
+    }
+    Ok(State(v.try_into().unwrap()))
+}
+
+fn read_actions(path: &Path) -> anyhow::Result<Vec<[f32; 2]>> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let st = SafeTensors::deserialize(&bytes).with_context(|| format!("{}: not a safetensors file", path.display()))?;
+    let t = st.tensor("actions").with_context(|| format!("{}: no tensor \"actions\"", path.display()))?;
+    if t.shape().len() != 2 || t.shape()[1] != 2 {
+        bail!("{}: \"actions\" has shape {:?}, expected [T, 2]", path.display(), t.shape());
+    }
+    let vals: Vec<f32> = match t.dtype() {
+        Dtype::F32 => t.data().chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect(),
+        Dtype::F64 => t.data().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap()) as f32).collect(),
+        d => bail!("{}: \"actions\" is {d:?}, expected F32 or F64", path.display()),
+    };
+    Ok(vals.chunks_exact(2).map(|a| [a[0], a[1]]).collect())
+}
+
+fn save_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> anyhow::Result<()> {
+    image::save_buffer(path, rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
+    match cmd {
+        EnvCmd::Sim { state, actions, out, frames } => {
+            let s0 = parse_state(&state)?;
+            let acts = read_actions(&actions)?;
+            let mut env = PushT::new();
+            env.set_state(&s0);
+            let mut states = vec![env.state()];
+            states.extend(acts.iter().map(|a| env.step(*a)));
+            let flat: Vec<f64> = states.iter().flat_map(|s| s.0).collect();
+            let sbytes: Vec<u8> = bytemuck::cast_slice(&flat).to_vec();
+            let mut views = vec![("states".to_string(), TensorView::new(Dtype::F64, vec![states.len(), 7], &sbytes)?)];
+            let fbytes;
+            if let Some(p) = frames {
+                fbytes = Renderer::new(p)?.render_batch(&states);
+                views.push(("frames".to_string(), TensorView::new(Dtype::U8, vec![states.len(), p, p, 3], &fbytes)?));
+            }
+            let bytes = safetensors::serialize(views, None::<HashMap<String, String>>)?;
+            std::fs::write(&out, bytes).with_context(|| format!("writing {}", out.display()))?;
+            println!("{} states -> {}", states.len(), out.display());
+        }
+        EnvCmd::Render { state, size, out } => {
+            let s = parse_state(&state)?;
+            save_png(&out, &Renderer::new(size)?.render(&s), size, size)?;
+        }
+        EnvCmd::Collect { episodes, seed, image_size, shard_episodes, out } => {
+            let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert: ExpertConfig::default(), progress: true };
+            let r = data::collect(&out, &opts)?;
+            println!(
+                "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean {:?} std {:?}",
+                r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean, r.action_stats.std
+            );
+        }
+        EnvCmd::Replay { dataset, episode, size, out } => {
+            let ds = data::read_dataset(&dataset)?;
+            if episode >= ds.episodes() {
+                bail!("{}: episode {episode} out of range (the dataset has {})", dataset.display(), ds.episodes());
+            }
+            let (off, len) = (ds.ep_offset[episode], ds.ep_len[episode]);
+            let states: Vec<State> = (off..off + len).map(|r| ds.state(r)).collect();
+            let frames = Renderer::new(size)?.render_batch(&states);
+            let file = std::fs::File::create(&out).with_context(|| format!("creating {}", out.display()))?;
+            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
+            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+            for f in frames.chunks_exact(size * size * 3) {
+                let rgba: Vec<u8> = f.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+                let img = image::RgbaImage::from_raw(size as u32, size as u32, rgba).context("frame buffer")?;
+                enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1)))?;
+            }
+            println!("episode {episode}: {len} frames -> {}", out.display());
+        }
+        EnvCmd::ExpertStats { episodes, seed, offsets } => {
+            let cfg = ExpertConfig::default();
+            let eps: Vec<_> = {
+                use rayon::prelude::*;
+                (0..episodes)
+                    .into_par_iter()
+                    .map(|e| expert_episode(data::episode_seed(seed, e), &cfg))
+                    .collect::<Result<_, _>>()?
+            };
+            let lens: Vec<usize> = eps.iter().map(|e| e.states.len()).collect();
+            let mean = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+            println!(
+                "{episodes} episodes (seed {seed}), rows per episode: min {} mean {mean:.1} max {}",
+                lens.iter().min().unwrap_or(&0),
+                lens.iter().max().unwrap_or(&0)
+            );
+            println!("| offset | pairs | block disp. mean / median / p90 (px) | rotation mean / median / p90 (deg) | already solved |");
+            println!("|---|---|---|---|---|");
+            let refs: Vec<&[State]> = eps.iter().map(|e| e.states.as_slice()).collect();
+            for d in offsets {
+                let s = offset_stats(&refs, d);
+                println!(
+                    "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |",
+                    d, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success
+                );
+            }
+        }
+    }
+    Ok(())
+}

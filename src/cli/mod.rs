@@ -1,0 +1,2 @@
+//! Subcommands, one file per area; `main.rs` flattens them into `hilewm`.
+pub mod env;

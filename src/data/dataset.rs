@@ -11,7 +11,8 @@ pub struct Frames {
 }
 
 /// Episodes of (state, action) rows. Rows of one episode are contiguous and in step order.
-#[derive(Clone, Debug, PartialEq, Default)]
+/// Equality compares floats bit for bit (so the NaN action markers compare equal).
+#[derive(Clone, Debug, Default)]
 pub struct Dataset {
     /// `[N, 7]` PushT states (see `env::pusht::State`).
     pub states: Vec<f32>,
@@ -30,6 +31,19 @@ pub struct Dataset {
 pub struct ActionStats {
     pub mean: [f32; 2],
     pub std: [f32; 2],
+}
+
+impl PartialEq for Dataset {
+    fn eq(&self, o: &Self) -> bool {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        bits(&self.states) == bits(&o.states)
+            && bits(&self.actions) == bits(&o.actions)
+            && self.episode_idx == o.episode_idx
+            && self.step_idx == o.step_idx
+            && self.ep_len == o.ep_len
+            && self.ep_offset == o.ep_offset
+            && self.frames == o.frames
+    }
 }
 
 impl Dataset {
@@ -59,6 +73,9 @@ impl Dataset {
     /// Appends another dataset's episodes (frames must agree: both or neither, same size).
     pub fn append(&mut self, other: Dataset) -> Result<()> {
         let base = self.rows();
+        if base == 0 && self.frames.is_none() {
+            self.frames = other.frames.as_ref().map(|f| Frames { size: f.size, data: Vec::new() });
+        }
         match (&mut self.frames, other.frames) {
             (Some(a), Some(b)) if a.size == b.size => a.data.extend_from_slice(&b.data),
             (None, None) => {}

@@ -19,4 +19,4 @@ mod io;
 pub use collect::{collect, episode_seed, read_index, CollectOptions, CollectReport, Index};
 pub use dataset::{ActionStats, Dataset, Frames};
 pub use eval::{eval_frames, sample_eval_episodes, EvalEpisode};
-pub use io::{read_dataset, write_dataset};
+pub use io::{checksum, read_dataset, read_dataset_file, write_atomic, write_dataset};

@@ -1,0 +1,148 @@
+//! Dataset files: round trips, rejection of corrupt and truncated files, resumable collection.
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+use hilewm::data::{self, read_dataset, write_dataset, CollectOptions, Dataset};
+use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
+use hilewm::Error;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hilewm-data-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    let _ = std::fs::remove_file(&d);
+    d
+}
+
+fn short() -> ExpertConfig {
+    ExpertConfig { min_steps: 12, max_steps: 20, ..ExpertConfig::default() }
+}
+
+fn small_dataset(episodes: usize) -> Dataset {
+    let mut ds = Dataset::default();
+    for e in 0..episodes {
+        ds.push_episode(e, &expert_episode(e as u64, &short()).unwrap());
+    }
+    ds
+}
+
+fn opts(episodes: usize, shard: usize, image_size: Option<usize>) -> CollectOptions {
+    CollectOptions { episodes, seed: 9, image_size, shard_episodes: shard, expert: short(), progress: false }
+}
+
+#[test]
+fn round_trip_with_and_without_frames() {
+    let mut ds = small_dataset(3);
+    ds.validate("test").unwrap();
+    let p = tmp("rt.safetensors");
+    write_dataset(&p, &ds, &HashMap::new()).unwrap();
+    assert_eq!(read_dataset(&p).unwrap(), ds);
+    let r = hilewm::env::pusht::Renderer::new(16).unwrap();
+    let states: Vec<_> = (0..ds.rows()).map(|i| ds.state(i)).collect();
+    ds.frames = Some(data::Frames { size: 16, data: r.render_batch(&states) });
+    write_dataset(&p, &ds, &HashMap::new()).unwrap();
+    let back = read_dataset(&p).unwrap();
+    assert_eq!(back, ds);
+    assert_eq!(back.frame(3).unwrap(), r.render(&ds.state(3)).as_slice());
+    // No temp file is left beside the output.
+    let dir = p.parent().unwrap();
+    let stray = std::fs::read_dir(dir).unwrap().flatten().any(|e| e.file_name().to_string_lossy().contains("rt.safetensors.tmp"));
+    assert!(!stray);
+    std::fs::remove_file(&p).unwrap();
+}
+
+#[test]
+fn truncated_and_corrupt_files_are_rejected() {
+    let ds = small_dataset(2);
+    let p = tmp("bad.safetensors");
+    write_dataset(&p, &ds, &HashMap::new()).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+
+    std::fs::write(&p, &bytes[..bytes.len() - 100]).unwrap();
+    let e = read_dataset(&p).unwrap_err();
+    assert!(matches!(e, Error::Format { .. }) && e.to_string().contains("truncated"), "{e}");
+
+    std::fs::write(&p, &bytes[..5]).unwrap();
+    assert!(matches!(read_dataset(&p).unwrap_err(), Error::Format { .. }));
+
+    let mut flipped = bytes.clone();
+    let n = flipped.len();
+    flipped[n - 40] ^= 0x10;
+    std::fs::write(&p, &flipped).unwrap();
+    let e = read_dataset(&p).unwrap_err();
+    assert!(e.to_string().contains("checksum"), "{e}");
+
+    std::fs::write(&p, b"definitely not safetensors").unwrap();
+    assert!(read_dataset(&p).is_err());
+    assert!(matches!(read_dataset(&tmp("missing.safetensors")).unwrap_err(), Error::Io { .. }));
+    std::fs::remove_file(&p).unwrap();
+}
+
+#[test]
+fn wrong_shapes_and_broken_episodes_are_rejected() {
+    let mut ds = small_dataset(2);
+    ds.step_idx[3] = 7;
+    let e = ds.validate("x").unwrap_err();
+    assert!(e.to_string().contains("not step 3"), "{e}");
+    let mut ds = small_dataset(2);
+    ds.states.pop();
+    assert!(write_dataset(&tmp("never.safetensors"), &ds, &HashMap::new()).is_err());
+
+    // A file with a state tensor of the wrong width.
+    let n = 4usize;
+    let st = vec![0u8; n * 6 * 4];
+    let views = vec![("state".to_string(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![n, 6], &st).unwrap())];
+    let meta = HashMap::from([("format".to_string(), "hilewm-pusht-dataset".to_string()), ("version".to_string(), "1".to_string()), (
+        "checksum.state".to_string(),
+        format!("{:016x}", hilewm::data::checksum(&st)),
+    )]);
+    let p = tmp("shape.safetensors");
+    std::fs::write(&p, safetensors::serialize(views, Some(meta)).unwrap()).unwrap();
+    let e = read_dataset(&p).unwrap_err();
+    assert!(matches!(e, Error::Shape { .. }), "{e}");
+    std::fs::remove_file(&p).unwrap();
+}
+
+#[test]
+fn action_stats_skip_nan_rows_and_use_population_std() {
+    let ds = Dataset {
+        states: vec![1.0; 21],
+        actions: vec![1.0, 2.0, 3.0, 4.0, f32::NAN, f32::NAN],
+        episode_idx: vec![0; 3],
+        step_idx: vec![0, 1, 2],
+        ep_len: vec![3],
+        ep_offset: vec![0],
+        frames: None,
+    };
+    let s = ds.action_stats().unwrap();
+    assert_eq!((s.mean, s.std), ([2.0, 3.0], [1.0, 1.0]));
+}
+
+#[test]
+fn collect_folder_resumes_and_matches_a_single_file() {
+    let dir = tmp("collect-dir");
+    let r = data::collect(&dir, &opts(5, 2, Some(8))).unwrap();
+    assert_eq!((r.shards_written, r.shards_reused), (3, 0));
+    let full = read_dataset(&dir).unwrap();
+    assert_eq!(full.episodes(), 5);
+    assert_eq!(full.frames.as_ref().unwrap().size, 8);
+    let one = tmp("collect-one.safetensors");
+    data::collect(&one, &opts(5, 2, Some(8))).unwrap();
+    assert_eq!(read_dataset(&one).unwrap(), full, "content does not depend on sharding");
+
+    // An interrupted run: one shard lost, one truncated, no index yet.
+    std::fs::remove_file(dir.join("index.json")).unwrap();
+    let e = read_dataset(&dir).unwrap_err();
+    assert!(e.to_string().contains("did not finish"), "{e}");
+    std::fs::remove_file(dir.join("shard-00001.safetensors")).unwrap();
+    let s2 = dir.join("shard-00002.safetensors");
+    let b = std::fs::read(&s2).unwrap();
+    std::fs::write(&s2, &b[..b.len() / 2]).unwrap();
+    let r = data::collect(&dir, &opts(5, 2, Some(8))).unwrap();
+    assert_eq!((r.shards_written, r.shards_reused), (2, 1));
+    assert_eq!(read_dataset(&dir).unwrap(), full);
+
+    let e = data::collect(&dir, &opts(6, 2, Some(8))).unwrap_err();
+    assert!(e.to_string().contains("different parameters"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_file(&one).unwrap();
+}

@@ -118,13 +118,17 @@ impl Convex for Capsule {
     }
 }
 
-/// Fills every scene pixel whose centre lies in `shape`; returns the touched box.
-fn fill(canvas: &mut [u8], shape: &dyn Convex, color: [u8; 3]) -> PixBox {
+/// Fills every scene pixel whose centre lies in `shape`, on the rows `rows` marks (the rows a
+/// resize samples); returns the touched box.
+fn fill(canvas: &mut [u8], shape: &dyn Convex, color: [u8; 3], rows: &[bool]) -> PixBox {
     let (ylo, yhi) = shape.y_range();
     let y0 = (ylo - 0.5).ceil().max(0.0) as usize;
     let y1 = ((yhi - 0.5).floor() + 1.0).clamp(0.0, SCENE as f64) as usize;
     let mut bx = PixBox::EMPTY;
     for y in y0..y1 {
+        if !rows[y] {
+            continue;
+        }
         let Some((lo, hi)) = shape.span(y as f64 + 0.5) else { continue };
         let x0 = (lo - 0.5).ceil().max(0.0) as usize;
         let x1 = ((hi - 0.5).floor() + 1.0).clamp(0.0, SCENE as f64) as usize;
@@ -140,16 +144,16 @@ fn fill(canvas: &mut [u8], shape: &dyn Convex, color: [u8; 3]) -> PixBox {
     bx
 }
 
-fn draw_block(canvas: &mut [u8], pos: DVec2, theta: f64, fill_color: Option<[u8; 3]>, edge: Option<[u8; 3]>) -> PixBox {
+fn draw_block(canvas: &mut [u8], pos: DVec2, theta: f64, fill_color: Option<[u8; 3]>, edge: Option<[u8; 3]>, rows: &[bool]) -> PixBox {
     let mut bx = PixBox::EMPTY;
     for part in block_world_parts(pos, theta) {
         if let Some(c) = fill_color {
-            bx = bx.union(fill(canvas, &Polygon(&part), c));
+            bx = bx.union(fill(canvas, &Polygon(&part), c, rows));
         }
         if let Some(c) = edge {
             for i in 0..4 {
                 let cap = Capsule { a: part[i], b: part[(i + 1) % 4], r: BLOCK_EDGE_RADIUS };
-                bx = bx.union(fill(canvas, &cap, c));
+                bx = bx.union(fill(canvas, &cap, c, rows));
             }
         }
     }
@@ -162,30 +166,31 @@ fn background() -> &'static [u8] {
     BG.get_or_init(|| {
         let mut c = vec![255u8; SCENE * SCENE * 3];
         let g = GOAL_POSE;
-        draw_block(&mut c, DVec2::new(g[0], g[1]), g[2], Some(GOAL_COLOR), None);
+        let all = [true; SCENE];
+        draw_block(&mut c, DVec2::new(g[0], g[1]), g[2], Some(GOAL_COLOR), None, &all);
         for [a, b] in WALLS {
-            fill(&mut c, &Capsule { a: DVec2::from(a), b: DVec2::from(b), r: WALL_RADIUS }, WALL_COLOR);
+            fill(&mut c, &Capsule { a: DVec2::from(a), b: DVec2::from(b), r: WALL_RADIUS }, WALL_COLOR, &all);
         }
         c
     })
 }
 
 /// Draws the moving bodies into a canvas that holds the background; returns the dirty box.
-fn draw_bodies(canvas: &mut [u8], s: &State) -> PixBox {
+fn draw_bodies(canvas: &mut [u8], s: &State, rows: &[bool]) -> PixBox {
     let v = s.0;
     if !s.is_finite() {
         return PixBox::EMPTY;
     }
     let agent = DVec2::new(v[0], v[1]);
-    let mut bx = fill(canvas, &Disc { c: agent, r: AGENT_RADIUS }, AGENT_COLOR);
-    bx = bx.union(fill(canvas, &Disc { c: agent, r: AGENT_INNER_RADIUS }, AGENT_INNER_COLOR));
-    bx.union(draw_block(canvas, DVec2::new(v[2], v[3]), v[4], Some(BLOCK_FILL), Some(BLOCK_EDGE)))
+    let mut bx = fill(canvas, &Disc { c: agent, r: AGENT_RADIUS }, AGENT_COLOR, rows);
+    bx = bx.union(fill(canvas, &Disc { c: agent, r: AGENT_INNER_RADIUS }, AGENT_INNER_COLOR, rows));
+    bx.union(draw_block(canvas, DVec2::new(v[2], v[3]), v[4], Some(BLOCK_FILL), Some(BLOCK_EDGE), rows))
 }
 
 /// The full 512x512 RGB scene of one state.
 pub fn render_scene(s: &State) -> Vec<u8> {
     let mut c = background().to_vec();
-    draw_bodies(&mut c, s);
+    draw_bodies(&mut c, s, &[true; SCENE]);
     c
 }
 
@@ -227,6 +232,8 @@ pub struct Renderer {
     taps: Taps,
     /// The background resized to `size`.
     bg_small: Vec<u8>,
+    /// Scene rows the resize reads (the only ones worth drawing).
+    rows: Vec<bool>,
 }
 
 thread_local! {
@@ -242,7 +249,12 @@ impl Renderer {
         let mut bg_small = vec![0u8; size * size * 3];
         let full = PixBox { x0: 0, x1: SCENE, y0: 0, y1: SCENE };
         resample(background(), &taps, size, full, &mut bg_small);
-        Ok(Renderer { size, taps, bg_small })
+        let mut rows = vec![false; SCENE];
+        for (a, b) in taps.i0.iter().zip(&taps.i1) {
+            rows[*a as usize] = true;
+            rows[*b as usize] = true;
+        }
+        Ok(Renderer { size, taps, bg_small, rows })
     }
 
     pub fn size(&self) -> usize {
@@ -262,14 +274,14 @@ impl Renderer {
             if scratch.len() != SCENE * SCENE * 3 {
                 *scratch = background().to_vec();
             }
-            let dirty = draw_bodies(&mut scratch, s);
+            let dirty = draw_bodies(&mut scratch, s, &self.rows);
             if dirty.is_empty() {
                 return;
             }
             resample(&scratch, &self.taps, self.size, dirty, out);
             // Put the background back where the bodies were drawn.
             let bg = background();
-            for y in dirty.y0..dirty.y1 {
+            for y in (dirty.y0..dirty.y1).filter(|y| self.rows[*y]) {
                 let r = (y * SCENE + dirty.x0) * 3..(y * SCENE + dirty.x1) * 3;
                 scratch[r.clone()].copy_from_slice(&bg[r]);
             }

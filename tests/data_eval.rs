@@ -22,7 +22,7 @@ fn sampling_is_reproducible_sorted_distinct_and_within_episodes() {
         assert!(a.windows(2).all(|w| w[0].row < w[1].row), "sorted and distinct");
         for ep in &a {
             let e = ds.episode_of(ep.row);
-            assert!(ep.step <= ds.ep_len[e] - d - 1);
+            assert!(ep.step + d < ds.ep_len[e], "step_idx <= ep_len - d - 1");
             assert_eq!(ds.episode_of(ep.goal_row), e, "goal in the same episode");
             assert_eq!(ep.goal_row, ep.row + d);
             assert_eq!(ep.goal, ds.state(ep.row + d));

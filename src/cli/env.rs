@@ -118,7 +118,7 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
                 views.push(("frames".to_string(), TensorView::new(Dtype::U8, vec![states.len(), p, p, 3], &fbytes)?));
             }
             let bytes = safetensors::serialize(views, None::<HashMap<String, String>>)?;
-            std::fs::write(&out, bytes).with_context(|| format!("writing {}", out.display()))?;
+            data::write_atomic(&out, &bytes)?;
             println!("{} states -> {}", states.len(), out.display());
         }
         EnvCmd::Render { state, size, out } => {

@@ -1,1 +1,239 @@
-//! safetensors read/write, dtype widening, key aliases and validation reports.
+//! safetensors files: reading (f32, f16, bf16 widened to f32; u8 and i64 for inputs),
+//! writing with metadata (atomically: temp file + rename), and loading model weights with a
+//! validation report that names every missing, unexpected, mis-shaped, mis-typed or
+//! non-finite tensor at once.
+use crate::model::config::ModelConfig;
+use crate::model::names::{canonical_key, expected_tensors};
+use crate::tensor::Tensor;
+use crate::{Error, Result};
+use safetensors::tensor::{Dtype, SafeTensors, View};
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+/// One stored tensor: dtype, shape and little-endian bytes as in the file.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    pub dtype: Dtype,
+    pub shape: Vec<usize>,
+    pub bytes: Vec<u8>,
+}
+
+impl Entry {
+    pub fn from_f32(shape: Vec<usize>, data: &[f32]) -> Self {
+        Entry { dtype: Dtype::F32, shape, bytes: bytemuck::cast_slice(data).to_vec() }
+    }
+    /// Stores f32 values as f16 (for shipped weights).
+    pub fn from_f32_as_f16(shape: Vec<usize>, data: &[f32]) -> Self {
+        let bytes = data.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect();
+        Entry { dtype: Dtype::F16, shape, bytes }
+    }
+    pub fn from_u8(shape: Vec<usize>, data: Vec<u8>) -> Self {
+        Entry { dtype: Dtype::U8, shape, bytes: data }
+    }
+    pub fn from_i64(shape: Vec<usize>, data: &[i64]) -> Self {
+        Entry { dtype: Dtype::I64, shape, bytes: bytemuck::cast_slice(data).to_vec() }
+    }
+    pub fn is_float(&self) -> bool {
+        matches!(self.dtype, Dtype::F32 | Dtype::F16 | Dtype::BF16)
+    }
+    /// Widens any float dtype to f32; other dtypes are an error naming `name`.
+    pub fn to_f32(&self, name: &str) -> Result<Tensor> {
+        let data: Vec<f32> = match self.dtype {
+            Dtype::F32 => self.bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+            Dtype::F16 => self.bytes.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+            Dtype::BF16 => self.bytes.chunks_exact(2).map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
+            d => return Err(Error::input(format!("tensor '{name}' has dtype {d:?}, expected a float (F32, F16 or BF16)"))),
+        };
+        Tensor::new(self.shape.clone(), data)
+    }
+    pub fn to_u8(&self, name: &str) -> Result<Vec<u8>> {
+        match self.dtype {
+            Dtype::U8 => Ok(self.bytes.clone()),
+            d => Err(Error::input(format!("tensor '{name}' has dtype {d:?}, expected U8"))),
+        }
+    }
+    /// Integer tensors (I64, I32, U32...) as i64.
+    pub fn to_i64(&self, name: &str) -> Result<Vec<i64>> {
+        match self.dtype {
+            Dtype::I64 => Ok(self.bytes.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().expect("8 bytes"))).collect()),
+            Dtype::I32 => Ok(self.bytes.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().expect("4 bytes")) as i64).collect()),
+            Dtype::U32 => Ok(self.bytes.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().expect("4 bytes")) as i64).collect()),
+            d => Err(Error::input(format!("tensor '{name}' has dtype {d:?}, expected an integer (I64 or I32)"))),
+        }
+    }
+}
+
+impl View for &Entry {
+    fn dtype(&self) -> Dtype {
+        self.dtype
+    }
+    fn shape(&self) -> &[usize] {
+        &self.shape
+    }
+    fn data(&self) -> Cow<'_, [u8]> {
+        Cow::Borrowed(&self.bytes)
+    }
+    fn data_len(&self) -> usize {
+        self.bytes.len()
+    }
+}
+
+/// The whole content of a safetensors file.
+#[derive(Clone, Debug, Default)]
+pub struct TensorFile {
+    pub path: String,
+    pub metadata: HashMap<String, String>,
+    pub tensors: BTreeMap<String, Entry>,
+}
+
+impl TensorFile {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn read(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let p = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let fmt = |detail: String| Error::Format { path: p.clone(), detail };
+        if bytes.len() < 8 {
+            return Err(fmt(format!("{} bytes is too short for a safetensors file (truncated or not safetensors)", bytes.len())));
+        }
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| fmt(format!("not a valid safetensors file: {e}")))?;
+        let (_, meta) = SafeTensors::read_metadata(&bytes).map_err(|e| fmt(format!("bad safetensors header: {e}")))?;
+        let mut tensors = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            tensors.insert(name, Entry { dtype: view.dtype(), shape: view.shape().to_vec(), bytes: view.data().to_vec() });
+        }
+        Ok(TensorFile { path: p, metadata: meta.metadata().clone().unwrap_or_default(), tensors })
+    }
+
+    /// Writes atomically: a temp file beside the target, then a rename, so an interrupted write
+    /// never leaves a file that looks valid.
+    pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
+        let path = path.as_ref();
+        let meta = if self.metadata.is_empty() { None } else { Some(self.metadata.clone()) };
+        let bytes = safetensors::tensor::serialize(self.tensors.iter().map(|(k, v)| (k.clone(), v)), meta)
+            .map_err(|e| Error::Format { path: path.display().to_string(), detail: format!("cannot serialize: {e}") })?;
+        write_atomic(path, &bytes)
+    }
+
+    pub fn insert(&mut self, name: impl Into<String>, e: Entry) {
+        self.tensors.insert(name.into(), e);
+    }
+
+    pub fn get(&self, name: &str) -> Option<&Entry> {
+        self.tensors.get(name)
+    }
+
+    pub fn require(&self, name: &str) -> Result<&Entry> {
+        self.tensors.get(name).ok_or_else(|| Error::input(format!("{}: no tensor named '{name}'", self.path)))
+    }
+
+    pub fn f32(&self, name: &str) -> Result<Tensor> {
+        self.require(name)?.to_f32(name)
+    }
+}
+
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}
+
+/// Model weights as loaded: the config and every expected tensor as f32 (canonical names).
+pub struct LoadedWeights {
+    pub config: ModelConfig,
+    pub params: HashMap<String, Tensor>,
+    /// Stored dtype per tensor, as in the file (for `hilewm inspect`).
+    pub dtypes: BTreeMap<String, Dtype>,
+}
+
+/// The model config of a file: `__metadata__["config"]`, else `config.json` beside it.
+pub fn config_of(file: &TensorFile, path: &Path) -> Result<ModelConfig> {
+    let text = match file.metadata.get("config") {
+        Some(t) => t.clone(),
+        None => {
+            let beside = path.with_file_name("config.json");
+            std::fs::read_to_string(&beside).map_err(|_| {
+                Error::config(format!(
+                    "{} has no 'config' in its metadata and there is no {} beside it",
+                    path.display(),
+                    beside.display()
+                ))
+            })?
+        }
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| Error::config(format!("{}: config is not valid JSON: {e}", path.display())))?;
+    ModelConfig::from_json(&v).map_err(|e| Error::config(format!("{}: {e}", path.display())))
+}
+
+impl LoadedWeights {
+    pub fn load(path: impl AsRef<Path>) -> Result<Self> {
+        let path = path.as_ref();
+        let file = TensorFile::read(path)?;
+        let config = config_of(&file, path)?;
+        Self::from_file(&file, config)
+    }
+
+    /// Checks every tensor of `file` against what `config` expects and widens them to f32.
+    pub fn from_file(file: &TensorFile, config: ModelConfig) -> Result<Self> {
+        let expected = expected_tensors(&config);
+        let mut canon: BTreeMap<String, (&str, &Entry)> = BTreeMap::new();
+        let mut problems = Vec::new();
+        for (k, e) in &file.tensors {
+            let c = canonical_key(k);
+            if let Some((prev, _)) = canon.insert(c.clone(), (k.as_str(), e)) {
+                problems.push(format!("duplicate: '{k}' and '{prev}' are the same tensor '{c}'"));
+            }
+        }
+        let mut params = HashMap::new();
+        let mut dtypes = BTreeMap::new();
+        for spec in &expected {
+            let Some((orig, e)) = canon.remove(&spec.name) else {
+                problems.push(format!("missing: '{}' {:?}", spec.name, spec.shape));
+                continue;
+            };
+            if !e.is_float() {
+                problems.push(format!("wrong dtype: '{orig}' is {:?}, expected F32, F16 or BF16", e.dtype));
+                continue;
+            }
+            if e.shape != spec.shape {
+                problems.push(format!("wrong shape: '{orig}' is {:?}, expected {:?}", e.shape, spec.shape));
+                continue;
+            }
+            let t = e.to_f32(orig)?;
+            if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+                problems.push(format!("non-finite: '{orig}' holds {} at flat index {i}", t.data[i]));
+                continue;
+            }
+            dtypes.insert(spec.name.clone(), e.dtype);
+            params.insert(spec.name.clone(), t);
+        }
+        for (c, (orig, _)) in canon {
+            if !c.ends_with(".num_batches_tracked") {
+                problems.push(format!("unexpected: '{orig}'"));
+            }
+        }
+        if !problems.is_empty() {
+            return Err(Error::Validation { path: file.path.clone(), count: problems.len(), report: problems.join("\n") });
+        }
+        Ok(LoadedWeights { config, params, dtypes })
+    }
+}
+
+/// A weight file for `config` holding `params` (canonical names), f32 or f16.
+pub fn model_file(config: &ModelConfig, params: &HashMap<String, Tensor>, f16: bool) -> Result<TensorFile> {
+    let mut f = TensorFile::new();
+    for spec in expected_tensors(config) {
+        let t = params.get(&spec.name).ok_or_else(|| Error::input(format!("no parameter '{}' to write", spec.name)))?;
+        t.expect_shape(&spec.name, &spec.shape)?;
+        let e = if f16 { Entry::from_f32_as_f16(t.shape.clone(), &t.data) } else { Entry::from_f32(t.shape.clone(), &t.data) };
+        f.insert(spec.name, e);
+    }
+    f.metadata.insert("config".into(), config.to_json().to_string());
+    f.metadata.insert("format".into(), "pt".into());
+    Ok(f)
+}

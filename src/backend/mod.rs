@@ -119,3 +119,31 @@ pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandS
     }
     Ok(())
 }
+
+/// Shared checks of `encode_macros` arguments.
+pub fn check_chunks(cfg: &ModelConfig, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<()> {
+    let h = cfg.high.as_ref().ok_or_else(|| Error::input("this model has no macro encoder (load a Hi-LeWM file)"))?;
+    let g = &h.macro_encoder;
+    if shape.batch == 0 || shape.max_len == 0 {
+        return Err(Error::input(format!("empty batch of action chunks {shape:?}")));
+    }
+    if shape.dim != g.input_dim {
+        return Err(Error::input(format!("action chunks have width {}, the macro encoder expects {}", shape.dim, g.input_dim)));
+    }
+    if shape.max_len > g.max_seq_len {
+        return Err(Error::input(format!("action chunks of {} tokens exceed the macro encoder's max_seq_len {}", shape.max_len, g.max_seq_len)));
+    }
+    if chunks.len() != shape.batch * shape.max_len * shape.dim {
+        return Err(Error::Shape { what: "action chunks".into(), expected: vec![shape.batch, shape.max_len, shape.dim], got: vec![chunks.len()] });
+    }
+    if lens.len() != shape.batch {
+        return Err(Error::Shape { what: "chunk lengths".into(), expected: vec![shape.batch], got: vec![lens.len()] });
+    }
+    if let Some(i) = lens.iter().position(|&l| l == 0 || l as usize > shape.max_len) {
+        return Err(Error::input(format!("chunk {i} has length {}, must be in 1..={}", lens[i], shape.max_len)));
+    }
+    if let Some(i) = chunks.iter().position(|v| !v.is_finite()) {
+        return Err(Error::input(format!("action chunk value {i} is not finite ({})", chunks[i])));
+    }
+    Ok(())
+}

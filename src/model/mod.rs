@@ -1,3 +1,95 @@
 //! Model configs, parameters and the CPU reference math (the numerical truth, spec/models.md).
+//! `Model` holds every module of a LeWM or Hi-LeWM file, built once from validated weights
+//! (BatchNorm folded). Its methods work on one block of inputs, single-threaded; the CPU
+//! backend parallelises over blocks.
 pub mod config;
+pub mod embedder;
+pub mod init;
+pub mod macro_encoder;
 pub mod names;
+pub mod ops;
+pub mod params;
+pub mod predictor;
+pub mod proj;
+pub mod vit;
+
+use crate::weights::LoadedWeights;
+use config::ModelConfig;
+use embedder::Embedder;
+use macro_encoder::MacroEncoder;
+use ops::Linear;
+use params::Params;
+use predictor::{Predictor, Savings};
+use proj::ProjMlp;
+use vit::Vit;
+
+#[derive(Clone, Debug)]
+pub struct HighLevel {
+    pub predictor: Predictor,
+    pub pred_proj: ProjMlp,
+    pub macro_encoder: MacroEncoder,
+    pub macro_to_condition: Linear,
+}
+
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub config: ModelConfig,
+    pub encoder: Vit,
+    pub projector: ProjMlp,
+    pub action_encoder: Embedder,
+    pub predictor: Predictor,
+    pub pred_proj: ProjMlp,
+    pub high: Option<HighLevel>,
+}
+
+impl Model {
+    pub fn new(w: &LoadedWeights) -> Self {
+        let c = &w.config;
+        let root = Params::new(&w.params, "");
+        let high = c.high.as_ref().map(|h| HighLevel {
+            predictor: Predictor::load(&root.sub("high_predictor"), &h.predictor),
+            pred_proj: ProjMlp::load(&root.sub("high_pred_proj")),
+            macro_encoder: MacroEncoder::load(&root.sub("latent_action_encoder"), &h.macro_encoder),
+            macro_to_condition: root.linear("macro_to_condition"),
+        });
+        Model {
+            config: c.clone(),
+            encoder: Vit::load(&root.sub("encoder"), &c.encoder),
+            projector: ProjMlp::load(&root.sub("projector")),
+            action_encoder: Embedder::load(&root.sub("action_encoder")),
+            predictor: Predictor::load(&root.sub(c.low_predictor_prefix()), &c.predictor),
+            pred_proj: ProjMlp::load(&root.sub(c.low_pred_proj_prefix())),
+            high,
+        }
+    }
+
+    /// Latents `[n, D]` of `n` images `[n, S, S, 3]` (S = the encoder's image size).
+    pub fn encode(&self, imgs: &[u8], n: usize) -> Vec<f32> {
+        let cls = self.encoder.forward(imgs, n);
+        self.projector.forward(&cls, n)
+    }
+
+    /// Low-level rollout of `b` candidates from `z0 [b, D]` with normalized action blocks
+    /// `[b, h, A]`: all predicted latents `[b, h, D]`.
+    pub fn low_rollout(&self, z0: &[f32], actions: &[f32], b: usize, h: usize, sv: Savings) -> Vec<f32> {
+        let conds = self.action_encoder.forward(actions, b * h);
+        self.predictor.rollout(z0, &conds, b, h, &self.pred_proj, sv)
+    }
+
+    /// High-level rollout with macro latents `[b, h, d_l]`: waypoints `[b, h, D]`.
+    /// Panics if the model has no high level (the backend checks first).
+    pub fn high_rollout(&self, z0: &[f32], macros: &[f32], b: usize, h: usize, sv: Savings) -> Vec<f32> {
+        let hl = self.high.as_ref().expect("high level present");
+        let conds = hl.macro_to_condition.apply(macros, b * h);
+        hl.predictor.rollout(z0, &conds, b, h, &hl.pred_proj, sv)
+    }
+
+    pub fn encode_macros(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> Vec<f32> {
+        self.high.as_ref().expect("high level present").macro_encoder.forward(chunks, lens, b, max_len)
+    }
+}
+
+/// Terminal cost: sum over dims of (z - goal)^2.
+pub fn terminal_cost(z: &[f32], goal: &[f32]) -> f32 {
+    z.iter().zip(goal).map(|(a, b)| (a - b) * (a - b)).sum()
+}

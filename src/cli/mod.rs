@@ -1,0 +1,2 @@
+//! Subcommands, one file per area; each is a few lines over the library.
+pub mod engine;

@@ -1,0 +1,85 @@
+//! Macro-action encoder g (`latent_action_encoder`): input projection, CLS, learned positions,
+//! post-norm `nn.TransformerEncoderLayer`s with a key padding mask, output projection of CLS.
+use super::config::MacroEncoderConfig;
+use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
+use super::params::Params;
+
+#[derive(Clone, Debug)]
+struct Layer {
+    in_proj: Linear,
+    out_proj: Linear,
+    fc1: Linear,
+    fc2: Linear,
+    norm1: LayerNorm,
+    norm2: LayerNorm,
+}
+
+#[derive(Clone, Debug)]
+pub struct MacroEncoder {
+    pub cfg: MacroEncoderConfig,
+    input: Linear,
+    cls: Vec<f32>,
+    pos: Vec<f32>,
+    layers: Vec<Layer>,
+    output: Linear,
+}
+
+impl MacroEncoder {
+    pub fn load(p: &Params, cfg: &MacroEncoderConfig) -> Self {
+        let layers = (0..cfg.num_layers)
+            .map(|i| {
+                let l = p.sub(&format!("encoder.layers.{i}"));
+                let sa = l.sub("self_attn");
+                Layer {
+                    in_proj: Linear::new(sa.t("in_proj_weight"), Some(sa.t("in_proj_bias"))),
+                    out_proj: sa.linear("out_proj"),
+                    fc1: l.linear("linear1"),
+                    fc2: l.linear("linear2"),
+                    norm1: l.layernorm("norm1", 1e-5),
+                    norm2: l.layernorm("norm2", 1e-5),
+                }
+            })
+            .collect();
+        MacroEncoder {
+            cfg: cfg.clone(),
+            input: p.linear("input_proj"),
+            cls: p.t("cls_token").data.clone(),
+            pos: p.t("pos_embedding").data.clone(),
+            layers,
+            output: p.linear("output_proj"),
+        }
+    }
+
+    /// Latents `[b, latent_dim]` of chunks `[b, max_len, input_dim]` with true lengths `lens`
+    /// (validated by the caller: 1 <= len <= max_len <= max_seq_len).
+    pub fn forward(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> Vec<f32> {
+        let md = self.cfg.model_dim;
+        let t = max_len + 1;
+        let heads = self.cfg.num_heads;
+        let tok = self.input.apply(chunks, b * max_len);
+        let mut x = vec![0.0f32; b * t * md];
+        for i in 0..b {
+            let xi = &mut x[i * t * md..(i + 1) * t * md];
+            xi[..md].copy_from_slice(&self.cls);
+            xi[md..].copy_from_slice(&tok[i * max_len * md..(i + 1) * max_len * md]);
+            xi.iter_mut().zip(&self.pos[..t * md]).for_each(|(v, p)| *v += p);
+        }
+        let masks: Vec<Vec<bool>> = lens.iter().map(|&l| (0..t).map(|j| j <= l as usize).collect()).collect();
+        for l in &self.layers {
+            let qkv = l.in_proj.apply(&x, b * t);
+            let mut att = vec![0.0f32; b * t * md];
+            for i in 0..b {
+                let q = &qkv[i * t * 3 * md..(i + 1) * t * 3 * md];
+                attention(q, 3 * md, &q[md..], &q[2 * md..], 3 * md, t, t, heads, md / heads, None, Some(&masks[i]), &mut att[i * t * md..(i + 1) * t * md]);
+            }
+            l.out_proj.forward_add(&att, b * t, &mut x);
+            l.norm1.in_place(&mut x);
+            let mut h = l.fc1.apply(&x, b * t);
+            gelu_in_place(&mut h);
+            l.fc2.forward_add(&h, b * t, &mut x);
+            l.norm2.in_place(&mut x);
+        }
+        let cls: Vec<f32> = (0..b).flat_map(|i| x[i * t * md..i * t * md + md].to_vec()).collect();
+        self.output.apply(&cls, b)
+    }
+}

@@ -1,0 +1,218 @@
+//! Dense building blocks of the reference math, single-threaded: callers parallelise over
+//! independent row blocks (images, candidate chunks), which keeps every GEMM large and
+//! free of synchronisation.
+use crate::tensor::Tensor;
+
+/// `y = x W^T + b` with W in PyTorch `[out, in]` layout.
+#[derive(Clone, Debug)]
+pub struct Linear {
+    pub w: Vec<f32>,
+    pub b: Option<Vec<f32>>,
+    pub din: usize,
+    pub dout: usize,
+}
+
+impl Linear {
+    pub fn new(w: &Tensor, b: Option<&Tensor>) -> Self {
+        let dout = w.shape[0];
+        let din = w.data.len() / dout.max(1);
+        Linear { w: w.data.clone(), b: b.map(|t| t.data.clone()), din, dout }
+    }
+
+    /// `out[rows, dout] = x[rows, din] W^T + b` (overwrites `out`).
+    pub fn forward(&self, x: &[f32], rows: usize, out: &mut [f32]) {
+        self.forward_strided(x, rows, self.din, out, self.dout, 0.0);
+    }
+
+    /// As `forward` but adds into `out` (a residual): `out += x W^T + b`.
+    pub fn forward_add(&self, x: &[f32], rows: usize, out: &mut [f32]) {
+        self.forward_strided(x, rows, self.din, out, self.dout, 1.0);
+    }
+
+    pub fn apply(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let mut out = vec![0.0; rows * self.dout];
+        self.forward(x, rows, &mut out);
+        out
+    }
+
+    /// GEMM with explicit row strides of x and out; `beta` 0 overwrites, 1 accumulates.
+    pub fn forward_strided(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32) {
+        if rows == 0 {
+            return;
+        }
+        assert!(x.len() >= (rows - 1) * x_stride + self.din && out.len() >= (rows - 1) * out_stride + self.dout);
+        let mut beta = beta;
+        if let Some(b) = &self.b {
+            for r in 0..rows {
+                let o = &mut out[r * out_stride..r * out_stride + self.dout];
+                if beta == 0.0 {
+                    o.copy_from_slice(b);
+                } else {
+                    o.iter_mut().zip(b).for_each(|(v, bi)| *v += bi);
+                }
+            }
+            beta = 1.0;
+        }
+        // SAFETY: the slices cover every element addressed by (rows, din, dout) and their
+        // strides (asserted above); matrixmultiply reads x and w and writes only out.
+        unsafe {
+            matrixmultiply::sgemm(
+                rows,
+                self.din,
+                self.dout,
+                1.0,
+                x.as_ptr(),
+                x_stride as isize,
+                1,
+                self.w.as_ptr(),
+                1,
+                self.din as isize,
+                beta,
+                out.as_mut_ptr(),
+                out_stride as isize,
+                1,
+            );
+        }
+    }
+
+    pub fn flops_per_row(&self) -> f64 {
+        2.0 * (self.din * self.dout) as f64
+    }
+}
+
+/// LayerNorm over the last dimension, optional affine.
+#[derive(Clone, Debug)]
+pub struct LayerNorm {
+    pub weight: Option<Vec<f32>>,
+    pub bias: Option<Vec<f32>>,
+    pub eps: f32,
+    pub dim: usize,
+}
+
+impl LayerNorm {
+    pub fn affine(w: &Tensor, b: &Tensor, eps: f32) -> Self {
+        LayerNorm { weight: Some(w.data.clone()), bias: Some(b.data.clone()), eps, dim: w.data.len() }
+    }
+    pub fn plain(dim: usize, eps: f32) -> Self {
+        LayerNorm { weight: None, bias: None, eps, dim }
+    }
+
+    /// Normalizes each row of `x` into `out` (same shape).
+    pub fn forward(&self, x: &[f32], out: &mut [f32]) {
+        let d = self.dim;
+        for (xr, or) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+            self.row(xr, or);
+        }
+    }
+
+    pub fn row(&self, xr: &[f32], or: &mut [f32]) {
+        let d = self.dim as f32;
+        let mean = xr.iter().sum::<f32>() / d;
+        let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d;
+        let inv = 1.0 / (var + self.eps).sqrt();
+        match (&self.weight, &self.bias) {
+            (Some(w), Some(b)) => {
+                for i in 0..self.dim {
+                    or[i] = (xr[i] - mean) * inv * w[i] + b[i];
+                }
+            }
+            _ => {
+                for i in 0..self.dim {
+                    or[i] = (xr[i] - mean) * inv;
+                }
+            }
+        }
+    }
+
+    pub fn apply(&self, x: &[f32]) -> Vec<f32> {
+        let mut out = vec![0.0; x.len()];
+        self.forward(x, &mut out);
+        out
+    }
+
+    pub fn in_place(&self, x: &mut [f32]) {
+        let mut tmp = vec![0.0; self.dim];
+        for r in x.chunks_exact_mut(self.dim) {
+            self.row(r, &mut tmp);
+            r.copy_from_slice(&tmp);
+        }
+    }
+}
+
+/// Exact (erf) GELU, as PyTorch's default.
+#[inline]
+pub fn gelu(x: f32) -> f32 {
+    0.5 * x * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+#[inline]
+pub fn silu(x: f32) -> f32 {
+    x / (1.0 + (-x).exp())
+}
+
+pub fn gelu_in_place(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = gelu(*v));
+}
+
+pub fn silu_in_place(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = silu(*v));
+}
+
+/// Multi-head attention for one sequence group. `q` rows `[nq, qs]`, `k`/`v` rows `[nk, ks]`
+/// (row strides `qs`, `ks`, heads at `h*dh` inside a row). Query i may attend to keys
+/// `0..=limit(i)` (causal: `limit(i) = key_offset + i`), masked keys are skipped.
+/// Writes `out[nq, heads*dh]`.
+#[allow(clippy::too_many_arguments)]
+pub fn attention(
+    q: &[f32],
+    qs: usize,
+    k: &[f32],
+    v: &[f32],
+    ks: usize,
+    nq: usize,
+    nk: usize,
+    heads: usize,
+    dh: usize,
+    causal_offset: Option<usize>,
+    key_mask: Option<&[bool]>,
+    out: &mut [f32],
+) {
+    let scale = 1.0 / (dh as f32).sqrt();
+    let inner = heads * dh;
+    let mut scores = vec![0.0f32; nk];
+    for i in 0..nq {
+        let kmax = match causal_offset {
+            Some(off) => (off + i + 1).min(nk),
+            None => nk,
+        };
+        for h in 0..heads {
+            let qi = &q[i * qs + h * dh..i * qs + (h + 1) * dh];
+            let mut m = f32::NEG_INFINITY;
+            for j in 0..kmax {
+                if key_mask.is_some_and(|km| !km[j]) {
+                    scores[j] = f32::NEG_INFINITY;
+                    continue;
+                }
+                let kj = &k[j * ks + h * dh..j * ks + (h + 1) * dh];
+                let s = qi.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() * scale;
+                scores[j] = s;
+                m = m.max(s);
+            }
+            let mut z = 0.0;
+            for s in scores[..kmax].iter_mut() {
+                *s = if *s == f32::NEG_INFINITY { 0.0 } else { (*s - m).exp() };
+                z += *s;
+            }
+            let o = &mut out[i * inner + h * dh..i * inner + (h + 1) * dh];
+            o.iter_mut().for_each(|x| *x = 0.0);
+            for j in 0..kmax {
+                let p = scores[j] / z;
+                if p == 0.0 {
+                    continue;
+                }
+                let vj = &v[j * ks + h * dh..j * ks + (h + 1) * dh];
+                o.iter_mut().zip(vj).for_each(|(x, y)| *x += p * y);
+            }
+        }
+    }
+}

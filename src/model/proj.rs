@@ -1,0 +1,37 @@
+//! Projector / pred_proj: Linear -> BatchNorm1d (eval) -> GELU -> Linear, with the BatchNorm
+//! folded into the first Linear at load (`W' = s W`, `b' = s (b - mean) + beta`,
+//! `s = gamma / sqrt(var + eps)`).
+use super::ops::{gelu_in_place, Linear};
+use super::params::Params;
+
+pub const BN_EPS: f32 = 1e-5;
+
+#[derive(Clone, Debug)]
+pub struct ProjMlp {
+    pub fc1: Linear,
+    pub fc2: Linear,
+}
+
+impl ProjMlp {
+    pub fn load(p: &Params) -> Self {
+        let mut fc1 = p.linear("net.0");
+        let bn = p.sub("net.1");
+        let (g, beta, mean, var) = (bn.t("weight"), bn.t("bias"), bn.t("running_mean"), bn.t("running_var"));
+        let b = fc1.b.get_or_insert_with(|| vec![0.0; fc1.dout]);
+        for o in 0..fc1.dout {
+            // Fold in f64 so the folded weights are the exact f32 rounding of the BN formula.
+            let s = g.data[o] as f64 / (var.data[o] as f64 + BN_EPS as f64).sqrt();
+            for w in &mut fc1.w[o * fc1.din..(o + 1) * fc1.din] {
+                *w = (*w as f64 * s) as f32;
+            }
+            b[o] = (s * (b[o] as f64 - mean.data[o] as f64) + beta.data[o] as f64) as f32;
+        }
+        ProjMlp { fc1, fc2: p.linear("net.3") }
+    }
+
+    pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let mut h = self.fc1.apply(x, rows);
+        gelu_in_place(&mut h);
+        self.fc2.apply(&h, rows)
+    }
+}

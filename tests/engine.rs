@@ -1,0 +1,294 @@
+//! Engine: weight files, configs, the CPU reference math and its exact savings.
+use hilewm::backend::cpu::CpuBackend;
+use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
+use hilewm::model::config::ModelConfig;
+use hilewm::model::init::random_params;
+use hilewm::model::names::{expected_tensors, param_counts};
+use hilewm::model::predictor::Savings;
+use hilewm::tensor::max_rel_err;
+use hilewm::weights::{model_file, Entry, LoadedWeights, TensorFile};
+use hilewm::Error;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("hilewm-engine-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn tiny_file() -> TensorFile {
+    let cfg = ModelConfig::tiny();
+    model_file(&cfg, &random_params(&cfg, 7), false).unwrap()
+}
+
+fn tiny_backend() -> CpuBackend {
+    let cfg = ModelConfig::tiny();
+    let f = model_file(&cfg, &random_params(&cfg, 7), false).unwrap();
+    CpuBackend::new(&LoadedWeights::from_file(&f, cfg).unwrap(), 2).unwrap()
+}
+
+fn randn(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.random_range(-1.5f32..1.5)).collect()
+}
+
+fn total(cfg: &ModelConfig, modules: &[&str]) -> usize {
+    param_counts(&expected_tensors(cfg)).iter().filter(|(m, _)| modules.contains(&m.as_str())).map(|(_, c)| c).sum()
+}
+
+#[test]
+fn published_parameter_counts() {
+    let l = ModelConfig::lewm_pusht();
+    let counts = param_counts(&expected_tensors(&l));
+    let get = |m: &str| counts.iter().find(|(n, _)| n == m).unwrap().1;
+    assert_eq!(get("encoder"), 5_501_376);
+    assert_eq!(get("predictor"), 10_791_360);
+    assert_eq!(get("action_encoder"), 156_206);
+    assert_eq!(get("projector"), 792_768);
+    assert_eq!(get("pred_proj"), 792_768);
+    assert_eq!(counts.iter().map(|(_, c)| c).sum::<usize>(), 18_034_478);
+    let h = ModelConfig::hilewm_pusht();
+    assert_eq!(total(&h, &["high_predictor", "high_pred_proj", "latent_action_encoder", "macro_to_condition"]), 12_491_936);
+}
+
+#[test]
+fn config_json_round_trip() {
+    for cfg in [ModelConfig::lewm_pusht(), ModelConfig::hilewm_pusht(), ModelConfig::tiny()] {
+        assert_eq!(ModelConfig::from_json(&cfg.to_json()).unwrap(), cfg);
+    }
+}
+
+#[test]
+fn upstream_config_json_parses() {
+    let v: serde_json::Value = serde_json::from_str(
+        r#"{"_target_": "stable_worldmodel.wm.lewm.LeWM",
+            "encoder": {"_target_": "stable_worldmodel.wm.utils.vit_hf", "size": "tiny", "patch_size": 14, "image_size": 224, "pretrained": false},
+            "predictor": {"_target_": "module.ARPredictor", "num_frames": 3, "input_dim": 192, "hidden_dim": 192, "output_dim": 192, "depth": 6, "heads": 16, "mlp_dim": 2048, "dim_head": 64, "dropout": 0.1, "emb_dropout": 0.0},
+            "action_encoder": {"input_dim": 10, "emb_dim": 192},
+            "projector": {"input_dim": 192, "output_dim": 192, "hidden_dim": 2048, "norm_fn": {"_target_": "torch.nn.BatchNorm1d"}},
+            "pred_proj": {"input_dim": 192, "output_dim": 192, "hidden_dim": 2048}}"#,
+    )
+    .unwrap();
+    assert_eq!(ModelConfig::from_json(&v).unwrap(), ModelConfig::lewm_pusht());
+}
+
+#[test]
+fn bad_configs_name_the_problem() {
+    let mut v = ModelConfig::tiny().to_json();
+    v["predictor_missing"] = serde_json::json!(1);
+    v.as_object_mut().unwrap().remove("low_predictor");
+    let e = ModelConfig::from_json(&v).unwrap_err().to_string();
+    assert!(e.contains("missing 'low_predictor'"), "{e}");
+    let mut v = ModelConfig::tiny().to_json();
+    v["low_predictor"]["depth"] = serde_json::json!("six");
+    let e = ModelConfig::from_json(&v).unwrap_err().to_string();
+    assert!(e.contains("low_predictor.depth"), "{e}");
+    let mut v = ModelConfig::tiny().to_json();
+    v["encoder"]["patch_size"] = serde_json::json!(5);
+    let e = ModelConfig::from_json(&v).unwrap_err().to_string();
+    assert!(e.contains("not a multiple of patch_size"), "{e}");
+    assert!(ModelConfig::preset("nope").unwrap_err().to_string().contains("unknown model preset"));
+}
+
+#[test]
+fn weights_round_trip_f32_and_f16() {
+    let cfg = ModelConfig::tiny();
+    let params = random_params(&cfg, 3);
+    for f16 in [false, true] {
+        let p = tmp(&format!("rt-{f16}.safetensors"));
+        model_file(&cfg, &params, f16).unwrap().write(&p).unwrap();
+        let w = LoadedWeights::load(&p).unwrap();
+        assert_eq!(w.config, cfg);
+        for (k, t) in &params {
+            let tol = if f16 { 1e-3 } else { 0.0 };
+            assert!(max_rel_err(&w.params[k].data, &t.data, 1e-2) <= tol, "{k}");
+        }
+    }
+}
+
+#[test]
+fn transformers5_vit_names_and_bf16_load() {
+    let f = tiny_file();
+    let mut g = TensorFile::new();
+    g.metadata = f.metadata.clone();
+    for (k, e) in &f.tensors {
+        let k2 = k
+            .replace("encoder.encoder.layer.", "encoder.layers.")
+            .replace("attention.attention.query", "attention.q_proj")
+            .replace("attention.attention.key", "attention.k_proj")
+            .replace("attention.attention.value", "attention.v_proj")
+            .replace("attention.output.dense", "attention.o_proj")
+            .replace("intermediate.dense", "mlp.fc1")
+            .replace(".output.dense", ".mlp.fc2");
+        let t = e.to_f32(k).unwrap();
+        let bytes = t.data.iter().flat_map(|v| half::bf16::from_f32(*v).to_le_bytes()).collect();
+        g.insert(k2, Entry { dtype: safetensors::Dtype::BF16, shape: e.shape.clone(), bytes });
+    }
+    assert!(g.tensors.keys().any(|k| k.contains("q_proj")));
+    LoadedWeights::from_file(&g, ModelConfig::tiny()).unwrap();
+}
+
+#[test]
+fn validation_reports_every_problem_by_name() {
+    let mut f = tiny_file();
+    f.tensors.remove("projector.net.3.bias");
+    f.tensors.insert("extra.weight".into(), Entry::from_f32(vec![1], &[0.0]));
+    f.tensors.insert("low_predictor.pos_embedding".into(), Entry::from_f32(vec![1, 2, 32], &[0.0; 64]));
+    f.tensors.insert("macro_to_condition.bias".into(), Entry::from_i64(vec![32], &[0; 32]));
+    let mut nan = vec![0.0f32; 32];
+    nan[5] = f32::NAN;
+    f.tensors.insert("encoder.layernorm.bias".into(), Entry::from_f32(vec![32], &nan));
+    f.tensors.insert("projector.net.1.num_batches_tracked".into(), Entry::from_i64(vec![], &[10]));
+    let e = match LoadedWeights::from_file(&f, ModelConfig::tiny()) {
+        Err(e @ Error::Validation { .. }) => e.to_string(),
+        other => panic!("expected a validation error, got {:?}", other.err()),
+    };
+    for needle in [
+        "missing: 'projector.net.3.bias'",
+        "unexpected: 'extra.weight'",
+        "wrong shape: 'low_predictor.pos_embedding' is [1, 2, 32], expected [1, 3, 32]",
+        "wrong dtype: 'macro_to_condition.bias'",
+        "non-finite: 'encoder.layernorm.bias' holds NaN at flat index 5",
+        "5 problems",
+    ] {
+        assert!(e.contains(needle), "'{needle}' not in:\n{e}");
+    }
+}
+
+#[test]
+fn mismatched_config_is_a_validation_error() {
+    let f = tiny_file();
+    let mut cfg = ModelConfig::tiny();
+    cfg.predictor.depth = 2;
+    let e = LoadedWeights::from_file(&f, cfg).err().unwrap().to_string();
+    assert!(e.contains("missing: 'low_predictor.transformer.layers.1.attn.to_qkv.weight'"), "{e}");
+}
+
+#[test]
+fn corrupt_and_truncated_files_are_clear_errors() {
+    let p = tmp("good.safetensors");
+    tiny_file().write(&p).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let cut = tmp("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
+    let e = LoadedWeights::load(&cut).err().unwrap().to_string();
+    assert!(e.contains("cut.safetensors") && e.contains("not a valid safetensors"), "{e}");
+    let junk = tmp("junk.safetensors");
+    std::fs::write(&junk, b"\xff\xff\xff\xff\x00\x00\x00\x00{not json").unwrap();
+    assert!(LoadedWeights::load(&junk).is_err());
+    let tiny = tmp("tiny.safetensors");
+    std::fs::write(&tiny, b"abc").unwrap();
+    assert!(LoadedWeights::load(&tiny).err().unwrap().to_string().contains("too short"));
+    let e = LoadedWeights::load(tmp("absent.safetensors")).err().unwrap().to_string();
+    assert!(e.contains("absent.safetensors"), "{e}");
+    // No config anywhere.
+    let mut f = tiny_file();
+    f.metadata.clear();
+    let nc = tmp("noconfig/w.safetensors");
+    std::fs::create_dir_all(nc.parent().unwrap()).unwrap();
+    f.write(&nc).unwrap();
+    assert!(LoadedWeights::load(&nc).err().unwrap().to_string().contains("no 'config'"));
+    // ...but a config.json beside it works.
+    std::fs::write(nc.with_file_name("config.json"), ModelConfig::tiny().to_json().to_string()).unwrap();
+    LoadedWeights::load(&nc).unwrap();
+}
+
+#[test]
+fn savings_change_no_number() {
+    let mut on = tiny_backend();
+    let mut off = tiny_backend();
+    off.savings = Savings::NONE;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let d = 32;
+    let ctx = Latents::new(2, d, randn(&mut rng, 2 * d)).unwrap();
+    let goal = Latents::new(2, d, randn(&mut rng, 2 * d)).unwrap();
+    for h in [1, 2, 3, 5, 7] {
+        let shape = CandShape { envs: 2, cands: 5, horizon: h, dim: 10 };
+        let a = randn(&mut rng, shape.len());
+        let c1 = on.low_costs(&ctx, &goal, &a, shape).unwrap();
+        let c0 = off.low_costs(&ctx, &goal, &a, shape).unwrap();
+        assert!(max_rel_err(&c1, &c0, 1e-3) < 1e-5, "low h={h}");
+        let shape = CandShape { envs: 2, cands: 5, horizon: h, dim: 8 };
+        let m = randn(&mut rng, shape.len());
+        let z1 = on.high_rollout(&ctx, &m, shape).unwrap();
+        let z0 = off.high_rollout(&ctx, &m, shape).unwrap();
+        assert!(max_rel_err(&z1.data, &z0.data, 1e-3) < 1e-5, "high h={h}");
+    }
+    // Each saving alone, too.
+    for sv in [
+        Savings { reuse_kv: true, ..Savings::NONE },
+        Savings { last_token_tail: true, ..Savings::NONE },
+        Savings { cache_modulation: true, ..Savings::NONE },
+    ] {
+        let mut one = tiny_backend();
+        one.savings = sv;
+        let shape = CandShape { envs: 2, cands: 3, horizon: 5, dim: 10 };
+        let a = randn(&mut rng, shape.len());
+        let r = one.low_rollout(&ctx, &a, shape).unwrap();
+        let r0 = off.low_rollout(&ctx, &a, shape).unwrap();
+        assert!(max_rel_err(&r.data, &r0.data, 1e-3) < 1e-5, "{sv:?}");
+    }
+}
+
+#[test]
+fn batching_and_threads_change_no_number() {
+    let mut a = tiny_backend();
+    a.block = 1;
+    let mut b = tiny_backend();
+    b.block = 1000;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let ctx = Latents::new(3, 32, randn(&mut rng, 96)).unwrap();
+    let shape = CandShape { envs: 3, cands: 7, horizon: 4, dim: 10 };
+    let acts = randn(&mut rng, shape.len());
+    assert_eq!(a.low_rollout(&ctx, &acts, shape).unwrap(), b.low_rollout(&ctx, &acts, shape).unwrap());
+    // Env e's candidates only see env e's context: one env alone gives the same numbers.
+    let one = CandShape { envs: 1, ..shape };
+    let ctx1 = Latents::new(1, 32, ctx.row(1).to_vec()).unwrap();
+    let acts1 = &acts[one.len()..2 * one.len()];
+    let all = a.low_rollout(&ctx, &acts, shape).unwrap();
+    assert_eq!(a.low_rollout(&ctx1, acts1, one).unwrap().data, all.data[7 * 32..14 * 32]);
+}
+
+#[test]
+fn bad_calls_are_clear_errors() {
+    let mut be = tiny_backend();
+    let ctx = Latents::new(2, 32, vec![0.0; 64]).unwrap();
+    let ok = CandShape { envs: 2, cands: 3, horizon: 2, dim: 10 };
+    let e = be.low_costs(&ctx, &ctx, &[], CandShape { cands: 0, ..ok }).unwrap_err().to_string();
+    assert!(e.contains("empty"), "{e}");
+    let e = be.low_costs(&ctx, &ctx, &vec![0.0; ok.len() - 1], ok).unwrap_err().to_string();
+    assert!(e.contains("candidates"), "{e}");
+    let e = be.low_costs(&ctx, &ctx, &vec![0.0; 2 * 3 * 2 * 9], CandShape { dim: 9, ..ok }).unwrap_err().to_string();
+    assert!(e.contains("width 9"), "{e}");
+    let mut nan = vec![0.0; ok.len()];
+    nan[3] = f32::NAN;
+    assert!(be.low_costs(&ctx, &ctx, &nan, ok).unwrap_err().to_string().contains("not finite"));
+    let e = be.encode(&Frames { count: 1, height: 20, width: 20, data: vec![0; 1200] }).unwrap_err().to_string();
+    assert!(e.contains("frames"), "{e}");
+    assert!(be.encode(&Frames { count: 0, height: 28, width: 28, data: vec![] }).is_err());
+    let cs = ChunkShape { batch: 2, max_len: 3, dim: 10 };
+    let e = be.encode_macros(&[0.0; 60], &[1, 4], cs).unwrap_err().to_string();
+    assert!(e.contains("length 4"), "{e}");
+    let e = be.encode_macros(&vec![0.0; 2 * 16 * 10], &[1, 1], ChunkShape { max_len: 16, ..cs }).unwrap_err().to_string();
+    assert!(e.contains("max_seq_len"), "{e}");
+    // A LeWM-only model has no high level.
+    let cfg = ModelConfig { high: None, layout: hilewm::model::config::Layout::Lewm, ..ModelConfig::tiny() };
+    let f = model_file(&cfg, &random_params(&cfg, 1), false).unwrap();
+    let mut lewm = CpuBackend::new(&LoadedWeights::from_file(&f, cfg).unwrap(), 1).unwrap();
+    let e = lewm.high_costs(&ctx, &ctx, &[0.0; 16], CandShape { envs: 2, cands: 1, horizon: 1, dim: 8 }).unwrap_err().to_string();
+    assert!(e.contains("no high level"), "{e}");
+}
+
+#[test]
+fn padding_beyond_length_is_ignored_by_g() {
+    let mut be = tiny_backend();
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut chunks = randn(&mut rng, 2 * 6 * 10);
+    let lens = [3u32, 6];
+    let a = be.encode_macros(&chunks, &lens, ChunkShape { batch: 2, max_len: 6, dim: 10 }).unwrap();
+    for v in &mut chunks[3 * 10..6 * 10] {
+        *v = 99.0;
+    }
+    let b = be.encode_macros(&chunks, &lens, ChunkShape { batch: 2, max_len: 6, dim: 10 }).unwrap();
+    assert_eq!(a, b);
+}

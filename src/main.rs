@@ -14,10 +14,13 @@ struct Cli {
 enum Cmd {
     #[command(flatten)]
     Engine(cli::engine::EngineCmd),
+    /// Throughput figures of a backend (printed, and JSON with --out).
+    Bench(cli::bench::BenchArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Engine(c) => cli::engine::run(c),
+        Cmd::Bench(a) => cli::bench::run(a),
     }
 }

@@ -38,10 +38,11 @@ impl CpuBackend {
         &self.model
     }
 
-    /// Blocks of at most `self.block` rows, at least one per thread when there is enough work.
+    /// Rows per work block: at most `self.block`, and a block count that is a multiple of the
+    /// thread count so no thread idles at the end of a call.
     fn block_size(&self, rows: usize) -> usize {
-        let per_thread = rows.div_ceil(self.threads);
-        per_thread.clamp(1, self.block.max(1))
+        let nb = rows.div_ceil(self.block.max(1)).div_ceil(self.threads) * self.threads;
+        rows.div_ceil(nb).max(1)
     }
 
     /// Rollouts of every candidate: `[E*N, h, D]`, by blocks in parallel.

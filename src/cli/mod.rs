@@ -1,2 +1,3 @@
 //! Subcommands, one file per area; each is a few lines over the library.
 pub mod engine;
+pub mod bench;

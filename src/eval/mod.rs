@@ -1,1 +1,2 @@
-//! Evaluation cells, sweeps and reports.
+//! Evaluation cells, sweeps, reports and benchmarks.
+pub mod bench;

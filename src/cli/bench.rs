@@ -1,0 +1,99 @@
+//! `hilewm bench`: throughput figures of a backend, printed and written as JSON.
+use super::engine::BackendKind;
+use anyhow::{bail, Result};
+use clap::Args;
+use hilewm::backend::cpu::CpuBackend;
+use hilewm::backend::WorldModel;
+use hilewm::eval::bench::{self, BenchOptions, Figure};
+use hilewm::model::config::ModelConfig;
+use hilewm::model::init::random_params;
+use hilewm::model::predictor::Savings;
+use hilewm::weights::{model_file, LoadedWeights};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: BackendKind,
+    /// Random model of this preset (ignored with --weights).
+    #[arg(long, default_value = "lewm-pusht")]
+    preset: String,
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Env counts of the flat solves.
+    #[arg(long, value_delimiter = ',', default_value = "1,50")]
+    envs: Vec<usize>,
+    #[arg(long, default_value_t = 300)]
+    samples: usize,
+    #[arg(long, default_value_t = 30)]
+    iterations: usize,
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    #[arg(long, default_value_t = 32)]
+    images: usize,
+    /// CPU threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
+    #[arg(long)]
+    no_savings: bool,
+    /// Also write the figures here as JSON.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    if a.samples == 0 || a.iterations == 0 || a.horizon == 0 || a.images == 0 || a.envs.iter().any(|&e| e == 0) {
+        bail!("--samples, --iterations, --horizon, --images and every --envs value must be > 0");
+    }
+    let w = match &a.weights {
+        Some(p) => LoadedWeights::load(p)?,
+        None => {
+            let cfg = ModelConfig::preset(&a.preset)?;
+            LoadedWeights::from_file(&model_file(&cfg, &random_params(&cfg, 0), false)?, cfg)?
+        }
+    };
+    let mut be = CpuBackend::new(&w, a.threads)?;
+    if a.no_savings {
+        be.savings = Savings::NONE;
+    }
+    let threads = rayon_threads(a.threads);
+    let info = be.describe();
+    println!("backend: {} ({})", info.backend, info.device);
+    let opts = BenchOptions {
+        images: a.images,
+        samples: a.samples,
+        iterations: a.iterations,
+        horizon: a.horizon,
+        envs: a.envs.clone(),
+        reuse_kv: !a.no_savings,
+    };
+    let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
+    let mut figs = bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?;
+    figs.iter().for_each(show);
+    let mut log = show;
+    figs.extend(bench::run(&mut be, &opts, &mut log)?);
+    let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value).unwrap_or(f64::NAN);
+    let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value).unwrap_or(f64::NAN);
+    println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * pred / ceiling);
+    if let Some(p) = &a.out {
+        let json = serde_json::json!({"backend": info.backend, "device": info.device, "preset": a.preset, "figures": figs});
+        hilewm::weights::write_atomic(p, serde_json::to_string_pretty(&json)?.as_bytes())?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn rayon_threads(t: usize) -> usize {
+    if t == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        t
+    }
+}
+
+/// (in, out) of the predictor's GEMMs: adaLN, qkv, attention out, MLP in and out.
+fn gemm_shapes(c: &ModelConfig) -> Vec<(usize, usize)> {
+    let p = &c.predictor;
+    vec![(p.dim, 6 * p.dim), (p.dim, 3 * p.inner()), (p.inner(), p.dim), (p.dim, p.mlp_dim), (p.mlp_dim, p.dim)]
+}

@@ -1,0 +1,151 @@
+//! `hilewm bench`: throughput of a `WorldModel` on the figures of spec/performance.md
+//! (encoder images/s, predictor token-passes/s and effective GFLOP/s, flat solves) and the
+//! CPU GEMM ceiling at predictor shapes. FLOPs count the work actually done (after the exact
+//! savings), so GFLOP/s is comparable with a GEMM's.
+use crate::backend::{CandShape, Frames, Latents, WorldModel};
+use crate::model::ops::Linear;
+use crate::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Figure {
+    pub name: String,
+    pub value: f64,
+    pub unit: String,
+    pub note: String,
+}
+
+fn fig(name: &str, value: f64, unit: &str, note: String) -> Figure {
+    Figure { name: name.into(), value, unit: unit.into(), note }
+}
+
+/// Token passes of one low-level rollout of `h` blocks through a window of `f` frames, with
+/// (`reuse`) or without the reuse of earlier tokens while the window fills.
+pub fn token_passes(h: usize, f: usize, reuse: bool) -> usize {
+    (0..h).map(|t| if reuse && t < f { 1 } else { (t + 1).min(f) }).sum()
+}
+
+/// FLOPs of one predictor rollout: token passes x per-token cost, plus the head (last token).
+fn rollout_flops(wm: &dyn WorldModel, h: usize, reuse: bool) -> f64 {
+    let c = wm.config();
+    let p = &c.predictor;
+    let (d, inner, m) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64);
+    let per_token = 2.0 * p.depth as f64 * (d * 3.0 * inner + inner * d + 2.0 * d * m + d * 6.0 * d);
+    let head = 2.0 * (2.0 * d * c.pred_proj.hidden as f64);
+    token_passes(h, p.num_frames, reuse) as f64 * per_token + h as f64 * head
+}
+
+pub struct BenchOptions {
+    pub images: usize,
+    pub samples: usize,
+    pub iterations: usize,
+    pub horizon: usize,
+    pub envs: Vec<usize>,
+    pub reuse_kv: bool,
+}
+
+pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figure)) -> Result<Vec<Figure>> {
+    let mut figs = Vec::new();
+    let mut push = |f: Figure, figs: &mut Vec<Figure>| {
+        log(&f);
+        figs.push(f);
+    };
+    let cfg = wm.config().clone();
+    let d = cfg.latent_dim();
+    let a = cfg.block_dim();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    // Encoder.
+    let s = cfg.encoder.image_size;
+    let frames = Frames { count: o.images, height: s, width: s, data: (0..o.images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
+    wm.encode(&Frames { count: 1, data: frames.data[..s * s * 3].to_vec(), ..frames.clone() })?;
+    let t = Instant::now();
+    wm.encode(&frames)?;
+    let dt = t.elapsed().as_secs_f64();
+    push(fig("encoder", o.images as f64 / dt, "images/s", format!("{} images {s}x{s}", o.images)), &mut figs);
+    // Predictor: one call of `samples` candidates.
+    let h = o.horizon;
+    let ctx = Latents::new(1, d, (0..d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+    let shape = CandShape { envs: 1, cands: o.samples, horizon: h, dim: a };
+    let cands: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+    wm.low_rollout(&ctx, &cands, shape)?;
+    let reps = 3;
+    let t = Instant::now();
+    for _ in 0..reps {
+        wm.low_rollout(&ctx, &cands, shape)?;
+    }
+    let dt = t.elapsed().as_secs_f64() / reps as f64;
+    let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.reuse_kv);
+    push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)), &mut figs);
+    let gflops = o.samples as f64 * rollout_flops(wm, h, o.reuse_kv) / dt / 1e9;
+    push(fig("predictor-gflops", gflops, "GFLOP/s", "effective, work done after exact savings".into()), &mut figs);
+    // Flat solves: `iterations` cost calls of `samples` candidates for all envs together (the
+    // backend work of one CEM solve; the host-side elite refit is negligible).
+    for &e in &o.envs {
+        let ctx = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+        let goal = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+        let shape = CandShape { envs: e, cands: o.samples, horizon: h, dim: a };
+        let mut cands: Vec<f32> = vec![0.0; shape.len()];
+        let t = Instant::now();
+        for _ in 0..o.iterations {
+            cands.iter_mut().for_each(|v| *v = rng.random_range(-2.0f32..2.0));
+            wm.low_costs(&ctx, &goal, &cands, shape)?;
+        }
+        let dt = t.elapsed().as_secs_f64();
+        let tf = e as f64 * o.samples as f64 * o.iterations as f64 * rollout_flops(wm, h, o.reuse_kv) / 1e12;
+        push(
+            fig(&format!("flat-solve-E{e}"), dt, "s", format!("{} x {} x h {h}, {tf:.1} TFLOP, {:.1} GFLOP/s", o.samples, o.iterations, tf * 1e3 / dt)),
+            &mut figs,
+        );
+    }
+    Ok(figs)
+}
+
+/// The CPU GEMM ceiling at predictor shapes: the same library and the same split into
+/// independent row blocks over `threads` as the CPU backend. Returns GFLOP/s per shape
+/// (rows, in, out) and their FLOP-weighted mean.
+pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> Result<Vec<Figure>> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| crate::Error::input(e.to_string()))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut figs = Vec::new();
+    let (mut tot_f, mut tot_t) = (0.0, 0.0);
+    for &(din, dout) in shapes {
+        let lin = Linear { w: (0..din * dout).map(|_| rng.random_range(-0.1f32..0.1)).collect(), b: Some(vec![0.1; dout]), din, dout };
+        let x: Vec<f32> = (0..rows * din).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let per = rows.div_ceil(threads);
+        let run = || {
+            pool.install(|| {
+                x.par_chunks(per * din).for_each(|xc| {
+                    let r = xc.len() / din;
+                    std::hint::black_box(lin.apply(xc, r));
+                })
+            })
+        };
+        run();
+        let reps = 5;
+        let t = Instant::now();
+        for _ in 0..reps {
+            run();
+        }
+        let dt = t.elapsed().as_secs_f64() / reps as f64;
+        let f = 2.0 * (rows * din * dout) as f64;
+        tot_f += f;
+        tot_t += dt;
+        figs.push(fig(&format!("gemm-{rows}x{din}x{dout}"), f / dt / 1e9, "GFLOP/s", format!("matrixmultiply, {threads} threads")));
+    }
+    figs.push(fig("gemm-ceiling", tot_f / tot_t / 1e9, "GFLOP/s", "FLOP-weighted over the predictor's GEMM shapes".into()));
+    Ok(figs)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn token_pass_counts_match_the_spec() {
+        // spec/performance.md: H = 5, window 3 -> 12 passes, 9 with reuse.
+        assert_eq!(super::token_passes(5, 3, false), 12);
+        assert_eq!(super::token_passes(5, 3, true), 9);
+    }
+}

@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 mod cli;
 
 #[derive(Parser)]
-#[command(name = "hilewm", version, about = "Batched CEM planning with LeWM / Hi-LeWM world models")]
+#[command(name = "hilewm", version, about = "Batched CEM planning with LeWM / Hi-LeWM world models; PushT environment and datasets")]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -14,6 +14,8 @@ struct Cli {
 enum Cmd {
     #[command(flatten)]
     Engine(cli::engine::EngineCmd),
+    #[command(flatten)]
+    Env(cli::env::EnvCmd),
     /// Throughput figures of a backend (printed, and JSON with --out).
     Bench(cli::bench::BenchArgs),
 }
@@ -21,6 +23,7 @@ enum Cmd {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Engine(c) => cli::engine::run(c),
+        Cmd::Env(c) => cli::env::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
     }
 }

@@ -1,3 +1,5 @@
-//! Subcommands, one file per area; each is a few lines over the library.
-pub mod engine;
+//! Subcommands, one file per area; `main.rs` flattens them into `hilewm`. Each is a few lines
+//! over the library.
 pub mod bench;
+pub mod engine;
+pub mod env;

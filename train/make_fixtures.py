@@ -1,0 +1,87 @@
+"""Writes the parity fixtures committed in tests/fixtures/<name>/ (read by `cargo test`).
+
+Each fixture: `model.safetensors` (seeded random weights, config in the metadata),
+`inputs.safetensors` and `expected.safetensors` (the `hilewm forward` tensor names, see
+hilewm_train/reference.py). Expected outputs are computed in float64 from exactly the stored
+(rounded) weights and inputs, then stored as f32; `expected.safetensors` metadata records the
+error of a float32 PyTorch run against them (`f32_torch_rel_err`, max|a-b|/max|b| per output).
+
+    /work/venv/bin/python train/make_fixtures.py [--out tests/fixtures] [--only NAME]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from safetensors.torch import save_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hilewm_train import config as cfg  # noqa: E402
+from hilewm_train.export import load_model, randomize_, save_model  # noqa: E402
+from hilewm_train.models import build  # noqa: E402
+from hilewm_train.reference import forward_all, random_inputs, rel_err  # noqa: E402
+
+
+def tiny_lewm_config() -> cfg.ModelConfig:
+    """A LeWM-only config off the tiny preset's grid: 2 ViT layers of 3 heads over 30x30 images
+    in 6x6 patches, a 2-block predictor whose attention is wider (3 x 12 = 36) than its width."""
+    c = cfg.tiny().lewm_only()
+    c.encoder = cfg.VitConfig(image_size=30, patch_size=6, hidden=24, layers=2, heads=3, mlp=40)
+    c.projector = cfg.ProjConfig(24, 48, 32)
+    c.predictor = replace(c.predictor, depth=2, heads=3, dim_head=12, mlp_dim=56)
+    c.pred_proj = cfg.ProjConfig(32, 48, 32)
+    c.action_stats = cfg.ActionStats([0.1, -0.2], [0.5, 2.0])
+    c.validate()
+    return c
+
+
+# name -> (config, seed, storage dtype, ViT key names, input shapes)
+FIXTURES = {
+    "tiny": (cfg.tiny, 1, "f32", 4, dict(pixels_b=3, e=2, n=3, h_low=5, h_high=3, chunk_lens=(1, 11, 4, 9, 6))),
+    "tiny-lewm": (tiny_lewm_config, 2, "f32", 4, dict(pixels_b=2, e=3, n=2, h_low=7)),
+    "tiny-v5-f16": (cfg.tiny, 3, "f16", 5, dict(pixels_b=2, e=1, n=4, h_low=6, h_high=5,
+                                                chunk_lens=(15, 1, 7), chunk_len=15)),
+    "tiny-bf16": (cfg.tiny, 4, "bf16", 4, dict(pixels_b=1, e=2, n=2, h_low=4, h_high=2,
+                                               chunk_lens=(3, 1, 5, 2), chunk_len=5)),
+}
+
+
+def make(name: str, out_root: Path) -> dict:
+    make_config, seed, dtype, vit_names, shapes = FIXTURES[name]
+    config = make_config()
+    out = out_root / name
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    model = build(config)
+    randomize_(model, seed)
+    save_model(model, out / "model.safetensors", dtype=dtype, vit_names=vit_names)
+    inputs = random_inputs(config, seed + 100, **shapes)
+    save_file({k: v.contiguous() for k, v in inputs.items()}, str(out / "inputs.safetensors"))
+    # The truth: float64 over the weights exactly as stored.
+    ref = forward_all(load_model(out / "model.safetensors", dtype=torch.float64), inputs)
+    f32 = forward_all(load_model(out / "model.safetensors", dtype=torch.float32), inputs)
+    errs = {k: rel_err(f32[k], ref[k]) for k in ref}
+    meta = {"f32_torch_rel_err": json.dumps(errs), "computed_in": "float64",
+            "made_by": "train/make_fixtures.py"}
+    save_file(ref, str(out / "expected.safetensors"), metadata=meta)
+    return {"dir": str(out), "inputs": {k: (str(v.dtype), list(v.shape)) for k, v in inputs.items()},
+            "expected": {k: list(v.shape) for k, v in ref.items()}, "f32_rel_err": errs}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "tests" / "fixtures"))
+    ap.add_argument("--only", choices=sorted(FIXTURES), action="append")
+    args = ap.parse_args()
+    torch.use_deterministic_algorithms(True)
+    for name in args.only or FIXTURES:
+        info = make(name, Path(args.out))
+        print(json.dumps({name: info}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,12 +1,12 @@
 //! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
 use hilewm::backend::cpu::CpuBackend;
-use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
+use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
-use hilewm::weights::{config_of, model_file, Entry, LoadedWeights, TensorFile};
+use hilewm::weights::{config_of, model_file, LoadedWeights, TensorFile};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -119,73 +119,3 @@ fn group(n: usize) -> String {
     out
 }
 
-fn latents(f: &TensorFile, name: &str, d: usize) -> Result<Latents> {
-    let t = f.f32(name)?;
-    if t.shape.len() != 2 || t.shape[1] != d {
-        bail!("input '{name}' has shape {:?}, expected [E, {d}]", t.shape);
-    }
-    Ok(Latents::new(t.shape[0], d, t.data)?)
-}
-
-/// The `forward` contract: input tensor names -> output tensor names (see README).
-pub fn forward(be: &mut dyn WorldModel, inp: &TensorFile) -> Result<TensorFile> {
-    let cfg = be.config().clone();
-    let d = cfg.latent_dim();
-    let mut out = TensorFile::new();
-    let known = ["pixels", "context", "goal", "actions", "macros", "chunks", "chunk_lens"];
-    if let Some(k) = inp.tensors.keys().find(|k| !known.contains(&k.as_str())) {
-        bail!("unknown input tensor '{k}' (known: {})", known.join(", "));
-    }
-    if let Some(p) = inp.get("pixels") {
-        if p.shape.len() != 4 || p.shape[3] != 3 {
-            bail!("input 'pixels' has shape {:?}, expected [B, H, W, 3]", p.shape);
-        }
-        let frames = Frames { count: p.shape[0], height: p.shape[1], width: p.shape[2], data: p.to_u8("pixels")? };
-        let z = be.encode(&frames)?;
-        out.insert("emb", Entry::from_f32(vec![z.rows, d], &z.data));
-    }
-    let goal = inp.get("goal").map(|_| latents(inp, "goal", d)).transpose()?;
-    for (name, high) in [("actions", false), ("macros", true)] {
-        let Some(a) = inp.get(name) else { continue };
-        let ctx = latents(inp, "context", d).context(format!("'{name}' needs 'context' [E, D]"))?;
-        if a.shape.len() != 4 {
-            bail!("input '{name}' has shape {:?}, expected [E, N, h, width]", a.shape);
-        }
-        let shape = CandShape { envs: a.shape[0], cands: a.shape[1], horizon: a.shape[2], dim: a.shape[3] };
-        let c = a.to_f32(name)?.data;
-        if high {
-            let z = be.high_rollout(&ctx, &c, shape)?;
-            out.insert("high_subgoals", Entry::from_f32(vec![shape.envs, shape.cands, shape.horizon, d], &z.data));
-            if let Some(g) = &goal {
-                let costs = be.high_costs(&ctx, g, &c, shape)?;
-                out.insert("high_cost", Entry::from_f32(vec![shape.envs, shape.cands], &costs));
-            }
-        } else {
-            let z = be.low_rollout(&ctx, &c, shape)?;
-            out.insert("low_final", Entry::from_f32(vec![shape.envs, shape.cands, d], &z.data));
-            if let Some(g) = &goal {
-                let costs = be.low_costs(&ctx, g, &c, shape)?;
-                out.insert("low_cost", Entry::from_f32(vec![shape.envs, shape.cands], &costs));
-            }
-        }
-    }
-    if let Some(c) = inp.get("chunks") {
-        if c.shape.len() != 3 {
-            bail!("input 'chunks' has shape {:?}, expected [B, L, A]", c.shape);
-        }
-        let lens: Vec<u32> = inp
-            .require("chunk_lens")
-            .context("'chunks' needs 'chunk_lens' [B]")?
-            .to_i64("chunk_lens")?
-            .iter()
-            .map(|&l| u32::try_from(l).map_err(|_| anyhow::anyhow!("chunk length {l} is negative or too large")))
-            .collect::<Result<_>>()?;
-        let shape = ChunkShape { batch: c.shape[0], max_len: c.shape[1], dim: c.shape[2] };
-        let l = be.encode_macros(&c.to_f32("chunks")?.data, &lens, shape)?;
-        out.insert("macro_latents", Entry::from_f32(vec![shape.batch, l.len() / shape.batch], &l));
-    }
-    if out.tensors.is_empty() {
-        bail!("inputs give nothing to compute: provide pixels, context+actions, context+macros or chunks+chunk_lens");
-    }
-    Ok(out)
-}

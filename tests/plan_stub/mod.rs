@@ -1,0 +1,109 @@
+//! A stub `WorldModel` for planner tests: analytic costs, identifiable rollouts, and a log of
+//! every call so tests can pin which step planned what toward which target.
+#![allow(dead_code)]
+use hilewm::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use hilewm::model::config::ModelConfig;
+use hilewm::{Error, Result};
+
+#[derive(Clone, Debug)]
+pub enum Call {
+    /// A low-level cost call: the targets, and candidate 0 of every env.
+    Low { goal: Latents, first: Vec<Vec<f32>>, shape: CandShape },
+    High { goal: Latents, shape: CandShape },
+    Rollout { shape: CandShape, index: usize },
+    Macros { shape: ChunkShape },
+}
+
+pub struct Stub {
+    pub cfg: ModelConfig,
+    pub log: Vec<Call>,
+    /// The normalized action value the low-level cost is minimized at.
+    pub low_optimum: f32,
+    rollouts: usize,
+}
+
+impl Stub {
+    pub fn new() -> Self {
+        Stub { cfg: ModelConfig::tiny(), log: vec![], low_optimum: 1.5, rollouts: 0 }
+    }
+    pub fn lewm_only() -> Self {
+        let mut s = Self::new();
+        s.cfg.high = None;
+        s
+    }
+    pub fn dim(&self) -> usize {
+        self.cfg.latent_dim()
+    }
+    pub fn take(&mut self) -> Vec<Call> {
+        std::mem::take(&mut self.log)
+    }
+    /// The value high_rollout fills waypoint k of env e with, in its `index`-th call.
+    pub fn waypoint_value(index: usize, k: usize, e: usize) -> f32 {
+        (1000 * (index + 1) + 100 * (k + 1) + e) as f32
+    }
+    pub fn latents(&self, rows: usize, value: f32) -> Latents {
+        Latents::new(rows, self.dim(), vec![value; rows * self.dim()]).unwrap()
+    }
+}
+
+fn sq_costs(c: &[f32], s: CandShape, at: f32) -> Vec<f32> {
+    c.chunks(s.horizon * s.dim).map(|x| x.iter().map(|v| (v - at) * (v - at)).sum()).collect()
+}
+
+impl WorldModel for Stub {
+    fn describe(&self) -> BackendInfo {
+        BackendInfo { backend: "stub".into(), device: "test".into(), details: vec![] }
+    }
+    fn config(&self) -> &ModelConfig {
+        &self.cfg
+    }
+    fn encode(&mut self, _frames: &Frames) -> Result<Latents> {
+        Err(Error::input("the stub does not encode frames"))
+    }
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        check_cands(&self.cfg, ctx, cands, shape, false)?;
+        let per = shape.cands * shape.horizon * shape.dim;
+        let first = (0..shape.envs).map(|e| cands[e * per..e * per + shape.horizon * shape.dim].to_vec()).collect();
+        self.log.push(Call::Low { goal: goal.clone(), first, shape });
+        Ok(sq_costs(cands, shape, self.low_optimum))
+    }
+    fn low_rollout(&mut self, _ctx: &Latents, _actions: &[f32], _shape: CandShape) -> Result<Latents> {
+        Err(Error::input("not used"))
+    }
+    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        check_cands(&self.cfg, ctx, cands, shape, true)?;
+        self.log.push(Call::High { goal: goal.clone(), shape });
+        Ok(sq_costs(cands, shape, 0.5))
+    }
+    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
+        check_cands(&self.cfg, ctx, macros, shape, true)?;
+        let index = self.rollouts;
+        self.rollouts += 1;
+        self.log.push(Call::Rollout { shape, index });
+        let d = self.dim();
+        let mut data = Vec::new();
+        for e in 0..shape.envs {
+            for _n in 0..shape.cands {
+                for k in 0..shape.horizon {
+                    data.extend(std::iter::repeat_n(Self::waypoint_value(index, k, e), d));
+                }
+            }
+        }
+        Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
+    }
+    /// Macro "latent": [first value, last value, true length, 0, ...] of each chunk.
+    fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
+        self.log.push(Call::Macros { shape });
+        let dl = self.cfg.high.as_ref().unwrap().macro_encoder.latent_dim;
+        let per = shape.max_len * shape.dim;
+        assert_eq!(chunks.len(), shape.batch * per);
+        let mut out = vec![0.0; shape.batch * dl];
+        for b in 0..shape.batch {
+            let len = lens[b] as usize;
+            out[b * dl] = chunks[b * per];
+            out[b * dl + 1] = chunks[b * per + len * shape.dim - 1];
+            out[b * dl + 2] = len as f32;
+        }
+        Ok(out)
+    }
+}

@@ -9,7 +9,7 @@ use hilewm::{Error, Result};
 pub enum Call {
     /// A low-level cost call: the targets, and candidate 0 of every env.
     Low { goal: Latents, first: Vec<Vec<f32>>, shape: CandShape },
-    High { goal: Latents, shape: CandShape },
+    High { goal: Latents, first: Vec<Vec<f32>>, shape: CandShape },
     Rollout { shape: CandShape, index: usize },
     Macros { shape: ChunkShape },
 }
@@ -46,6 +46,12 @@ impl Stub {
     }
 }
 
+/// Candidate 0 of every env.
+fn firsts(cands: &[f32], shape: CandShape) -> Vec<Vec<f32>> {
+    let per = shape.cands * shape.horizon * shape.dim;
+    (0..shape.envs).map(|e| cands[e * per..e * per + shape.horizon * shape.dim].to_vec()).collect()
+}
+
 fn sq_costs(c: &[f32], s: CandShape, at: f32) -> Vec<f32> {
     c.chunks(s.horizon * s.dim).map(|x| x.iter().map(|v| (v - at) * (v - at)).sum()).collect()
 }
@@ -62,9 +68,7 @@ impl WorldModel for Stub {
     }
     fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.cfg, ctx, cands, shape, false)?;
-        let per = shape.cands * shape.horizon * shape.dim;
-        let first = (0..shape.envs).map(|e| cands[e * per..e * per + shape.horizon * shape.dim].to_vec()).collect();
-        self.log.push(Call::Low { goal: goal.clone(), first, shape });
+        self.log.push(Call::Low { goal: goal.clone(), first: firsts(cands, shape), shape });
         Ok(sq_costs(cands, shape, self.low_optimum))
     }
     fn low_rollout(&mut self, _ctx: &Latents, _actions: &[f32], _shape: CandShape) -> Result<Latents> {
@@ -72,7 +76,7 @@ impl WorldModel for Stub {
     }
     fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.cfg, ctx, cands, shape, true)?;
-        self.log.push(Call::High { goal: goal.clone(), shape });
+        self.log.push(Call::High { goal: goal.clone(), first: firsts(cands, shape), shape });
         Ok(sq_costs(cands, shape, 0.5))
     }
     fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {

@@ -32,7 +32,7 @@ pub struct EpisodeActions {
 
 impl EpisodeActions {
     pub fn new(action_dim: usize, actions: Vec<f32>, episode_starts: Vec<usize>) -> Result<Self> {
-        if action_dim == 0 || actions.len() % action_dim != 0 {
+        if action_dim == 0 || !actions.len().is_multiple_of(action_dim) {
             return Err(Error::input(format!("{} action values do not split into rows of {action_dim}", actions.len())));
         }
         let steps = actions.len() / action_dim;

@@ -85,7 +85,7 @@ impl Clock {
     }
 }
 
-fn need_obs<'a>(obs: Option<&'a Latents>, envs: usize, step: usize) -> Result<&'a Latents> {
+fn need_obs(obs: Option<&Latents>, envs: usize, step: usize) -> Result<&Latents> {
     let o = obs.ok_or_else(|| Error::input(format!("the policy replans at step {step} and needs the current observation")))?;
     if o.rows != envs {
         return Err(Error::Shape { what: "observation latents".into(), expected: vec![envs, o.dim], got: vec![o.rows, o.dim] });

@@ -24,7 +24,7 @@ impl Online {
     }
 
     fn high_due(&self, step: usize) -> bool {
-        step % self.high.config().replan_every == 0
+        step.is_multiple_of(self.high.config().replan_every)
     }
 
     /// The subgoal the low level is currently handed (after the last high-level replan).

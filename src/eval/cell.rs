@@ -1,0 +1,339 @@
+//! One evaluation cell: variant + planner config + offset d + seed, its E episodes run in
+//! lockstep through one backend, one record per episode and a summary.
+use crate::backend::{Frames, Latents, WorldModel};
+use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
+use crate::plan::policy::{Episodes, PlanCounts, Policy};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Which planner a cell runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Variant {
+    /// Flat LeWM.
+    #[serde(rename = "flat")]
+    Flat,
+    /// Hi-LeWM with Gaussian high-level CEM.
+    #[serde(rename = "hilewm")]
+    Hilewm,
+    /// Hi-LeWM-C: empirical-macro high-level CEM.
+    #[serde(rename = "hilewm-c")]
+    HilewmC,
+    /// Oracle-subgoal acting: staged targets from the dataset's future frames.
+    #[serde(rename = "oracle")]
+    Oracle,
+}
+
+impl Variant {
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "flat" => Ok(Variant::Flat),
+            "hilewm" => Ok(Variant::Hilewm),
+            "hilewm-c" => Ok(Variant::HilewmC),
+            "oracle" => Ok(Variant::Oracle),
+            o => Err(Error::config(format!("unknown variant '{o}' (known: flat, hilewm, hilewm-c, oracle)"))),
+        }
+    }
+    pub fn name(&self) -> &'static str {
+        match self {
+            Variant::Flat => "flat",
+            Variant::Hilewm => "hilewm",
+            Variant::HilewmC => "hilewm-c",
+            Variant::Oracle => "oracle",
+        }
+    }
+    pub fn hierarchical(&self) -> bool {
+        !matches!(self, Variant::Flat)
+    }
+}
+
+fn fifty() -> usize {
+    50
+}
+fn seed42() -> u64 {
+    42
+}
+
+/// Everything that defines a cell. Presets build one; TOML and flags override any field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    pub variant: Variant,
+    /// Goal offset d in env steps.
+    pub offset: usize,
+    #[serde(default = "fifty")]
+    pub episodes: usize,
+    #[serde(default = "seed42")]
+    pub seed: u64,
+    /// Env steps per episode; 2 d when absent.
+    #[serde(default)]
+    pub budget: Option<usize>,
+    /// Goal d - 1 rows after the start (stable-worldmodel 0.0.x's off-by-one).
+    #[serde(default)]
+    pub legacy_offset: bool,
+    /// Flat: h and r. Hierarchical: h_l and r_l.
+    pub low: LowConfig,
+    #[serde(default)]
+    pub high: Option<HighConfig>,
+    /// Plan the high level once and follow its targets by stage.
+    #[serde(default)]
+    pub staged: bool,
+    /// Env steps per stage; ceil(d / h_h) when absent.
+    #[serde(default)]
+    pub stage_duration: Option<usize>,
+}
+
+impl CellConfig {
+    /// A cell with the paper's flat config skeleton; presets fill in the rest.
+    pub fn base(variant: Variant, offset: usize) -> Self {
+        CellConfig {
+            variant,
+            offset,
+            episodes: 50,
+            seed: 42,
+            budget: None,
+            legacy_offset: false,
+            low: LowConfig { horizon: 5, receding: 5, warm_start: true, cem: crate::plan::CemConfig::new(300, 30, 30) },
+            high: None,
+            staged: false,
+            stage_duration: None,
+        }
+    }
+
+    pub fn budget(&self) -> usize {
+        self.budget.unwrap_or(2 * self.offset)
+    }
+
+    /// Number of stage targets (h_h) of a staged cell.
+    pub fn stages(&self) -> usize {
+        self.high.as_ref().map_or(1, |h| h.horizon)
+    }
+
+    pub fn stage_duration(&self) -> usize {
+        self.stage_duration.unwrap_or_else(|| default_stage_duration(self.offset, self.stages()))
+    }
+
+    /// Checks the config on its own (model and data checks come when the cell is built).
+    pub fn validate(&self) -> Result<()> {
+        if self.offset == 0 || self.episodes == 0 || self.budget() == 0 {
+            return Err(Error::config(format!(
+                "offset ({}), episodes ({}) and budget ({}) must be >= 1",
+                self.offset,
+                self.episodes,
+                self.budget()
+            )));
+        }
+        if self.legacy_offset && self.offset < 2 {
+            return Err(Error::config("legacy_offset needs an offset of at least 2"));
+        }
+        if self.stage_duration == Some(0) {
+            return Err(Error::config("stage_duration must be >= 1 env step"));
+        }
+        self.low.validate("low-level planner")?;
+        match (self.variant, &self.high) {
+            (Variant::Flat, Some(_)) => return Err(Error::config("the flat variant takes no [high] config")),
+            (Variant::Flat, None) => {
+                if self.staged {
+                    return Err(Error::config("staged execution needs a hierarchical variant"));
+                }
+            }
+            (v, None) => return Err(Error::config(format!("variant {} needs a [high] config", v.name()))),
+            (v, Some(h)) => {
+                h.validate("high-level planner")?;
+                match (&h.solver, v) {
+                    (HighSolver::Empirical(_), Variant::Hilewm) => return Err(Error::config("variant hilewm uses the gaussian high-level solver; use hilewm-c for empirical")),
+                    (HighSolver::Gaussian(_), Variant::HilewmC) => return Err(Error::config("variant hilewm-c needs solver kind = \"empirical\"")),
+                    _ => {}
+                }
+                if v == Variant::Oracle && !self.staged {
+                    return Err(Error::config("oracle-subgoal acting is staged: set staged = true"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies a TOML table of overrides (any subset of the fields, nested tables merge).
+    pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self> {
+        let mut base = toml::Table::try_from(self).map_err(|e| Error::config(format!("cannot serialize the cell config: {e}")))?;
+        merge(&mut base, overrides);
+        let c: CellConfig = base.try_into().map_err(|e: toml::de::Error| Error::config(format!("overrides: {}", e.message())))?;
+        Ok(c)
+    }
+
+    /// Parses `key.path=value` flags (the value in TOML syntax; bare words as strings) into
+    /// an override table.
+    pub fn parse_sets(sets: &[String]) -> Result<toml::Table> {
+        let mut out = toml::Table::new();
+        for s in sets {
+            let (k, v) = s.split_once('=').ok_or_else(|| Error::config(format!("--set '{s}' is not key=value")))?;
+            let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {v}")) {
+                Ok(mut t) => t.remove("v").expect("parsed key"),
+                Err(_) => toml::Value::String(v.to_string()),
+            };
+            let mut path: Vec<&str> = k.trim().split('.').collect();
+            let last = path.pop().filter(|l| !l.is_empty()).ok_or_else(|| Error::config(format!("--set '{s}' has an empty key")))?;
+            let mut t = &mut out;
+            for p in path {
+                t = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().ok_or_else(|| Error::config(format!("--set '{s}': '{p}' is not a table")))?;
+            }
+            t.insert(last.to_string(), value);
+        }
+        Ok(out)
+    }
+}
+
+fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// A batch of envs stepping in lockstep, each with its own goal.
+pub trait EnvBatch {
+    fn envs(&self) -> usize;
+    /// Current observations `[E, H, W, 3]` at the model's image size.
+    fn observe(&mut self) -> Result<Frames>;
+    /// Steps env e with `actions[e * A..(e + 1) * A]`.
+    fn step(&mut self, actions: &[f32]) -> Result<()>;
+    /// Where every env stands against its goal.
+    fn status(&self) -> Vec<GoalStatus>;
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalStatus {
+    pub success: bool,
+    /// Distance of agent and block positions to the goal's (the success test's quantity).
+    pub pos_error: f64,
+    /// Wrapped block-angle difference, radians.
+    pub angle_error: f64,
+}
+
+/// One episode's result.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// Position in the cell's start list (also its random-stream id).
+    pub episode: usize,
+    /// Dataset row of the start state.
+    pub start_row: usize,
+    pub success: bool,
+    /// Env steps taken when the success test first passed.
+    pub first_success_step: Option<usize>,
+    pub final_pos_error: f64,
+    pub final_angle_error: f64,
+    /// This episode's share of the batch's planning time (policy plus observation encoding),
+    /// seconds: the batch plans all episodes together, so the time is split evenly.
+    pub plan_seconds: f64,
+}
+
+/// Totals of one batch run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BatchTiming {
+    pub steps: usize,
+    pub plan_seconds: f64,
+    pub encode_seconds: f64,
+    pub env_seconds: f64,
+    pub wall_seconds: f64,
+    pub counts: PlanCounts,
+}
+
+/// Runs one batch of episodes for `budget` env steps: the policy plans when it says so, on
+/// latents of freshly rendered observations; success is tested after every step.
+/// `progress(step, successes)` is called after every step.
+pub fn run_batch(
+    wm: &mut dyn WorldModel,
+    policy: &mut dyn Policy,
+    env: &mut dyn EnvBatch,
+    episodes: &Episodes,
+    budget: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(Vec<(bool, Option<usize>, GoalStatus)>, BatchTiming)> {
+    let e = env.envs();
+    if e != episodes.envs() {
+        return Err(Error::input(format!("{e} envs for {} episodes", episodes.envs())));
+    }
+    let wall = Instant::now();
+    let mut t = BatchTiming { steps: budget, ..Default::default() };
+    let t0 = Instant::now();
+    policy.reset(wm, episodes)?;
+    t.plan_seconds += t0.elapsed().as_secs_f64();
+    let mut first: Vec<Option<usize>> = vec![None; e];
+    for step in 0..budget {
+        let obs: Option<Latents> = if policy.needs_observation(step) {
+            let t0 = Instant::now();
+            let frames = env.observe()?;
+            let z = wm.encode(&frames)?;
+            t.encode_seconds += t0.elapsed().as_secs_f64();
+            Some(z)
+        } else {
+            None
+        };
+        let t0 = Instant::now();
+        let actions = policy.act(wm, step, obs.as_ref())?;
+        t.plan_seconds += t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        env.step(&actions)?;
+        for (f, s) in first.iter_mut().zip(env.status()) {
+            if s.success && f.is_none() {
+                *f = Some(step + 1);
+            }
+        }
+        t.env_seconds += t0.elapsed().as_secs_f64();
+        progress(step + 1, first.iter().filter(|f| f.is_some()).count());
+    }
+    t.counts = policy.counts();
+    t.wall_seconds = wall.elapsed().as_secs_f64();
+    let out = first.into_iter().zip(env.status()).map(|(f, s)| (f.is_some(), f, s)).collect();
+    Ok((out, t))
+}
+
+/// The summary of a cell's records.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub successes: usize,
+    /// Percent.
+    pub success_rate: f64,
+    /// Mean first-success step over successful episodes.
+    pub mean_first_success_step: Option<f64>,
+    pub mean_final_pos_error: f64,
+    pub plan_seconds: f64,
+    pub wall_seconds: f64,
+    /// Wall time per env step of the whole batch (all episodes advance together).
+    pub wall_seconds_per_step: f64,
+    pub low_solves: usize,
+    pub high_solves: usize,
+}
+
+pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
+    let n = records.len();
+    let succ: Vec<usize> = records.iter().filter_map(|r| r.first_success_step).collect();
+    Summary {
+        episodes: n,
+        successes: succ.len(),
+        success_rate: if n == 0 { 0.0 } else { 100.0 * succ.len() as f64 / n as f64 },
+        mean_first_success_step: (!succ.is_empty()).then(|| succ.iter().sum::<usize>() as f64 / succ.len() as f64),
+        mean_final_pos_error: if n == 0 { 0.0 } else { records.iter().map(|r| r.final_pos_error).sum::<f64>() / n as f64 },
+        plan_seconds: timing.plan_seconds + timing.encode_seconds,
+        wall_seconds: timing.wall_seconds,
+        wall_seconds_per_step: if timing.steps == 0 { 0.0 } else { timing.wall_seconds / timing.steps as f64 },
+        low_solves: timing.counts.low_solves,
+        high_solves: timing.counts.high_solves,
+    }
+}
+
+/// Mean and sample std (ddof 1; 0 for a single value) of per-seed success rates.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    if values.is_empty() {
+        return (0.0, 0.0);
+    }
+    let m = values.iter().sum::<f64>() / n;
+    let s = if values.len() < 2 { 0.0 } else { (values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() };
+    (m, s)
+}

@@ -63,8 +63,12 @@ impl WorldModel for Stub {
     fn config(&self) -> &ModelConfig {
         &self.cfg
     }
-    fn encode(&mut self, _frames: &Frames) -> Result<Latents> {
-        Err(Error::input("the stub does not encode frames"))
+    /// Every latent of frame b is the frame's first byte.
+    fn encode(&mut self, frames: &Frames) -> Result<Latents> {
+        let per = frames.height * frames.width * 3;
+        let d = self.dim();
+        let data = (0..frames.count).flat_map(|b| std::iter::repeat_n(frames.data[b * per] as f32, d)).collect();
+        Latents::new(frames.count, d, data)
     }
     fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.cfg, ctx, cands, shape, false)?;

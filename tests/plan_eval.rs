@@ -1,0 +1,138 @@
+//! The evaluation cell: presets, config overrides and validation, and the lockstep runner with
+//! a stub env and stub WorldModel.
+#[path = "plan_stub/mod.rs"]
+mod stub;
+
+use hilewm::backend::Frames;
+use hilewm::eval::presets::{find, names, FLAT_ROWS, HIER_ROWS};
+use hilewm::eval::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EpisodeRecord, GoalStatus, Variant};
+use hilewm::model::config::ActionStats;
+use hilewm::plan::config::{CemConfig, HighSolver, LowConfig};
+use hilewm::plan::policy::{Episodes, Flat, LowLevel};
+use stub::Stub;
+
+#[test]
+fn every_preset_resolves_and_validates_for_its_variants() {
+    let all = names();
+    assert_eq!(all.len(), 6 + HIER_ROWS.len() + FLAT_ROWS.len());
+    for n in &all {
+        let p = find(n).unwrap();
+        let flat = p.cell(Variant::Flat).unwrap();
+        flat.validate().unwrap();
+        assert_eq!(flat.budget(), 2 * p.d());
+        if n.contains("-flat-") {
+            assert!(p.cell(Variant::Hilewm).unwrap_err().to_string().contains("flat-LeWM row"));
+            continue;
+        }
+        for v in [Variant::Hilewm, Variant::HilewmC, Variant::Oracle] {
+            let c = p.cell(v).unwrap();
+            c.validate().unwrap_or_else(|e| panic!("{n} {v:?}: {e}"));
+        }
+    }
+    let p = find("pusht-d50-staged").unwrap();
+    let c = p.cell(Variant::HilewmC).unwrap();
+    assert!(c.staged);
+    assert_eq!((c.low.horizon, c.low.receding, c.low.cem.samples, c.low.cem.topk), (2, 1, 900, 150));
+    let h = c.high.as_ref().unwrap();
+    assert_eq!((h.horizon, h.replan_every), (2, 5));
+    match &h.solver {
+        HighSolver::Empirical(e) => assert_eq!((e.samples, e.iterations, e.topk, e.bank_size, e.lambda_res), (1500, 40, 10, 65_536, 0.2)),
+        _ => panic!("hilewm-c is empirical"),
+    }
+    assert_eq!(c.stage_duration(), 25);
+    assert_eq!(p.paper(Variant::HilewmC), Some(64.0));
+    let d50 = find("pusht-d50").unwrap();
+    assert_eq!(d50.paper(Variant::Hilewm), Some(38.7));
+    assert_eq!(d50.paper(Variant::Flat), Some(52.7));
+    let f = d50.cell(Variant::Flat).unwrap();
+    assert_eq!((f.low.horizon, f.low.receding, f.low.cem), (5, 5, CemConfig::new(300, 30, 30)));
+    let d75 = find("pusht-d75").unwrap().cell(Variant::Hilewm).unwrap();
+    assert_eq!(d75.high.unwrap().horizon, 2, "best d=75 online row has h_h 2");
+    assert!(find("pusht-d40").unwrap_err().to_string().contains("unknown preset 'pusht-d40'"));
+    assert!(Variant::parse("hilewm-x").unwrap_err().to_string().contains("unknown variant"));
+}
+
+#[test]
+fn overrides_by_toml_and_flags_and_bad_configs() {
+    let c = find("pusht-d25").unwrap().cell(Variant::Hilewm).unwrap();
+    let sets = CellConfig::parse_sets(&["episodes=10".into(), "low.cem.samples=64".into(), "low.cem.topk=8".into(), "high.solver.topk=4".into(), "seed=7".into()]).unwrap();
+    let o = c.with_overrides(&sets).unwrap();
+    assert_eq!((o.episodes, o.low.cem.samples, o.seed), (10, 64, 7));
+    o.validate().unwrap();
+    let t: toml::Table = toml::from_str("staged = true\n[low]\nreceding = 2\n").unwrap();
+    let o2 = c.with_overrides(&t).unwrap();
+    assert!(o2.staged && o2.low.receding == 2 && o2.low.horizon == 2);
+    let bad = c.with_overrides(&CellConfig::parse_sets(&["low.cem.topk=900".into()]).unwrap()).unwrap();
+    assert!(bad.validate().unwrap_err().to_string().contains("top-k 900 exceeds samples 300"));
+    let typo = c.with_overrides(&CellConfig::parse_sets(&["low.cem.sample=9".into()]).unwrap());
+    assert!(typo.unwrap_err().to_string().contains("sample"));
+    let mut flat = find("pusht-d25").unwrap().cell(Variant::Flat).unwrap();
+    flat.staged = true;
+    assert!(flat.validate().is_err());
+    let mut h = c.clone();
+    h.variant = Variant::HilewmC;
+    assert!(h.validate().unwrap_err().to_string().contains("empirical"));
+    h.variant = Variant::Flat;
+    assert!(h.validate().is_err());
+    assert!(CellConfig::parse_sets(&["novalue".into()]).is_err());
+}
+
+/// E 1-D envs: each moves by its first action component; success once past its goal.
+struct Line {
+    pos: Vec<f32>,
+    goal: Vec<f32>,
+    observed: usize,
+}
+
+impl EnvBatch for Line {
+    fn envs(&self) -> usize {
+        self.pos.len()
+    }
+    fn observe(&mut self) -> hilewm::Result<Frames> {
+        self.observed += 1;
+        Ok(Frames { count: self.pos.len(), height: 1, width: 1, data: self.pos.iter().flat_map(|p| [*p as u8, 0, 0]).collect() })
+    }
+    fn step(&mut self, actions: &[f32]) -> hilewm::Result<()> {
+        for (p, a) in self.pos.iter_mut().zip(actions.chunks(2)) {
+            *p += a[0];
+        }
+        Ok(())
+    }
+    fn status(&self) -> Vec<GoalStatus> {
+        self.pos.iter().zip(&self.goal).map(|(p, g)| GoalStatus { success: p >= g, pos_error: (g - p).abs() as f64, angle_error: 0.0 }).collect()
+    }
+}
+
+#[test]
+fn runner_steps_the_budget_and_records_first_success() {
+    let mut wm = Stub::new();
+    wm.low_optimum = 0.0;
+    // Normalized 0 maps to the mean 1.0: every env moves +1 per step.
+    let stats = ActionStats { mean: vec![1.0, 0.0], std: vec![0.01, 1.0] };
+    let low = LowLevel::new(&wm, LowConfig { horizon: 2, receding: 2, warm_start: true, cem: CemConfig::new(64, 6, 8) }, stats, 1).unwrap();
+    let mut policy = Flat::new(low);
+    let mut env = Line { pos: vec![0.0; 3], goal: vec![2.5, 6.5, 100.0], observed: 0 };
+    let ep = Episodes::new(wm.latents(3, 0.0), vec![0, 1, 2]).unwrap();
+    let mut calls = vec![];
+    let (res, t) = run_batch(&mut wm, &mut policy, &mut env, &ep, 20, &mut |s, k| calls.push((s, k))).unwrap();
+    assert_eq!(calls.len(), 20);
+    assert_eq!(env.observed, 2, "observations only at the two replans (steps 0 and 10)");
+    assert_eq!(t.counts.low_solves, 2);
+    assert_eq!((res[0].0, res[0].1), (true, Some(3)));
+    assert_eq!(res[1].1, Some(7));
+    assert_eq!((res[2].0, res[2].1), (false, None));
+    assert!((res[2].2.pos_error - 80.0).abs() < 0.5);
+    assert_eq!(calls[6], (7, 2));
+    let recs: Vec<EpisodeRecord> = res
+        .iter()
+        .enumerate()
+        .map(|(i, r)| EpisodeRecord { episode: i, start_row: i, success: r.0, first_success_step: r.1, final_pos_error: r.2.pos_error, final_angle_error: 0.0, plan_seconds: 0.0 })
+        .collect();
+    let s = summarize(&recs, &BatchTiming { steps: 20, wall_seconds: 2.0, ..t });
+    assert_eq!(s.successes, 2);
+    assert!((s.success_rate - 66.666).abs() < 0.01);
+    assert_eq!(s.mean_first_success_step, Some(5.0));
+    assert_eq!(s.wall_seconds_per_step, 0.1);
+    let (m, sd) = mean_std(&[40.0, 50.0, 60.0]);
+    assert!((m - 50.0).abs() < 1e-12 && (sd - 10.0).abs() < 1e-12);
+}

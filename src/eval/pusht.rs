@@ -1,0 +1,85 @@
+//! The PushT side of a cell: a batch of envs set to the sampled starts, observations rendered
+//! at the model's image size, the success test against each goal, and the dataset's actions
+//! as the empirical bank's source.
+use super::cell::{EnvBatch, GoalStatus};
+use crate::backend::Frames;
+use crate::data::{Dataset, EvalEpisode};
+use crate::env::pusht::geometry::angle_distance;
+use crate::env::pusht::{is_success, step_many, PushT, Renderer, State};
+use crate::plan::empirical::ActionEpisodes;
+use crate::{Error, Result};
+
+pub struct PushtBatch {
+    envs: Vec<PushT>,
+    states: Vec<State>,
+    goals: Vec<State>,
+    renderer: Renderer,
+}
+
+impl PushtBatch {
+    pub fn new(episodes: &[EvalEpisode], image_size: usize) -> Result<Self> {
+        let renderer = Renderer::new(image_size)?;
+        let mut envs = Vec::with_capacity(episodes.len());
+        for ep in episodes {
+            let mut env = PushT::new();
+            env.set_state(&ep.start);
+            envs.push(env);
+        }
+        let states = envs.iter().map(|e| e.state()).collect();
+        Ok(PushtBatch { envs, states, goals: episodes.iter().map(|e| e.goal).collect(), renderer })
+    }
+
+    /// Renders states as model input frames.
+    pub fn render(renderer: &Renderer, states: &[State]) -> Frames {
+        let s = renderer.size();
+        Frames { count: states.len(), height: s, width: s, data: renderer.render_batch(states) }
+    }
+
+    pub fn states(&self) -> &[State] {
+        &self.states
+    }
+}
+
+impl EnvBatch for PushtBatch {
+    fn envs(&self) -> usize {
+        self.envs.len()
+    }
+    fn observe(&mut self) -> Result<Frames> {
+        Ok(Self::render(&self.renderer, &self.states))
+    }
+    fn step(&mut self, actions: &[f32]) -> Result<()> {
+        if actions.len() != self.envs.len() * 2 {
+            return Err(Error::Shape { what: "PushT actions".into(), expected: vec![self.envs.len(), 2], got: vec![actions.len()] });
+        }
+        let a: Vec<[f32; 2]> = actions.chunks(2).map(|c| [c[0], c[1]]).collect();
+        self.states = step_many(&mut self.envs, &a)?;
+        Ok(())
+    }
+    fn status(&self) -> Vec<GoalStatus> {
+        self.states
+            .iter()
+            .zip(&self.goals)
+            .map(|(s, g)| GoalStatus {
+                success: is_success(g, s),
+                pos_error: (0..4).map(|i| (g.0[i] - s.0[i]).powi(2)).sum::<f64>().sqrt(),
+                angle_error: angle_distance(g.0[4], s.0[4]),
+            })
+            .collect()
+    }
+}
+
+/// A dataset's actions per episode, without each episode's last row (it has no action).
+pub struct DatasetActions<'a>(pub &'a Dataset);
+
+impl ActionEpisodes for DatasetActions<'_> {
+    fn action_dim(&self) -> usize {
+        2
+    }
+    fn episode_count(&self) -> usize {
+        self.0.episodes()
+    }
+    fn episode_actions(&self, i: usize) -> &[f32] {
+        let (off, len) = (self.0.ep_offset[i], self.0.ep_len[i]);
+        &self.0.actions[off * 2..(off + len.saturating_sub(1)) * 2]
+    }
+}

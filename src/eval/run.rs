@@ -1,0 +1,118 @@
+//! Runs one cell on PushT: sample the episodes, encode goals (and oracle waypoints), build the
+//! bank and the policy, run the batch, and collect records.
+use super::cell::{run_batch, summarize, CellConfig, EpisodeRecord, Summary, Variant};
+use super::pusht::{DatasetActions, PushtBatch};
+use crate::backend::WorldModel;
+use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
+use crate::env::pusht::Renderer;
+use crate::model::config::ActionStats;
+use crate::plan::config::HighSolver;
+use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
+use crate::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
+use crate::plan::rng::{stream, Purpose};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CellResult {
+    pub config: CellConfig,
+    pub records: Vec<EpisodeRecord>,
+    pub summary: Summary,
+}
+
+/// Checks the cell against the model and the dataset before any work starts.
+pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, ds: &Dataset) -> Result<Vec<EvalEpisode>> {
+    cfg.validate()?;
+    if cfg.variant.hierarchical() && wm.config().high.is_none() {
+        return Err(Error::input(format!(
+            "variant {} needs high-level weights (p_hi and g): the model file holds a LeWM only; load a Hi-LeWM file",
+            cfg.variant.name()
+        )));
+    }
+    if let (Some(h), Variant::HilewmC) = (&cfg.high, cfg.variant) {
+        if let HighSolver::Empirical(e) = &h.solver {
+            let span = h.horizon * e.chunk_len * wm.config().frameskip;
+            if ds.span_starts(span).is_empty() {
+                return Err(Error::config(format!("h_h {} x chunk_len {} x frameskip: a {span}-step bank span is longer than every dataset episode", h.horizon, e.chunk_len)));
+            }
+        }
+    }
+    sample_eval_episodes(ds, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)
+}
+
+pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {
+    let s = ds.action_stats()?;
+    if s.std.iter().any(|v| !(*v > 0.0)) {
+        return Err(Error::input("dataset actions have zero spread in some dimension: cannot z-score"));
+    }
+    Ok(ActionStats { mean: s.mean.to_vec(), std: s.std.to_vec() })
+}
+
+/// Builds the cell's policy; `bank` only for hilewm-c.
+fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn Policy>> {
+    let low = LowLevel::new(wm, cfg.low.clone(), stats, cfg.seed)?;
+    let high = || -> Result<HighLevel> {
+        let h = cfg.high.clone().ok_or_else(|| Error::config("missing [high] config"))?;
+        HighLevel::new(wm, h, bank.clone(), cfg.seed)
+    };
+    Ok(match (cfg.variant, cfg.staged) {
+        (Variant::Flat, _) => Box::new(Flat::new(low)),
+        (Variant::Oracle, _) => Box::new(Staged::new(Targets::Oracle, low, cfg.stage_duration())?),
+        (_, true) => Box::new(Staged::new(Targets::Planned(high()?), low, cfg.stage_duration())?),
+        (_, false) => Box::new(Online::new(high()?, low)),
+    })
+}
+
+/// Runs the cell. `progress(step, budget, successes)` after every env step.
+pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    let eps = check_cell(cfg, wm, ds)?;
+    let stats = dataset_stats(ds)?;
+    let size = wm.config().encoder.image_size;
+    let renderer = Renderer::new(size)?;
+    let bank = match (&cfg.high, cfg.variant) {
+        (Some(h), Variant::HilewmC) => match &h.solver {
+            HighSolver::Empirical(e) => {
+                let spec = BankSpec { entries: e.bank_size, stages: h.horizon, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
+                let mut rng = stream(cfg.seed, Purpose::Bank, 0);
+                Some(Arc::new(build_bank(wm, &DatasetActions(ds), spec, &stats, &mut rng)?))
+            }
+            HighSolver::Gaussian(_) => None,
+        },
+        _ => None,
+    };
+    let goals: Vec<_> = eps.iter().map(|e| e.goal).collect();
+    let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
+    let mut episodes = Episodes::new(goal_z, (0..eps.len() as u64).collect())?;
+    if cfg.variant == Variant::Oracle {
+        // Stage k's target: the dataset state k stage durations after the start, capped at the goal.
+        let dur = cfg.stage_duration();
+        let mut w = Vec::new();
+        for k in 1..=cfg.stages() {
+            let states: Vec<_> = eps.iter().map(|e| ds.state((e.row + k * dur).min(e.goal_row))).collect();
+            w.push(wm.encode(&PushtBatch::render(&renderer, &states))?);
+        }
+        episodes.waypoints = Some(w);
+    }
+    let mut pol = policy(cfg, wm, stats, bank)?;
+    let mut env = PushtBatch::new(&eps, size)?;
+    let budget = cfg.budget();
+    let (res, timing) = run_batch(wm, pol.as_mut(), &mut env, &episodes, budget, &mut |s, k| progress(s, budget, k))?;
+    let share = (timing.plan_seconds + timing.encode_seconds) / eps.len() as f64;
+    let records: Vec<EpisodeRecord> = res
+        .into_iter()
+        .zip(&eps)
+        .enumerate()
+        .map(|(i, ((success, first, st), ep))| EpisodeRecord {
+            episode: i,
+            start_row: ep.row,
+            success,
+            first_success_step: first,
+            final_pos_error: st.pos_error,
+            final_angle_error: st.angle_error,
+            plan_seconds: share,
+        })
+        .collect();
+    let summary = summarize(&records, &timing);
+    Ok(CellResult { config: cfg.clone(), records, summary })
+}

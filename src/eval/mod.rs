@@ -1,5 +1,8 @@
-//! Evaluation cells, sweeps and reports.
+//! Evaluation cells, sweeps, reports and benchmarks.
+pub mod bench;
 pub mod cell;
 pub mod presets;
+pub mod pusht;
+pub mod run;
 
 pub use cell::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EpisodeRecord, GoalStatus, Summary, Variant};

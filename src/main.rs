@@ -16,6 +16,8 @@ enum Cmd {
     Engine(cli::engine::EngineCmd),
     #[command(flatten)]
     Env(cli::env::EnvCmd),
+    #[command(flatten)]
+    Eval(cli::eval::EvalCmd),
     /// Throughput figures of a backend (printed, and JSON with --out).
     Bench(cli::bench::BenchArgs),
 }
@@ -24,6 +26,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Engine(c) => cli::engine::run(c),
         Cmd::Env(c) => cli::env::run(c),
+        Cmd::Eval(c) => cli::eval::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
     }
 }

@@ -37,6 +37,9 @@ pub struct BenchArgs {
     /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
+    /// Candidates per CPU work block (memory vs GEMM size).
+    #[arg(long, default_value_t = 128)]
+    cpu_block: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -54,6 +57,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     };
     let mut be = CpuBackend::new(&w, a.threads)?;
+    be.block = a.cpu_block;
     if a.no_savings {
         be.savings = Savings::NONE;
     }

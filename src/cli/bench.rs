@@ -68,6 +68,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         images: a.images,
         samples: a.samples,
         iterations: a.iterations,
+        topk: 30,
         horizon: a.horizon,
         envs: a.envs.clone(),
         reuse_kv: !a.no_savings,

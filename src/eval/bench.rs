@@ -4,6 +4,9 @@
 //! savings), so GFLOP/s is comparable with a GEMM's.
 use crate::backend::{CandShape, Frames, Latents, WorldModel};
 use crate::model::ops::Linear;
+use crate::plan::cem::{gaussian, PlanShape};
+use crate::plan::config::CemConfig;
+use crate::plan::rng::{streams, Purpose};
 use crate::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -43,6 +46,7 @@ pub struct BenchOptions {
     pub images: usize,
     pub samples: usize,
     pub iterations: usize,
+    pub topk: usize,
     pub horizon: usize,
     pub envs: Vec<usize>,
     pub reuse_kv: bool,
@@ -82,18 +86,16 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)), &mut figs);
     let gflops = o.samples as f64 * rollout_flops(wm, h, o.reuse_kv) / dt / 1e9;
     push(fig("predictor-gflops", gflops, "GFLOP/s", "effective, work done after exact savings".into()), &mut figs);
-    // Flat solves: `iterations` cost calls of `samples` candidates for all envs together (the
-    // backend work of one CEM solve; the host-side elite refit is negligible).
+    // Flat solves: the real Gaussian CEM (top-k 30), all envs through one cost call per
+    // iteration.
     for &e in &o.envs {
         let ctx = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
         let goal = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
-        let shape = CandShape { envs: e, cands: o.samples, horizon: h, dim: a };
-        let mut cands: Vec<f32> = vec![0.0; shape.len()];
+        let cfg = CemConfig::new(o.samples, o.iterations, o.topk.min(o.samples));
+        let ids: Vec<u64> = (0..e as u64).collect();
+        let mut rngs = streams(0, Purpose::Low, &ids);
         let t = Instant::now();
-        for _ in 0..o.iterations {
-            cands.iter_mut().for_each(|v| *v = rng.random_range(-2.0f32..2.0));
-            wm.low_costs(&ctx, &goal, &cands, shape)?;
-        }
+        gaussian(&cfg, PlanShape { envs: e, horizon: h, dim: a }, None, &mut rngs, |c, s| wm.low_costs(&ctx, &goal, c, s))?;
         let dt = t.elapsed().as_secs_f64();
         let tf = e as f64 * o.samples as f64 * o.iterations as f64 * rollout_flops(wm, h, o.reuse_kv) / 1e12;
         push(

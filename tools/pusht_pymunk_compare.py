@@ -70,14 +70,44 @@ def wrap(d):
     return (d + math.pi) % (2 * math.pi) - math.pi
 
 
+def lowest_vertex_y(s):
+    c, si = math.cos(s[4]), math.sin(s[4])
+    pts = [(-60, 30), (60, 30), (60, 0), (-60, 0), (-15, 120), (15, 120)]
+    return max(s[3] + si * x + c * y for x, y in pts)
+
+
+def squeeze(hilewm):
+    """A central push straight down into the bottom wall (wall face at y = 504)."""
+    s0 = np.array([256.0, 300.0, 256.0, 330.0, 0.0, 0.0, 0.0])
+    acts = np.tile(np.array([[0.0, 0.5]], np.float32), (12, 1))
+    with tempfile.TemporaryDirectory() as tmp:
+        ap_, op_ = os.path.join(tmp, "a.safetensors"), os.path.join(tmp, "o.safetensors")
+        save_file({"actions": acts}, ap_)
+        subprocess.run([hilewm, "sim", "--state", ",".join(repr(float(x)) for x in s0), "--actions", ap_, "--out", op_], check=True, capture_output=True)
+        ours = load_file(op_)["states"]
+    env = RefPushT()
+    env.set_state(s0)
+    ref = [env.state()] + [env.step(a) for a in acts]
+    print("| step | agent y | block y ours / ref | angle ours / ref (rad) | lowest T vertex y ours / ref |")
+    print("|---|---|---|---|---|")
+    for t in range(len(ref)):
+        print(f"| {t} | {ours[t, 1]:.1f} | {ours[t, 3]:.1f} / {ref[t][3]:.1f} | {ours[t, 4]:.3f} / {ref[t][4]:.3f} | "
+              f"{lowest_vertex_y(ours[t]):.1f} / {lowest_vertex_y(ref[t]):.1f} |")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--hilewm", required=True)
-    ap.add_argument("--data", required=True)
+    ap.add_argument("--data")
+    ap.add_argument("--squeeze", action="store_true", help="only the wall-squeeze example")
     ap.add_argument("--pushes", type=int, default=300)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    if args.squeeze:
+        return squeeze(args.hilewm)
+    if not args.data:
+        ap.error("--data is required unless --squeeze")
     d = load_file(args.data)
     st, act, ep_len, ep_off = d["state"], d["action"], d["ep_len"], d["ep_offset"]
     k = args.steps

@@ -189,3 +189,15 @@ fn random_actions_never_tunnel_for_10k_steps() {
         }
     }
 }
+
+#[test]
+fn wild_actions_do_not_panic() {
+    let mut env = PushT::new();
+    env.set_state(&st([256.0, 150.0, 256.0, 200.0, 0.0, 0.0, 0.0]));
+    let s = env.step([f32::NAN, f32::INFINITY]);
+    assert!(s.is_finite(), "non-finite actions count as zero: {s:?}");
+    for a in [[1e6, -1e6], [-1e6, 1e6], [0.0, 0.0]] {
+        let s = env.step(a);
+        assert!(s.is_finite(), "{s:?}");
+    }
+}

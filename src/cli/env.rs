@@ -42,8 +42,9 @@ pub enum EnvCmd {
         /// Store frames at this size (omit to store states only).
         #[arg(long)]
         image_size: Option<usize>,
-        #[arg(long, default_value_t = 200)]
-        shard_episodes: usize,
+        /// Episodes per shard (default 200, fewer with large frames: shards stay near 512 MB).
+        #[arg(long)]
+        shard_episodes: Option<usize>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -126,6 +127,9 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             save_png(&out, &Renderer::new(size)?.render(&s), size, size)?;
         }
         EnvCmd::Collect { episodes, seed, image_size, shard_episodes, out } => {
+            // ~151 rows per episode on average (docs/pusht.md).
+            let per_episode = image_size.map_or(0, |p| 151 * p * p * 3);
+            let shard_episodes = shard_episodes.unwrap_or_else(|| (512usize << 20).checked_div(per_episode).unwrap_or(200).clamp(1, 200));
             let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert: ExpertConfig::default(), progress: true };
             let r = data::collect(&out, &opts)?;
             println!(

@@ -29,8 +29,8 @@ fn mean_converges_to_bowl_minimum() {
     let mut rngs = streams(42, Purpose::Low, &[0, 1, 2]);
     let c = centers(3, 6);
     let sol = gaussian(&cfg, shape, None, &mut rngs, bowl(c.clone())).unwrap();
-    for e in 0..3 {
-        for (x, t) in sol.env(e).iter().zip(&c[e]) {
+    for (e, ce) in c.iter().enumerate() {
+        for (x, t) in sol.env(e).iter().zip(ce) {
             assert!((x - t).abs() < 0.02, "env {e}: {x} vs {t}");
         }
         assert!(sol.best_cost[e] < 0.05);
@@ -153,9 +153,9 @@ fn return_best_and_min_std_options() {
         Ok(v)
     })
     .unwrap();
-    for e in 0..2 {
-        assert_eq!(sol.env(e), &best[e].1[..]);
-        assert_eq!(sol.best_cost[e], best[e].0);
+    for (e, (cost, cand)) in best.iter().enumerate() {
+        assert_eq!(sol.env(e), &cand[..]);
+        assert_eq!(sol.best_cost[e], *cost);
     }
     // A constant cost keeps the first k candidates as elites; min_std keeps the spread up.
     let mut cfg = CemConfig::new(10, 3, 2);

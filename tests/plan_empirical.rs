@@ -68,10 +68,9 @@ fn candidate_zero_is_a_pure_entry_and_sampling_modes_differ() {
         // lambda 0: the first iteration's candidates are exact anchors.
         empirical(&cfg(40, 3, 5, 0.0, mode), &b, shape, &mut rngs, |c, s| {
             calls.push(c.to_vec());
-            Ok(c.chunks(6).map(|x| x.iter().sum()).collect::<Vec<f32>>()).map(|v| {
-                assert_eq!(v.len(), s.envs * s.cands);
-                v
-            })
+            let v: Vec<f32> = c.chunks(6).map(|x| x.iter().sum()).collect();
+            assert_eq!(v.len(), s.envs * s.cands);
+            Ok(v)
         })
         .unwrap();
         for it in &calls {
@@ -106,10 +105,9 @@ fn residual_refit_moves_toward_the_rewarded_offset() {
         // Candidate 0 carries the residual mean's anchor only; candidate 1 shows where the
         // residual distribution sits.
         first_resid.push(c[3..6].iter().zip(&b.data).map(|(v, a)| v - a).collect::<Vec<f32>>());
-        Ok(c.chunks(3).map(|x| x.iter().zip(&want).map(|(v, w)| (v - w).powi(2)).sum()).collect::<Vec<f32>>()).map(|v| {
-            assert_eq!(v.len(), s.cands);
-            v
-        })
+        let v: Vec<f32> = c.chunks(3).map(|x| x.iter().zip(&want).map(|(v, w)| (v - w).powi(2)).sum()).collect();
+        assert_eq!(v.len(), s.cands);
+        Ok(v)
     })
     .unwrap();
     assert_eq!(&first_resid.len(), &8);

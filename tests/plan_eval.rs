@@ -118,15 +118,15 @@ fn runner_steps_the_budget_and_records_first_success() {
     assert_eq!(calls.len(), 20);
     assert_eq!(env.observed, 2, "observations only at the two replans (steps 0 and 10)");
     assert_eq!(t.counts.low_solves, 2);
-    assert_eq!((res[0].0, res[0].1), (true, Some(3)));
-    assert_eq!(res[1].1, Some(7));
-    assert_eq!((res[2].0, res[2].1), (false, None));
-    assert!((res[2].2.pos_error - 80.0).abs() < 0.5);
+    assert_eq!(res[0].first_success_step, Some(3));
+    assert_eq!(res[1].first_success_step, Some(7));
+    assert_eq!(res[2].first_success_step, None);
+    assert!((res[2].last.pos_error - 80.0).abs() < 0.5);
     assert_eq!(calls[6], (7, 2));
     let recs: Vec<EpisodeRecord> = res
         .iter()
         .enumerate()
-        .map(|(i, r)| EpisodeRecord { episode: i, start_row: i, success: r.0, first_success_step: r.1, final_pos_error: r.2.pos_error, final_angle_error: 0.0, plan_seconds: 0.0 })
+        .map(|(i, r)| EpisodeRecord { episode: i, start_row: i, success: r.first_success_step.is_some(), first_success_step: r.first_success_step, final_pos_error: r.last.pos_error, final_angle_error: 0.0, plan_seconds: 0.0 })
         .collect();
     let s = summarize(&recs, &BatchTiming { steps: 20, wall_seconds: 2.0, ..t });
     assert_eq!(s.successes, 2);

@@ -104,13 +104,14 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         bar.finish_and_clear();
         let sm = &r.summary;
         println!(
-            "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step, plan {:.1} s of {:.1} s",
+            "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s",
             variant.name(),
             sm.success_rate,
             sm.successes,
             sm.episodes,
             sm.mean_final_pos_error,
             sm.wall_seconds_per_step,
+            sm.overhead_seconds_per_step * 1e3,
             sm.plan_seconds,
             sm.wall_seconds
         );

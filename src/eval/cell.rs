@@ -231,6 +231,15 @@ pub struct EpisodeRecord {
     pub plan_seconds: f64,
 }
 
+/// How one env of a batch ended.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EnvOutcome {
+    /// Env steps taken when the success test first passed.
+    pub first_success_step: Option<usize>,
+    /// Status after the last step.
+    pub last: GoalStatus,
+}
+
 /// Totals of one batch run.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct BatchTiming {
@@ -252,7 +261,7 @@ pub fn run_batch(
     episodes: &Episodes,
     budget: usize,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<(Vec<(bool, Option<usize>, GoalStatus)>, BatchTiming)> {
+) -> Result<(Vec<EnvOutcome>, BatchTiming)> {
     let e = env.envs();
     if e != episodes.envs() {
         return Err(Error::input(format!("{e} envs for {} episodes", episodes.envs())));
@@ -288,7 +297,7 @@ pub fn run_batch(
     }
     t.counts = policy.counts();
     t.wall_seconds = wall.elapsed().as_secs_f64();
-    let out = first.into_iter().zip(env.status()).map(|(f, s)| (f.is_some(), f, s)).collect();
+    let out = first.into_iter().zip(env.status()).map(|(f, s)| EnvOutcome { first_success_step: f, last: s }).collect();
     Ok((out, t))
 }
 
@@ -302,16 +311,23 @@ pub struct Summary {
     /// Mean first-success step over successful episodes.
     pub mean_first_success_step: Option<f64>,
     pub mean_final_pos_error: f64,
+    /// Policy time (CEM solves) plus observation encoding, seconds.
     pub plan_seconds: f64,
+    pub encode_seconds: f64,
+    /// Env stepping and success tests, seconds.
+    pub env_seconds: f64,
     pub wall_seconds: f64,
     /// Wall time per env step of the whole batch (all episodes advance together).
     pub wall_seconds_per_step: f64,
+    /// Wall time per env step outside planning and encoding (env, rendering, bookkeeping).
+    pub overhead_seconds_per_step: f64,
     pub low_solves: usize,
     pub high_solves: usize,
 }
 
 pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
     let n = records.len();
+    let per_step = |t: f64| if timing.steps == 0 { 0.0 } else { t / timing.steps as f64 };
     let succ: Vec<usize> = records.iter().filter_map(|r| r.first_success_step).collect();
     Summary {
         episodes: n,
@@ -320,8 +336,11 @@ pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
         mean_first_success_step: (!succ.is_empty()).then(|| succ.iter().sum::<usize>() as f64 / succ.len() as f64),
         mean_final_pos_error: if n == 0 { 0.0 } else { records.iter().map(|r| r.final_pos_error).sum::<f64>() / n as f64 },
         plan_seconds: timing.plan_seconds + timing.encode_seconds,
+        encode_seconds: timing.encode_seconds,
+        env_seconds: timing.env_seconds,
         wall_seconds: timing.wall_seconds,
-        wall_seconds_per_step: if timing.steps == 0 { 0.0 } else { timing.wall_seconds / timing.steps as f64 },
+        wall_seconds_per_step: per_step(timing.wall_seconds),
+        overhead_seconds_per_step: per_step((timing.wall_seconds - timing.plan_seconds - timing.encode_seconds).max(0.0)),
         low_solves: timing.counts.low_solves,
         high_solves: timing.counts.high_solves,
     }

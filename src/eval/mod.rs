@@ -5,4 +5,4 @@ pub mod presets;
 pub mod pusht;
 pub mod run;
 
-pub use cell::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EpisodeRecord, GoalStatus, Summary, Variant};
+pub use cell::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};

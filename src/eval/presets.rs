@@ -29,6 +29,7 @@ pub struct FlatRow {
     pub paper: f64,
 }
 
+#[allow(clippy::too_many_arguments)] // one table row, in the table's column order
 const fn row(d: usize, h_h: usize, h_replan: usize, h_l: usize, r_l: usize, staged: bool, a: f64, b: f64) -> HierRow {
     HierRow { d, h_h, h_replan, h_l, r_l, staged, paper: (a, b) }
 }

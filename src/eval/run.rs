@@ -43,7 +43,7 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, ds: &Dataset) -> Result
 
 pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {
     let s = ds.action_stats()?;
-    if s.std.iter().any(|v| !(*v > 0.0)) {
+    if s.std.iter().any(|v| v.is_nan() || *v <= 0.0) {
         return Err(Error::input("dataset actions have zero spread in some dimension: cannot z-score"));
     }
     Ok(ActionStats { mean: s.mean.to_vec(), std: s.std.to_vec() })
@@ -103,13 +103,13 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progres
         .into_iter()
         .zip(&eps)
         .enumerate()
-        .map(|(i, ((success, first, st), ep))| EpisodeRecord {
+        .map(|(i, (o, ep))| EpisodeRecord {
             episode: i,
             start_row: ep.row,
-            success,
-            first_success_step: first,
-            final_pos_error: st.pos_error,
-            final_angle_error: st.angle_error,
+            success: o.first_success_step.is_some(),
+            first_success_step: o.first_success_step,
+            final_pos_error: o.last.pos_error,
+            final_angle_error: o.last.angle_error,
             plan_seconds: share,
         })
         .collect();

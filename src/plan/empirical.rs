@@ -9,6 +9,7 @@ use crate::{Error, Result};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use rayon::prelude::*;
 
 /// The residual std never refits below this (the reference's clamp).
 pub const MIN_RESIDUAL_STD: f32 = 1e-3;
@@ -195,26 +196,30 @@ where
     let mut cands = vec![0.0f32; shape.envs * n * per];
     let mut resid = vec![0.0f32; shape.envs * n * per];
     for _ in 0..cfg.iterations {
-        for e in 0..shape.envs {
-            let rng = &mut rngs[e];
-            let (m, s) = (&mean[e * per..(e + 1) * per], &std[e * per..(e + 1) * per]);
-            for c in 0..n {
-                let o = (e * n + c) * per;
-                let mut entry = rng.random_range(0..bank.entries);
-                for k in 0..shape.horizon {
-                    if k > 0 && cfg.sampling == BankSampling::Independent {
-                        entry = rng.random_range(0..bank.entries);
-                    }
-                    let anchor = bank.stage(entry, k);
-                    for j in 0..dim {
-                        let q = k * dim + j;
-                        let r = if c == 0 { 0.0 } else { m[q] + s[q] * rng.sample::<f32, _>(StandardNormal) };
-                        resid[o + q] = r;
-                        cands[o + q] = anchor[j] + r;
+        let sampling = cfg.sampling;
+        cands
+            .par_chunks_mut(n * per)
+            .zip(resid.par_chunks_mut(n * per))
+            .zip(rngs.par_iter_mut())
+            .zip(mean.par_chunks(per).zip(std.par_chunks(per)))
+            .for_each(|(((ce, re), rng), (m, s))| {
+                for c in 0..n {
+                    let o = c * per;
+                    let mut entry = rng.random_range(0..bank.entries);
+                    for k in 0..shape.horizon {
+                        if k > 0 && sampling == BankSampling::Independent {
+                            entry = rng.random_range(0..bank.entries);
+                        }
+                        let anchor = bank.stage(entry, k);
+                        for (j, &a) in anchor.iter().enumerate() {
+                            let q = k * dim + j;
+                            let r = if c == 0 { 0.0 } else { m[q] + s[q] * rng.sample::<f32, _>(StandardNormal) };
+                            re[o + q] = r;
+                            ce[o + q] = a + r;
+                        }
                     }
                 }
-            }
-        }
+            });
         let costs = cost(&cands, shape.cands(n))?;
         check_costs(&costs, shape.envs, n)?;
         for e in 0..shape.envs {

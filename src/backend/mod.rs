@@ -2,6 +2,7 @@
 //! tested against each other. All calls are batched over envs (E) and candidates (N);
 //! buffers are row-major f32.
 pub mod cpu;
+pub mod gpu;
 
 use crate::model::config::ModelConfig;
 use crate::{Error, Result};

@@ -1,0 +1,438 @@
+//! The WGSL kernel families, their parameter blocks (mirrors of the WGSL `Params` structs) and
+//! the pipeline cache: each (kernel, variant) pipeline is compiled once per device.
+use bytemuck::{Pod, Zeroable};
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+const COMMON: &str = include_str!("../../../shaders/common.wgsl");
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    Gemm,
+    Norm,
+    /// Variant: the largest head width it handles (`DH_MAX`, a private array size).
+    Attention(u32),
+    Rows,
+    Cost,
+    Patch,
+}
+
+impl Kernel {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Kernel::Gemm => "gemm",
+            Kernel::Norm => "layernorm",
+            Kernel::Attention(_) => "attention",
+            Kernel::Rows => "rows",
+            Kernel::Cost => "cost",
+            Kernel::Patch => "patch_embed",
+        }
+    }
+
+    fn source(&self) -> String {
+        let body = match self {
+            Kernel::Gemm => include_str!("../../../shaders/gemm.wgsl").to_string(),
+            Kernel::Norm => include_str!("../../../shaders/norm.wgsl").to_string(),
+            Kernel::Attention(dh) => include_str!("../../../shaders/attention.wgsl")
+                .replace("const DH_MAX: u32 = 64u;", &format!("const DH_MAX: u32 = {dh}u;")),
+            Kernel::Rows => include_str!("../../../shaders/rows.wgsl").to_string(),
+            Kernel::Cost => include_str!("../../../shaders/cost.wgsl").to_string(),
+            Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
+        };
+        format!("{COMMON}\n{body}")
+    }
+}
+
+/// Attention variants are compiled for head widths rounded up to a multiple of 16.
+pub fn attention_variant(dim_head: usize) -> Kernel {
+    Kernel::Attention((dim_head.max(1).div_ceil(16) * 16) as u32)
+}
+
+/// Compiled pipelines, created on first use and kept for the device's lifetime.
+#[derive(Default)]
+pub struct PipelineCache {
+    map: Mutex<HashMap<Kernel, wgpu::ComputePipeline>>,
+}
+
+impl PipelineCache {
+    pub fn get(&self, device: &wgpu::Device, k: Kernel) -> wgpu::ComputePipeline {
+        let mut m = self.map.lock().unwrap_or_else(|p| p.into_inner());
+        m.entry(k)
+            .or_insert_with(|| {
+                let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(k.name()),
+                    source: wgpu::ShaderSource::Wgsl(k.source().into()),
+                });
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(k.name()),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some("main"),
+                    compilation_options: Default::default(),
+                    cache: None,
+                })
+            })
+            .clone()
+    }
+    pub fn len(&self) -> usize {
+        self.map.lock().map(|m| m.len()).unwrap_or(0)
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// `map(r) = ((r + pre) / div) * mul + ((r + pre) % div) * mm + add` (see common.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq, Eq)]
+pub struct RowMap {
+    pub pre: u32,
+    pub div: u32,
+    pub mul: u32,
+    pub mm: u32,
+    pub add: u32,
+    pub _pad: [u32; 3],
+}
+
+impl RowMap {
+    pub const IDENTITY: RowMap = RowMap { pre: 0, div: 1, mul: 1, mm: 0, add: 0, _pad: [0; 3] };
+    pub fn new(pre: usize, div: usize, mul: usize, mm: usize, add: usize) -> Self {
+        RowMap { pre: pre as u32, div: div.max(1) as u32, mul: mul as u32, mm: mm as u32, add: add as u32, _pad: [0; 3] }
+    }
+    /// r -> r * stride + add.
+    pub fn affine(stride: usize, add: usize) -> Self {
+        Self::new(0, 1, stride, 0, add)
+    }
+    /// r -> (r / group) * stride + r % group + add: rows in groups, groups `stride` apart.
+    pub fn grouped(group: usize, stride: usize, add: usize) -> Self {
+        Self::new(0, group, stride, 1, add)
+    }
+    /// r -> (r + pre) / group: every row of a group reads the same row (broadcast).
+    pub fn broadcast(group: usize, pre: usize) -> Self {
+        Self::new(pre, group, 1, 0, 0)
+    }
+    /// Reference implementation, for tests and planning sizes on the host.
+    pub fn apply(&self, r: usize) -> usize {
+        let q = r + self.pre as usize;
+        (q / self.div as usize) * self.mul as usize + (q % self.div as usize) * self.mm as usize + self.add as usize
+    }
+}
+
+impl Default for RowMap {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Act {
+    #[default]
+    None = 0,
+    Gelu = 1,
+    Silu = 2,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Residual {
+    /// out = y
+    #[default]
+    None = 0,
+    /// out = out + y
+    Add = 1,
+    /// out = out + gate * y
+    Gated = 2,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct GemmParams {
+    pub m: u32,
+    pub n: u32,
+    pub k: u32,
+    pub flags: u32,
+    pub ldx: u32,
+    pub ldw: u32,
+    pub ldo: u32,
+    pub ldg: u32,
+    pub x_col: u32,
+    pub o_col: u32,
+    pub g_col: u32,
+    pub _p: u32,
+    pub xmap: RowMap,
+    pub omap: RowMap,
+    pub gmap: RowMap,
+}
+
+impl GemmParams {
+    /// Contiguous `[m,k] x [n,k]^T -> [m,n]`.
+    pub fn new(m: usize, n: usize, k: usize) -> Self {
+        GemmParams {
+            m: m as u32,
+            n: n as u32,
+            k: k as u32,
+            flags: 0,
+            ldx: k as u32,
+            ldw: k as u32,
+            ldo: n as u32,
+            ldg: 0,
+            x_col: 0,
+            o_col: 0,
+            g_col: 0,
+            _p: 0,
+            xmap: RowMap::IDENTITY,
+            omap: RowMap::IDENTITY,
+            gmap: RowMap::IDENTITY,
+        }
+    }
+    pub fn with_flags(mut self, bias: bool, act: Act, res: Residual) -> Self {
+        self.flags = bias as u32 | (act as u32) << 1 | (res as u32) << 3;
+        self
+    }
+    pub fn has_bias(&self) -> bool {
+        self.flags & 1 != 0
+    }
+    pub fn residual(&self) -> u32 {
+        (self.flags >> 3) & 3
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        [self.n.div_ceil(64), self.m.div_ceil(64), 1]
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct NormParams {
+    pub rows: u32,
+    pub d: u32,
+    pub flags: u32,
+    pub ldx: u32,
+    pub eps1: f32,
+    pub eps2: f32,
+    pub ldm: u32,
+    pub shift_col: u32,
+    pub scale_col: u32,
+    pub x_col: u32,
+    pub _p: [u32; 2],
+    pub xmap: RowMap,
+    pub mmap: RowMap,
+}
+
+impl NormParams {
+    pub fn new(rows: usize, d: usize, eps: f32) -> Self {
+        NormParams {
+            rows: rows as u32,
+            d: d as u32,
+            flags: 0,
+            ldx: d as u32,
+            eps1: eps,
+            eps2: 0.0,
+            ldm: 0,
+            shift_col: 0,
+            scale_col: 0,
+            x_col: 0,
+            _p: [0; 2],
+            xmap: RowMap::IDENTITY,
+            mmap: RowMap::IDENTITY,
+        }
+    }
+    pub fn affine(mut self) -> Self {
+        self.flags |= 1;
+        self
+    }
+    /// y*(1+scale)+shift with scale/shift at columns of a `[.., ldm]` modulation row.
+    pub fn modulate(mut self, ldm: usize, shift_col: usize, scale_col: usize, mmap: RowMap) -> Self {
+        self.flags |= 2;
+        self.ldm = ldm as u32;
+        self.shift_col = shift_col as u32;
+        self.scale_col = scale_col as u32;
+        self.mmap = mmap;
+        self
+    }
+    pub fn then_affine(mut self, eps2: f32) -> Self {
+        self.flags |= 4;
+        self.eps2 = eps2;
+        self
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        grid(self.rows as usize, 1)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct AttnParams {
+    pub seqs: u32,
+    pub heads: u32,
+    pub dh: u32,
+    pub tq: u32,
+    pub tk: u32,
+    pub ld: u32,
+    pub q_col: u32,
+    pub k_col: u32,
+    pub v_col: u32,
+    pub q_rows: u32,
+    pub q_off: u32,
+    pub kv_rows: u32,
+    pub kv_off: u32,
+    pub flags: u32,
+    pub scale: f32,
+    pub ldo: u32,
+}
+
+impl AttnParams {
+    /// Self-attention over `seqs` sequences of `t` rows packed `[q | k | v]` (each heads*dh wide).
+    pub fn packed(seqs: usize, t: usize, heads: usize, dh: usize) -> Self {
+        let inner = heads * dh;
+        AttnParams {
+            seqs: seqs as u32,
+            heads: heads as u32,
+            dh: dh as u32,
+            tq: t as u32,
+            tk: t as u32,
+            ld: (3 * inner) as u32,
+            q_col: 0,
+            k_col: inner as u32,
+            v_col: (2 * inner) as u32,
+            q_rows: t as u32,
+            q_off: 0,
+            kv_rows: t as u32,
+            kv_off: 0,
+            flags: 0,
+            scale: 1.0 / (dh as f32).sqrt(),
+            ldo: inner as u32,
+        }
+    }
+    pub fn causal(mut self) -> Self {
+        self.flags |= 1;
+        self
+    }
+    pub fn key_lengths(mut self) -> Self {
+        self.flags |= 2;
+        self
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        grid((self.seqs * self.heads * self.tq) as usize, 256)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct RowsParams {
+    pub rows: u32,
+    pub cols: u32,
+    pub flags: u32,
+    pub lda: u32,
+    pub ldb: u32,
+    pub ldo: u32,
+    pub a_col: u32,
+    pub b_col: u32,
+    pub o_col: u32,
+    pub _p: [u32; 3],
+    pub amap: RowMap,
+    pub bmap: RowMap,
+    pub omap: RowMap,
+}
+
+impl RowsParams {
+    pub fn new(rows: usize, cols: usize) -> Self {
+        RowsParams {
+            rows: rows as u32,
+            cols: cols as u32,
+            flags: 0,
+            lda: cols as u32,
+            ldb: cols as u32,
+            ldo: cols as u32,
+            a_col: 0,
+            b_col: 0,
+            o_col: 0,
+            _p: [0; 3],
+            amap: RowMap::IDENTITY,
+            bmap: RowMap::IDENTITY,
+            omap: RowMap::IDENTITY,
+        }
+    }
+    pub fn add_b(mut self, bmap: RowMap, ldb: usize) -> Self {
+        self.flags |= 1;
+        self.bmap = bmap;
+        self.ldb = ldb as u32;
+        self
+    }
+    pub fn act(mut self, a: Act) -> Self {
+        self.flags = (self.flags & 1) | (a as u32) << 1;
+        self
+    }
+    pub fn has_b(&self) -> bool {
+        self.flags & 1 != 0
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        grid((self.rows * self.cols) as usize, 256)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct CostParams {
+    pub rows: u32,
+    pub d: u32,
+    pub ldz: u32,
+    pub ldg: u32,
+    pub o_off: u32,
+    pub _p: [u32; 3],
+    pub zmap: RowMap,
+    pub gmap: RowMap,
+}
+
+impl CostParams {
+    pub fn new(rows: usize, d: usize, zmap: RowMap, gmap: RowMap) -> Self {
+        CostParams { rows: rows as u32, d: d as u32, ldz: d as u32, ldg: d as u32, o_off: 0, _p: [0; 3], zmap, gmap }
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        grid(self.rows as usize, 256)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct PatchParams {
+    pub images: u32,
+    pub height: u32,
+    pub width: u32,
+    pub patch: u32,
+    pub grid: u32,
+    pub _p: [u32; 3],
+    pub mean: [f32; 4],
+    pub inv_std: [f32; 4],
+}
+
+/// ImageNet normalisation constants (spec/models.md 1.1).
+pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+impl PatchParams {
+    pub fn new(images: usize, height: usize, width: usize, patch: usize) -> Self {
+        let m = IMAGENET_MEAN;
+        let s = IMAGENET_STD;
+        PatchParams {
+            images: images as u32,
+            height: height as u32,
+            width: width as u32,
+            patch: patch as u32,
+            grid: (height / patch.max(1)) as u32,
+            _p: [0; 3],
+            mean: [m[0], m[1], m[2], 0.0],
+            inv_std: [1.0 / s[0], 1.0 / s[1], 1.0 / s[2], 0.0],
+        }
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        let n = (self.images * self.grid * self.grid * 3 * self.patch * self.patch) as usize;
+        grid(n, 256)
+    }
+}
+
+/// Workgroup grid for `items` work items of `per_group` each: a 2-D grid whose x is capped
+/// at 65535 (the WebGPU minimum per-dimension limit); kernels linearise it.
+pub fn grid(items: usize, per_group: usize) -> [u32; 3] {
+    let g = items.div_ceil(per_group.max(1)).max(1);
+    let x = g.min(65535);
+    [x as u32, g.div_ceil(x) as u32, 1]
+}

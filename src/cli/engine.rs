@@ -1,0 +1,121 @@
+//! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
+use anyhow::{bail, Result};
+use clap::{Subcommand, ValueEnum};
+use hilewm::backend::cpu::CpuBackend;
+use hilewm::backend::forward::forward;
+use hilewm::model::config::ModelConfig;
+use hilewm::model::init::random_params;
+use hilewm::model::names::{expected_tensors, param_counts};
+use hilewm::weights::{config_of, model_file, LoadedWeights, TensorFile};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum BackendKind {
+    Cpu,
+}
+
+#[derive(Subcommand)]
+pub enum EngineCmd {
+    /// Print a weight file's config, parameter counts per module, dtypes and validation result.
+    Inspect { weights: PathBuf },
+    /// Write a random model of a preset (lewm-pusht, hilewm-pusht, tiny).
+    InitRandom {
+        #[arg(long)]
+        preset: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+        /// Store tensors as f16.
+        #[arg(long)]
+        f16: bool,
+    },
+    /// Compute every output the inputs allow and write them (for number-for-number checks).
+    Forward {
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        inputs: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        /// CPU threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+}
+
+pub fn run(cmd: EngineCmd) -> Result<()> {
+    match cmd {
+        EngineCmd::Inspect { weights } => inspect(&weights),
+        EngineCmd::InitRandom { preset, seed, out, f16 } => {
+            let cfg = ModelConfig::preset(&preset)?;
+            let params = random_params(&cfg, seed);
+            model_file(&cfg, &params, f16)?.write(&out)?;
+            println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
+            Ok(())
+        }
+        EngineCmd::Forward { weights, inputs, out, backend: BackendKind::Cpu, threads } => {
+            let w = LoadedWeights::load(&weights)?;
+            let mut be = CpuBackend::new(&w, threads)?;
+            let written = forward(&mut be, &TensorFile::read(&inputs)?)?;
+            written.write(&out)?;
+            println!("wrote {}: {}", out.display(), written.tensors.keys().cloned().collect::<Vec<_>>().join(", "));
+            Ok(())
+        }
+    }
+}
+
+fn inspect(path: &PathBuf) -> Result<()> {
+    let file = TensorFile::read(path)?;
+    let cfg = config_of(&file, path)?;
+    println!("file: {}", path.display());
+    println!("layout: {:?}", cfg.layout);
+    println!("config: {}", serde_json::to_string_pretty(&cfg.to_json())?);
+    let specs = expected_tensors(&cfg);
+    let counts = param_counts(&specs);
+    let total: usize = counts.iter().map(|(_, c)| c).sum();
+    println!("parameters (trainable) per module:");
+    for (m, c) in &counts {
+        println!("  {m:<24} {:>12}", group(*c));
+    }
+    if cfg.high.is_some() {
+        let high: usize = counts
+            .iter()
+            .filter(|(m, _)| matches!(m.as_str(), "high_predictor" | "high_pred_proj" | "latent_action_encoder" | "macro_to_condition"))
+            .map(|(_, c)| c)
+            .sum();
+        println!("  {:<24} {:>12}", "high level (trainable)", group(high));
+        println!("  {:<24} {:>12}", "low level (LeWM)", group(total - high));
+    }
+    println!("  {:<24} {:>12}", "total", group(total));
+    let mut dtypes: BTreeMap<String, usize> = BTreeMap::new();
+    for e in file.tensors.values() {
+        *dtypes.entry(format!("{:?}", e.dtype)).or_default() += 1;
+    }
+    println!("tensors: {} ({})", file.tensors.len(), dtypes.iter().map(|(d, n)| format!("{n} {d}")).collect::<Vec<_>>().join(", "));
+    match LoadedWeights::from_file(&file, cfg) {
+        Ok(_) => println!("validation: ok"),
+        Err(e) => {
+            println!("validation: FAILED\n{e}");
+            bail!("{} does not validate", path.display());
+        }
+    }
+    Ok(())
+}
+
+/// 18034478 -> "18,034,478".
+fn group(n: usize) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+

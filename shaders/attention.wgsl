@@ -2,12 +2,13 @@
 // softmax over the keys (no score matrix). q, k, v are column ranges of one packed row
 // ([q | k | v], as to_qkv / in_proj produce). Keys of sequence s are rows
 // s*kv_rows + kv_off + j; query i is row s*q_rows + q_off + i. Causal: key j is visible to
-// query i iff j <= q_off + i. Key padding: only the first LENS[s] keys are visible.
+// query i iff j <= q_off + i. Key padding: only the first LENS[lens_off + s] keys are visible.
 struct Params {
     seqs: u32, heads: u32, dh: u32, tq: u32,
     tk: u32, ld: u32, q_col: u32, k_col: u32,
     v_col: u32, q_rows: u32, q_off: u32, kv_rows: u32,
     kv_off: u32, flags: u32, scale: f32, ldo: u32,   // flags: bit0 causal, bit1 key lengths
+    lens_off: u32, _p0: u32, _p1: u32, _p2: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -26,7 +27,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     let h = (id / P.tq) % P.heads;
     let s = id / (P.tq * P.heads);
     var nk = P.tk;
-    if (P.flags & 2u) != 0u { nk = min(nk, LENS[s]); }
+    if (P.flags & 2u) != 0u { nk = min(nk, LENS[P.lens_off + s]); }
     if (P.flags & 1u) != 0u { nk = min(nk, P.q_off + i + 1u); }
 
     let qb = (s * P.q_rows + P.q_off + i) * P.ld + P.q_col + h * P.dh;

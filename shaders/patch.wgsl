@@ -3,7 +3,7 @@
 // the flattened conv weight [out, 3, p, p]; patches row-major over (row, col).
 struct Params {
     images: u32, height: u32, width: u32, psize: u32,
-    grid: u32, _p0: u32, _p1: u32, _p2: u32,
+    grid: u32, first: u32, _p1: u32, _p2: u32,   // first: image index of this chunk in PIX
     mean: vec4<f32>,
     inv_std: vec4<f32>,
 }
@@ -29,7 +29,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     let kx = col % P.psize;
     let y = (pi / P.grid) * P.psize + ky;
     let x = (pi % P.grid) * P.psize + kx;
-    let byte = ((b * P.height + y) * P.width + x) * 3u + ch;
+    let byte = (((P.first + b) * P.height + y) * P.width + x) * 3u + ch;
     let v = f32((PIX[byte / 4u] >> ((byte % 4u) * 8u)) & 255u);
     O[id] = (v / 255.0 - P.mean[ch]) * P.inv_std[ch];
 }

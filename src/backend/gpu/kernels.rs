@@ -277,6 +277,9 @@ pub struct AttnParams {
     pub flags: u32,
     pub scale: f32,
     pub ldo: u32,
+    /// Index of sequence 0 in the key-length buffer.
+    pub lens_off: u32,
+    pub _p: [u32; 3],
 }
 
 impl AttnParams {
@@ -300,6 +303,8 @@ impl AttnParams {
             flags: 0,
             scale: 1.0 / (dh as f32).sqrt(),
             ldo: inner as u32,
+            lens_off: 0,
+            _p: [0; 3],
         }
     }
     pub fn causal(mut self) -> Self {
@@ -399,7 +404,9 @@ pub struct PatchParams {
     pub width: u32,
     pub patch: u32,
     pub grid: u32,
-    pub _p: [u32; 3],
+    /// Image index of this chunk's first image in the pixel buffer.
+    pub first: u32,
+    pub _p: [u32; 2],
     pub mean: [f32; 4],
     pub inv_std: [f32; 4],
 }
@@ -418,7 +425,8 @@ impl PatchParams {
             width: width as u32,
             patch: patch as u32,
             grid: (height / patch.max(1)) as u32,
-            _p: [0; 3],
+            first: 0,
+            _p: [0; 2],
             mean: [m[0], m[1], m[2], 0.0],
             inv_std: [1.0 / s[0], 1.0 / s[1], 1.0 / s[2], 0.0],
         }

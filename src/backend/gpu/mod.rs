@@ -1,9 +1,13 @@
 //! The wgpu backend: device selection, WGSL kernels (`shaders/`), programs of cached kernel
 //! calls replayed with one submit per call, activation arenas, timestamp profiling.
+pub mod backend;
 pub mod device;
+pub mod encoders;
 pub mod kernels;
 pub mod profile;
 pub mod program;
+pub mod rollout;
+pub mod weights;
 
 use crate::{Error, Result};
 use device::GpuDevice;
@@ -12,6 +16,7 @@ use profile::Profiler;
 use program::Program;
 use std::sync::{Arc, Mutex};
 
+pub use backend::{GpuBackend, GpuOptions};
 pub use device::{list_adapters, AdapterSummary};
 
 /// Environment variable: when "1", a missing adapter fails GPU tests instead of skipping them.

@@ -1,0 +1,316 @@
+//! `GpuBackend`: the `WorldModel` seam on a wgpu device. Weights are uploaded once; each call
+//! writes its inputs, replays a cached program (one per shape class) in one submit and reads
+//! back one buffer. Arenas and I/O buffers grow only, so repeated CEM iterations allocate
+//! nothing.
+use super::encoders::{self, EncoderArena};
+use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
+use super::weights::GModel;
+use super::GpuContext;
+use crate::backend::{check_cands, check_chunks, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::model::config::ModelConfig;
+use crate::weights::LoadedWeights;
+use crate::{Error, Result};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Environment variable capping candidates (or images / chunks) per chunk: for tests of
+/// chunking and for memory-limited devices.
+pub const CHUNK_ENV: &str = "HILEWM_GPU_CHUNK";
+
+#[derive(Clone, Debug)]
+pub struct GpuOptions {
+    /// Adapter name substring (else `HILEWM_ADAPTER`, else the best adapter).
+    pub adapter: Option<String>,
+    /// Bytes of activations one chunk may use.
+    pub memory_budget: u64,
+    /// Upper bound on rows per chunk (None: `HILEWM_GPU_CHUNK` or no bound).
+    pub max_chunk: Option<usize>,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions { adapter: None, memory_budget: 1 << 30, max_chunk: None }
+    }
+}
+
+/// A grow-only buffer.
+#[derive(Default)]
+struct Grow {
+    buf: Option<wgpu::Buffer>,
+}
+
+impl Grow {
+    /// The buffer, reallocated when smaller than `bytes`; the flag says it was.
+    fn get(&mut self, ctx: &GpuContext, label: &str, bytes: u64) -> (wgpu::Buffer, bool) {
+        match &self.buf {
+            Some(b) if b.size() >= bytes => (b.clone(), false),
+            _ => {
+                let b = ctx.buffer(label, bytes.max(16).next_power_of_two());
+                self.buf = Some(b.clone());
+                (b, true)
+            }
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+struct Key {
+    out: Output,
+    envs: usize,
+    per_env: usize,
+    h: usize,
+}
+
+#[derive(Default)]
+struct Level {
+    arena: Option<RolloutArena>,
+    cands: Grow,
+    ctx: Grow,
+    goal: Grow,
+    out: Grow,
+    programs: HashMap<Key, super::program::Program>,
+}
+
+#[derive(Default)]
+struct EncLevel {
+    arena: Option<EncoderArena>,
+    input: Grow,
+    keys: Grow,
+    out: Grow,
+    /// Keyed by (count, max_len).
+    programs: HashMap<(usize, usize), super::program::Program>,
+}
+
+pub struct GpuBackend {
+    ctx: Arc<GpuContext>,
+    model: GModel,
+    opts: GpuOptions,
+    low: Level,
+    high: Level,
+    vit: EncLevel,
+    mac: EncLevel,
+}
+
+impl GpuBackend {
+    pub fn new(weights: &LoadedWeights, opts: GpuOptions) -> Result<Self> {
+        let ctx = GpuContext::open(opts.adapter.as_deref())?;
+        Self::with_context(ctx, weights, opts)
+    }
+
+    /// On an already open device (tests share one).
+    pub fn with_context(ctx: Arc<GpuContext>, weights: &LoadedWeights, opts: GpuOptions) -> Result<Self> {
+        weights.config.validate()?;
+        let model = GModel::upload(&ctx, &weights.config, &weights.params);
+        ctx.dev.take_errors()?;
+        Ok(GpuBackend { ctx, model, opts, low: Level::default(), high: Level::default(), vit: EncLevel::default(), mac: EncLevel::default() })
+    }
+
+    pub fn context(&self) -> &Arc<GpuContext> {
+        &self.ctx
+    }
+
+    /// Per-kernel timestamp profiling of every following call.
+    pub fn set_profiling(&self, on: bool) -> Result<()> {
+        self.ctx.set_profiling(on)
+    }
+
+    fn max_chunk(&self) -> usize {
+        self.opts
+            .max_chunk
+            .or_else(|| std::env::var(CHUNK_ENV).ok().and_then(|v| v.parse().ok()))
+            .unwrap_or(usize::MAX)
+            .max(1)
+    }
+
+    /// Rows per chunk given the floats each row needs in each arena buffer.
+    fn chunk_rows(&self, per_buffer: &[usize], rows: usize, what: &str) -> Result<usize> {
+        let bind = self.ctx.dev.limits.max_storage_buffer_binding_size.min(self.ctx.dev.limits.max_buffer_size);
+        let largest = (*per_buffer.iter().max().unwrap_or(&1)).max(1) as u64 * 4;
+        let total: u64 = per_buffer.iter().map(|&f| f as u64 * 4).sum::<u64>().max(1);
+        let by_bind = bind / largest;
+        if by_bind == 0 {
+            return Err(Error::Gpu(format!("one {what} needs a {largest}-byte buffer; the adapter binds at most {bind} bytes")));
+        }
+        let by_budget = (self.opts.memory_budget / total).max(1);
+        Ok(rows.min(by_bind as usize).min(by_budget as usize).min(self.max_chunk()).max(1))
+    }
+
+    fn check_binding(&self, what: &str, bytes: u64) -> Result<()> {
+        let lim = self.ctx.dev.limits.max_storage_buffer_binding_size;
+        if bytes > lim {
+            return Err(Error::input(format!("{what} take {bytes} bytes, more than the adapter binds at once ({lim}); split the call")));
+        }
+        Ok(())
+    }
+
+    fn rollout(&mut self, high: bool, ctx_l: &Latents, goal: Option<&Latents>, cands: &[f32], shape: CandShape, out: Output) -> Result<Vec<f32>> {
+        let cfg = &self.model.config;
+        check_cands(cfg, ctx_l, cands, shape, high)?;
+        let d = cfg.latent_dim();
+        if let Some(g) = goal {
+            if g.rows != shape.envs || g.dim != d {
+                return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, d], got: vec![g.rows, g.dim] });
+            }
+        }
+        let (pred, head, cond, cond_hidden, stage) = match (&self.model.high, high) {
+            (Some(hl), true) => (&hl.predictor, &hl.pred_proj, Conditioner::Macro(&hl.macro_to_condition), (1, 1), "high"),
+            (_, false) => {
+                let e = &self.model.embedder;
+                (&self.model.predictor, &self.model.pred_proj, Conditioner::Embedder(e), (e[0].dout, e[1].dout), "low")
+            }
+            (None, true) => return Err(Error::input("this model has no high level (load a Hi-LeWM file)")),
+        };
+        let rows = shape.envs * shape.cands;
+        let h = shape.horizon;
+        let cand_bytes = (cands.len() * 4) as u64;
+        self.check_binding("candidates", cand_bytes)?;
+        let out_floats = match out {
+            Output::Costs => rows,
+            Output::Finals => rows * d,
+            Output::Waypoints => rows * h * d,
+        };
+        let out_bytes = (out_floats * 4) as u64;
+        if out == Output::Costs {
+            self.check_binding("costs", out_bytes)?;
+        }
+        if out_bytes > self.ctx.dev.limits.max_buffer_size {
+            return Err(Error::input(format!("{out_floats} output floats exceed the adapter's largest buffer; split the call")));
+        }
+        let sizes = rollout::row_sizes(pred, head, cond_hidden, h);
+        let want_b = self.chunk_rows(&sizes.per_buffer, rows, "candidate")?;
+        let lv = if high { &mut self.high } else { &mut self.low };
+        // Reuse the arena when it holds this call's chunk; else grow it (dropping programs).
+        let fits = lv.arena.as_ref().is_some_and(|a| a.cap_h >= h && a.cap_b >= want_b);
+        if !fits {
+            lv.programs.clear();
+            let cap_h = lv.arena.as_ref().map_or(h, |a| a.cap_h.max(h));
+            lv.arena = None;
+            lv.arena = Some(RolloutArena::new(&self.ctx, pred, head, cond_hidden, want_b, cap_h));
+        }
+        let c = &self.ctx;
+        let (cb, g1) = lv.cands.get(c, "candidates", cand_bytes);
+        let (xb, g2) = lv.ctx.get(c, "context", (ctx_l.data.len() * 4) as u64);
+        let (gb, g3) = lv.goal.get(c, "goals", (shape.envs * d * 4) as u64);
+        let (ob, g4) = lv.out.get(c, "outputs", out_bytes);
+        if g1 || g2 || g3 || g4 {
+            lv.programs.clear();
+        }
+        c.write(&cb, 0, bytemuck::cast_slice(cands));
+        c.write(&xb, 0, bytemuck::cast_slice(&ctx_l.data));
+        if let Some(g) = goal {
+            c.write(&gb, 0, bytemuck::cast_slice(&g.data));
+        }
+        let key = Key { out, envs: shape.envs, per_env: shape.cands, h };
+        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("rollout arena missing".into()))?;
+        let prog = lv.programs.entry(key).or_insert_with(|| {
+            let io = RolloutIo { cands: &cb, ctx: &xb, goal: &gb, out: &ob };
+            rollout::build(c, pred, head, &cond, arena, &io, shape.envs, shape.cands, h, shape.dim, out, stage)
+        });
+        c.run(&[prog], Some((&ob, out_bytes)))
+    }
+
+    /// Programs cached so far (for tests of reuse).
+    pub fn cached_programs(&self) -> usize {
+        self.low.programs.len() + self.high.programs.len() + self.vit.programs.len() + self.mac.programs.len()
+    }
+}
+
+impl WorldModel for GpuBackend {
+    fn describe(&self) -> BackendInfo {
+        let s = &self.ctx.dev.summary;
+        let mut details = s.details();
+        details.push(("weights".into(), format!("{:.1} MiB resident", self.model.bytes as f64 / (1 << 20) as f64)));
+        details.push(("activation budget".into(), format!("{} MiB per chunk", self.opts.memory_budget >> 20)));
+        details.push(("pipelines".into(), self.ctx.pipelines.len().to_string()));
+        BackendInfo { backend: "gpu".into(), device: s.label(), details }
+    }
+
+    fn config(&self) -> &ModelConfig {
+        &self.model.config
+    }
+
+    fn encode(&mut self, frames: &Frames) -> Result<Latents> {
+        let s = self.model.config.encoder.image_size;
+        if frames.count == 0 {
+            return Err(Error::input("encode: empty batch of frames"));
+        }
+        if frames.height != s || frames.width != s || frames.data.len() != frames.count * s * s * 3 {
+            return Err(Error::Shape {
+                what: "frames".into(),
+                expected: vec![frames.count, s, s, 3],
+                got: vec![frames.count, frames.height, frames.width, frames.data.len() / (frames.count * 3).max(1)],
+            });
+        }
+        let v = &self.model.encoder;
+        let proj = &self.model.projector;
+        let d = proj.fc2.dout;
+        let rows = encoders::vit_rows(v, proj);
+        let b = self.chunk_rows(&rows, frames.count, "image")?;
+        let px_bytes = frames.data.len() as u64;
+        self.check_binding("frames", px_bytes)?;
+        let lv = &mut self.vit;
+        if lv.arena.as_ref().is_none_or(|a| a.cap < b) {
+            lv.programs.clear();
+            lv.arena = Some(EncoderArena::new(&self.ctx, &rows, b));
+        }
+        let c = &self.ctx;
+        let (pb, g1) = lv.input.get(c, "pixels", px_bytes);
+        let (ob, g2) = lv.out.get(c, "latents", (frames.count * d * 4) as u64);
+        if g1 || g2 {
+            lv.programs.clear();
+        }
+        c.write(&pb, 0, &frames.data);
+        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("encoder arena missing".into()))?;
+        let prog = lv.programs.entry((frames.count, 0)).or_insert_with(|| encoders::build_vit(c, v, proj, arena, &pb, &ob, frames.count));
+        let data = c.run(&[prog], Some((&ob, (frames.count * d * 4) as u64)))?;
+        Latents::new(frames.count, d, data)
+    }
+
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.rollout(false, ctx, Some(goal), cands, shape, Output::Costs)
+    }
+
+    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
+        let d = ctx.dim;
+        let data = self.rollout(false, ctx, None, actions, shape, Output::Finals)?;
+        Latents::new(shape.envs * shape.cands, d, data)
+    }
+
+    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.rollout(true, ctx, Some(goal), cands, shape, Output::Costs)
+    }
+
+    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
+        let d = ctx.dim;
+        let data = self.rollout(true, ctx, None, macros, shape, Output::Waypoints)?;
+        Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
+    }
+
+    fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
+        check_chunks(&self.model.config, chunks, lens, shape)?;
+        let g = &self.model.high.as_ref().ok_or_else(|| Error::input("this model has no macro encoder (load a Hi-LeWM file)"))?.macro_encoder;
+        let dl = g.cfg.latent_dim;
+        // Sized for the longest chunks the encoder takes, so any max_len fits the arena.
+        let rows = encoders::macro_rows(g, g.cfg.max_seq_len);
+        let b = self.chunk_rows(&rows, shape.batch, "action chunk")?;
+        self.check_binding("action chunks", (chunks.len() * 4) as u64)?;
+        let lv = &mut self.mac;
+        if lv.arena.as_ref().is_none_or(|a| a.cap < b) {
+            lv.programs.clear();
+            lv.arena = Some(EncoderArena::new(&self.ctx, &rows, b));
+        }
+        let c = &self.ctx;
+        let keys: Vec<u32> = lens.iter().map(|l| l + 1).collect();
+        let (ib, g1) = lv.input.get(c, "chunks", (chunks.len() * 4) as u64);
+        let (kb, g2) = lv.keys.get(c, "chunk keys", (keys.len() * 4) as u64);
+        let (ob, g3) = lv.out.get(c, "macro latents", (shape.batch * dl * 4) as u64);
+        if g1 || g2 || g3 {
+            lv.programs.clear();
+        }
+        c.write(&ib, 0, bytemuck::cast_slice(chunks));
+        c.write(&kb, 0, bytemuck::cast_slice(&keys));
+        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("macro encoder arena missing".into()))?;
+        let prog = lv.programs.entry((shape.batch, shape.max_len)).or_insert_with(|| encoders::build_macro(c, g, arena, &ib, &kb, &ob, shape.batch, shape.max_len));
+        c.run(&[prog], Some((&ob, (shape.batch * dl * 4) as u64)))
+    }
+}

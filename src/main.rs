@@ -18,6 +18,8 @@ enum Cmd {
     Env(cli::env::EnvCmd),
     #[command(flatten)]
     Eval(cli::eval::EvalCmd),
+    #[command(flatten)]
+    Gpu(cli::gpu::GpuCmd),
     /// Throughput figures of a backend (printed, and JSON with --out).
     Bench(cli::bench::BenchArgs),
 }
@@ -27,6 +29,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Engine(c) => cli::engine::run(c),
         Cmd::Env(c) => cli::env::run(c),
         Cmd::Eval(c) => cli::eval::run(c),
+        Cmd::Gpu(c) => cli::gpu::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
     }
 }

@@ -4,6 +4,7 @@
 pub mod cpu;
 pub mod forward;
 pub mod gpu;
+pub mod select;
 
 use crate::model::config::ModelConfig;
 use crate::{Error, Result};

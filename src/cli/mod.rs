@@ -4,3 +4,4 @@ pub mod bench;
 pub mod engine;
 pub mod env;
 pub mod eval;
+pub mod gpu;

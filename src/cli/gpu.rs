@@ -1,0 +1,147 @@
+//! `info` (GPU adapters seen and the one chosen) and `profile` (per-kernel GPU times of one
+//! batched call, from timestamp queries).
+use anyhow::{bail, Result};
+use clap::{Subcommand, ValueEnum};
+use hilewm::backend::gpu::device::{choose, forced_adapter};
+use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use hilewm::backend::{CandShape, Frames, Latents, WorldModel};
+use hilewm::model::config::ModelConfig;
+use hilewm::model::init::random_params;
+use hilewm::weights::LoadedWeights;
+use rand::{Rng, SeedableRng};
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Level {
+    Low,
+    High,
+    Encode,
+}
+
+#[derive(Subcommand)]
+pub enum GpuCmd {
+    /// Print every GPU adapter wgpu sees (WGPU_BACKEND filters) and the one hilewm would use.
+    Info {
+        /// Force an adapter by name substring of "name (backend)" (else HILEWM_ADAPTER).
+        #[arg(long)]
+        adapter: Option<String>,
+    },
+    /// Per-kernel GPU times of one batched call, summed per stage; writes a Chrome trace.
+    Profile {
+        /// Random model of this preset (ignored with --weights).
+        #[arg(long, default_value = "tiny")]
+        preset: String,
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long, value_enum, default_value = "low")]
+        level: Level,
+        #[arg(long, default_value_t = 1)]
+        envs: usize,
+        /// Candidates per env (images for --level encode).
+        #[arg(long, default_value_t = 64)]
+        samples: usize,
+        #[arg(long, default_value_t = 5)]
+        horizon: usize,
+        #[arg(long)]
+        adapter: Option<String>,
+        /// Chrome trace JSON (open in Perfetto or chrome://tracing).
+        #[arg(long, default_value = "gpu-profile.json")]
+        trace: PathBuf,
+    },
+}
+
+pub fn run(cmd: GpuCmd) -> Result<()> {
+    match cmd {
+        GpuCmd::Info { adapter } => info(adapter),
+        GpuCmd::Profile { preset, weights, level, envs, samples, horizon, adapter, trace } => {
+            profile(&preset, weights, level, envs, samples, horizon, adapter, &trace)
+        }
+    }
+}
+
+fn info(adapter: Option<String>) -> Result<()> {
+    let all = list_adapters();
+    println!("WGPU_BACKEND={}", std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "(unset: all backends)".into()));
+    println!("adapters seen: {}", all.len());
+    let forced = forced_adapter(adapter.as_deref());
+    let chosen = choose(&all, forced.as_deref());
+    for (i, a) in all.iter().enumerate() {
+        let mark = if chosen.as_ref().ok() == Some(&i) { "*" } else { " " };
+        println!(" {mark} [{i}] {} ({}, driver {} {})", a.label(), a.device_type, a.driver, a.driver_info);
+    }
+    match chosen {
+        Ok(i) => {
+            println!("chosen{}:", if forced.is_some() { " (forced)" } else { "" });
+            for (k, v) in all[i].details() {
+                println!("  {k:<28} {v}");
+            }
+        }
+        Err(e) => println!("no adapter chosen: {e}"),
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, samples: usize, horizon: usize, adapter: Option<String>, trace: &PathBuf) -> Result<()> {
+    if envs == 0 || samples == 0 || horizon == 0 {
+        bail!("--envs, --samples and --horizon must be > 0");
+    }
+    let w = match weights {
+        Some(p) => LoadedWeights::load(p)?,
+        None => {
+            let cfg = ModelConfig::preset(preset)?;
+            let params = random_params(&cfg, 0);
+            LoadedWeights { config: cfg, params, dtypes: Default::default() }
+        }
+    };
+    let mut be = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
+    println!("device: {}", be.describe().device);
+    let cfg = be.config().clone();
+    let d = cfg.latent_dim();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut lat = |rows: usize| Latents::new(rows, d, (0..rows * d).map(|_| rng.random_range(-1.0f32..1.0)).collect());
+    let (ctx, goal) = (lat(envs)?, lat(envs)?);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut call = |be: &mut GpuBackend| -> Result<()> {
+        match level {
+            Level::Low | Level::High => {
+                let high = matches!(level, Level::High);
+                let dim = if high {
+                    cfg.high.as_ref().map(|h| h.macro_encoder.latent_dim).ok_or_else(|| anyhow::anyhow!("--level high needs a Hi-LeWM model"))?
+                } else {
+                    cfg.block_dim()
+                };
+                let shape = CandShape { envs, cands: samples, horizon, dim };
+                let c: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+                if high {
+                    be.high_costs(&ctx, &goal, &c, shape)?;
+                } else {
+                    be.low_costs(&ctx, &goal, &c, shape)?;
+                }
+            }
+            Level::Encode => {
+                let s = cfg.encoder.image_size;
+                let data = (0..samples * s * s * 3).map(|_| rng.random::<u8>()).collect();
+                be.encode(&Frames { count: samples, height: s, width: s, data })?;
+            }
+        }
+        Ok(())
+    };
+    // The first call compiles pipelines and builds the program; profile the replay.
+    call(&mut be)?;
+    be.set_profiling(true)?;
+    call(&mut be)?;
+    let ctx_ = be.context().clone();
+    let table = ctx_.with_profiler(|p| {
+        p.write_chrome_trace(trace)?;
+        Ok::<_, hilewm::Error>(p.table())
+    });
+    match table {
+        Some(t) => {
+            print!("{}", t?);
+            println!("wrote {}", trace.display());
+        }
+        None => bail!("profiling was not active"),
+    }
+    Ok(())
+}

@@ -53,10 +53,17 @@ pub fn run(a: BenchArgs) -> Result<()> {
             LoadedWeights::from_file(&model_file(&cfg, &random_params(&cfg, 0), false)?, cfg)?
         }
     };
-    let mut be = CpuBackend::new(&w, a.threads)?;
-    if a.no_savings {
-        be.savings = Savings::NONE;
-    }
+    let mut be: Box<dyn WorldModel> = match a.backend {
+        BackendKind::Cpu => {
+            let mut c = CpuBackend::new(&w, a.threads)?;
+            if a.no_savings {
+                c.savings = Savings::NONE;
+            }
+            Box::new(c)
+        }
+        _ if a.no_savings => bail!("--no-savings is a CPU-backend comparison; the GPU backend always uses the exact savings"),
+        k => k.open(&w, a.threads)?,
+    };
     let threads = rayon_threads(a.threads);
     let info = be.describe();
     println!("backend: {} ({})", info.backend, info.device);
@@ -72,7 +79,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut figs = bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?;
     figs.iter().for_each(show);
     let mut log = show;
-    figs.extend(bench::run(&mut be, &opts, &mut log)?);
+    figs.extend(bench::run(be.as_mut(), &opts, &mut log)?);
     let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value).unwrap_or(f64::NAN);
     let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value).unwrap_or(f64::NAN);
     println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * pred / ceiling);

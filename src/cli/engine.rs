@@ -1,7 +1,6 @@
 //! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
-use hilewm::backend::cpu::CpuBackend;
 use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
@@ -13,6 +12,27 @@ use std::path::PathBuf;
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum BackendKind {
     Cpu,
+    /// wgpu (adapter: HILEWM_ADAPTER, WGPU_BACKEND).
+    Gpu,
+    /// The GPU when an adapter opens, else the CPU (saying so).
+    Auto,
+}
+
+impl BackendKind {
+    /// Opens the backend; `auto`'s fallback note is printed.
+    pub fn open(self, w: &LoadedWeights, threads: usize) -> Result<Box<dyn hilewm::backend::WorldModel>> {
+        use hilewm::backend::select::{open, Choice};
+        let c = match self {
+            BackendKind::Cpu => Choice::Cpu,
+            BackendKind::Gpu => Choice::Gpu,
+            BackendKind::Auto => Choice::Auto,
+        };
+        let o = open(c, w, threads, Default::default())?;
+        if let Some(n) = o.note {
+            eprintln!("{n}");
+        }
+        Ok(o.backend)
+    }
 }
 
 #[derive(Subcommand)]
@@ -57,10 +77,10 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
             Ok(())
         }
-        EngineCmd::Forward { weights, inputs, out, backend: BackendKind::Cpu, threads } => {
+        EngineCmd::Forward { weights, inputs, out, backend, threads } => {
             let w = LoadedWeights::load(&weights)?;
-            let mut be = CpuBackend::new(&w, threads)?;
-            let written = forward(&mut be, &TensorFile::read(&inputs)?)?;
+            let mut be = backend.open(&w, threads)?;
+            let written = forward(be.as_mut(), &TensorFile::read(&inputs)?)?;
             written.write(&out)?;
             println!("wrote {}: {}", out.display(), written.tensors.keys().cloned().collect::<Vec<_>>().join(", "));
             Ok(())

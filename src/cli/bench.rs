@@ -37,6 +37,9 @@ pub struct BenchArgs {
     /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
+    /// Candidates per CPU work block (memory vs GEMM size).
+    #[arg(long, default_value_t = 128)]
+    cpu_block: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -56,6 +59,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut be: Box<dyn WorldModel> = match a.backend {
         BackendKind::Cpu => {
             let mut c = CpuBackend::new(&w, a.threads)?;
+            c.block = a.cpu_block;
             if a.no_savings {
                 c.savings = Savings::NONE;
             }
@@ -71,6 +75,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         images: a.images,
         samples: a.samples,
         iterations: a.iterations,
+        topk: 30,
         horizon: a.horizon,
         envs: a.envs.clone(),
         reuse_kv: !a.no_savings,

@@ -3,6 +3,8 @@
 //! buffers are row-major f32.
 pub mod cpu;
 pub mod forward;
+pub mod gpu;
+pub mod select;
 
 use crate::model::config::ModelConfig;
 use crate::{Error, Result};

@@ -1,0 +1,169 @@
+"""Reading `hilewm collect` output (one safetensors file or a folder of shards) for training.
+
+Layout per file (src/data/io.rs): `state [N,7]`, `action [N,2]` (NaN on each episode's last
+row), `episode_idx`, `step_idx` [N], `ep_len`, `ep_offset` [E] (offsets local to the file),
+optional `pixels [N,P,P,3]` uint8. Pixels are memory-mapped (a 2000-episode 64 px dataset is
+~4 GB), everything else is read into memory.
+
+A clip of `frames` frames at `frameskip` covers `frames * frameskip` consecutive rows of one
+episode: frame k is row `start + k*frameskip`, action token k is the `frameskip` actions of rows
+`start + k*frameskip ..` flattened to `[x0,y0,...]` (the upstream dataset's windowing), z-scored
+per dimension with the training split's statistics, NaN -> 0.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+_NP = {"F32": np.float32, "F64": np.float64, "I64": np.int64, "U8": np.uint8}
+
+
+def _read_header(path: Path):
+    with open(path, "rb") as f:
+        n = struct.unpack("<Q", f.read(8))[0]
+        header = json.loads(f.read(n))
+    return header, 8 + n
+
+
+def _open_file(path: Path, want_pixels: bool):
+    header, base = _read_header(path)
+    meta = header.pop("__metadata__", {}) or {}
+    if meta.get("format") != "hilewm-pusht-dataset":
+        raise ValueError(f"{path}: not a hilewm-pusht-dataset file (format {meta.get('format')!r})")
+    cols = {}
+    for name, h in header.items():
+        dt = _NP.get(h["dtype"])
+        if dt is None:
+            raise ValueError(f"{path}: tensor {name} has unsupported dtype {h['dtype']}")
+        start, end = h["data_offsets"]
+        shape = tuple(h["shape"])
+        if name == "pixels":
+            if want_pixels:
+                cols[name] = np.memmap(path, dtype=dt, mode="r", offset=base + start, shape=shape)
+            continue
+        cols[name] = np.fromfile(path, dtype=dt, count=int(np.prod(shape)), offset=base + start).reshape(shape)
+    for need in ("state", "action", "episode_idx", "ep_len", "ep_offset"):
+        if need not in cols:
+            raise ValueError(f"{path}: missing tensor '{need}'")
+    return cols
+
+
+def dataset_files(path) -> list[Path]:
+    p = Path(path)
+    if p.is_dir():
+        files = sorted(p.glob("shard-*.safetensors"))
+        if not files:
+            raise ValueError(f"{p}: folder has no shard-*.safetensors files")
+        return files
+    if not p.exists():
+        raise ValueError(f"{p}: no such dataset file or folder")
+    return [p]
+
+
+@dataclass
+class Episode:
+    id: int          # global episode index
+    file: int        # which file
+    offset: int      # first row in that file
+    length: int
+
+
+class PushTData:
+    """All episodes of a dataset; `pixels(file)` gives that file's frames (memory-mapped)."""
+
+    def __init__(self, path, pixels: bool = True):
+        self.files = dataset_files(path)
+        self.cols = [_open_file(f, pixels) for f in self.files]
+        self.episodes: list[Episode] = []
+        for fi, c in enumerate(self.cols):
+            for off, ln in zip(c["ep_offset"].tolist(), c["ep_len"].tolist()):
+                self.episodes.append(Episode(int(c["episode_idx"][off]), fi, off, ln))
+        ids = [e.id for e in self.episodes]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"{path}: episode ids repeat across files")
+        self.episodes.sort(key=lambda e: e.id)
+        self.has_pixels = pixels and all("pixels" in c for c in self.cols)
+        if pixels and not self.has_pixels:
+            raise ValueError(f"{path}: dataset has no frames (collect with --image-size)")
+        self.image_size = int(self.cols[0]["pixels"].shape[1]) if self.has_pixels else None
+
+    def split(self, heldout: int):
+        """(train, heldout) episode lists: the last `heldout` episode ids are held out."""
+        if not 0 < heldout < len(self.episodes):
+            raise ValueError(f"held-out episodes {heldout} must lie in 1..{len(self.episodes) - 1}")
+        return self.episodes[:-heldout], self.episodes[-heldout:]
+
+    def actions(self, ep: Episode) -> np.ndarray:
+        return self.cols[ep.file]["action"][ep.offset:ep.offset + ep.length]
+
+    def states(self, ep: Episode) -> np.ndarray:
+        return self.cols[ep.file]["state"][ep.offset:ep.offset + ep.length]
+
+    def frames(self, ep: Episode, rows) -> np.ndarray:
+        return np.asarray(self.cols[ep.file]["pixels"][ep.offset + np.asarray(rows)])
+
+
+def action_stats(data: PushTData, episodes) -> tuple[list, list]:
+    """Per-dimension mean and population std over non-NaN action rows (f64 accumulation)."""
+    a = np.concatenate([data.actions(e) for e in episodes]).astype(np.float64)
+    a = a[~np.isnan(a).any(axis=1)]
+    if len(a) == 0:
+        raise ValueError("no finite actions to compute statistics from")
+    return a.mean(0).tolist(), a.std(0).tolist()
+
+
+def normalize_actions(a: np.ndarray, mean, std) -> np.ndarray:
+    out = (a - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
+    return np.nan_to_num(out, nan=0.0).astype(np.float32)
+
+
+class ClipSampler:
+    """Uniform clips of `frames` frames at `frameskip`, never crossing an episode end."""
+
+    def __init__(self, data: PushTData, episodes, frames: int, frameskip: int, mean, std):
+        self.data, self.frames_n, self.skip = data, frames, frameskip
+        self.mean, self.std = mean, std
+        self.window = frames * frameskip
+        self.eps = [e for e in episodes if e.length >= self.window]
+        if not self.eps:
+            raise ValueError(f"no episode has the {self.window} rows a clip needs")
+        counts = np.array([e.length - self.window + 1 for e in self.eps], dtype=np.int64)
+        self.cum = np.concatenate([[0], np.cumsum(counts)])
+
+    def __len__(self) -> int:
+        return int(self.cum[-1])
+
+    def locate(self, i: int):
+        """Clip index -> (episode, start row within the episode)."""
+        j = int(np.searchsorted(self.cum, i, side="right") - 1)
+        return self.eps[j], int(i - self.cum[j])
+
+    def clip(self, i: int, pixels: bool = True):
+        ep, start = self.locate(i)
+        rows = start + self.skip * np.arange(self.frames_n)
+        act = self.data.actions(ep)[start:start + self.window]
+        tokens = normalize_actions(act, self.mean, self.std).reshape(self.frames_n, -1)
+        out = {"actions": tokens, "states": self.data.states(ep)[rows], "episode": ep.id, "start": start}
+        if pixels:
+            out["frames"] = self.data.frames(ep, rows)
+        return out
+
+    def batch(self, idx, pixels: bool = True):
+        clips = [self.clip(int(i), pixels) for i in idx]
+        out = {"actions": np.stack([c["actions"] for c in clips]),
+               "states": np.stack([c["states"] for c in clips]),
+               "episode": np.array([c["episode"] for c in clips]),
+               "start": np.array([c["start"] for c in clips])}
+        if pixels:
+            out["frames"] = np.stack([c["frames"] for c in clips])  # [B, F, P, P, 3] uint8
+        return out
+
+
+def block_pose(states: np.ndarray) -> np.ndarray:
+    """state [..., 7] (agent x, y, block x, y, angle, agent vx, vy) -> [..., 4] x, y, cos, sin."""
+    ang = states[..., 4]
+    return np.stack([states[..., 2], states[..., 3], np.cos(ang), np.sin(ang)], axis=-1)

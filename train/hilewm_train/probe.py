@@ -1,0 +1,67 @@
+"""Linear probe of the block pose (x, y, cos angle, sin angle) from the latent: least squares
+(tiny ridge) fitted on frames of training episodes, R^2 measured on held-out episodes' frames.
+Tells whether the encoder learned where the block is, independent of the planner."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .data import block_pose
+
+TARGETS = ("x", "y", "cos", "sin")
+
+
+def sample_rows(data, episodes, n: int, seed: int):
+    """n (episode, row) pairs drawn uniformly over all rows of `episodes`, seeded."""
+    lens = np.array([e.length for e in episodes])
+    cum = np.concatenate([[0], np.cumsum(lens)])
+    idx = np.sort(np.random.default_rng(seed).choice(int(cum[-1]), size=min(n, int(cum[-1])), replace=False))
+    j = np.searchsorted(cum, idx, side="right") - 1
+    return [(episodes[a], int(i - cum[a])) for a, i in zip(j, idx)]
+
+
+def frames_and_poses(data, rows):
+    frames = np.stack([data.frames(ep, [r])[0] for ep, r in rows])
+    poses = np.stack([block_pose(data.states(ep)[r]) for ep, r in rows])
+    return frames, poses
+
+
+@torch.no_grad()
+def encode(model, frames: np.ndarray, device="cpu", batch: int = 256) -> np.ndarray:
+    was = model.training
+    model.eval()
+    out = []
+    for i in range(0, len(frames), batch):
+        px = torch.from_numpy(frames[i:i + batch]).to(device)
+        out.append(model.encode_pixels(px).float().cpu().numpy())
+    model.train(was)
+    return np.concatenate(out).astype(np.float64)
+
+
+def fit_r2(z_fit, y_fit, z_test, y_test, ridge: float = 1e-3) -> dict:
+    mu, sd = z_fit.mean(0), z_fit.std(0) + 1e-8
+    x_fit = np.hstack([(z_fit - mu) / sd, np.ones((len(z_fit), 1))])
+    x_test = np.hstack([(z_test - mu) / sd, np.ones((len(z_test), 1))])
+    reg = ridge * len(x_fit) * np.eye(x_fit.shape[1])
+    reg[-1, -1] = 0.0
+    w = np.linalg.solve(x_fit.T @ x_fit + reg, x_fit.T @ y_fit)
+    pred = x_test @ w
+    ss_res = ((pred - y_test) ** 2).sum(0)
+    ss_tot = ((y_test - y_test.mean(0)) ** 2).sum(0)
+    r2 = 1.0 - ss_res / ss_tot
+    out = {f"r2_{k}": float(v) for k, v in zip(TARGETS, r2)}
+    out["r2_mean"] = float(r2.mean())
+    return out
+
+
+class PoseProbe:
+    """Fixed fit / test frames (drawn once), re-encoded with the current model on each call."""
+
+    def __init__(self, data, train_eps, heldout_eps, n_fit: int = 2000, n_test: int = 1000, seed: int = 0):
+        self.fit_frames, self.fit_pose = frames_and_poses(data, sample_rows(data, train_eps, n_fit, seed))
+        self.test_frames, self.test_pose = frames_and_poses(data, sample_rows(data, heldout_eps, n_test, seed + 1))
+
+    def __call__(self, model, device="cpu") -> dict:
+        z_fit = encode(model, self.fit_frames, device)
+        z_test = encode(model, self.test_frames, device)
+        return fit_r2(z_fit, self.fit_pose, z_test, self.test_pose)

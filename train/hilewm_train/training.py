@@ -1,0 +1,96 @@
+"""Pieces shared by train_lewm.py and train_high.py: schedule, checkpoints, logs, the
+`hilewm forward` check of an exported file."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from .export import load_model
+from .reference import forward_all, random_inputs, rel_err
+
+
+def warmup_cosine(total_steps: int, warmup_frac: float = 0.01):
+    """LambdaLR factor: linear warmup over `warmup_frac` of the steps, then cosine to 0."""
+    warm = max(1, int(round(warmup_frac * total_steps)))
+
+    def f(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        t = (step - warm) / max(1, total_steps - warm)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, t)))
+
+    return f
+
+
+def atomic_torch_save(obj, path: Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(obj, tmp)
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_export(save_fn, path: Path) -> None:
+    """save_fn(tmp_path) writes the file; the rename makes it appear whole."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    save_fn(tmp)
+    os.replace(tmp, path)
+
+
+class JsonlLog:
+    def __init__(self, path: Path, echo: bool = True):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.echo = echo
+
+    def write(self, **rec) -> None:
+        rec.setdefault("time", time.time())
+        line = json.dumps(rec)
+        with open(self.path, "a") as f:
+            f.write(line + "\n")
+        if self.echo:
+            print(line, flush=True)
+
+
+def truncate_log(path: Path, step: int) -> None:
+    """On resume, drop log records of steps after the checkpoint (they will be redone)."""
+    path = Path(path)
+    if not path.exists():
+        return
+    keep = [l for l in path.read_text().splitlines() if l.strip() and json.loads(l).get("step", 0) <= step]
+    path.write_text("".join(l + "\n" for l in keep))
+
+
+def check_with_hilewm(path, hilewm: str, seed: int = 0, tol: float = 1e-4) -> dict:
+    """Runs `hilewm forward` on the exported file and compares every output with the PyTorch
+    twin loaded from the same file (f32 compute on the stored weights). Returns rel errors."""
+    model = load_model(path, torch.float32)
+    inputs = random_inputs(model.config, seed)
+    ref = forward_all(model, inputs, torch.float32)
+    with tempfile.TemporaryDirectory() as d:
+        ip, op = Path(d) / "inputs.safetensors", Path(d) / "out.safetensors"
+        save_file({k: v.contiguous() for k, v in inputs.items()}, str(ip))
+        cmd = [hilewm, "forward", "--weights", str(path), "--inputs", str(ip), "--out", str(op), "--threads", "1"]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} failed: {r.stderr.strip()}")
+        got = load_file(str(op))
+    errs = {}
+    for k, v in ref.items():
+        if k not in got:
+            raise RuntimeError(f"hilewm forward wrote no '{k}'")
+        errs[k] = rel_err(got[k], v)
+    errs["ok"] = all(e <= tol for e in errs.values())
+    return errs

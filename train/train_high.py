@@ -1,0 +1,304 @@
+#!/usr/bin/env python3
+"""Train the Hi-LeWM high level on a frozen LeWM (spec/training.md section 2).
+
+18-frame clips at frameskip 5 (history 3 + span 15), actions as 18 tokens of 10. Waypoints
+`random_sorted` (N = 5, first at index 2, span 4..15) or `fixed_stride` (N = 4, every 5 tokens).
+The action tokens between consecutive waypoints go through g (latent_action_encoder) to macro
+latents l_i; high_pred_proj(high_predictor(z[tau_1..], c(l))) is regressed onto z[tau_2..]
+(teacher forced, causal). Latents come from the frozen encoder + projector, computed once per
+frame (eval mode) and cached in the run folder. g, high_predictor, macro_to_condition and
+high_pred_proj (initialised from the trained pred_proj) train with AdamW lr 5e-5, wd 1e-3,
+grad clip 1.0, 1 % warmup then cosine.
+
+    python train/train_high.py --lewm RUN/lewm.safetensors --data DATA --run /work/runs/high --steps 500
+    python train/train_high.py --run /work/runs/high --resume
+Writes RUN/ckpt.pt, RUN/log.jsonl, RUN/latents.pt and RUN/hilewm.safetensors (the whole HiJEPA).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from hilewm_train.config import HighConfig, MacroEncoderConfig  # noqa: E402
+from hilewm_train.data import PushTData, normalize_actions  # noqa: E402
+from hilewm_train.export import load_model, save_model  # noqa: E402
+from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
+from hilewm_train.models import HiJEPA  # noqa: E402
+from hilewm_train.probe import encode  # noqa: E402
+from hilewm_train.training import (JsonlLog, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+                                   truncate_log, warmup_cosine)
+
+CLIP_FRAMES = 18  # history 3 + max span 15
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--lewm", help="trained LeWM safetensors (train_lewm.py export)")
+    p.add_argument("--data", help="the dataset LeWM was trained on (frames are re-encoded)")
+    p.add_argument("--run", required=True)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--heldout-episodes", type=int, default=200)
+    p.add_argument("--waypoints", default="random_sorted", choices=["random_sorted", "fixed_stride"])
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--lr", type=float, default=5e-5)
+    p.add_argument("--wd", type=float, default=1e-3)
+    p.add_argument("--warmup", type=float, default=0.01)
+    p.add_argument("--clip", type=float, default=1.0)
+    p.add_argument("--high-depth", type=int, default=6)
+    p.add_argument("--high-heads", type=int, default=16)
+    p.add_argument("--high-dim-head", type=int, default=64)
+    p.add_argument("--high-mlp", type=int, default=2048)
+    p.add_argument("--macro-dim", type=int, default=32)
+    p.add_argument("--dropout", type=float, default=0.1)
+    p.add_argument("--phases", type=int, nargs="+", default=[0, 1, 2, 3, 4],
+                   help="clip starts (row mod 5) to use; fewer phases = fewer frames to encode")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--eval-every", type=int, default=100)
+    p.add_argument("--eval-clips", type=int, default=512)
+    p.add_argument("--ckpt-every", type=int, default=50)
+    p.add_argument("--export-every", type=int, default=200)
+    p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
+    p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
+    p.add_argument("--max-steps-now", type=int, default=None)
+    return p
+
+
+def hilewm_config(lewm_cfg, a):
+    c = lewm_cfg.copy()
+    c.layout = "hilewm"
+    c.high = HighConfig(
+        predictor=replace(c.predictor, num_frames=4, depth=a.high_depth, heads=a.high_heads,
+                          dim_head=a.high_dim_head, mlp_dim=a.high_mlp, dropout=a.dropout),
+        pred_proj=replace(c.pred_proj),
+        macro_encoder=MacroEncoderConfig(c.block_dim, a.macro_dim, c.latent_dim, 2, 4, 768, 15, dropout=a.dropout),
+        history=4,
+    )
+    c.validate()
+    return c
+
+
+def build_from_lewm(lewm, a) -> HiJEPA:
+    """HiJEPA with LeWM's parts copied in (renamed low_*) and high_pred_proj = pred_proj."""
+    torch.manual_seed(a.seed)
+    model = HiJEPA(hilewm_config(lewm.config, a))
+    for name in ("encoder", "projector", "action_encoder"):
+        getattr(model, name).load_state_dict(getattr(lewm, name).state_dict())
+    model.low_predictor.load_state_dict(lewm.predictor.state_dict())
+    model.low_pred_proj.load_state_dict(lewm.pred_proj.state_dict())
+    model.high_pred_proj.load_state_dict(lewm.pred_proj.state_dict())
+    return model
+
+
+def freeze_low(model: HiJEPA) -> None:
+    for name in ("encoder", "projector", "action_encoder", "low_predictor", "low_pred_proj"):
+        m = getattr(model, name)
+        m.eval()
+        for p in m.parameters():
+            p.requires_grad_(False)
+
+
+def set_train(model: HiJEPA, on: bool) -> None:
+    for name in HiJEPA.HIGH_MODULES:
+        getattr(model, name).train(on)
+
+
+class LatentClips:
+    """Clips of CLIP_FRAMES frames over precomputed latents; starts restricted to `phases`."""
+
+    def __init__(self, lat: dict, acts: dict, phases, skip: int = 5):
+        self.lat, self.acts, self.skip = lat, acts, skip
+        self.window = CLIP_FRAMES * skip
+        self.index = [(e, s) for e in sorted(lat) for s in range(0, len(acts[e]) - self.window + 1) if s % skip in phases]
+        if not self.index:
+            raise ValueError(f"no episode has the {self.window} rows an 18-frame clip needs")
+
+    def __len__(self):
+        return len(self.index)
+
+    def batch(self, idx):
+        z, a = [], []
+        for i in idx:
+            e, s = self.index[int(i)]
+            rows = s + self.skip * np.arange(CLIP_FRAMES)
+            z.append(self.lat[e][rows])
+            a.append(self.acts[e][s:s + self.window].reshape(CLIP_FRAMES, -1))
+        return torch.from_numpy(np.stack(z)), torch.from_numpy(np.stack(a))
+
+
+def precompute(model, data, episodes, phases, skip, device, log):
+    """Latents of every row a clip with a start in `phases` can touch, per episode (NaN elsewhere)."""
+    out = {}
+    t0 = time.time()
+    n = 0
+    for k, ep in enumerate(episodes):
+        if ep.length < CLIP_FRAMES * skip:
+            continue
+        rows = np.array([r for r in range(ep.length) if r % skip in phases])
+        z = np.full((ep.length, model.config.latent_dim), np.nan, dtype=np.float32)
+        z[rows] = encode(model, data.frames(ep, rows), device).astype(np.float32)
+        out[ep.id] = z
+        n += len(rows)
+        if k % 200 == 0:
+            log.write(step=0, event="latents", episodes_done=k, frames=n, s=round(time.time() - t0, 1))
+    return out, n
+
+
+def main(argv=None):
+    a = parser().parse_args(argv)
+    run = Path(a.run)
+    ckpt_path = run / "ckpt.pt"
+    state = None
+    if a.resume:
+        if not ckpt_path.exists():
+            raise SystemExit(f"--resume: {ckpt_path} does not exist")
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        saved = state["args"]
+        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every"):
+            saved[k] = getattr(a, k) if getattr(a, k) is not None else saved.get(k)
+        a = argparse.Namespace(**saved)
+    elif ckpt_path.exists():
+        raise SystemExit(f"{ckpt_path} exists: pass --resume to continue it or choose another --run")
+    if not a.lewm or not a.data:
+        raise SystemExit("--lewm and --data are required")
+    torch.set_num_threads(a.threads)
+    device = torch.device(a.device)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "args.json").write_text(json.dumps(vars(a), indent=1))
+    log = JsonlLog(run / "log.jsonl")
+
+    lewm = load_model(a.lewm, torch.float32)
+    cfg = lewm.config
+    if cfg.action_stats is None:
+        raise SystemExit(f"{a.lewm}: no action_stats in its config")
+    model = build_from_lewm(lewm, a).to(device)
+    freeze_low(model)
+    skip = cfg.frameskip
+
+    data = PushTData(a.data)
+    train_eps, held_eps = data.split(a.heldout_episodes)
+    lat_path = run / "latents.pt"
+    if lat_path.exists():
+        lat = torch.load(lat_path, weights_only=False)
+        if lat["lewm"] != str(a.lewm) or lat["phases"] != list(a.phases):
+            raise SystemExit(f"{lat_path} was made for another LeWM or phases; remove it")
+    else:
+        t0 = time.time()
+        tr, n1 = precompute(model, data, train_eps, a.phases, skip, device, log)
+        he, n2 = precompute(model, data, held_eps, a.phases, skip, device, log)
+        lat = {"lewm": str(a.lewm), "phases": list(a.phases), "train": tr, "heldout": he}
+        atomic_torch_save(lat, lat_path)
+        log.write(step=0, event="latents_done", frames=n1 + n2, s=round(time.time() - t0, 1))
+    freeze_low(model)  # encode() above leaves the modules in train mode
+    mean, std = cfg.action_stats.mean, cfg.action_stats.std
+    acts = {e.id: normalize_actions(data.actions(e), mean, std) for e in train_eps + held_eps}
+    train_s = LatentClips(lat["train"], acts, a.phases, skip)
+    held_s = LatentClips(lat["heldout"], acts, a.phases, skip)
+    eval_idx = np.sort(np.random.default_rng(a.seed + 99).choice(len(held_s), min(a.eval_clips, len(held_s)), replace=False))
+
+    params = list(model.high_parameters())
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
+    step, wall = 0, 0.0
+    if state is not None:
+        for name in HiJEPA.HIGH_MODULES:
+            getattr(model, name).load_state_dict(state["high"][name])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        step, wall = state["step"], state["wall_s"]
+        truncate_log(run / "log.jsonl", step)
+        log.write(step=step, event="resume", wall_s=wall)
+    else:
+        log.write(step=0, event="start", trainable=sum(p.numel() for p in params), train_clips=len(train_s),
+                  heldout_clips=len(held_s), config=model.config.to_json())
+
+    def tau_for(b, g):
+        if a.waypoints == "random_sorted":
+            return sample_waypoints_random_sorted(b, g)
+        return fixed_stride_waypoints(b)
+
+    @torch.no_grad()
+    def evaluate():
+        set_train(model, False)
+        g = torch.Generator().manual_seed(4321)
+        tot = {"val_loss": 0.0, "val_copy": 0.0}
+        for i in range(0, len(eval_idx), a.batch):
+            idx = eval_idx[i:i + a.batch]
+            z, act = held_s.batch(idx)
+            z, act = z.to(device), act.to(device)
+            tau = tau_for(len(idx), g).to(device)
+            w = len(idx) / len(eval_idx)
+            tot["val_loss"] += high_loss(model, z, act, tau).item() * w
+            zw = torch.gather(z, 1, tau[..., None].expand(-1, -1, z.shape[-1]))
+            tot["val_copy"] += torch.mean((zw[:, :-1] - zw[:, 1:]) ** 2).item() * w
+        set_train(model, True)
+        tot["val_loss_over_copy"] = tot["val_loss"] / max(tot["val_copy"], 1e-12)
+        return tot
+
+    def save_ckpt():
+        atomic_torch_save({"high": {n: getattr(model, n).state_dict() for n in HiJEPA.HIGH_MODULES},
+                           "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step,
+                           "args": vars(a), "wall_s": wall}, ckpt_path)
+
+    def export(path):
+        atomic_export(lambda p: save_model(model, p, a.export_dtype, extra_metadata={
+            "hilewm_train": json.dumps({"high_step": step, "high_steps": a.steps, "high_wall_s": round(wall, 1),
+                                        "waypoints": a.waypoints})}), path)
+
+    set_train(model, True)
+    if step == 0:
+        log.write(step=0, event="eval", **evaluate())
+    stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
+    acc, n_acc, t_last = 0.0, 0, time.time()
+    while step < stop:
+        t0 = time.time()
+        seed = (a.seed * 1_000_003 + step * 7919 + 29) % (2**63)
+        rng = np.random.default_rng(seed)
+        z, act = train_s.batch(rng.integers(0, len(train_s), a.batch))
+        torch.manual_seed(seed)
+        tau = tau_for(a.batch, torch.Generator().manual_seed(seed + 1))
+        loss = high_loss(model, z.to(device), act.to(device), tau.to(device))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
+        opt.step()
+        sched.step()
+        step += 1
+        wall += time.time() - t0
+        acc += loss.item()
+        n_acc += 1
+        if step % a.log_every == 0 or step == stop:
+            log.write(step=step, loss=acc / n_acc, grad_norm=float(gnorm), lr=sched.get_last_lr()[0],
+                      wall_s=round(wall, 1), s_per_step=round((time.time() - t_last) / n_acc, 3))
+            acc, n_acc, t_last = 0.0, 0, time.time()
+        if step % a.eval_every == 0 or step == stop:
+            log.write(step=step, event="eval", wall_s=round(wall, 1), **evaluate())
+            t_last = time.time()
+        if step % a.ckpt_every == 0 or step == stop:
+            save_ckpt()
+        if step % a.export_every == 0 or step == stop:
+            export(run / "hilewm.safetensors")
+            t_last = time.time()
+    if step >= a.steps:
+        if a.hilewm:
+            errs = check_with_hilewm(run / "hilewm.safetensors", a.hilewm)
+            log.write(step=step, event="hilewm_forward_check", **errs)
+            if not errs["ok"]:
+                raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
+        log.write(step=step, event="done", wall_s=round(wall, 1))
+
+
+if __name__ == "__main__":
+    main()

@@ -135,8 +135,9 @@ def main(argv=None):
             raise SystemExit(f"--resume: {ckpt_path} does not exist")
         state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
         saved = state["args"]
+        # how to run (not what to train) comes from this invocation
         for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every"):
-            saved[k] = getattr(a, k) if getattr(a, k) is not None else saved.get(k)
+            saved[k] = getattr(a, k)
         a = argparse.Namespace(**saved)
     elif ckpt_path.exists():
         raise SystemExit(f"{ckpt_path} exists: pass --resume to continue it or choose another --run")

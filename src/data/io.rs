@@ -55,18 +55,19 @@ pub fn dataset_bytes(ds: &Dataset, extra: &HashMap<String, String>) -> Result<Ve
     let stats = ds.action_stats().ok();
     let mean: Vec<f32> = stats.map_or(vec![f32::NAN; 2], |s| s.mean.to_vec());
     let std: Vec<f32> = stats.map_or(vec![f32::NAN; 2], |s| s.std.to_vec());
-    let mut cols: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = vec![
-        ("state", Dtype::F32, vec![n, 7], bytemuck::cast_slice(&ds.states).to_vec()),
-        ("action", Dtype::F32, vec![n, 2], bytemuck::cast_slice(&ds.actions).to_vec()),
-        ("episode_idx", Dtype::I64, vec![n], i64_bytes(&ds.episode_idx)),
-        ("step_idx", Dtype::I64, vec![n], i64_bytes(&ds.step_idx)),
-        ("ep_len", Dtype::I64, vec![ds.episodes()], i64_bytes(&ds.ep_len)),
-        ("ep_offset", Dtype::I64, vec![ds.episodes()], i64_bytes(&ds.ep_offset)),
-        ("action_mean", Dtype::F32, vec![2], bytemuck::cast_slice(&mean).to_vec()),
-        ("action_std", Dtype::F32, vec![2], bytemuck::cast_slice(&std).to_vec()),
+    use std::borrow::Cow;
+    let mut cols: Vec<(&str, Dtype, Vec<usize>, Cow<[u8]>)> = vec![
+        ("state", Dtype::F32, vec![n, 7], Cow::Borrowed(bytemuck::cast_slice(&ds.states))),
+        ("action", Dtype::F32, vec![n, 2], Cow::Borrowed(bytemuck::cast_slice(&ds.actions))),
+        ("episode_idx", Dtype::I64, vec![n], Cow::Owned(i64_bytes(&ds.episode_idx))),
+        ("step_idx", Dtype::I64, vec![n], Cow::Owned(i64_bytes(&ds.step_idx))),
+        ("ep_len", Dtype::I64, vec![ds.episodes()], Cow::Owned(i64_bytes(&ds.ep_len))),
+        ("ep_offset", Dtype::I64, vec![ds.episodes()], Cow::Owned(i64_bytes(&ds.ep_offset))),
+        ("action_mean", Dtype::F32, vec![2], Cow::Owned(bytemuck::cast_slice(&mean).to_vec())),
+        ("action_std", Dtype::F32, vec![2], Cow::Owned(bytemuck::cast_slice(&std).to_vec())),
     ];
     if let Some(f) = &ds.frames {
-        cols.push(("pixels", Dtype::U8, vec![n, f.size, f.size, 3], f.data.clone()));
+        cols.push(("pixels", Dtype::U8, vec![n, f.size, f.size, 3], Cow::Borrowed(&f.data)));
     }
     let mut meta = extra.clone();
     meta.insert("format".into(), FORMAT.into());
@@ -77,7 +78,7 @@ pub fn dataset_bytes(ds: &Dataset, extra: &HashMap<String, String>) -> Result<Ve
     let views = cols
         .iter()
         .map(|(name, dt, shape, bytes)| {
-            TensorView::new(*dt, shape.clone(), bytes).map(|v| (name.to_string(), v))
+            TensorView::new(*dt, shape.clone(), bytes.as_ref()).map(|v| (name.to_string(), v))
         })
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| Error::input(format!("dataset tensors: {e}")))?;

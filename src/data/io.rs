@@ -56,7 +56,9 @@ pub fn dataset_bytes(ds: &Dataset, extra: &HashMap<String, String>) -> Result<Ve
     let mean: Vec<f32> = stats.map_or(vec![f32::NAN; 2], |s| s.mean.to_vec());
     let std: Vec<f32> = stats.map_or(vec![f32::NAN; 2], |s| s.std.to_vec());
     use std::borrow::Cow;
-    let mut cols: Vec<(&str, Dtype, Vec<usize>, Cow<[u8]>)> = vec![
+    /// Name, dtype, shape and bytes of one stored tensor.
+    type Column<'a> = (&'static str, Dtype, Vec<usize>, Cow<'a, [u8]>);
+    let mut cols: Vec<Column> = vec![
         ("state", Dtype::F32, vec![n, 7], Cow::Borrowed(bytemuck::cast_slice(&ds.states))),
         ("action", Dtype::F32, vec![n, 2], Cow::Borrowed(bytemuck::cast_slice(&ds.actions))),
         ("episode_idx", Dtype::I64, vec![n], Cow::Owned(i64_bytes(&ds.episode_idx))),

@@ -292,3 +292,13 @@ fn padding_beyond_length_is_ignored_by_g() {
     let b = be.encode_macros(&chunks, &lens, ChunkShape { batch: 2, max_len: 6, dim: 10 }).unwrap();
     assert_eq!(a, b);
 }
+
+#[test]
+fn erf_is_accurate_to_a_few_ulp() {
+    let mut worst = 0.0f64;
+    for i in -60000..=60000 {
+        let x = i as f32 / 10000.0;
+        worst = worst.max((hilewm::model::ops::erf(x) as f64 - libm::erf(x as f64)).abs());
+    }
+    assert!(worst < 5e-7, "max abs error {worst:e}");
+}

@@ -78,7 +78,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         topk: 30,
         horizon: a.horizon,
         envs: a.envs.clone(),
-        reuse_kv: !a.no_savings,
+        savings: if a.no_savings { Savings::NONE } else { Savings::ALL },
     };
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
     let mut figs = bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?;

@@ -3,7 +3,9 @@
 //! CPU GEMM ceiling at predictor shapes. FLOPs count the work actually done (after the exact
 //! savings), so GFLOP/s is comparable with a GEMM's.
 use crate::backend::{CandShape, Frames, Latents, WorldModel};
+use crate::model::config::ModelConfig;
 use crate::model::ops::Linear;
+use crate::model::predictor::Savings;
 use crate::plan::cem::{gaussian, PlanShape};
 use crate::plan::config::CemConfig;
 use crate::plan::rng::{streams, Purpose};
@@ -32,14 +34,42 @@ pub fn token_passes(h: usize, f: usize, reuse: bool) -> usize {
     (0..h).map(|t| if reuse && t < f { 1 } else { (t + 1).min(f) }).sum()
 }
 
-/// FLOPs of one predictor rollout: token passes x per-token cost, plus the head (last token).
-fn rollout_flops(wm: &dyn WorldModel, h: usize, reuse: bool) -> f64 {
-    let c = wm.config();
+/// FLOPs the CPU backend executes for one low-level rollout of `h` blocks: the GEMMs of
+/// every token pass (qkv in every block; attention output and MLP for every computed token,
+/// only the last in the last block with the tail saving), adaLN once per action token (or per
+/// pass without that saving), the embedder and the head once per step. Attention scores,
+/// norms and activations are not counted (they are the overhead the ceiling comparison shows).
+pub fn rollout_flops(c: &ModelConfig, h: usize, sv: Savings) -> f64 {
     let p = &c.predictor;
-    let (d, inner, m) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64);
-    let per_token = 2.0 * p.depth as f64 * (d * 3.0 * inner + inner * d + 2.0 * d * m + d * 6.0 * d);
-    let head = 2.0 * (2.0 * d * c.pred_proj.hidden as f64);
-    token_passes(h, p.num_frames, reuse) as f64 * per_token + h as f64 * head
+    let (d, inner, m, depth) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64, p.depth as f64);
+    let passes = token_passes(h, p.num_frames, sv.reuse_kv) as f64;
+    let h = h as f64;
+    let qkv = 2.0 * d * 3.0 * inner;
+    let rest = 2.0 * (inner * d + 2.0 * d * m);
+    let ada = 2.0 * d * 6.0 * d;
+    let blocks = if sv.last_token_tail {
+        passes * depth * qkv + passes * (depth - 1.0) * rest + h * rest
+    } else {
+        passes * depth * (qkv + rest)
+    };
+    let ada = if sv.cache_modulation { h * depth * ada } else { passes * depth * ada };
+    let e = &c.action_encoder;
+    let hid = (e.mlp_scale * e.emb_dim) as f64;
+    let embed = 2.0 * h * (e.input_dim * e.smoothed_dim) as f64 + 2.0 * h * hid * (e.smoothed_dim + e.emb_dim) as f64;
+    let head = 2.0 * h * (2.0 * d * c.pred_proj.hidden as f64);
+    blocks + ada + embed + head
+}
+
+/// The fastest of `reps` runs, in seconds: on a shared machine the minimum is the figure
+/// least disturbed by other load.
+fn best_of(reps: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let t = Instant::now();
+        f()?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
 }
 
 pub struct BenchOptions {
@@ -49,7 +79,7 @@ pub struct BenchOptions {
     pub topk: usize,
     pub horizon: usize,
     pub envs: Vec<usize>,
-    pub reuse_kv: bool,
+    pub savings: Savings,
 }
 
 pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figure)) -> Result<Vec<Figure>> {
@@ -76,28 +106,23 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     let shape = CandShape { envs: 1, cands: o.samples, horizon: h, dim: a };
     let cands: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
     wm.low_rollout(&ctx, &cands, shape)?;
-    let reps = 3;
-    let t = Instant::now();
-    for _ in 0..reps {
-        wm.low_rollout(&ctx, &cands, shape)?;
-    }
-    let dt = t.elapsed().as_secs_f64() / reps as f64;
-    let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.reuse_kv);
+    let dt = best_of(5, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
+    let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.savings.reuse_kv);
     push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)), &mut figs);
-    let gflops = o.samples as f64 * rollout_flops(wm, h, o.reuse_kv) / dt / 1e9;
-    push(fig("predictor-gflops", gflops, "GFLOP/s", "effective, work done after exact savings".into()), &mut figs);
+    let gflops = o.samples as f64 * rollout_flops(&cfg, h, o.savings) / dt / 1e9;
+    push(fig("predictor-gflops", gflops, "GFLOP/s", "GEMM work actually executed (exact savings applied)".into()), &mut figs);
     // Flat solves: the real Gaussian CEM (top-k 30), all envs through one cost call per
     // iteration.
     for &e in &o.envs {
         let ctx = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
         let goal = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
-        let cfg = CemConfig::new(o.samples, o.iterations, o.topk.min(o.samples));
+        let cem = CemConfig::new(o.samples, o.iterations, o.topk.min(o.samples));
         let ids: Vec<u64> = (0..e as u64).collect();
         let mut rngs = streams(0, Purpose::Low, &ids);
         let t = Instant::now();
-        gaussian(&cfg, PlanShape { envs: e, horizon: h, dim: a }, None, &mut rngs, |c, s| wm.low_costs(&ctx, &goal, c, s))?;
+        gaussian(&cem, PlanShape { envs: e, horizon: h, dim: a }, None, &mut rngs, |c, s| wm.low_costs(&ctx, &goal, c, s))?;
         let dt = t.elapsed().as_secs_f64();
-        let tf = e as f64 * o.samples as f64 * o.iterations as f64 * rollout_flops(wm, h, o.reuse_kv) / 1e12;
+        let tf = e as f64 * o.samples as f64 * o.iterations as f64 * rollout_flops(&cfg, h, o.savings) / 1e12;
         push(
             fig(&format!("flat-solve-E{e}"), dt, "s", format!("{} x {} x h {h}, {tf:.1} TFLOP, {:.1} GFLOP/s", o.samples, o.iterations, tf * 1e3 / dt)),
             &mut figs,
@@ -127,12 +152,10 @@ pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> R
             })
         };
         run();
-        let reps = 5;
-        let t = Instant::now();
-        for _ in 0..reps {
+        let dt = best_of(7, || {
             run();
-        }
-        let dt = t.elapsed().as_secs_f64() / reps as f64;
+            Ok(())
+        })?;
         let f = 2.0 * (rows * din * dout) as f64;
         tot_f += f;
         tot_t += dt;

@@ -139,10 +139,30 @@ impl LayerNorm {
     }
 }
 
-/// Exact (erf) GELU, as PyTorch's default.
+/// GELU in its erf form, as PyTorch's default (not the tanh approximation).
 #[inline]
 pub fn gelu(x: f32) -> f32 {
-    0.5 * x * (1.0 + libm::erff(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// erf for f32: x * P(x^2) / Q(x^2) on [-4, 4] (erf(4) = 1 - 1.5e-8), the rational form used
+/// by Eigen and XLA. Max abs error 3.7e-7 against f64 erf (a few f32 ulp); branch-free so the
+/// GELU loops vectorise, 10-15x faster than libm's erff, which dominated the MLP time.
+#[inline(always)]
+pub fn erf(x: f32) -> f32 {
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let mut p = x2 * -2.726_142_3e-10 + 2.770_681_4e-8;
+    p = p * x2 + -2.101_024e-6;
+    p = p * x2 + -5.692_506_4e-5;
+    p = p * x2 + -7.349_906_3e-4;
+    p = p * x2 + -2.954_600e-3;
+    p = p * x2 + -1.609_603_3e-2;
+    let mut q = x2 * -1.456_607_2e-5 + -2.133_740_6e-4;
+    q = q * x2 + -1.682_827e-3;
+    q = q * x2 + -7.373_329_2e-3;
+    q = q * x2 + -1.426_474e-2;
+    x * p / q
 }
 
 #[inline]

@@ -31,17 +31,20 @@ impl CpuBackend {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::input(format!("cannot start {threads} CPU threads: {e}")))?;
-        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 128 })
+        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 512 })
     }
 
     pub fn model(&self) -> &Model {
         &self.model
     }
 
-    /// Rows per work block: at most `self.block`, and a block count that is a multiple of the
-    /// thread count so no thread idles at the end of a call.
+    /// Rows per work block: at most `self.block`. One block when the batch fits (its GEMMs
+    /// split their columns over the threads: packing each weight matrix once per call matters
+    /// at a few hundred rows), else a block count that is a multiple of the thread count so no
+    /// thread idles at the end of a call.
     fn block_size(&self, rows: usize) -> usize {
-        let nb = rows.div_ceil(self.block.max(1)).div_ceil(self.threads) * self.threads;
+        let nb = rows.div_ceil(self.block.max(1));
+        let nb = if nb > 1 { nb.div_ceil(self.threads) * self.threads } else { 1 };
         rows.div_ceil(nb).max(1)
     }
 
@@ -109,7 +112,7 @@ impl WorldModel for CpuBackend {
         }
         let d = self.model.config.latent_dim();
         let img = s * s * 3;
-        let bs = self.block_size(frames.count).min(8);
+        let bs = frames.count.div_ceil(self.threads).clamp(1, 8);
         let model = &self.model;
         let mut out = vec![0.0f32; frames.count * d];
         self.pool.install(|| {
@@ -148,7 +151,7 @@ impl WorldModel for CpuBackend {
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         super::check_chunks(&self.model.config, chunks, lens, shape)?;
         let dl = self.model.config.high.as_ref().map(|h| h.macro_encoder.latent_dim).unwrap_or(0);
-        let bs = self.block_size(shape.batch).min(256);
+        let bs = shape.batch.div_ceil(self.threads).clamp(1, 256);
         let model = &self.model;
         let row = shape.max_len * shape.dim;
         let mut out = vec![0.0f32; shape.batch * dl];

@@ -38,7 +38,7 @@ pub struct BenchArgs {
     #[arg(long)]
     no_savings: bool,
     /// Candidates per CPU work block (memory vs GEMM size).
-    #[arg(long, default_value_t = 128)]
+    #[arg(long, default_value_t = 512)]
     cpu_block: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]

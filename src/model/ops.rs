@@ -36,49 +36,80 @@ impl Linear {
     }
 
     /// GEMM with explicit row strides of x and out; `beta` 0 overwrites, 1 accumulates.
+    /// Large products are split by output columns over the current rayon pool: each part
+    /// packs only its share of W, so small row counts (a few hundred candidates) do not pay
+    /// for packing the whole weight matrix once per thread. Inside an already busy pool the
+    /// halves simply run one after the other.
     pub fn forward_strided(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32) {
         if rows == 0 {
             return;
         }
         assert!(x.len() >= (rows - 1) * x_stride + self.din && out.len() >= (rows - 1) * out_stride + self.dout);
+        let parts = rayon::current_num_threads().min(self.dout / 64).max(1);
+        let big = rows * self.din * self.dout >= 1 << 22;
+        let out_ptr = SendPtr(out.as_mut_ptr());
+        let run = |c0: usize, c1: usize| {
+            // SAFETY: parts write disjoint column ranges [c0, c1) of `out`; bounds asserted above.
+            unsafe { self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, c0, c1) }
+        };
+        if parts > 1 && big {
+            let step = self.dout.div_ceil(parts).div_ceil(16) * 16;
+            rayon::scope(|s| {
+                for c0 in (0..self.dout).step_by(step) {
+                    let c1 = (c0 + step).min(self.dout);
+                    let run = &run;
+                    s.spawn(move |_| run(c0, c1));
+                }
+            });
+        } else {
+            run(0, self.dout);
+        }
+    }
+
+    /// Output columns `[c0, c1)`: bias (when beta is 0 it replaces the old values), then sgemm.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn gemm_cols(&self, x: &[f32], rows: usize, x_stride: usize, out: SendPtr, out_stride: usize, beta: f32, c0: usize, c1: usize) {
+        let out = out.0;
         let mut beta = beta;
         if let Some(b) = &self.b {
             for r in 0..rows {
-                let o = &mut out[r * out_stride..r * out_stride + self.dout];
+                let o = std::slice::from_raw_parts_mut(out.add(r * out_stride + c0), c1 - c0);
                 if beta == 0.0 {
-                    o.copy_from_slice(b);
+                    o.copy_from_slice(&b[c0..c1]);
                 } else {
-                    o.iter_mut().zip(b).for_each(|(v, bi)| *v += bi);
+                    o.iter_mut().zip(&b[c0..c1]).for_each(|(v, bi)| *v += bi);
                 }
             }
             beta = 1.0;
         }
-        // SAFETY: the slices cover every element addressed by (rows, din, dout) and their
-        // strides (asserted above); matrixmultiply reads x and w and writes only out.
-        unsafe {
-            matrixmultiply::sgemm(
-                rows,
-                self.din,
-                self.dout,
-                1.0,
-                x.as_ptr(),
-                x_stride as isize,
-                1,
-                self.w.as_ptr(),
-                1,
-                self.din as isize,
-                beta,
-                out.as_mut_ptr(),
-                out_stride as isize,
-                1,
-            );
-        }
+        matrixmultiply::sgemm(
+            rows,
+            self.din,
+            c1 - c0,
+            1.0,
+            x.as_ptr(),
+            x_stride as isize,
+            1,
+            self.w.as_ptr().add(c0 * self.din),
+            1,
+            self.din as isize,
+            beta,
+            out.add(c0),
+            out_stride as isize,
+            1,
+        );
     }
 
     pub fn flops_per_row(&self) -> f64 {
         2.0 * (self.din * self.dout) as f64
     }
 }
+
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f32);
+// SAFETY: only used to hand disjoint column ranges of one output buffer to scoped threads.
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
 
 /// LayerNorm over the last dimension, optional affine.
 #[derive(Clone, Debug)]

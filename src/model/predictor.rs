@@ -92,6 +92,7 @@ impl Predictor {
         let depth = self.blocks.len();
         let inner = self.cfg.inner();
         let q3 = 3 * inner;
+        let d6 = 6 * d;
         // Latents z0..zh per candidate.
         let mut lat = vec![0.0f32; b * (h + 1) * d];
         for i in 0..b {
@@ -104,6 +105,9 @@ impl Predictor {
         };
         // Per-block qkv rows of the tokens in the current window: [b, f, 3*inner].
         let mut cache: Vec<Vec<f32>> = vec![vec![0.0; b * f * q3]; depth];
+        let mut ws = Workspace::new(b * f, d, inner, self.cfg.mlp_dim);
+        // Per-window modulations when they are not cached per action token.
+        let (mut cbuf, mut mtmp) = if sv.cache_modulation { (Vec::new(), Vec::new()) } else { (vec![0.0; b * f * d], vec![0.0; b * f * d6]) };
         let mut out = vec![0.0f32; b * h * d];
         for t in 0..h {
             let s = (t + 1).saturating_sub(f);
@@ -112,62 +116,55 @@ impl Predictor {
             // fills (its predecessors are cached and unchanged), else the whole window.
             let p0 = if sv.reuse_kv && s == 0 { t } else { 0 };
             let nn = wlen - p0;
-            let mut x = vec![0.0f32; b * nn * d];
-            for i in 0..b {
-                for k in 0..nn {
-                    let a = s + p0 + k;
-                    let src = &lat[(i * (h + 1) + a) * d..(i * (h + 1) + a + 1) * d];
-                    let pos = &self.pos[(p0 + k) * d..(p0 + k + 1) * d];
-                    let dst = &mut x[(i * nn + k) * d..(i * nn + k + 1) * d];
-                    for c in 0..d {
-                        dst[c] = src[c] + pos[c];
-                    }
+            let rows = b * nn;
+            // Computed row r = i*nn + k is latent a = s + p0 + k of candidate i.
+            let latent = |r: usize| (r / nn) * h + s + p0 + r % nn;
+            for r in 0..rows {
+                let a = latent(r);
+                let src = &lat[(a + r / nn) * d..(a + r / nn + 1) * d];
+                let pos = &self.pos[(p0 + r % nn) * d..(p0 + r % nn + 1) * d];
+                let dst = &mut ws.x[r * d..(r + 1) * d];
+                for c in 0..d {
+                    dst[c] = src[c] + pos[c];
                 }
             }
-            // Modulation rows of the computed tokens: [b*nn, 6D] per block.
-            let gather = |m: &[f32]| -> Vec<f32> {
-                let mut g = vec![0.0f32; b * nn * 6 * d];
-                for i in 0..b {
-                    for k in 0..nn {
-                        let a = s + p0 + k;
-                        g[(i * nn + k) * 6 * d..(i * nn + k + 1) * 6 * d].copy_from_slice(&m[(i * h + a) * 6 * d..(i * h + a + 1) * 6 * d]);
-                    }
-                }
-                g
-            };
-            let mut rows_q = nn; // rows per candidate currently held in x
+            let mut held = nn; // rows per candidate currently in ws.x
             for (j, blk) in self.blocks.iter().enumerate() {
-                let m = if sv.cache_modulation {
-                    gather(&mods[j])
+                // Modulation rows of the computed tokens, as (buffer, row index of computed row).
+                let (mbuf, mrow): (&[f32], &dyn Fn(usize) -> usize) = if sv.cache_modulation {
+                    (&mods[j], &latent)
                 } else {
-                    let mut c = vec![0.0f32; b * nn * d];
-                    for i in 0..b {
-                        for k in 0..nn {
-                            let a = s + p0 + k;
-                            c[(i * nn + k) * d..(i * nn + k + 1) * d].copy_from_slice(&conds[(i * h + a) * d..(i * h + a + 1) * d]);
+                    for r in 0..rows {
+                        let a = latent(r);
+                        for (o, c) in cbuf[r * d..(r + 1) * d].iter_mut().zip(&conds[a * d..(a + 1) * d]) {
+                            *o = silu(*c);
                         }
                     }
-                    self.modulation(j, &c, b * nn)
+                    blk.ada.forward(&cbuf[..rows * d], rows, &mut mtmp[..rows * d6]);
+                    (&mtmp, &|r| r)
                 };
                 let tail = sv.last_token_tail && j + 1 == depth;
                 // --- attention ---
-                let mut hbuf = vec![0.0f32; b * nn * d];
-                modulate(&self.ln0, &x, &m, 0, 1, d, &mut hbuf);
-                blk.attn_norm.in_place(&mut hbuf);
-                let qkv = blk.qkv.apply(&hbuf, b * nn);
+                modulate(&self.ln0, &ws.x[..rows * d], mbuf, mrow, 0, 1, d, &mut ws.h[..rows * d]);
+                blk.attn_norm.in_place(&mut ws.h[..rows * d]);
                 let c = &mut cache[j];
-                for i in 0..b {
-                    for k in 0..nn {
-                        c[(i * f + p0 + k) * q3..(i * f + p0 + k + 1) * q3].copy_from_slice(&qkv[(i * nn + k) * q3..(i * nn + k + 1) * q3]);
+                if nn == 1 || nn == f {
+                    // The computed rows sit at a fixed stride in the cache: write them in place.
+                    let stride = if nn == 1 { f * q3 } else { q3 };
+                    blk.qkv.forward_strided(&ws.h, rows, d, &mut c[p0 * q3..], stride, 0.0);
+                } else {
+                    blk.qkv.forward(&ws.h[..rows * d], rows, &mut ws.qkv[..rows * q3]);
+                    for r in 0..rows {
+                        let (i, k) = (r / nn, r % nn);
+                        c[(i * f + p0 + k) * q3..(i * f + p0 + k + 1) * q3].copy_from_slice(&ws.qkv[r * q3..(r + 1) * q3]);
                     }
                 }
                 let nq = if tail { 1 } else { nn };
                 let q_first = nn - nq; // index (within computed tokens) of the first query
-                let mut att = vec![0.0f32; b * nq * inner];
                 for i in 0..b {
                     let cb = &c[i * f * q3..(i * f + p0 + nn) * q3];
                     attention(
-                        &qkv[(i * nn + q_first) * q3..],
+                        &cb[(p0 + q_first) * q3..],
                         q3,
                         &cb[inner..],
                         &cb[2 * inner..],
@@ -178,25 +175,30 @@ impl Predictor {
                         self.cfg.dim_head,
                         Some(p0 + q_first),
                         None,
-                        &mut att[i * nq * inner..(i + 1) * nq * inner],
+                        &mut ws.att[i * nq * inner..(i + 1) * nq * inner],
                     );
                 }
-                let ao = blk.out.apply(&att, b * nq);
+                let qrows = b * nq;
+                blk.out.forward(&ws.att[..qrows * inner], qrows, &mut ws.ao[..qrows * d]);
                 if tail {
-                    // Keep only the last token of x and of the modulations from here on.
-                    x = select_last(&x, b, nn, d);
-                    let m_last = select_last(&m, b, nn, 6 * d);
-                    rows_q = 1;
-                    gated_add(&mut x, &ao, &m_last, 2, d);
-                    mlp(blk, &self.ln0, &mut x, &m_last, b, d);
+                    // Keep only the last token of every candidate from here on.
+                    for i in 0..b {
+                        ws.x.copy_within(((i + 1) * nn - 1) * d..(i + 1) * nn * d, i * d);
+                    }
+                    held = 1;
+                    let last = |i: usize| mrow(i * nn + nn - 1);
+                    gated_add(&mut ws.x[..qrows * d], &ws.ao[..qrows * d], mbuf, &last, 2, d);
+                    mlp(blk, &self.ln0, &mut ws, qrows, mbuf, &last, d);
                 } else {
-                    gated_add(&mut x, &ao, &m, 2, d);
-                    mlp(blk, &self.ln0, &mut x, &m, b * nn, d);
+                    gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], mbuf, mrow, 2, d);
+                    mlp(blk, &self.ln0, &mut ws, rows, mbuf, mrow, d);
                 }
             }
-            let last = select_last(&x, b, rows_q, d);
-            let normed = self.norm.apply(&last);
-            let z = head.forward(&normed, b);
+            for i in 0..b {
+                let r = (i + 1) * held - 1;
+                self.norm.row(&ws.x[r * d..(r + 1) * d], &mut ws.h[i * d..(i + 1) * d]);
+            }
+            let z = head.forward(&ws.h[..b * d], b);
             for i in 0..b {
                 let zi = &z[i * d..(i + 1) * d];
                 lat[(i * (h + 1) + t + 1) * d..(i * (h + 1) + t + 2) * d].copy_from_slice(zi);
@@ -215,43 +217,58 @@ impl Predictor {
     }
 }
 
-/// `out = LN0(x) * (1 + scale) + shift` with shift/scale chunks `ci` and `ci+1` of `m`.
-fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], shift_chunk: usize, scale_chunk: usize, d: usize, out: &mut [f32]) {
+/// Buffers of one rollout, sized for its largest step and reused by every step and block.
+struct Workspace {
+    x: Vec<f32>,
+    h: Vec<f32>,
+    qkv: Vec<f32>,
+    att: Vec<f32>,
+    ao: Vec<f32>,
+    h1: Vec<f32>,
+}
+
+impl Workspace {
+    fn new(rows: usize, d: usize, inner: usize, mlp: usize) -> Self {
+        Workspace {
+            x: vec![0.0; rows * d],
+            h: vec![0.0; rows * d],
+            qkv: vec![0.0; rows * 3 * inner],
+            att: vec![0.0; rows * inner],
+            ao: vec![0.0; rows * d],
+            h1: vec![0.0; rows * mlp],
+        }
+    }
+}
+
+/// `out = LN0(x) * (1 + scale) + shift`, shift/scale in chunks of modulation row `mrow(r)`.
+#[allow(clippy::too_many_arguments)]
+fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], mrow: &dyn Fn(usize) -> usize, shift: usize, scale: usize, d: usize, out: &mut [f32]) {
     for (r, (xr, or)) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)).enumerate() {
         ln0.row(xr, or);
-        let mr = &m[r * 6 * d..(r + 1) * 6 * d];
-        let (sh, sc) = (&mr[shift_chunk * d..(shift_chunk + 1) * d], &mr[scale_chunk * d..(scale_chunk + 1) * d]);
+        let mr = &m[mrow(r) * 6 * d..(mrow(r) + 1) * 6 * d];
+        let (sh, sc) = (&mr[shift * d..(shift + 1) * d], &mr[scale * d..(scale + 1) * d]);
         for c in 0..d {
             or[c] = or[c] * (1.0 + sc[c]) + sh[c];
         }
     }
 }
 
-/// `x += gate * y` with the gate in chunk `gi` of the modulation rows.
-fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], gi: usize, d: usize) {
+/// `x += gate * y` with the gate in chunk `gi` of modulation row `mrow(r)`.
+fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], mrow: &dyn Fn(usize) -> usize, gi: usize, d: usize) {
     for (r, (xr, yr)) in x.chunks_exact_mut(d).zip(y.chunks_exact(d)).enumerate() {
-        let g = &m[r * 6 * d + gi * d..r * 6 * d + (gi + 1) * d];
+        let g = &m[mrow(r) * 6 * d + gi * d..mrow(r) * 6 * d + (gi + 1) * d];
         for c in 0..d {
             xr[c] += g[c] * yr[c];
         }
     }
 }
 
-fn mlp(blk: &Block, ln0: &LayerNorm, x: &mut [f32], m: &[f32], rows: usize, d: usize) {
-    let mut hb = vec![0.0f32; rows * d];
-    modulate(ln0, x, m, 3, 4, d, &mut hb);
-    blk.mlp_norm.in_place(&mut hb);
-    let mut h1 = blk.fc1.apply(&hb, rows);
-    gelu_in_place(&mut h1);
-    let h2 = blk.fc2.apply(&h1, rows);
-    gated_add(x, &h2, m, 5, d);
-}
-
-/// The last of every `n` rows of width `w`.
-fn select_last(x: &[f32], b: usize, n: usize, w: usize) -> Vec<f32> {
-    let mut o = vec![0.0f32; b * w];
-    for i in 0..b {
-        o[i * w..(i + 1) * w].copy_from_slice(&x[((i + 1) * n - 1) * w..(i + 1) * n * w]);
-    }
-    o
+fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32], mrow: &dyn Fn(usize) -> usize, d: usize) {
+    modulate(ln0, &ws.x[..rows * d], m, mrow, 3, 4, d, &mut ws.h[..rows * d]);
+    blk.mlp_norm.in_place(&mut ws.h[..rows * d]);
+    let hid = blk.fc1.dout;
+    blk.fc1.forward(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
+    gelu_in_place(&mut ws.h1[..rows * hid]);
+    blk.fc2.forward(&ws.h1[..rows * hid], rows, &mut ws.ao[..rows * d]);
+    gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], m, mrow, 5, d);
 }

@@ -19,7 +19,8 @@ pub enum Variant {
     /// Hi-LeWM-C: empirical-macro high-level CEM.
     #[serde(rename = "hilewm-c")]
     HilewmC,
-    /// Oracle-subgoal acting: staged targets from the dataset's future frames.
+    /// Oracle-subgoal acting: staged targets from the dataset's future frames (h_h of them,
+    /// from `[high].horizon`, one every stage duration, the last capped at the goal).
     #[serde(rename = "oracle")]
     Oracle,
 }

@@ -19,6 +19,8 @@ pub struct CellResult {
     pub config: CellConfig,
     pub records: Vec<EpisodeRecord>,
     pub summary: Summary,
+    /// Building the bank and encoding goals / waypoints, before the first env step.
+    pub setup_seconds: f64,
 }
 
 /// Checks the cell against the model and the dataset before any work starts.
@@ -66,6 +68,7 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
 pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    let setup = std::time::Instant::now();
     let eps = check_cell(cfg, wm, ds)?;
     let stats = dataset_stats(ds)?;
     let size = wm.config().encoder.image_size;
@@ -97,6 +100,7 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progres
     let mut pol = policy(cfg, wm, stats, bank)?;
     let mut env = PushtBatch::new(&eps, size)?;
     let budget = cfg.budget();
+    let setup_seconds = setup.elapsed().as_secs_f64();
     let (res, timing) = run_batch(wm, pol.as_mut(), &mut env, &episodes, budget, &mut |s, k| progress(s, budget, k))?;
     let share = (timing.plan_seconds + timing.encode_seconds) / eps.len() as f64;
     let records: Vec<EpisodeRecord> = res
@@ -114,5 +118,5 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progres
         })
         .collect();
     let summary = summarize(&records, &timing);
-    Ok(CellResult { config: cfg.clone(), records, summary })
+    Ok(CellResult { config: cfg.clone(), records, summary, setup_seconds })
 }

@@ -1,5 +1,15 @@
 //! Planners: Gaussian CEM and empirical-macro CEM batched over envs, and the policies of the
 //! Hi-LeWM paper. Planners see only the `WorldModel` seam (no wgpu, no rapier).
+//!
+//! - [`cem::gaussian`] and [`empirical::empirical`] solve for all E envs at once with one
+//!   cost call per iteration; candidates are drawn on the host, so every backend scores the
+//!   same candidates.
+//! - Randomness ([`rng`]): one ChaCha8 stream per (seed, purpose, episode id), so an episode's
+//!   plans do not depend on its batch and per-env sampling runs in parallel deterministically.
+//! - Policies ([`policy`]) pull observations: `needs_observation(step)` says when `act` will
+//!   plan, and only then does the caller render and encode.
+//! - Reference quirks are the defaults; the cleaner behaviours are options: `return_best` and
+//!   `min_std` (Gaussian CEM), `follow_new_subgoal` (online Hi-LeWM), `warm_shift`.
 pub mod cem;
 pub mod config;
 pub mod empirical;

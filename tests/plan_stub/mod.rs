@@ -12,6 +12,7 @@ pub enum Call {
     High { goal: Latents, first: Vec<Vec<f32>>, shape: CandShape },
     Rollout { shape: CandShape, index: usize },
     Macros { shape: ChunkShape },
+    Encode { count: usize },
 }
 
 pub struct Stub {
@@ -65,6 +66,7 @@ impl WorldModel for Stub {
     }
     /// Every latent of frame b is the frame's first byte.
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
+        self.log.push(Call::Encode { count: frames.count });
         let per = frames.height * frames.width * 3;
         let d = self.dim();
         let data = (0..frames.count).flat_map(|b| std::iter::repeat_n(frames.data[b * per] as f32, d)).collect();

@@ -1,0 +1,78 @@
+//! The evaluation protocol through `run_cell` with a stub WorldModel and the real PushT env:
+//! starts, goals, budgets, paired episodes across variants, oracle waypoints.
+#[path = "plan_stub/mod.rs"]
+mod stub;
+
+use hilewm::data::{sample_eval_episodes, Dataset};
+use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
+use hilewm::eval::presets::find;
+use hilewm::eval::run::run_cell;
+use hilewm::eval::{CellConfig, Variant};
+use stub::{Call, Stub};
+
+fn dataset() -> Dataset {
+    let mut ds = Dataset::default();
+    for e in 0..8 {
+        ds.push_episode(e, &expert_episode(100 + e as u64, &ExpertConfig::default()).unwrap());
+    }
+    ds
+}
+
+fn small(variant: Variant, preset: &str) -> CellConfig {
+    let c = find(preset).unwrap().cell(variant).unwrap();
+    let mut sets = vec!["episodes=4".to_string(), "low.cem.samples=8".into(), "low.cem.iterations=2".into(), "low.cem.topk=2".into()];
+    if variant.hierarchical() {
+        sets.extend(["high.solver.samples=8".into(), "high.solver.iterations=2".into(), "high.solver.topk=2".into()]);
+    }
+    if variant == Variant::HilewmC {
+        sets.push("high.solver.bank_size=32".into());
+    }
+    c.with_overrides(&CellConfig::parse_sets(&sets).unwrap()).unwrap()
+}
+
+#[test]
+fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
+    let ds = dataset();
+    let want: Vec<usize> = sample_eval_episodes(&ds, 25, 4, 42, false).unwrap().iter().map(|e| e.row).collect();
+    for (v, preset) in [(Variant::Flat, "pusht-d25"), (Variant::Hilewm, "pusht-d25"), (Variant::HilewmC, "pusht-d25-staged"), (Variant::Oracle, "pusht-d25-staged")] {
+        let mut wm = Stub::new();
+        let cfg = small(v, preset);
+        let mut steps = vec![];
+        let r = run_cell(&cfg, &mut wm, &ds, &mut |s, b, _| steps.push((s, b))).unwrap();
+        assert_eq!(steps.len(), 50, "budget 2d");
+        assert_eq!(steps.last(), Some(&(50, 50)));
+        let rows: Vec<usize> = r.records.iter().map(|x| x.start_row).collect();
+        assert_eq!(rows, want, "{v:?}: every variant sees the same episodes for a seed");
+        assert_eq!(r.summary.episodes, 4);
+        // Before the first solve: goal frames, the oracle's h_h waypoints, then the start
+        // observation, each one encode call of 4 frames; hilewm-c encodes its bank first.
+        let before: Vec<&Call> = wm.log.iter().take_while(|c| !matches!(c, Call::Low { .. } | Call::High { .. })).collect();
+        let encodes: Vec<usize> = before.iter().filter_map(|c| if let Call::Encode { count } = c { Some(*count) } else { None }).collect();
+        let want_encodes = if v == Variant::Oracle { vec![4; 4] } else { vec![4; 2] };
+        assert_eq!(encodes, want_encodes, "{v:?}");
+        assert_eq!(matches!(before[0], Call::Macros { .. }), v == Variant::HilewmC);
+    }
+    let mut wm = Stub::new();
+    let mut legacy = small(Variant::Flat, "pusht-d25");
+    legacy.legacy_offset = true;
+    legacy.budget = Some(7);
+    let mut n = 0;
+    let r = run_cell(&legacy, &mut wm, &ds, &mut |_, _, _| n += 1).unwrap();
+    assert_eq!(n, 7, "an explicit budget overrides 2d");
+    assert_eq!(r.records.len(), 4);
+}
+
+#[test]
+fn cell_errors_come_before_any_planning() {
+    let ds = dataset();
+    let mut wm = Stub::lewm_only();
+    let e = run_cell(&small(Variant::Hilewm, "pusht-d25"), &mut wm, &ds, &mut |_, _, _| {}).unwrap_err();
+    assert!(e.to_string().contains("needs high-level weights"), "{e}");
+    assert!(wm.log.is_empty());
+    let mut wm = Stub::new();
+    let mut c = small(Variant::Flat, "pusht-d75");
+    c.episodes = 10_000;
+    let e = run_cell(&c, &mut wm, &ds, &mut |_, _, _| {}).unwrap_err();
+    assert!(e.to_string().contains("requested"), "{e}");
+    assert!(wm.log.is_empty());
+}

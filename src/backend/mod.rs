@@ -2,6 +2,9 @@
 //! tested against each other. All calls are batched over envs (E) and candidates (N);
 //! buffers are row-major f32.
 pub mod cpu;
+pub mod forward;
+pub mod gpu;
+pub mod select;
 
 use crate::model::config::ModelConfig;
 use crate::{Error, Result};

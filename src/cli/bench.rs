@@ -37,6 +37,9 @@ pub struct BenchArgs {
     /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
+    /// Candidates per CPU work block (memory vs GEMM size).
+    #[arg(long, default_value_t = 128)]
+    cpu_block: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -53,10 +56,18 @@ pub fn run(a: BenchArgs) -> Result<()> {
             LoadedWeights::from_file(&model_file(&cfg, &random_params(&cfg, 0), false)?, cfg)?
         }
     };
-    let mut be = CpuBackend::new(&w, a.threads)?;
-    if a.no_savings {
-        be.savings = Savings::NONE;
-    }
+    let mut be: Box<dyn WorldModel> = match a.backend {
+        BackendKind::Cpu => {
+            let mut c = CpuBackend::new(&w, a.threads)?;
+            c.block = a.cpu_block;
+            if a.no_savings {
+                c.savings = Savings::NONE;
+            }
+            Box::new(c)
+        }
+        _ if a.no_savings => bail!("--no-savings is a CPU-backend comparison; the GPU backend always uses the exact savings"),
+        k => k.open(&w, a.threads)?,
+    };
     let threads = rayon_threads(a.threads);
     let info = be.describe();
     println!("backend: {} ({})", info.backend, info.device);
@@ -64,6 +75,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         images: a.images,
         samples: a.samples,
         iterations: a.iterations,
+        topk: 30,
         horizon: a.horizon,
         envs: a.envs.clone(),
         reuse_kv: !a.no_savings,
@@ -72,7 +84,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut figs = bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?;
     figs.iter().for_each(show);
     let mut log = show;
-    figs.extend(bench::run(&mut be, &opts, &mut log)?);
+    figs.extend(bench::run(be.as_mut(), &opts, &mut log)?);
     let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value).unwrap_or(f64::NAN);
     let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value).unwrap_or(f64::NAN);
     println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * pred / ceiling);

@@ -47,7 +47,7 @@ fn every_variant_runs_through_hilewm_eval_and_writes_records() {
         ("hilewm", "pusht-d25", SMALL),
         ("hilewm-c", "pusht-d25", &[SMALL, &["--set", "high.solver.bank_size=64"]].concat()),
         ("hilewm-c", "pusht-d25-staged", &[SMALL, &["--set", "high.solver.bank_size=64"]].concat()),
-        ("hilewm", "pusht-d25-staged", SMALL),
+        ("hilewm", "pusht-d25-staged", &[SMALL, &["--backend", "auto"]].concat()),
         ("oracle", "pusht-d25-staged", SMALL),
     ];
     for (i, (variant, preset, extra)) in cases.iter().enumerate() {

@@ -40,6 +40,10 @@ pub struct BenchArgs {
     /// Candidates per CPU work block (memory vs GEMM size).
     #[arg(long, default_value_t = 128)]
     cpu_block: usize,
+    /// The GPU's fp32 peak in TFLOP/s, for the fraction-of-peak figure (default: a table of
+    /// known adapters).
+    #[arg(long)]
+    peak_tflops: Option<f64>,
     /// Also write the figures here as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -81,7 +85,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
         reuse_kv: !a.no_savings,
     };
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
-    let mut figs = bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?;
+    let mut figs = if info.backend == "gpu" {
+        super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops)?
+    } else {
+        bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?
+    };
     figs.iter().for_each(show);
     let mut log = show;
     figs.extend(bench::run(be.as_mut(), &opts, &mut log)?);

@@ -3,7 +3,9 @@
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
 use hilewm::backend::gpu::device::{choose, forced_adapter};
-use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuOptions};
+use hilewm::backend::gpu::bench::{gemm_gflops, known_fp32_peak_tflops};
+use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuContext, GpuOptions};
+use hilewm::eval::bench::Figure;
 use hilewm::backend::{CandShape, Frames, Latents, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
@@ -144,4 +146,28 @@ fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, sa
         None => bail!("profiling was not active"),
     }
     Ok(())
+}
+
+/// The GEMM kernel alone at predictor shapes on the chosen adapter (for `bench --backend
+/// gpu`): one figure per shape, `gemm-ceiling` (their FLOP-weighted mean) and, where the
+/// adapter's fp32 peak is known or given, the fraction of it.
+pub fn gemm_figures(rows: usize, shapes: &[(usize, usize)], peak_tflops: Option<f64>) -> Result<Vec<Figure>> {
+    let ctx = GpuContext::open(None)?;
+    let name = ctx.dev.summary.label();
+    let mut figs = Vec::new();
+    let mut mean = f64::NAN;
+    for (shape, g) in gemm_gflops(&ctx, rows, shapes)? {
+        match shape {
+            Some((r, i, o)) => figs.push(Figure { name: format!("gpu-gemm-{r}x{i}x{o}"), value: g, unit: "GFLOP/s".into(), note: "WGSL register-tiled GEMM".into() }),
+            None => {
+                mean = g;
+                figs.push(Figure { name: "gemm-ceiling".into(), value: g, unit: "GFLOP/s".into(), note: "GPU GEMM kernel, FLOP-weighted over the predictor's shapes".into() });
+            }
+        }
+    }
+    match peak_tflops.or_else(|| known_fp32_peak_tflops(&name)) {
+        Some(p) => figs.push(Figure { name: "gemm-fp32-peak-fraction".into(), value: 100.0 * mean / (p * 1e3), unit: "%".into(), note: format!("of {p} TFLOP/s fp32 ({name})") }),
+        None => println!("fp32 peak of {name} unknown: pass --peak-tflops for the fraction of peak"),
+    }
+    Ok(figs)
 }

@@ -1,6 +1,7 @@
 //! The wgpu backend: device selection, WGSL kernels (`shaders/`), programs of cached kernel
 //! calls replayed with one submit per call, activation arenas, timestamp profiling.
 pub mod backend;
+pub mod bench;
 pub mod device;
 pub mod encoders;
 pub mod kernels;

@@ -50,6 +50,29 @@ pub enum GpuCmd {
         #[arg(long, default_value = "gpu-profile.json")]
         trace: PathBuf,
     },
+    /// Every WorldModel call on the GPU vs the CPU backend, on a random model and inputs;
+    /// fails when a relative error exceeds --tol.
+    Parity {
+        #[arg(long, default_value = "hilewm-pusht")]
+        preset: String,
+        #[arg(long, default_value_t = 2)]
+        envs: usize,
+        #[arg(long, default_value_t = 64)]
+        samples: usize,
+        #[arg(long, default_value_t = 5)]
+        horizon: usize,
+        #[arg(long, default_value_t = 3)]
+        high_horizon: usize,
+        #[arg(long, default_value_t = 2)]
+        images: usize,
+        #[arg(long, default_value_t = 1e-4)]
+        tol: f64,
+        #[arg(long)]
+        adapter: Option<String>,
+        /// CPU threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
 }
 
 pub fn run(cmd: GpuCmd) -> Result<()> {
@@ -58,7 +81,81 @@ pub fn run(cmd: GpuCmd) -> Result<()> {
         GpuCmd::Profile { preset, weights, level, envs, samples, horizon, adapter, trace } => {
             profile(&preset, weights, level, envs, samples, horizon, adapter, &trace)
         }
+        GpuCmd::Parity { preset, envs, samples, horizon, high_horizon, images, tol, adapter, threads } => {
+            parity(&preset, envs, samples, horizon, high_horizon, images, tol, adapter, threads)
+        }
     }
+}
+
+/// max |g - c| / max(|c|, 1% of max |c|).
+fn rel_err(g: &[f32], c: &[f32]) -> f64 {
+    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
+    g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs() / (b.abs() as f64).max(0.01 * scale)).fold(0.0, f64::max)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn parity(preset: &str, envs: usize, samples: usize, horizon: usize, hh: usize, images: usize, tol: f64, adapter: Option<String>, threads: usize) -> Result<()> {
+    use hilewm::backend::cpu::CpuBackend;
+    use hilewm::backend::ChunkShape;
+    if envs == 0 || samples == 0 || horizon == 0 || hh == 0 || images == 0 {
+        bail!("--envs, --samples, --horizon, --high-horizon and --images must be > 0");
+    }
+    let cfg = ModelConfig::preset(preset)?;
+    let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg.clone(), dtypes: Default::default() };
+    let mut gpu = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
+    let mut cpu = CpuBackend::new(&w, threads)?;
+    println!("gpu: {}\ncpu: {}", gpu.describe().device, cpu.describe().device);
+    let d = cfg.latent_dim();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut r = |n: usize, s: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-s..s)).collect() };
+    let ctx = Latents::new(envs, d, r(envs * d, 1.0))?;
+    let goal = Latents::new(envs, d, r(envs * d, 1.0))?;
+    let mut worst = 0.0f64;
+    let mut report = |what: &str, g: &[f32], c: &[f32], secs: (f64, f64)| {
+        let e = rel_err(g, c);
+        worst = worst.max(e);
+        println!("{what:<16} rel err {e:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", secs.0 * 1e3, secs.1 * 1e3);
+    };
+    let time = |f: &mut dyn FnMut() -> hilewm::Result<Vec<f32>>| -> hilewm::Result<(Vec<f32>, f64)> {
+        let t = std::time::Instant::now();
+        let v = f()?;
+        Ok((v, t.elapsed().as_secs_f64()))
+    };
+    let shape = CandShape { envs, cands: samples, horizon, dim: cfg.block_dim() };
+    let acts = r(shape.len(), 1.5);
+    let (g, tg) = time(&mut || gpu.low_costs(&ctx, &goal, &acts, shape))?;
+    let (c, tc) = time(&mut || cpu.low_costs(&ctx, &goal, &acts, shape))?;
+    report("low_costs", &g, &c, (tg, tc));
+    let (g, tg) = time(&mut || gpu.low_rollout(&ctx, &acts, shape).map(|l| l.data))?;
+    let (c, tc) = time(&mut || cpu.low_rollout(&ctx, &acts, shape).map(|l| l.data))?;
+    report("low_rollout", &g, &c, (tg, tc));
+    if let Some(h) = cfg.high.as_ref() {
+        let shape = CandShape { envs, cands: samples, horizon: hh, dim: h.macro_encoder.latent_dim };
+        let m = r(shape.len(), 1.5);
+        let (g, tg) = time(&mut || gpu.high_costs(&ctx, &goal, &m, shape))?;
+        let (c, tc) = time(&mut || cpu.high_costs(&ctx, &goal, &m, shape))?;
+        report("high_costs", &g, &c, (tg, tc));
+        let (g, tg) = time(&mut || gpu.high_rollout(&ctx, &m, shape).map(|l| l.data))?;
+        let (c, tc) = time(&mut || cpu.high_rollout(&ctx, &m, shape).map(|l| l.data))?;
+        report("high_rollout", &g, &c, (tg, tc));
+        let cs = ChunkShape { batch: samples, max_len: h.macro_encoder.max_seq_len, dim: cfg.block_dim() };
+        let chunks = r(cs.batch * cs.max_len * cs.dim, 1.5);
+        let lens: Vec<u32> = (0..cs.batch).map(|i| 1 + (i % cs.max_len) as u32).collect();
+        let (g, tg) = time(&mut || gpu.encode_macros(&chunks, &lens, cs))?;
+        let (c, tc) = time(&mut || cpu.encode_macros(&chunks, &lens, cs))?;
+        report("encode_macros", &g, &c, (tg, tc));
+    }
+    let s = cfg.encoder.image_size;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let frames = Frames { count: images, height: s, width: s, data: (0..images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
+    let (g, tg) = time(&mut || gpu.encode(&frames).map(|l| l.data))?;
+    let (c, tc) = time(&mut || cpu.encode(&frames).map(|l| l.data))?;
+    report("encode", &g, &c, (tg, tc));
+    println!("worst relative error {worst:.2e} (tolerance {tol:.0e}); first GPU calls include pipeline compilation");
+    if worst > tol {
+        bail!("GPU and CPU backends disagree: relative error {worst:.2e} > {tol:.0e}");
+    }
+    Ok(())
 }
 
 fn info(adapter: Option<String>) -> Result<()> {

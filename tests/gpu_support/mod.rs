@@ -17,7 +17,10 @@ pub fn gpu(test: &str) -> Option<Arc<GpuContext>> {
             if std::env::var(REQUIRE_GPU_ENV).as_deref() == Ok("1") {
                 panic!("{REQUIRE_GPU_ENV}=1 but no GPU adapter: {e}");
             }
-            eprintln!("\n*** SKIPPED GPU TEST {test}: no adapter ({e}) ***\n");
+            // Written to the real stderr, past the test harness's capture, so a run without
+            // an adapter says loudly what it did not test.
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "\n*** SKIPPED GPU TEST {test}: no adapter ({e}); set {REQUIRE_GPU_ENV}=1 to fail instead ***");
             None
         }
     }

@@ -40,12 +40,15 @@ struct Grow {
 }
 
 impl Grow {
-    /// The buffer, reallocated when smaller than `bytes`; the flag says it was.
+    /// The buffer, reallocated when smaller than `bytes`; the flag says it was. Growth rounds
+    /// up to a power of two but never past the binding limit, so a bound buffer stays bindable.
     fn get(&mut self, ctx: &GpuContext, label: &str, bytes: u64) -> (wgpu::Buffer, bool) {
         match &self.buf {
             Some(b) if b.size() >= bytes => (b.clone(), false),
             _ => {
-                let b = ctx.buffer(label, bytes.max(16).next_power_of_two());
+                let lim = ctx.dev.limits.max_storage_buffer_binding_size;
+                let size = if bytes <= lim { bytes.max(16).next_power_of_two().min(lim) } else { bytes };
+                let b = ctx.buffer(label, size);
                 self.buf = Some(b.clone());
                 (b, true)
             }
@@ -67,6 +70,9 @@ struct Level {
     cands: Grow,
     ctx: Grow,
     goal: Grow,
+    /// Costs `[R]`, bound by the cost kernel.
+    costs: Grow,
+    /// Finals / waypoints: only a copy destination, so it may exceed the binding limit.
     out: Grow,
     programs: HashMap<Key, super::program::Program>,
 }
@@ -191,7 +197,7 @@ impl GpuBackend {
         let (cb, g1) = lv.cands.get(c, "candidates", cand_bytes);
         let (xb, g2) = lv.ctx.get(c, "context", (ctx_l.data.len() * 4) as u64);
         let (gb, g3) = lv.goal.get(c, "goals", (shape.envs * d * 4) as u64);
-        let (ob, g4) = lv.out.get(c, "outputs", out_bytes);
+        let (ob, g4) = if out == Output::Costs { lv.costs.get(c, "costs", out_bytes) } else { lv.out.get(c, "outputs", out_bytes) };
         if g1 || g2 || g3 || g4 {
             lv.programs.clear();
         }

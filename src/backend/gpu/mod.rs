@@ -101,7 +101,7 @@ impl GpuContext {
             if staging.as_ref().is_none_or(|s| s.size() < bytes) {
                 *staging = Some(dev.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("staging"),
-                    size: bytes.next_power_of_two().max(256),
+                    size: bytes.next_power_of_two().min(dev.limits.max_buffer_size).max(bytes).max(256),
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }));

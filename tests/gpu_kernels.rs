@@ -41,6 +41,13 @@ fn gemm_ref(p: &GemmParams, x: &[f32], w: &[f32], b: &[f32], g: &[f32], out0: &[
 }
 
 fn run_gemm(name: &str, seed: u64, p: GemmParams, act: Act, xlen: usize, olen: usize, glen: usize) {
+    for tile in [GemmTile::Small, GemmTile::Large] {
+        run_gemm_tile(&format!("{name} ({tile:?} tile)"), seed, tile, p, act, xlen, olen, glen);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_gemm_tile(name: &str, seed: u64, tile: GemmTile, p: GemmParams, act: Act, xlen: usize, olen: usize, glen: usize) {
     let Some(ctx) = gpu(name) else { return };
     let mut r = rng(seed);
     let x = rand_vec(&mut r, xlen, 1.0);
@@ -51,7 +58,7 @@ fn run_gemm(name: &str, seed: u64, p: GemmParams, act: Act, xlen: usize, olen: u
     let want = gemm_ref(&p, &x, &w, &b, &g, &o0, act);
     let (xb, wb, bb, gb, ob) = (ctx.upload("x", &x), ctx.upload("w", &w), ctx.upload("b", &b), ctx.upload("g", &g), ctx.upload("o", &o0));
     let mut pb = ProgramBuilder::new(&ctx);
-    pb.gemm(p, &xb, &wb, p.has_bias().then_some(&bb), (p.residual() == 2).then_some(&gb), &ob);
+    pb.gemm_tiled(tile, p, &xb, &wb, p.has_bias().then_some(&bb), (p.residual() == 2).then_some(&gb), &ob);
     let prog = pb.finish();
     let got = ctx.run(&[&prog], Some((&ob, (olen * 4) as u64))).unwrap();
     assert_close(name, &got, &want, TOL);
@@ -65,8 +72,8 @@ fn gemm_plain_odd_sizes() {
 
 #[test]
 fn gemm_bias_gelu_multi_tile() {
-    // 2x3 tiles in (M,N), K spans several 16-slices with a remainder.
-    let (m, n, k) = (130, 150, 83);
+    // 3x3 small / 2x2 large tiles in (M,N), K spans several 16-slices with a remainder.
+    let (m, n, k) = (150, 140, 83);
     let p = GemmParams::new(m, n, k).with_flags(true, Act::Gelu, Residual::None);
     run_gemm("gemm_bias_gelu_multi_tile", 2, p, Act::Gelu, m * k, m * n, 0);
 }

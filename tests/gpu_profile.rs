@@ -33,7 +33,7 @@ fn profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace() {
     ctx.set_profiling(false).unwrap();
     let names: Vec<(&str, usize)> = stages.iter().map(|s| (s.0.as_str(), s.1)).collect();
     assert!(names.contains(&("alpha", 2)) && names.contains(&("beta", 1)), "{names:?}");
-    assert!(kernels.iter().any(|k| k.0 == "gemm" && k.1 == 2), "{kernels:?}");
+    assert!(kernels.iter().any(|k| k.0.starts_with("gemm") && k.1 == 2), "{kernels:?}");
     assert!(stages.iter().all(|s| s.2 >= 0.0 && s.2.is_finite()));
 }
 

@@ -8,7 +8,7 @@ const COMMON: &str = include_str!("../../../shaders/common.wgsl");
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
-    Gemm,
+    Gemm(GemmTile),
     Norm,
     /// Variant: the largest head width it handles (`DH_MAX`, a private array size).
     Attention(u32),
@@ -20,7 +20,8 @@ pub enum Kernel {
 impl Kernel {
     pub fn name(&self) -> &'static str {
         match self {
-            Kernel::Gemm => "gemm",
+            Kernel::Gemm(GemmTile::Small) => "gemm64",
+            Kernel::Gemm(GemmTile::Large) => "gemm128",
             Kernel::Norm => "layernorm",
             Kernel::Attention(_) => "attention",
             Kernel::Rows => "rows",
@@ -31,7 +32,9 @@ impl Kernel {
 
     fn source(&self) -> String {
         let body = match self {
-            Kernel::Gemm => include_str!("../../../shaders/gemm.wgsl").to_string(),
+            Kernel::Gemm(GemmTile::Small) => include_str!("../../../shaders/gemm.wgsl").to_string(),
+            Kernel::Gemm(GemmTile::Large) => include_str!("../../../shaders/gemm.wgsl")
+                .replace("const TM: u32 = 4u;\nconst BK: u32 = 16u;", "const TM: u32 = 8u;\nconst BK: u32 = 8u;"),
             Kernel::Norm => include_str!("../../../shaders/norm.wgsl").to_string(),
             Kernel::Attention(dh) => include_str!("../../../shaders/attention.wgsl")
                 .replace("const DH_MAX: u32 = 64u;", &format!("const DH_MAX: u32 = {dh}u;")),
@@ -40,6 +43,31 @@ impl Kernel {
             Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
         };
         format!("{COMMON}\n{body}")
+    }
+}
+
+/// GEMM output tile per workgroup: 64x64 (4x4 per thread) or 128x128 (8x8 per thread).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum GemmTile {
+    Small,
+    Large,
+}
+
+impl GemmTile {
+    pub fn edge(self) -> u32 {
+        match self {
+            GemmTile::Small => 64,
+            GemmTile::Large => 128,
+        }
+    }
+    /// Large tiles halve workgroup-memory traffic per FMA but need enough tiles to fill a big
+    /// GPU (~100+ compute units, two workgroups each); narrow problems (N = 192) stay small.
+    pub fn for_shape(m: u32, n: u32) -> Self {
+        if m.div_ceil(128) * n.div_ceil(128) >= 264 {
+            GemmTile::Large
+        } else {
+            GemmTile::Small
+        }
     }
 }
 
@@ -194,8 +222,9 @@ impl GemmParams {
     pub fn residual(&self) -> u32 {
         (self.flags >> 3) & 3
     }
-    pub fn groups(&self) -> [u32; 3] {
-        [self.n.div_ceil(64), self.m.div_ceil(64), 1]
+    pub fn groups(&self, tile: GemmTile) -> [u32; 3] {
+        let e = tile.edge();
+        [self.n.div_ceil(e), self.m.div_ceil(e), 1]
     }
 }
 

@@ -99,12 +99,18 @@ impl<'a> ProgramBuilder<'a> {
     }
 
     /// `out = epilogue(x W^T)`; `bias` required iff the params say so, `gate` iff gated.
+    /// Picks the tile by problem size (`GemmTile::for_shape`).
     pub fn gemm(&mut self, p: GemmParams, x: &wgpu::Buffer, w: &wgpu::Buffer, bias: Option<&wgpu::Buffer>, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
+        self.gemm_tiled(GemmTile::for_shape(p.m, p.n), p, x, w, bias, gate, out);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub fn gemm_tiled(&mut self, tile: GemmTile, p: GemmParams, x: &wgpu::Buffer, w: &wgpu::Buffer, bias: Option<&wgpu::Buffer>, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
         debug_assert_eq!(p.has_bias(), bias.is_some());
         debug_assert_eq!(p.residual() == 2, gate.is_some());
         let d = &self.ctx.dummy;
-        let g = p.groups();
-        self.push(Kernel::Gemm, &p, vec![x.clone(), w.clone(), bias.unwrap_or(d).clone(), gate.unwrap_or(d).clone(), out.clone()], g);
+        let g = p.groups(tile);
+        self.push(Kernel::Gemm(tile), &p, vec![x.clone(), w.clone(), bias.unwrap_or(d).clone(), gate.unwrap_or(d).clone(), out.clone()], g);
     }
 
     /// LayerNorm (+affine / modulation / second affine norm, per the params' flags).

@@ -16,6 +16,9 @@ use std::sync::Arc;
 /// Environment variable capping candidates (or images / chunks) per chunk: for tests of
 /// chunking and for memory-limited devices.
 pub const CHUNK_ENV: &str = "HILEWM_GPU_CHUNK";
+/// Environment variable: the activation budget per chunk in MiB (default 1024). Larger
+/// budgets mean fewer, bigger chunks (fewer dispatches, larger GEMMs) on big GPUs.
+pub const MEMORY_ENV: &str = "HILEWM_GPU_MEMORY_MIB";
 
 #[derive(Clone, Debug)]
 pub struct GpuOptions {
@@ -29,7 +32,8 @@ pub struct GpuOptions {
 
 impl Default for GpuOptions {
     fn default() -> Self {
-        GpuOptions { adapter: None, memory_budget: 1 << 30, max_chunk: None }
+        let mib = std::env::var(MEMORY_ENV).ok().and_then(|v| v.parse::<u64>().ok()).filter(|&m| m > 0).unwrap_or(1024);
+        GpuOptions { adapter: None, memory_budget: mib << 20, max_chunk: None }
     }
 }
 

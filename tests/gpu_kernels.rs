@@ -200,6 +200,7 @@ fn layernorm_more_rows_than_one_grid_dimension() {
 }
 
 /// Reference attention with the kernel's addressing (causal / key lengths).
+#[allow(clippy::needless_range_loop)]
 fn attn_ref(p: &AttnParams, qkv: &[f32], lens: &[u32]) -> Vec<f64> {
     let (dh, ld) = (p.dh as usize, p.ld as usize);
     let mut out = vec![0.0; p.seqs as usize * p.tq as usize * p.ldo as usize];

@@ -181,7 +181,7 @@ fn info(adapter: Option<String>) -> Result<()> {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, samples: usize, horizon: usize, adapter: Option<String>, trace: &PathBuf) -> Result<()> {
+fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, samples: usize, horizon: usize, adapter: Option<String>, trace: &std::path::Path) -> Result<()> {
     if envs == 0 || samples == 0 || horizon == 0 {
         bail!("--envs, --samples and --horizon must be > 0");
     }

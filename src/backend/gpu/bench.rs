@@ -28,7 +28,10 @@ pub fn known_fp32_peak_tflops(adapter: &str) -> Option<f64> {
 
 /// GFLOP/s of `y[rows, dout] = x[rows, din] W^T + b` for each `(din, dout)`, then the
 /// FLOP-weighted mean as the last entry (`shape` None).
-pub fn gemm_gflops(ctx: &GpuContext, rows: usize, shapes: &[(usize, usize)]) -> Result<Vec<(Option<(usize, usize, usize)>, f64)>> {
+/// (rows, in, out) of one measured GEMM; None for the FLOP-weighted mean.
+pub type GemmShape = Option<(usize, usize, usize)>;
+
+pub fn gemm_gflops(ctx: &GpuContext, rows: usize, shapes: &[(usize, usize)]) -> Result<Vec<(GemmShape, f64)>> {
     let mut out = Vec::new();
     let (mut tf, mut tt) = (0.0, 0.0);
     for &(din, dout) in shapes {

@@ -72,7 +72,7 @@ impl GpuContext {
 
     /// Queues a write (takes effect at the next submit, before its commands). Pads to 4 bytes.
     pub fn write(&self, buf: &wgpu::Buffer, offset: u64, bytes: &[u8]) {
-        if bytes.len() % 4 == 0 {
+        if bytes.len().is_multiple_of(4) {
             self.dev.queue.write_buffer(buf, offset, bytes);
         } else {
             let mut v = bytes.to_vec();

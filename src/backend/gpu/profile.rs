@@ -14,6 +14,9 @@ pub struct KernelTime {
     pub dur_ns: f64,
 }
 
+/// (name, dispatches, total ms).
+pub type Sum = (String, usize, f64);
+
 pub struct Profiler {
     sets: Vec<wgpu::QuerySet>,
     resolve: Option<wgpu::Buffer>,
@@ -90,7 +93,7 @@ impl Profiler {
     }
 
     /// Per-stage and per-kernel sums: (name, dispatches, total ms).
-    pub fn summary(&self) -> (Vec<(String, usize, f64)>, Vec<(String, usize, f64)>) {
+    pub fn summary(&self) -> (Vec<Sum>, Vec<Sum>) {
         let sum = |key: &dyn Fn(&KernelTime) -> String| {
             let mut m: BTreeMap<String, (usize, f64)> = BTreeMap::new();
             for r in &self.records {

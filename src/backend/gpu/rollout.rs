@@ -109,6 +109,7 @@ pub struct RolloutIo<'a> {
     pub out: &'a wgpu::Buffer,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn gemm(pb: &mut ProgramBuilder, l: &GLinear, mut p: GemmParams, act: Act, res: Residual, x: &wgpu::Buffer, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
     let keep = p;
     p = GemmParams { flags: 0, ..keep }.with_flags(l.b.is_some(), act, res);

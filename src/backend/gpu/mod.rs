@@ -1,6 +1,7 @@
 //! The wgpu backend: device selection, WGSL kernels (`shaders/`), programs of cached kernel
 //! calls replayed with one submit per call, activation arenas, timestamp profiling.
 pub mod backend;
+pub mod bench;
 pub mod device;
 pub mod encoders;
 pub mod kernels;
@@ -71,7 +72,7 @@ impl GpuContext {
 
     /// Queues a write (takes effect at the next submit, before its commands). Pads to 4 bytes.
     pub fn write(&self, buf: &wgpu::Buffer, offset: u64, bytes: &[u8]) {
-        if bytes.len() % 4 == 0 {
+        if bytes.len().is_multiple_of(4) {
             self.dev.queue.write_buffer(buf, offset, bytes);
         } else {
             let mut v = bytes.to_vec();
@@ -100,7 +101,7 @@ impl GpuContext {
             if staging.as_ref().is_none_or(|s| s.size() < bytes) {
                 *staging = Some(dev.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("staging"),
-                    size: bytes.next_power_of_two().max(256),
+                    size: bytes.next_power_of_two().min(dev.limits.max_buffer_size).max(bytes).max(256),
                     usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                     mapped_at_creation: false,
                 }));

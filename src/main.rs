@@ -20,6 +20,8 @@ enum Cmd {
     Eval(cli::eval::EvalCmd),
     #[command(flatten)]
     Gpu(cli::gpu::GpuCmd),
+    #[command(flatten)]
+    Sweep(cli::sweep::SweepCmd),
     /// Throughput figures of a backend (printed, and JSON with --out).
     Bench(cli::bench::BenchArgs),
 }
@@ -30,6 +32,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Env(c) => cli::env::run(c),
         Cmd::Eval(c) => cli::eval::run(c),
         Cmd::Gpu(c) => cli::gpu::run(c),
+        Cmd::Sweep(c) => cli::sweep::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
     }
 }

@@ -5,3 +5,4 @@ pub mod engine;
 pub mod env;
 pub mod eval;
 pub mod gpu;
+pub mod sweep;

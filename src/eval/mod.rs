@@ -1,8 +1,12 @@
 //! Evaluation cells, sweeps, reports and benchmarks.
 pub mod bench;
 pub mod cell;
+pub mod diagnose;
 pub mod presets;
 pub mod pusht;
+pub mod report;
 pub mod run;
+pub mod sweep;
+pub mod video;
 
 pub use cell::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};

@@ -66,13 +66,12 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
     })
 }
 
-/// Runs the cell. `progress(step, budget, successes)` after every env step.
-pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    let setup = std::time::Instant::now();
-    let eps = check_cell(cfg, wm, ds)?;
+/// The policy and episode batch of `eps` (some or all of the cell's episodes; `ids` their
+/// positions in the cell's start list, which key their random streams): the bank for
+/// hilewm-c, goal latents, oracle waypoints.
+pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
     let stats = dataset_stats(ds)?;
-    let size = wm.config().encoder.image_size;
-    let renderer = Renderer::new(size)?;
+    let renderer = Renderer::new(wm.config().encoder.image_size)?;
     let bank = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {
             HighSolver::Empirical(e) => {
@@ -86,7 +85,7 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progres
     };
     let goals: Vec<_> = eps.iter().map(|e| e.goal).collect();
     let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
-    let mut episodes = Episodes::new(goal_z, (0..eps.len() as u64).collect())?;
+    let mut episodes = Episodes::new(goal_z, ids)?;
     if cfg.variant == Variant::Oracle {
         // Stage k's target: the dataset state k stage durations after the start, capped at the goal.
         let dur = cfg.stage_duration();
@@ -97,7 +96,15 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progres
         }
         episodes.waypoints = Some(w);
     }
-    let mut pol = policy(cfg, wm, stats, bank)?;
+    Ok((policy(cfg, wm, stats, bank)?, episodes))
+}
+
+/// Runs the cell. `progress(step, budget, successes)` after every env step.
+pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    let setup = std::time::Instant::now();
+    let eps = check_cell(cfg, wm, ds)?;
+    let size = wm.config().encoder.image_size;
+    let (mut pol, episodes) = prepare(cfg, wm, ds, &eps, (0..eps.len() as u64).collect())?;
     let mut env = PushtBatch::new(&eps, size)?;
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();

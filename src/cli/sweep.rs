@@ -1,0 +1,325 @@
+//! `hilewm sweep`, `hilewm report` and `hilewm diagnose`.
+use super::engine::BackendKind;
+use anyhow::{bail, Context, Result};
+use clap::Subcommand;
+use hilewm::data::read_dataset;
+use hilewm::eval::diagnose::{self, ForecastSpec};
+use hilewm::eval::report::{self, Merged};
+use hilewm::eval::sweep::{self, Appender, GridOptions, Models, BUILTIN_GRIDS};
+use hilewm::eval::{presets, video, CellConfig, Variant};
+use hilewm::weights::LoadedWeights;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+
+#[derive(Subcommand)]
+pub enum SweepCmd {
+    /// Run a grid of cells (a built-in grid or a TOML file), appending one result line per
+    /// finished cell to --out; a rerun skips finished cells.
+    Sweep {
+        /// Built-in grid name (`--list`) or a TOML grid file.
+        #[arg(default_value = "pusht-paper")]
+        grid: String,
+        /// Model file for the hierarchical and oracle cells (and flat ones without --flat-weights).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Model file for the flat cells (a LeWM file), when not --weights.
+        #[arg(long)]
+        flat_weights: Option<PathBuf>,
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Results file (JSON lines), created or resumed.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th.
+        #[arg(long)]
+        shard: Option<String>,
+        /// Episodes per cell for every cell (makes a different grid).
+        #[arg(long)]
+        episodes: Option<usize>,
+        /// Seeds for every cell (comma-separated; makes a different grid).
+        #[arg(long, value_delimiter = ',')]
+        seeds: Vec<u64>,
+        /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
+        #[arg(long = "set")]
+        sets: Vec<String>,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        /// CPU threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// List the cells (with their state in --out) and exit.
+        #[arg(long)]
+        dry_run: bool,
+        /// List the built-in grids and exit.
+        #[arg(long)]
+        list: bool,
+    },
+    /// Merge results files (shards) into the paper-style table (markdown, CSV), per-cell CSV
+    /// and an SVG of success against offset; optionally GIFs of chosen episodes.
+    Report {
+        /// Results files of `hilewm sweep` (or `hilewm eval --out`).
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+        #[arg(long, default_value = "report")]
+        out_dir: PathBuf,
+        /// Episode GIFs: CELL:EPISODES, CELL a cell key (or a unique prefix or part of one,
+        /// see cells.csv), EPISODES comma-separated positions, e.g. hilewm-c-d50-s42:0,3.
+        #[arg(long)]
+        video: Vec<String>,
+        /// Model files and dataset for --video (the episodes are re-run).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long)]
+        flat_weights: Option<PathBuf>,
+        #[arg(long)]
+        dataset: Option<PathBuf>,
+        /// Pixels per side of each GIF panel.
+        #[arg(long, default_value_t = 192)]
+        video_size: usize,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// The high-level forecast diagnostic on dataset trajectories: per-dimension MSE of the
+    /// stage predictions, teacher-forced, open-loop with true macros, open-loop with CEM macros.
+    Diagnose {
+        /// A Hi-LeWM model file.
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Offset d (env steps) of the final state.
+        #[arg(long, default_value_t = 50)]
+        d: usize,
+        /// Stages h_h (each d / h_h env steps).
+        #[arg(long = "h_h", alias = "h-h", default_value_t = 2)]
+        h_h: usize,
+        /// Trajectory pairs.
+        #[arg(long, default_value_t = 50)]
+        pairs: usize,
+        #[arg(long, default_value_t = 42)]
+        seed: u64,
+        /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM).
+        #[arg(long, default_value = "hilewm")]
+        variant: String,
+        /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h).
+        #[arg(long)]
+        preset: Option<String>,
+        /// Override a cell field, e.g. --set high.solver.samples=64 (repeatable).
+        #[arg(long = "set")]
+        sets: Vec<String>,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Write the numbers as JSON.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+pub fn run(cmd: SweepCmd) -> Result<()> {
+    match cmd {
+        SweepCmd::Sweep { grid, weights, flat_weights, dataset, out, shard, episodes, seeds, sets, backend, threads, dry_run, list } => {
+            if list {
+                for (n, what) in BUILTIN_GRIDS {
+                    println!("{n}: {what}");
+                }
+                return Ok(());
+            }
+            let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides: CellConfig::parse_sets(&sets)? };
+            let g = sweep::load(&grid, &opts)?;
+            let (si, sn) = match &shard {
+                Some(s) => sweep::parse_shard(s)?,
+                None => (0, 1),
+            };
+            let cells = g.shard(si, sn)?;
+            let resume = match &out {
+                Some(p) => sweep::inspect(p, &g)?,
+                None if dry_run => Default::default(),
+                None => bail!("--out RESULTS.jsonl is required (the file the sweep appends to and resumes from)"),
+            };
+            let todo = sweep::pending(&cells, &resume);
+            println!(
+                "grid {} (hash {}): {} cells; shard {si}/{sn}: {} cells, {} done, {} to run",
+                g.name,
+                g.hash(),
+                g.cells.len(),
+                cells.len(),
+                cells.len() - todo.len(),
+                todo.len()
+            );
+            if resume.partial_tail > 0 {
+                println!("the results file ends in a partial line ({} bytes, a killed run): it is cut off and its cell reruns", resume.partial_tail);
+            }
+            if dry_run {
+                for c in &cells {
+                    let state = if resume.done.contains(&c.key) { "done" } else { "todo" };
+                    println!("{state} {} {} {}", c.key, c.preset, report::describe(&c.config));
+                }
+                return Ok(());
+            }
+            let out = out.expect("checked above");
+            if todo.is_empty() {
+                println!("nothing to run: every cell of this shard is in {}", out.display());
+                return Ok(());
+            }
+            let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
+            let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
+            let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+            if need_main && models.main.is_none() {
+                bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
+            }
+            let dataset = dataset.context("--dataset is required (eval starts, goals, action stats, macro bank)")?;
+            let ds = read_dataset(&dataset)?;
+            sweep::check_all(&todo, &mut models, &ds)?;
+            let mut app = Appender::open(&out, &g, &resume)?;
+            let n = todo.len();
+            let bar = ProgressBar::new(0);
+            bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
+            let t0 = std::time::Instant::now();
+            sweep::run_cells(
+                &todo,
+                &mut models,
+                &ds,
+                &mut app,
+                &mut |i, step, budget, k| {
+                    if step == 1 {
+                        bar.reset();
+                        bar.set_length(budget as u64);
+                        bar.set_prefix(format!("[{}/{n}] {}", i + 1, todo[i].key));
+                    }
+                    bar.set_position(step as u64);
+                    bar.set_message(format!("success {k}/{}", todo[i].config.episodes));
+                },
+                &mut |i, rec| {
+                    let sm = &rec.result.summary;
+                    bar.println(format!(
+                        "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
+                        i + 1,
+                        rec.key,
+                        rec.preset,
+                        sm.success_rate,
+                        sm.successes,
+                        sm.episodes,
+                        sm.wall_seconds_per_step,
+                        sm.wall_seconds,
+                        t0.elapsed().as_secs_f64()
+                    ));
+                },
+            )?;
+            bar.finish_and_clear();
+            println!("{n} cells appended to {}", out.display());
+            Ok(())
+        }
+        SweepCmd::Report { results, out_dir, video, weights, flat_weights, dataset, video_size, backend, threads } => {
+            let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
+            let m = report::merge(&files);
+            if m.records.is_empty() {
+                bail!("no finished cells in {}", results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+            }
+            // Video requests are resolved before anything is written.
+            let picks = video.iter().map(|v| resolve_video(&m, v)).collect::<Result<Vec<_>>>()?;
+            std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+            let rows = report::rows(&m.records);
+            let title = match m.grids.as_slice() {
+                [h] => format!("PushT success rate vs goal offset ({})", h.grid),
+                _ => "PushT success rate vs goal offset".to_string(),
+            };
+            let md = report::markdown(&m, &rows);
+            let write = |name: &str, text: &str| -> Result<()> {
+                let p = out_dir.join(name);
+                std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+            };
+            write("report.md", &md)?;
+            write("report.csv", &report::csv(&rows))?;
+            write("cells.csv", &report::cells_csv(&m.records))?;
+            write("success_vs_offset.svg", &report::svg(&rows, &title))?;
+            print!("{md}");
+            println!("\nwrote report.md, report.csv, cells.csv, success_vs_offset.svg to {}", out_dir.display());
+            if !picks.is_empty() {
+                let dataset = dataset.context("--video needs --dataset (the episodes are re-run)")?;
+                let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
+                let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
+                if need_main && weights.is_none() {
+                    bail!("--video needs --weights (the model the cell ran with)");
+                }
+                let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+                let ds = read_dataset(&dataset)?;
+                for (i, eps) in picks {
+                    let rec = &m.records[i];
+                    let wm = models.for_variant(rec.result.config.variant)?;
+                    let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
+                    for t in traces {
+                        let p = out_dir.join(format!("{}-ep{}.gif", rec.key, t.episode));
+                        video::write_gif(&p, &t, video_size)?;
+                        let was = rec.result.records.get(t.episode).and_then(|r| r.first_success_step);
+                        let same = if was == t.first_success_step { "as recorded".to_string() } else { format!("recorded {was:?}: the re-run differs") };
+                        println!("{}: first success {:?} ({same}), {} frames", p.display(), t.first_success_step, t.states.len());
+                    }
+                }
+            }
+            Ok(())
+        }
+        SweepCmd::Diagnose { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, backend, threads, out } => {
+            let v = Variant::parse(&variant)?;
+            if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
+                bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
+            }
+            let name = preset.unwrap_or_else(|| format!("pusht-d{d}"));
+            let mut cell = presets::find(&name)?.cell(v)?;
+            if let Some(h) = cell.high.as_mut() {
+                h.horizon = h_h;
+            }
+            cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
+            let high = cell.high.context("the preset has no high-level config")?;
+            let w = LoadedWeights::load(&weights)?;
+            let mut be = backend.open(&w, threads)?;
+            let ds = read_dataset(&dataset)?;
+            let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
+            print!("{}", diagnose::markdown(&f));
+            if let Some(p) = out {
+                std::fs::write(&p, serde_json::to_string_pretty(&f)? + "\n").with_context(|| format!("writing {}", p.display()))?;
+            }
+            Ok(())
+        }
+    }
+}
+
+fn open_models(backend: BackendKind, threads: usize, main: Option<&Path>, flat: Option<&Path>) -> Result<Models> {
+    let open = |p: Option<&Path>| -> Result<Option<Box<dyn hilewm::backend::WorldModel>>> {
+        match p {
+            Some(p) => {
+                let w = LoadedWeights::load(p)?;
+                Ok(Some(backend.open(&w, threads)?))
+            }
+            None => Ok(None),
+        }
+    };
+    Ok(Models { main: open(main)?, flat: open(flat)? })
+}
+
+/// `CELL:EPISODES` -> (record index, episode positions).
+fn resolve_video(m: &Merged, spec: &str) -> Result<(usize, Vec<usize>)> {
+    let (sel, eps) = spec.rsplit_once(':').with_context(|| format!("--video '{spec}' is not CELL:EPISODES (e.g. {}:0,1)", m.records[0].key))?;
+    let eps: Vec<usize> = eps.split(',').map(|e| e.trim().parse::<usize>()).collect::<std::result::Result<_, _>>().with_context(|| format!("--video '{spec}': episodes must be comma-separated numbers"))?;
+    let exact: Vec<usize> = (0..m.records.len()).filter(|&i| m.records[i].key == sel).collect();
+    let found = if exact.is_empty() { (0..m.records.len()).filter(|&i| m.records[i].key.contains(sel)).collect() } else { exact };
+    match found.as_slice() {
+        [i] => {
+            let n = m.records[*i].result.config.episodes;
+            if let Some(e) = eps.iter().find(|&&e| e >= n) {
+                bail!("--video '{spec}': episode {e} out of range (cell {} has {n} episodes)", m.records[*i].key);
+            }
+            Ok((*i, eps))
+        }
+        [] => bail!("--video '{spec}': no cell key contains '{sel}' (keys are in cells.csv)"),
+        many => bail!(
+            "--video '{spec}': '{sel}' matches {} cells ({}{}); give more of the key",
+            many.len(),
+            many.iter().take(4).map(|&i| m.records[i].key.as_str()).collect::<Vec<_>>().join(", "),
+            if many.len() > 4 { ", ..." } else { "" }
+        ),
+    }
+}

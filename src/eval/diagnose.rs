@@ -1,0 +1,169 @@
+//! The high-level forecast diagnostic (paper section 3.2, spec/planning.md section 8): how far
+//! the high-level predictor's stage predictions land from the true future latents of dataset
+//! trajectories, under three rollouts:
+//! - teacher-forced: stage k predicted from the true latent of stage k - 1 and the true macro;
+//! - open-loop true: all stages rolled out from the start latent with the true macros;
+//! - open-loop CEM: the same rollout with the macros high-level CEM picks toward the true
+//!   final latent (the planner's view).
+//!
+//! A stage spans d / h_h env steps; its true macro is g of that span's z-scored actions, cut
+//! into blocks of `frameskip` actions. Errors are per-dimension MSE over pairs and latent dims.
+use super::pusht::{DatasetActions, PushtBatch};
+use super::run::dataset_stats;
+use crate::backend::{CandShape, ChunkShape, Latents, WorldModel};
+use crate::data::{sample_eval_episodes, Dataset};
+use crate::env::pusht::Renderer;
+use crate::plan::config::{HighConfig, HighSolver};
+use crate::plan::empirical::{build_bank, BankSpec};
+use crate::plan::policy::HighLevel;
+use crate::plan::rng::{stream, Purpose};
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// The paper's numbers at d = 50, h_h = 2 (Gaussian high-level CEM): stage 1, stage 2.
+pub const PAPER_TEACHER_FORCED: [f64; 2] = [0.081, 0.104];
+pub const PAPER_OPEN_LOOP_TRUE: [f64; 2] = [0.081, 0.216];
+pub const PAPER_OPEN_LOOP_CEM: [f64; 2] = [0.347, 0.011];
+
+#[derive(Clone, Debug)]
+pub struct ForecastSpec {
+    /// Offset d of the pair's final state, env steps.
+    pub offset: usize,
+    /// Trajectory pairs (start rows drawn like eval starts).
+    pub pairs: usize,
+    pub seed: u64,
+    /// The high-level planner; its horizon is h_h.
+    pub high: HighConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Forecast {
+    pub offset: usize,
+    pub stages: usize,
+    pub pairs: usize,
+    pub seed: u64,
+    pub solver: String,
+    /// Per stage (1..=h_h), per-dimension MSE.
+    pub teacher_forced: Vec<f64>,
+    pub open_loop_true: Vec<f64>,
+    pub open_loop_cem: Vec<f64>,
+}
+
+fn mse(pred: &[f32], truth: &[f32]) -> f64 {
+    pred.iter().zip(truth).map(|(p, t)| ((p - t) as f64).powi(2)).sum::<f64>() / truth.len().max(1) as f64
+}
+
+/// Runs the diagnostic on `pairs` trajectories of `ds`.
+pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<Forecast> {
+    spec.high.validate("high-level planner")?;
+    let cfg = wm.config().clone();
+    let high = cfg.high.as_ref().ok_or_else(|| Error::input("the forecast diagnostic needs high-level weights (p_hi and g): load a Hi-LeWM file"))?;
+    let (h_h, d, fs) = (spec.high.horizon, spec.offset, cfg.frameskip);
+    if h_h == 0 || d == 0 || !d.is_multiple_of(h_h) || !(d / h_h).is_multiple_of(fs) {
+        return Err(Error::config(format!("offset d = {d} must split into h_h = {h_h} stages of whole action blocks (d / h_h a multiple of frameskip {fs})")));
+    }
+    let stage_steps = d / h_h;
+    let tokens = stage_steps / fs;
+    if tokens > high.macro_encoder.max_seq_len {
+        return Err(Error::config(format!("a stage of {stage_steps} env steps is {tokens} blocks, over the macro encoder's max_seq_len {}", high.macro_encoder.max_seq_len)));
+    }
+    if let HighSolver::Empirical(e) = &spec.high.solver {
+        if e.chunk_len != tokens {
+            return Err(Error::config(format!("empirical chunk_len {} must equal the stage's {tokens} blocks (d / h_h / frameskip)", e.chunk_len)));
+        }
+    }
+    let eps = sample_eval_episodes(ds, d, spec.pairs, spec.seed, false)?;
+    let n = eps.len();
+    let stats = dataset_stats(ds)?;
+    let renderer = Renderer::new(cfg.encoder.image_size)?;
+    // True latents z_0 .. z_{h_h}, each [n, D].
+    let mut z: Vec<Latents> = Vec::with_capacity(h_h + 1);
+    for k in 0..=h_h {
+        let states: Vec<_> = eps.iter().map(|e| ds.state(e.row + k * stage_steps)).collect();
+        z.push(wm.encode(&PushtBatch::render(&renderer, &states))?);
+    }
+    // True macros, row (pair * h_h + stage).
+    let a = cfg.action_dim;
+    let mut chunks = Vec::with_capacity(n * h_h * stage_steps * a);
+    for e in &eps {
+        for k in 0..h_h {
+            let span = ds
+                .action_span(e.row + k * stage_steps, stage_steps)
+                .ok_or_else(|| Error::input(format!("dataset row {}: no {stage_steps}-step action span", e.row + k * stage_steps)))?;
+            chunks.extend(span.iter().enumerate().map(|(j, v)| (v - stats.mean[j % a]) / stats.std[j % a]));
+        }
+    }
+    let shape = ChunkShape { batch: n * h_h, max_len: tokens, dim: fs * a };
+    let macros = wm.encode_macros(&chunks, &vec![tokens as u32; n * h_h], shape)?;
+    let dl = high.macro_encoder.latent_dim;
+    // Teacher-forced: one step from each true latent.
+    let mut teacher_forced = Vec::with_capacity(h_h);
+    for k in 0..h_h {
+        let m: Vec<f32> = (0..n).flat_map(|p| macros[(p * h_h + k) * dl..(p * h_h + k + 1) * dl].iter().copied()).collect();
+        let pred = wm.high_rollout(&z[k], &m, CandShape { envs: n, cands: 1, horizon: 1, dim: dl })?;
+        teacher_forced.push(mse(&pred.data, &z[k + 1].data));
+    }
+    // Open-loop with the true macros.
+    let pred = wm.high_rollout(&z[0], &macros, CandShape { envs: n, cands: 1, horizon: h_h, dim: dl })?;
+    let open_loop_true = (0..h_h)
+        .map(|k| {
+            let p: Vec<f32> = (0..n).flat_map(|i| pred.row(i * h_h + k).iter().copied()).collect();
+            mse(&p, &z[k + 1].data)
+        })
+        .collect();
+    // Open-loop with CEM macros toward the true final latent.
+    let bank = match &spec.high.solver {
+        HighSolver::Empirical(e) => {
+            let bs = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: fs };
+            let mut rng = stream(spec.seed, Purpose::Bank, 0);
+            Some(Arc::new(build_bank(wm, &DatasetActions(ds), bs, &stats, &mut rng)?))
+        }
+        HighSolver::Gaussian(_) => None,
+    };
+    let mut planner = HighLevel::new(wm, spec.high.clone(), bank, spec.seed)?;
+    planner.reset(&(0..n as u64).collect::<Vec<_>>());
+    let plan = planner.plan(wm, &z[0], &z[h_h])?;
+    let way = planner.waypoints(wm, &z[0], &plan, h_h)?;
+    let open_loop_cem = way.iter().zip(&z[1..]).map(|(p, t)| mse(&p.data, &t.data)).collect();
+    Ok(Forecast {
+        offset: d,
+        stages: h_h,
+        pairs: n,
+        seed: spec.seed,
+        solver: match spec.high.solver {
+            HighSolver::Gaussian(_) => "gaussian".into(),
+            HighSolver::Empirical(_) => "empirical".into(),
+        },
+        teacher_forced,
+        open_loop_true,
+        open_loop_cem,
+    })
+}
+
+/// The forecast table in markdown, with the paper's numbers where they apply (d = 50,
+/// h_h = 2, Gaussian CEM).
+pub fn markdown(f: &Forecast) -> String {
+    let paper = f.offset == 50 && f.stages == 2 && f.solver == "gaussian";
+    let mut s = format!(
+        "High-level forecast diagnostic: d = {}, h_h = {}, {} pairs (seed {}), {} high-level CEM; per-dimension MSE{}\n\n",
+        f.offset,
+        f.stages,
+        f.pairs,
+        f.seed,
+        f.solver,
+        if paper { " (paper in brackets)" } else { "" }
+    );
+    s.push_str("| | teacher-forced | open-loop true | open-loop CEM |\n|---|---|---|---|\n");
+    for k in 0..f.stages {
+        let cell = |v: &[f64], p: &[f64; 2]| if paper { format!("{:.4} ({:.3})", v[k], p[k]) } else { format!("{:.4}", v[k]) };
+        s.push_str(&format!(
+            "| stage {} MSE | {} | {} | {} |\n",
+            k + 1,
+            cell(&f.teacher_forced, &PAPER_TEACHER_FORCED),
+            cell(&f.open_loop_true, &PAPER_OPEN_LOOP_TRUE),
+            cell(&f.open_loop_cem, &PAPER_OPEN_LOOP_CEM)
+        ));
+    }
+    s
+}

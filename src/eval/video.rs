@@ -1,0 +1,100 @@
+//! Episode videos: chosen episodes of a recorded cell are re-run from the cell's config (same
+//! starts, same per-episode random streams) with every state kept, and written as GIFs with
+//! the goal beside the scene.
+use super::cell::{run_batch, CellConfig, EnvBatch, GoalStatus};
+use super::pusht::PushtBatch;
+use super::run::{check_cell, prepare};
+use crate::backend::{Frames, WorldModel};
+use crate::data::Dataset;
+use crate::env::pusht::{Renderer, State};
+use crate::{Error, Result};
+use std::path::Path;
+
+/// One re-run episode.
+#[derive(Clone, Debug)]
+pub struct EpisodeTrace {
+    pub episode: usize,
+    pub goal: State,
+    /// The start state, then the state after every env step.
+    pub states: Vec<State>,
+    pub first_success_step: Option<usize>,
+}
+
+/// A PushT batch that keeps every state.
+struct Recording {
+    inner: PushtBatch,
+    states: Vec<Vec<State>>,
+}
+
+impl EnvBatch for Recording {
+    fn envs(&self) -> usize {
+        self.inner.envs()
+    }
+    fn observe(&mut self) -> Result<Frames> {
+        self.inner.observe()
+    }
+    fn step(&mut self, actions: &[f32]) -> Result<()> {
+        self.inner.step(actions)?;
+        for (t, s) in self.states.iter_mut().zip(self.inner.states()) {
+            t.push(*s);
+        }
+        Ok(())
+    }
+    fn status(&self) -> Vec<GoalStatus> {
+        self.inner.status()
+    }
+}
+
+/// Re-runs episodes `picks` (positions in the cell's start list) of the cell `cfg`. Each
+/// episode's random streams are keyed by its position, so it plans as it did in the full
+/// batch; the backend's sums may still differ in the last bits with the batch size.
+pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, picks: &[usize]) -> Result<Vec<EpisodeTrace>> {
+    let all = check_cell(cfg, wm, ds)?;
+    if picks.is_empty() {
+        return Err(Error::input("no episodes chosen for the video"));
+    }
+    if let Some(&p) = picks.iter().find(|&&p| p >= all.len()) {
+        return Err(Error::input(format!("episode {p} out of range: the cell has {} episodes (0..{})", all.len(), all.len())));
+    }
+    let eps: Vec<_> = picks.iter().map(|&p| all[p]).collect();
+    let (mut pol, episodes) = prepare(cfg, wm, ds, &eps, picks.iter().map(|&p| p as u64).collect())?;
+    let inner = PushtBatch::new(&eps, wm.config().encoder.image_size)?;
+    let states = inner.states().iter().map(|s| vec![*s]).collect();
+    let mut env = Recording { inner, states };
+    let (out, _) = run_batch(wm, pol.as_mut(), &mut env, &episodes, cfg.budget(), &mut |_, _| {})?;
+    Ok(picks
+        .iter()
+        .zip(&eps)
+        .zip(out)
+        .zip(env.states)
+        .map(|(((&p, ep), o), states)| EpisodeTrace { episode: p, goal: ep.goal, states, first_success_step: o.first_success_step })
+        .collect())
+}
+
+/// Writes a trace as a GIF at 10 frames per second (the env's rate): the scene on the left,
+/// the goal on the right, framed grey until the success test first passes, then green.
+pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
+    let r = Renderer::new(size)?;
+    let goal = r.render(&trace.goal);
+    let (w, h, border) = (2 * size + 3 * 4, size + 2 * 4, 4usize);
+    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    let gif_err = |e: image::ImageError| Error::Format { path: path.display().to_string(), detail: format!("GIF encoding: {e}") };
+    let mut enc = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
+    enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(gif_err)?;
+    for (t, s) in trace.states.iter().enumerate() {
+        let done = trace.first_success_step.is_some_and(|f| t >= f);
+        let frame_color = if done { [40u8, 170, 60] } else { [150u8, 150, 150] };
+        let mut img = image::RgbaImage::from_pixel(w as u32, h as u32, image::Rgba([frame_color[0], frame_color[1], frame_color[2], 255]));
+        for (i, px) in [r.render(s), goal.clone()].iter().enumerate() {
+            let x0 = border + i * (size + border);
+            for y in 0..size {
+                for x in 0..size {
+                    let o = (y * size + x) * 3;
+                    img.put_pixel((x0 + x) as u32, (border + y) as u32, image::Rgba([px[o], px[o + 1], px[o + 2], 255]));
+                }
+            }
+        }
+        enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1))).map_err(gif_err)?;
+    }
+    Ok(())
+}

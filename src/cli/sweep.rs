@@ -62,8 +62,9 @@ pub enum SweepCmd {
         results: Vec<PathBuf>,
         #[arg(long, default_value = "report")]
         out_dir: PathBuf,
-        /// Episode GIFs: CELL:EPISODES, CELL a cell key (or a unique prefix or part of one,
-        /// see cells.csv), EPISODES comma-separated positions, e.g. hilewm-c-d50-s42:0,3.
+        /// Episode GIFs: CELL:EPISODES, CELL a cell key (or a unique part of one, see
+        /// cells.csv) or PRESET/VARIANT/SEED, EPISODES comma-separated positions, e.g.
+        /// pusht-d50-staged/hilewm-c/42:0,3.
         #[arg(long)]
         video: Vec<String>,
         /// Model files and dataset for --video (the episodes are re-run).
@@ -195,7 +196,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 },
                 &mut |i, rec| {
                     let sm = &rec.result.summary;
-                    bar.println(format!(
+                    let line = format!(
                         "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
                         i + 1,
                         rec.key,
@@ -206,7 +207,8 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                         sm.wall_seconds_per_step,
                         sm.wall_seconds,
                         t0.elapsed().as_secs_f64()
-                    ));
+                    );
+                    bar.suspend(|| println!("{line}"));
                 },
             )?;
             bar.finish_and_clear();
@@ -254,9 +256,19 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                     for t in traces {
                         let p = out_dir.join(format!("{}-ep{}.gif", rec.key, t.episode));
                         video::write_gif(&p, &t, video_size)?;
-                        let was = rec.result.records.get(t.episode).and_then(|r| r.first_success_step);
-                        let same = if was == t.first_success_step { "as recorded".to_string() } else { format!("recorded {was:?}: the re-run differs") };
-                        println!("{}: first success {:?} ({same}), {} frames", p.display(), t.first_success_step, t.states.len());
+                        let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
+                        let same = match was {
+                            Some((f, e)) if f == t.first_success_step && (e - t.final_pos_error).abs() <= 1e-6 * e.abs().max(1.0) => "as recorded".to_string(),
+                            Some((f, e)) => format!("recorded: first success {f:?}, final pos error {e:.3}; the re-run differs"),
+                            None => "no record".to_string(),
+                        };
+                        println!(
+                            "{}: first success {:?}, final pos error {:.3} ({same}), {} frames",
+                            p.display(),
+                            t.first_success_step,
+                            t.final_pos_error,
+                            t.states.len()
+                        );
                     }
                 }
             }
@@ -304,7 +316,13 @@ fn open_models(backend: BackendKind, threads: usize, main: Option<&Path>, flat: 
 fn resolve_video(m: &Merged, spec: &str) -> Result<(usize, Vec<usize>)> {
     let (sel, eps) = spec.rsplit_once(':').with_context(|| format!("--video '{spec}' is not CELL:EPISODES (e.g. {}:0,1)", m.records[0].key))?;
     let eps: Vec<usize> = eps.split(',').map(|e| e.trim().parse::<usize>()).collect::<std::result::Result<_, _>>().with_context(|| format!("--video '{spec}': episodes must be comma-separated numbers"))?;
-    let exact: Vec<usize> = (0..m.records.len()).filter(|&i| m.records[i].key == sel).collect();
+    let by_name = |i: &usize| {
+        // PRESET/VARIANT/SEED, e.g. pusht-d50-staged/hilewm-c/42.
+        let r = &m.records[*i];
+        let c = &r.result.config;
+        sel == format!("{}/{}/{}", r.preset, c.variant.name(), c.seed)
+    };
+    let exact: Vec<usize> = (0..m.records.len()).filter(|&i| m.records[i].key == sel || by_name(&i)).collect();
     let found = if exact.is_empty() { (0..m.records.len()).filter(|&i| m.records[i].key.contains(sel)).collect() } else { exact };
     match found.as_slice() {
         [i] => {
@@ -314,7 +332,7 @@ fn resolve_video(m: &Merged, spec: &str) -> Result<(usize, Vec<usize>)> {
             }
             Ok((*i, eps))
         }
-        [] => bail!("--video '{spec}': no cell key contains '{sel}' (keys are in cells.csv)"),
+        [] => bail!("--video '{spec}': no cell key contains '{sel}', nor is it PRESET/VARIANT/SEED of a cell (keys are in cells.csv)"),
         many => bail!(
             "--video '{spec}': '{sel}' matches {} cells ({}{}); give more of the key",
             many.len(),

@@ -78,9 +78,11 @@ pub fn row_hash(cfg: &CellConfig) -> u64 {
     config_hash(&CellConfig { seed: 0, ..cfg.clone() })
 }
 
-/// A cell's key: variant, offset, seed and episodes readable, then the resolved config's hash.
+/// A cell's key: variant (and "staged"), offset, seed and episodes readable, then the
+/// resolved config's hash, which alone tells cells apart.
 pub fn cell_key(cfg: &CellConfig) -> String {
-    format!("{}-d{}-s{}-e{}-{:016x}", cfg.variant.name(), cfg.offset, cfg.seed, cfg.episodes, config_hash(cfg))
+    let staged = if cfg.staged && cfg.variant != Variant::Oracle { "-staged" } else { "" };
+    format!("{}{staged}-d{}-s{}-e{}-{:016x}", cfg.variant.name(), cfg.offset, cfg.seed, cfg.episodes, config_hash(cfg))
 }
 
 impl Grid {

@@ -18,6 +18,8 @@ pub struct EpisodeTrace {
     /// The start state, then the state after every env step.
     pub states: Vec<State>,
     pub first_success_step: Option<usize>,
+    /// Position error to the goal after the last step (the record's `final_pos_error`).
+    pub final_pos_error: f64,
 }
 
 /// A PushT batch that keeps every state.
@@ -67,7 +69,7 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, picks: &[
         .zip(&eps)
         .zip(out)
         .zip(env.states)
-        .map(|(((&p, ep), o), states)| EpisodeTrace { episode: p, goal: ep.goal, states, first_success_step: o.first_success_step })
+        .map(|(((&p, ep), o), states)| EpisodeTrace { episode: p, goal: ep.goal, states, first_success_step: o.first_success_step, final_pos_error: o.last.pos_error })
         .collect())
 }
 

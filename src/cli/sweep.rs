@@ -104,7 +104,8 @@ pub enum SweepCmd {
         /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM).
         #[arg(long, default_value = "hilewm")]
         variant: String,
-        /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h).
+        /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h);
+        /// pusht-d{d} by default (pusht-d50 for offsets the paper has no preset for).
         #[arg(long)]
         preset: Option<String>,
         /// Override a cell field, e.g. --set high.solver.samples=64 (repeatable).
@@ -279,7 +280,8 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
                 bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
             }
-            let name = preset.unwrap_or_else(|| format!("pusht-d{d}"));
+            // The offset's own preset when the paper has one, else d = 50's budgets.
+            let name = preset.unwrap_or_else(|| if presets::find(&format!("pusht-d{d}")).is_ok() { format!("pusht-d{d}") } else { "pusht-d50".into() });
             let mut cell = presets::find(&name)?.cell(v)?;
             if let Some(h) = cell.high.as_mut() {
                 h.horizon = h_h;

@@ -32,7 +32,7 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
                 m.grids.push(h.clone());
             }
         } else {
-            m.notes.push(format!("{}: no sweep header (a `hilewm eval --out` file?); its records are reported without preset names", f.path.display()));
+            m.notes.push(format!("{}: no sweep header (a `hilewm eval --out` file?): its cells have no preset name, so no paper number", f.path.display()));
         }
         for r in &f.records {
             let sig = format!("{:?}", r.result.records.iter().map(|e| (e.success, e.first_success_step)).collect::<Vec<_>>());

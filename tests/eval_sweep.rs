@@ -1,0 +1,244 @@
+//! `hilewm sweep`, `report` and `diagnose` end to end on a tiny random model and a small
+//! scripted-expert dataset: resume after a cut last line, shards merging back to the same
+//! report, the other-grid error, episode GIFs, and the forecast diagnostic.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn hilewm(args: &[&str]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).env("RUST_BACKTRACE", "0").output().unwrap();
+    (o.status.success(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+}
+
+struct Setup {
+    dir: PathBuf,
+    model: String,
+    dataset: String,
+    grid: String,
+}
+
+/// One model, dataset and grid file for every test of this file.
+fn setup() -> &'static Setup {
+    static S: OnceLock<Setup> = OnceLock::new();
+    S.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("hilewm-sweep-e2e-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let model = dir.join("tiny.safetensors");
+        let ds = dir.join("ds.safetensors");
+        let (ok, out) = hilewm(&["init-random", "--preset", "tiny", "--seed", "3", "--out", model.to_str().unwrap()]);
+        assert!(ok, "{out}");
+        let (ok, out) = hilewm(&["collect", "--episodes", "12", "--seed", "1", "--out", ds.to_str().unwrap()]);
+        assert!(ok, "{out}");
+        let small = r#"["low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4", "high.solver.samples=16", "high.solver.iterations=2", "high.solver.topk=4"]"#;
+        let grid = dir.join("tiny-grid.toml");
+        std::fs::write(
+            &grid,
+            format!(
+                r#"name = "tiny"
+seeds = [42, 123]
+episodes = 3
+
+[[cell]]
+preset = "pusht-d25-flat-h5-r5"
+variant = "flat"
+set = ["low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
+
+[[cell]]
+presets = ["pusht-d25", "pusht-d25-staged"]
+variants = "hilewm"
+set = {small}
+
+[[cell]]
+presets = ["pusht-d25", "pusht-d50-staged"]
+variant = "hilewm-c"
+set = {small}
+overrides = {{ high = {{ solver = {{ bank_size = 64 }} }} }}
+
+[[cell]]
+preset = "pusht-d50-staged"
+variant = "oracle"
+set = {small}
+"#
+            ),
+        )
+        .unwrap();
+        Setup { model: model.to_str().unwrap().into(), dataset: ds.to_str().unwrap().into(), grid: grid.to_str().unwrap().into(), dir }
+    })
+}
+
+fn sweep(out: &Path, extra: &[&str]) -> (bool, String) {
+    let s = setup();
+    let mut args = vec!["sweep", &s.grid, "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    hilewm(&args)
+}
+
+fn lines(p: &Path) -> Vec<String> {
+    std::fs::read_to_string(p).unwrap().lines().map(String::from).collect()
+}
+
+fn key(line: &str) -> String {
+    serde_json::from_str::<serde_json::Value>(line).unwrap()["key"].as_str().unwrap().to_string()
+}
+
+/// Every cell's key from the dry run.
+fn grid_keys(extra: &[&str]) -> Vec<String> {
+    let s = setup();
+    let (ok, out) = hilewm(&[&["sweep", &s.grid, "--dry-run"], extra].concat());
+    assert!(ok, "{out}");
+    out.lines().filter_map(|l| l.strip_prefix("todo ")).map(|l| l.split(' ').next().unwrap().to_string()).collect()
+}
+
+/// Outcomes of a record line, without timings.
+fn outcomes(line: &str) -> String {
+    let v: serde_json::Value = serde_json::from_str(line).unwrap();
+    let r: Vec<String> = v["result"]["records"].as_array().unwrap().iter().map(|r| format!("{}:{}:{}", r["start_row"], r["first_success_step"], r["final_pos_error"])).collect();
+    r.join(" ")
+}
+
+#[test]
+fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
+    let s = setup();
+    let out = s.dir.join("resume.jsonl");
+    let keys = grid_keys(&[]);
+    assert_eq!(keys.len(), 12, "6 configs x 2 seeds");
+    let (ok, text) = sweep(&out, &[]);
+    assert!(ok, "{text}");
+    assert!(text.contains("12 to run") && text.contains("[12/12]"), "{text}");
+    let first = lines(&out);
+    assert_eq!(first.len(), 13, "header + one line per cell");
+    assert!(first[0].contains("\"grid\":\"tiny\""));
+    let got: Vec<String> = first[1..].iter().map(|l| key(l)).collect();
+    assert_eq!(got, keys, "cells run in grid order");
+    // A run killed while writing its last record: cut that line in half.
+    let bytes = std::fs::read(&out).unwrap();
+    let cut = bytes.len() - first[12].len() / 2;
+    std::fs::write(&out, &bytes[..cut]).unwrap();
+    let (ok, text) = sweep(&out, &[]);
+    assert!(ok, "{text}");
+    assert!(text.contains("11 done, 1 to run") && text.contains("partial line"), "{text}");
+    let second = lines(&out);
+    assert_eq!(second.len(), 13);
+    assert_eq!(second[..12], first[..12], "finished lines are untouched");
+    assert_eq!(key(&second[12]), keys[11]);
+    assert_eq!(outcomes(&second[12]), outcomes(&first[12]), "the rerun cell gives the same episodes");
+    // Everything done: nothing runs, nothing is written.
+    let (ok, text) = sweep(&out, &[]);
+    assert!(ok && text.contains("12 done, 0 to run") && text.contains("nothing to run"), "{text}");
+    assert_eq!(lines(&out), second);
+
+    // Episode GIFs re-run the chosen episodes and match the record.
+    let rep = s.dir.join("resume-report");
+    let (ok, text) = hilewm(&[
+        "report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "pusht-d50-staged/hilewm-c/123:0,2", "--video-size", "48",
+        "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2",
+    ]);
+    assert!(ok, "{text}");
+    assert_eq!(text.matches("(as recorded)").count(), 2, "{text}");
+    let gifs: Vec<PathBuf> = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "gif")).collect();
+    assert_eq!(gifs.len(), 2);
+    use image::AnimationDecoder;
+    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gifs[0]).unwrap())).unwrap();
+    let frames = dec.into_frames().collect_frames().unwrap();
+    assert_eq!(frames.len(), 101, "start + budget 2 d = 100 steps");
+    assert_eq!(frames[0].buffer().dimensions(), (2 * 48 + 12, 48 + 8));
+    let (ok, text) = hilewm(&["report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "hilewm:0"]);
+    assert!(!ok && text.contains("matches"), "{text}");
+}
+
+#[test]
+fn shards_partition_the_grid_and_merge_back_to_the_same_report() {
+    let s = setup();
+    let full = s.dir.join("full.jsonl");
+    let (ok, text) = sweep(&full, &["--seeds", "42,7"]);
+    assert!(ok, "{text}");
+    let mut shard_files = Vec::new();
+    let mut shard_keys = Vec::new();
+    for i in 0..3 {
+        let p = s.dir.join(format!("shard{i}.jsonl"));
+        let (ok, text) = sweep(&p, &["--seeds", "42,7", "--shard", &format!("{i}/3")]);
+        assert!(ok, "{text}");
+        shard_keys.extend(lines(&p)[1..].iter().map(|l| key(l)));
+        shard_files.push(p.to_str().unwrap().to_string());
+    }
+    let all = grid_keys(&["--seeds", "42,7"]);
+    let mut sorted = shard_keys.clone();
+    sorted.sort();
+    sorted.dedup();
+    assert_eq!(sorted.len(), shard_keys.len(), "shards are disjoint");
+    let mut want = all.clone();
+    want.sort();
+    assert_eq!(sorted, want, "shards cover the grid");
+    let report = |files: &[&str], dir: &str| {
+        let d = s.dir.join(dir);
+        let (ok, text) = hilewm(&[&["report"], files, &["--out-dir", d.to_str().unwrap()]].concat());
+        assert!(ok, "{text}");
+        let md = std::fs::read_to_string(d.join("report.md")).unwrap();
+        // The CSV's last column is wall time, which differs run to run.
+        let csv: Vec<String> = std::fs::read_to_string(d.join("report.csv")).unwrap().lines().map(|l| l.rsplit_once(',').unwrap().0.to_string()).collect();
+        assert!(std::fs::read_to_string(d.join("success_vs_offset.svg")).unwrap().contains("</svg>"));
+        (md, csv)
+    };
+    let (md_full, csv_full) = report(&[full.to_str().unwrap()], "rep-full");
+    let refs: Vec<&str> = shard_files.iter().map(String::as_str).collect();
+    let (md_shards, csv_shards) = report(&refs, "rep-shards");
+    assert_eq!(md_full, md_shards);
+    assert_eq!(csv_full, csv_shards);
+    assert!(md_full.contains("| 50 | Oracle subgoals |") && md_full.contains("12 cells, 6 configurations"), "{md_full}");
+    // Only some shards: the report says so.
+    let (md_part, _) = report(&refs[..2], "rep-part");
+    assert!(md_part.contains("cells are present"), "{md_part}");
+}
+
+#[test]
+fn a_results_file_of_another_grid_is_refused_before_any_work() {
+    let s = setup();
+    let out = s.dir.join("other.jsonl");
+    let (ok, text) = sweep(&out, &["--seeds", "5", "--shard", "0/6"]);
+    assert!(ok, "{text}");
+    let before = std::fs::read(&out).unwrap();
+    let (ok, text) = sweep(&out, &["--seeds", "5", "--shard", "0/6", "--episodes", "2"]);
+    assert!(!ok && text.contains("results of another grid"), "{text}");
+    let (ok, text) = hilewm(&["sweep", "pusht-paper-best", "--weights", &s.model, "--dataset", &s.dataset, "--out", out.to_str().unwrap()]);
+    assert!(!ok && text.contains("results of another grid") && text.contains("pusht-paper-best"), "{text}");
+    assert_eq!(std::fs::read(&out).unwrap(), before, "the file is untouched");
+    // Not a results file at all.
+    let junk = s.dir.join("junk.jsonl");
+    std::fs::write(&junk, "{\"a\": 1}\n{\"b\": 2}\n").unwrap();
+    let (ok, text) = sweep(&junk, &[]);
+    assert!(!ok && text.contains("neither a sweep record nor a cell result"), "{text}");
+    let (ok, text) = sweep(&out, &["--shard", "6/6"]);
+    assert!(!ok && text.contains("shard 6/6"), "{text}");
+    // A bad grid file names the problem.
+    let bad = s.dir.join("bad.toml");
+    std::fs::write(&bad, "[[cell]]\npreset = \"pusht-d40\"\nvariant = \"flat\"\n").unwrap();
+    let (ok, text) = hilewm(&["sweep", bad.to_str().unwrap(), "--dry-run"]);
+    assert!(!ok && text.contains("unknown preset 'pusht-d40'"), "{text}");
+}
+
+#[test]
+fn diagnose_gives_finite_forecast_errors_per_stage() {
+    let s = setup();
+    let small = ["--set", "high.solver.samples=32", "--set", "high.solver.iterations=3", "--set", "high.solver.topk=4", "--threads", "2"];
+    for (variant, d, h_h, extra) in [("hilewm", "50", "2", &[][..]), ("hilewm-c", "45", "3", &["--set", "high.solver.bank_size=64", "--set", "high.solver.chunk_len=3"][..])] {
+        let out = s.dir.join(format!("diag-{variant}.json"));
+        let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--variant", variant, "--d", d, "--h_h", h_h, "--pairs", "6", "--out", out.to_str().unwrap()], &small[..], extra].concat();
+        let (ok, text) = hilewm(&args);
+        assert!(ok, "{text}");
+        assert!(text.contains("| stage 1 MSE |"), "{text}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        let stages: usize = h_h.parse().unwrap();
+        assert_eq!(v["stages"], stages);
+        assert_eq!(v["pairs"], 6);
+        let get = |k: &str| -> Vec<f64> { v[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect() };
+        let (tf, ol, cem) = (get("teacher_forced"), get("open_loop_true"), get("open_loop_cem"));
+        for m in [&tf, &ol, &cem] {
+            assert_eq!(m.len(), stages);
+            assert!(m.iter().all(|x| x.is_finite() && *x >= 0.0), "{m:?}");
+        }
+        // Stage 1 of the open-loop rollout is the teacher-forced stage 1.
+        assert!((tf[0] - ol[0]).abs() <= 1e-5 * tf[0].max(1e-6), "{tf:?} {ol:?}");
+    }
+    let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--d", "52", "--h_h", "2"]);
+    assert!(!ok && text.contains("must split into h_h = 2 stages"), "{text}");
+}

@@ -1,0 +1,175 @@
+//! Grids, keys, shards and results files, and the report's numbers on hand-made records.
+use hilewm::eval::presets;
+use hilewm::eval::report::{self, interval, merge, rows, t975, wilson};
+use hilewm::eval::run::CellResult;
+use hilewm::eval::sweep::{self, builtin, cell_key, parse_shard, read_results, GridOptions, SweepRecord};
+use hilewm::eval::{summarize, BatchTiming, CellConfig, EpisodeRecord, Variant};
+use std::collections::HashSet;
+use std::path::PathBuf;
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol
+}
+
+/// A cell of `preset` / `variant` with `successes` of `n` episodes.
+fn record(preset: &str, variant: Variant, seed: u64, n: usize, successes: usize) -> SweepRecord {
+    let mut config = presets::find(preset).unwrap().cell(variant).unwrap();
+    config.seed = seed;
+    config.episodes = n;
+    let records: Vec<EpisodeRecord> = (0..n)
+        .map(|i| EpisodeRecord {
+            episode: i,
+            start_row: 10 * i,
+            success: i < successes,
+            first_success_step: (i < successes).then_some(7 + i),
+            final_pos_error: if i < successes { 1.0 } else { 40.0 },
+            final_angle_error: 0.1,
+            plan_seconds: 0.5,
+        })
+        .collect();
+    let timing = BatchTiming { steps: 100, wall_seconds: 20.0, ..Default::default() };
+    let summary = summarize(&records, &timing);
+    SweepRecord { key: cell_key(&config), preset: preset.into(), result: CellResult { config, records, summary, setup_seconds: 0.0 } }
+}
+
+fn file(path: &str, records: Vec<SweepRecord>) -> sweep::ResultsFile {
+    sweep::ResultsFile { path: PathBuf::from(path), header: None, records, valid_len: 0, partial_tail: 0 }
+}
+
+#[test]
+fn wilson_and_t_intervals_match_hand_values() {
+    // Wilson 95 % for 7 / 10: (0.3968, 0.8922).
+    let (lo, hi) = wilson(7, 10);
+    assert!(close(lo, 39.68, 0.01) && close(hi, 89.22, 0.01), "{lo} {hi}");
+    let (lo, hi) = wilson(0, 50);
+    assert!(lo == 0.0 && close(hi, 7.13, 0.01), "{lo} {hi}");
+    assert!(close(t975(2), 4.303, 1e-9) && close(t975(1000), 1.962, 1e-3));
+    // 60, 70, 80: mean 70, sample std 10, t half-width 4.303 * 10 / sqrt 3.
+    let ((lo, hi), kind) = interval(&[60.0, 70.0, 80.0], 21, 30);
+    assert_eq!(kind, "t");
+    let half = 4.303 * 10.0 / 3f64.sqrt();
+    assert!(close(lo, 70.0 - half, 1e-9) && close(hi, 70.0 + half, 1e-9));
+    let (_, kind) = interval(&[70.0], 7, 10);
+    assert_eq!(kind, "wilson");
+}
+
+#[test]
+fn report_rows_give_mean_sample_std_ci_and_the_papers_number() {
+    let recs = vec![
+        record("pusht-d50-staged", Variant::HilewmC, 42, 10, 6),
+        record("pusht-d50-staged", Variant::HilewmC, 123, 10, 7),
+        record("pusht-d50-staged", Variant::HilewmC, 321, 10, 8),
+        record("pusht-d50-flat-h5-r5", Variant::Flat, 42, 10, 7),
+    ];
+    let m = merge(&[file("a.jsonl", recs)]);
+    let rs = rows(&m.records);
+    assert_eq!(rs.len(), 2);
+    // Sorted by method at the same d: LeWM first.
+    let (flat, staged) = (&rs[0], &rs[1]);
+    assert_eq!((flat.method.as_str(), staged.method.as_str()), ("LeWM", "Hi-LeWM-C staged"));
+    assert_eq!(staged.seeds, vec![42, 123, 321]);
+    assert_eq!(staged.rates, vec![60.0, 70.0, 80.0]);
+    assert!(close(staged.mean, 70.0, 1e-12) && close(staged.std, 10.0, 1e-12));
+    assert_eq!((staged.successes, staged.episodes, staged.episodes_per_seed), (21, 30, 10));
+    let half = 4.303 * 10.0 / 3f64.sqrt();
+    assert!(close(staged.ci.0, 70.0 - half, 1e-9) && close(staged.ci.1, 70.0 + half, 1e-9));
+    assert_eq!(staged.paper, Some(64.0));
+    assert_eq!(staged.changes, "");
+    assert_eq!(staged.config, "h_h=2 h_replan=5 h_l=2 r_l=1");
+    assert_eq!((flat.mean, flat.std, flat.ci_kind, flat.paper), (70.0, 0.0, "wilson", Some(52.7)));
+    assert!(close(flat.ci.0, 39.68, 0.01));
+    let md = report::markdown(&m, &rs);
+    assert!(md.contains("| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | pusht-d50-staged | - | 3 | 10 | 70.0 +- 10.0 | [45.2, 94.8] (t) | 64.0 |"), "{md}");
+    let csv = report::csv(&rs);
+    assert_eq!(csv.lines().count(), 3);
+    assert!(csv.lines().nth(2).unwrap().starts_with("50,Hi-LeWM-C staged,hilewm-c,true,pusht-d50-staged,h_h=2 h_replan=5 h_l=2 r_l=1,,42 123 321,3,10,70.0000,10.0000,45.1566,94.8434,t,21,30,64.0,"), "{csv}");
+    let svg = report::svg(&rs, "t");
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>") && svg.contains("Hi-LeWM-C staged") && svg.contains("LeWM"));
+}
+
+#[test]
+fn changed_fields_are_listed_and_rows_split_by_config() {
+    let mut a = record("pusht-d25", Variant::Hilewm, 42, 4, 1);
+    a.result.config.low.cem.samples = 16;
+    a.key = cell_key(&a.result.config);
+    let b = record("pusht-d25", Variant::Hilewm, 42, 4, 2);
+    let rs = rows(&merge(&[file("a", vec![a, b])]).records);
+    assert_eq!(rs.len(), 2, "a changed config is its own row");
+    let changed: Vec<&str> = rs.iter().map(|r| r.changes.as_str()).collect();
+    assert!(changed.contains(&"low.cem.samples=16") && changed.contains(&""), "{changed:?}");
+}
+
+#[test]
+fn merge_drops_duplicate_cells_and_notes_them() {
+    let r = record("pusht-d25", Variant::Hilewm, 42, 4, 1);
+    let mut other = r.clone();
+    other.result.records[3].first_success_step = Some(9);
+    let m = merge(&[file("a", vec![r.clone()]), file("b", vec![r.clone()]), file("c", vec![other])]);
+    assert_eq!(m.records.len(), 1);
+    let dup: Vec<&String> = m.notes.iter().filter(|n| n.contains("appears in")).collect();
+    assert_eq!(dup.len(), 2, "{:?}", m.notes);
+    assert!(dup[0].contains("same outcomes") && dup[1].contains("DIFFERENT"), "{:?}", m.notes);
+}
+
+#[test]
+fn the_paper_grid_holds_every_pusht_row_and_shards_partition_it() {
+    let g = builtin("pusht-paper", &GridOptions::default()).unwrap();
+    // (7 flat + 2 x 23 hierarchical + 1 oracle) x 3 seeds.
+    assert_eq!(g.cells.len(), (7 + 46 + 1) * 3);
+    let keys: HashSet<&str> = g.cells.iter().map(|c| c.key.as_str()).collect();
+    assert_eq!(keys.len(), g.cells.len(), "keys are unique");
+    let oracle: Vec<_> = g.cells.iter().filter(|c| c.config.variant == Variant::Oracle).collect();
+    assert_eq!(oracle.len(), 3);
+    assert!(oracle.iter().all(|c| c.config.offset == 50 && c.config.staged));
+    let seeds: HashSet<u64> = g.cells.iter().map(|c| c.config.seed).collect();
+    assert_eq!(seeds, HashSet::from([42, 123, 321]));
+    let mut all = Vec::new();
+    for i in 0..4 {
+        all.extend(g.shard(i, 4).unwrap().into_iter().map(|c| c.key));
+    }
+    all.sort();
+    let mut want: Vec<String> = g.cells.iter().map(|c| c.key.clone()).collect();
+    want.sort();
+    assert_eq!(all, want);
+    assert!(g.shard(4, 4).is_err() && parse_shard("4/4").is_err() && parse_shard("x").is_err());
+    assert_eq!(parse_shard("1/4").unwrap(), (1, 4));
+    // Options make a different grid; the same options the same one.
+    let o = GridOptions { episodes: Some(10), ..Default::default() };
+    assert_ne!(builtin("pusht-paper", &o).unwrap().hash(), g.hash());
+    assert_eq!(builtin("pusht-paper", &GridOptions::default()).unwrap().hash(), g.hash());
+    let best = builtin("pusht-paper-best", &GridOptions::default()).unwrap();
+    assert_eq!(best.cells.len(), 16 * 3);
+    assert!(builtin("pusht-nope", &GridOptions::default()).unwrap_err().to_string().contains("unknown grid"));
+}
+
+#[test]
+fn cell_keys_are_stable_and_tell_configs_apart() {
+    let c = presets::find("pusht-d50-staged").unwrap().cell(Variant::Hilewm).unwrap();
+    assert_eq!(cell_key(&c), cell_key(&c.clone()));
+    assert!(cell_key(&c).starts_with("hilewm-staged-d50-s42-e50-"));
+    let other = CellConfig { seed: 123, ..c.clone() };
+    assert_ne!(cell_key(&c), cell_key(&other));
+    let mut changed = c.clone();
+    changed.low.cem.samples += 1;
+    assert_ne!(cell_key(&c), cell_key(&changed));
+}
+
+#[test]
+fn a_cut_last_line_is_reported_and_left_out() {
+    let dir = std::env::temp_dir().join(format!("hilewm-sweep-unit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let g = builtin("pusht-paper", &GridOptions::default()).unwrap();
+    let header = serde_json::to_string(&sweep::Header::of(&g)).unwrap();
+    let r = record("pusht-d25-flat-h5-r5", Variant::Flat, 42, 50, 3);
+    let line = serde_json::to_string(&r).unwrap();
+    let p = dir.join("cut.jsonl");
+    let text = format!("{header}\n{line}\n{}", &line[..line.len() / 2]);
+    std::fs::write(&p, &text).unwrap();
+    let f = read_results(&p).unwrap();
+    assert_eq!(f.records.len(), 1);
+    assert_eq!(f.valid_len as usize, header.len() + line.len() + 2);
+    assert_eq!(f.partial_tail as usize, line.len() / 2);
+    // A bad line in the middle is an error, not a silent skip.
+    std::fs::write(&p, format!("{header}\n{{oops\n{line}\n")).unwrap();
+    assert!(read_results(&p).unwrap_err().to_string().contains("line 2"));
+}

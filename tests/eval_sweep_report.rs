@@ -51,6 +51,9 @@ fn wilson_and_t_intervals_match_hand_values() {
     assert!(close(lo, 70.0 - half, 1e-9) && close(hi, 70.0 + half, 1e-9));
     let (_, kind) = interval(&[70.0], 7, 10);
     assert_eq!(kind, "wilson");
+    // Seeds that agree: t would have zero width, so Wilson on the pooled 14 / 20.
+    let (ci, kind) = interval(&[70.0, 70.0], 14, 20);
+    assert_eq!((ci, kind), (wilson(14, 20), "wilson-pooled"));
 }
 
 #[test]

@@ -95,11 +95,15 @@ pub fn t975(df: usize) -> f64 {
 }
 
 /// The 95 % interval of a row: t over per-seed rates (>= 2 seeds), else Wilson; percent.
+/// Seeds that all agree give t a zero width, so then Wilson on the pooled episodes is used.
 pub fn interval(rates: &[f64], successes: usize, episodes: usize) -> ((f64, f64), &'static str) {
     if rates.len() < 2 {
         return (wilson(successes, episodes), "wilson");
     }
     let (m, s) = mean_std(rates);
+    if s == 0.0 {
+        return (wilson(successes, episodes), "wilson-pooled");
+    }
     let half = t975(rates.len() - 1) * s / (rates.len() as f64).sqrt();
     (((m - half).max(0.0), (m + half).min(100.0)), "t")
 }
@@ -273,7 +277,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     let _ = writeln!(s, "{} cells, {} configurations, {eps} episodes.\n", m.records.len(), rows.len());
     let _ = writeln!(
         s,
-        "Success % = mean +- sample std over seeds of each seed's success rate; 95 % CI = Student's t over seeds (Wilson's score interval on the episodes for one seed). \
+        "Success % = mean +- sample std over seeds of each seed's success rate; 95 % CI = Student's t over seeds (Wilson's score interval on the episodes for one seed, or on the pooled episodes when all seeds agree). \
          Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each); `changes` lists fields that differ from the preset.\n"
     );
     let _ = writeln!(s, "## Every configuration\n");

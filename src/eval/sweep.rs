@@ -352,8 +352,8 @@ pub fn read_results(path: &Path) -> Result<ResultsFile> {
         let text = std::str::from_utf8(line).ok().map(str::trim);
         let parsed: Option<serde_json::Value> = text.and_then(|t| serde_json::from_str(t).ok());
         let Some(v) = parsed.filter(|_| end.is_some()) else {
-            if text.is_some_and(|t| t.is_empty()) && end.is_some() {
-                pos = end.unwrap() + 1;
+            if let (Some(e), Some("")) = (end, text) {
+                pos = e + 1;
                 continue;
             }
             if is_last {

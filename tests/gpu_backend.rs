@@ -20,6 +20,7 @@ fn odd_config() -> ModelConfig {
     c.encoder.hidden = d;
     c.encoder.heads = 3;
     c.encoder.mlp = 70;
+    c.encoder.layers = 2;
     c.projector.input = d;
     c.projector.hidden = 50;
     c.projector.output = d;

@@ -10,6 +10,14 @@ fn lin(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residua
     pb.gemm(p, x, &l.w, l.b.as_ref(), None, out);
 }
 
+/// As `lin`, writing (and accumulating into) output rows `omap(r)`.
+#[allow(clippy::too_many_arguments)]
+fn lin_mapped(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residual, x: &wgpu::Buffer, out: &wgpu::Buffer, omap: RowMap) {
+    let mut p = GemmParams::new(rows, l.dout, l.din).with_flags(l.b.is_some(), act, res);
+    p.omap = omap;
+    pb.gemm(p, x, &l.w, l.b.as_ref(), None, out);
+}
+
 /// Chunk-sized activations of one transformer encoder (either one).
 pub struct EncoderArena {
     pub cap: usize,
@@ -79,15 +87,25 @@ pub fn build_vit(ctx: &GpuContext, v: &GVit, proj: &GProj, a: &EncoderArena, pix
         cp.omap = RowMap::affine(t, 0);
         pb.rows(cp, &v.cls, Some(&v.pos), &a.x);
         let rows = b * t;
+        let nl = v.layers.len();
         for (li, l) in v.layers.iter().enumerate() {
             pb.stage(format!("encode.layer{li}"));
             pb.norm(NormParams::new(rows, hid, l.ln1.eps).affine(), &a.x, Some(&l.ln1.gb), None, None, &a.x2);
             lin(&mut pb, &l.qkv, rows, Act::None, Residual::None, &a.x2, &a.qkv);
-            pb.attention(AttnParams::packed(b, t, c.heads, hid / c.heads), &a.qkv, None, &a.att);
-            lin(&mut pb, &l.o, rows, Act::None, Residual::Add, &a.att, &a.x);
-            pb.norm(NormParams::new(rows, hid, l.ln2.eps).affine(), &a.x, Some(&l.ln2.gb), None, None, &a.x2);
-            lin(&mut pb, &l.fc1, rows, Act::Gelu, Residual::None, &a.x2, &a.mh);
-            lin(&mut pb, &l.fc2, rows, Act::None, Residual::Add, &a.mh, &a.x);
+            // After the last layer's attention only the CLS row matters (as on the CPU).
+            let last = li + 1 == nl;
+            let mut ap = AttnParams::packed(b, t, c.heads, hid / c.heads);
+            if last {
+                ap.tq = 1;
+            }
+            pb.attention(ap, &a.qkv, None, &a.att);
+            let (qrows, cls) = if last { (b, RowMap::affine(t, 0)) } else { (rows, RowMap::IDENTITY) };
+            lin_mapped(&mut pb, &l.o, qrows, Act::None, Residual::Add, &a.att, &a.x, cls);
+            let mut n2 = NormParams::new(qrows, hid, l.ln2.eps).affine();
+            n2.xmap = cls;
+            pb.norm(n2, &a.x, Some(&l.ln2.gb), None, None, &a.x2);
+            lin(&mut pb, &l.fc1, qrows, Act::Gelu, Residual::None, &a.x2, &a.mh);
+            lin_mapped(&mut pb, &l.fc2, qrows, Act::None, Residual::Add, &a.mh, &a.x, cls);
         }
         pb.stage("encode.head");
         let mut np_ = NormParams::new(b, hid, v.norm.eps).affine();

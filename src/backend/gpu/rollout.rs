@@ -109,10 +109,11 @@ pub struct RolloutIo<'a> {
     pub out: &'a wgpu::Buffer,
 }
 
+/// `out = epilogue(x W^T)` through `l`, with `p`'s shapes and row maps; the bias flag
+/// follows whether the Linear has one.
 #[allow(clippy::too_many_arguments)]
-fn gemm(pb: &mut ProgramBuilder, l: &GLinear, mut p: GemmParams, act: Act, res: Residual, x: &wgpu::Buffer, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
-    let keep = p;
-    p = GemmParams { flags: 0, ..keep }.with_flags(l.b.is_some(), act, res);
+fn gemm(pb: &mut ProgramBuilder, l: &GLinear, p: GemmParams, act: Act, res: Residual, x: &wgpu::Buffer, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
+    let p = GemmParams { flags: 0, ..p }.with_flags(l.b.is_some(), act, res);
     pb.gemm(p, x, &l.w, l.b.as_ref(), gate, out);
 }
 
@@ -121,7 +122,8 @@ fn gp(l: &GLinear, rows: usize) -> GemmParams {
     GemmParams::new(rows, l.dout, l.din)
 }
 
-/// Records the rollout of candidates `[envs * per_env, h, width]` in chunks of `arena.cap_b`.
+/// Records the rollout of candidates `[envs * per_env, h, width]` in chunks of `arena.cap_b`
+/// rows (the arena is sized by the caller for this call's chunk).
 #[allow(clippy::too_many_arguments)]
 pub fn build(
     ctx: &GpuContext,

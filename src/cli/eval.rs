@@ -1,7 +1,6 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use hilewm::backend::cpu::CpuBackend;
 use hilewm::data::read_dataset;
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell};
@@ -44,6 +43,9 @@ pub enum EvalCmd {
         /// CPU threads (0 = all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// cpu, gpu, or auto (the GPU when an adapter opens, else the CPU).
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: super::engine::BackendKind,
         /// Append one JSON line per cell (config, records, summary) to this file.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -56,7 +58,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, dataset, variant, preset, episodes, seeds, staged, config, sets, threads, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, dataset, variant, preset, episodes, seeds, staged, config, sets, threads, backend, out, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names() {
             println!("{n}");
@@ -85,10 +87,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         return Ok(());
     }
     let w = LoadedWeights::load(&weights)?;
-    let mut be = CpuBackend::new(&w, threads)?;
+    let mut be = backend.open(&w, threads)?;
     let ds = read_dataset(&dataset)?;
     for &s in &seeds {
-        check_cell(&CellConfig { seed: s, ..cfg.clone() }, &be, &ds)?;
+        check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;
     }
     let mut rates = Vec::new();
     for &s in &seeds {
@@ -97,7 +99,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
         bar.set_prefix(format!("{} {} seed {s}", variant.name(), preset));
         let n = c.episodes;
-        let r = run_cell(&c, &mut be, &ds, &mut |step, _budget, k| {
+        let r = run_cell(&c, be.as_mut(), &ds, &mut |step, _budget, k| {
             bar.set_position(step as u64);
             bar.set_message(format!("success {k}/{n}"));
         })?;

@@ -31,21 +31,18 @@ impl CpuBackend {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::input(format!("cannot start {threads} CPU threads: {e}")))?;
-        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 512 })
+        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384 })
     }
 
     pub fn model(&self) -> &Model {
         &self.model
     }
 
-    /// Rows per work block: at most `self.block`. One block when the batch fits (its GEMMs
-    /// split their columns over the threads: packing each weight matrix once per call matters
-    /// at a few hundred rows), else a block count that is a multiple of the thread count so no
-    /// thread idles at the end of a call.
+    /// Rows per work block: at most `self.block`, blocks of equal size. Within a block the
+    /// threads share the work of every GEMM (each packs only its share of the weights, which
+    /// matters at a few hundred rows) and of the attention.
     fn block_size(&self, rows: usize) -> usize {
-        let nb = rows.div_ceil(self.block.max(1));
-        let nb = if nb > 1 { nb.div_ceil(self.threads) * self.threads } else { 1 };
-        rows.div_ceil(nb).max(1)
+        rows.div_ceil(rows.div_ceil(self.block.max(1))).max(1)
     }
 
     /// Rollouts of every candidate: `[E*N, h, D]`, by blocks in parallel.
@@ -58,7 +55,9 @@ impl CpuBackend {
         let sv = self.savings;
         let mut out = vec![0.0f32; rows * h * d];
         self.pool.install(|| {
-            out.par_chunks_mut(bs * h * d).enumerate().for_each(|(bi, o)| {
+            // Blocks run one after another; the threads share each block's GEMMs (column
+            // split) and attention, which keeps a block's activations in cache.
+            out.chunks_mut(bs * h * d).enumerate().for_each(|(bi, o)| {
                 let r0 = bi * bs;
                 let nb = o.len() / (h * d);
                 let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();

@@ -38,7 +38,7 @@ pub struct BenchArgs {
     #[arg(long)]
     no_savings: bool,
     /// Candidates per CPU work block (memory vs GEMM size).
-    #[arg(long, default_value_t = 512)]
+    #[arg(long, default_value_t = 384)]
     cpu_block: usize,
     /// The GPU's fp32 peak in TFLOP/s, for the fraction-of-peak figure (default: a table of
     /// known adapters).

@@ -5,6 +5,7 @@ use super::config::PredictorConfig;
 use super::ops::{attention, gelu_in_place, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
+use rayon::prelude::*;
 
 /// The exact savings of spec/models.md 1.5. Each can be switched off to show it changes no
 /// number (tests compare all-on with all-off).
@@ -93,6 +94,7 @@ impl Predictor {
         let inner = self.cfg.inner();
         let q3 = 3 * inner;
         let d6 = 6 * d;
+        let (heads, dh) = (self.cfg.heads, self.cfg.dim_head);
         // Latents z0..zh per candidate.
         let mut lat = vec![0.0f32; b * (h + 1) * d];
         for i in 0..b {
@@ -118,7 +120,7 @@ impl Predictor {
             let nn = wlen - p0;
             let rows = b * nn;
             // Computed row r = i*nn + k is latent a = s + p0 + k of candidate i.
-            let latent = |r: usize| (r / nn) * h + s + p0 + r % nn;
+            let latent = move |r: usize| (r / nn) * h + s + p0 + r % nn;
             for r in 0..rows {
                 let a = latent(r);
                 let src = &lat[(a + r / nn) * d..(a + r / nn + 1) * d];
@@ -131,7 +133,7 @@ impl Predictor {
             let mut held = nn; // rows per candidate currently in ws.x
             for (j, blk) in self.blocks.iter().enumerate() {
                 // Modulation rows of the computed tokens, as (buffer, row index of computed row).
-                let (mbuf, mrow): (&[f32], &dyn Fn(usize) -> usize) = if sv.cache_modulation {
+                let (mbuf, mrow): (&[f32], &(dyn Fn(usize) -> usize + Sync)) = if sv.cache_modulation {
                     (&mods[j], &latent)
                 } else {
                     for r in 0..rows {
@@ -161,23 +163,11 @@ impl Predictor {
                 }
                 let nq = if tail { 1 } else { nn };
                 let q_first = nn - nq; // index (within computed tokens) of the first query
-                for i in 0..b {
+                let c = &*c;
+                ws.att[..b * nq * inner].par_chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
                     let cb = &c[i * f * q3..(i * f + p0 + nn) * q3];
-                    attention(
-                        &cb[(p0 + q_first) * q3..],
-                        q3,
-                        &cb[inner..],
-                        &cb[2 * inner..],
-                        q3,
-                        nq,
-                        p0 + nn,
-                        self.cfg.heads,
-                        self.cfg.dim_head,
-                        Some(p0 + q_first),
-                        None,
-                        &mut ws.att[i * nq * inner..(i + 1) * nq * inner],
-                    );
-                }
+                    attention(&cb[(p0 + q_first) * q3..], q3, &cb[inner..], &cb[2 * inner..], q3, nq, p0 + nn, heads, dh, Some(p0 + q_first), None, att);
+                });
                 let qrows = b * nq;
                 blk.out.forward(&ws.att[..qrows * inner], qrows, &mut ws.ao[..qrows * d]);
                 if tail {
@@ -242,33 +232,33 @@ impl Workspace {
 
 /// `out = LN0(x) * (1 + scale) + shift`, shift/scale in chunks of modulation row `mrow(r)`.
 #[allow(clippy::too_many_arguments)]
-fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], mrow: &dyn Fn(usize) -> usize, shift: usize, scale: usize, d: usize, out: &mut [f32]) {
-    for (r, (xr, or)) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)).enumerate() {
+fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), shift: usize, scale: usize, d: usize, out: &mut [f32]) {
+    x.par_chunks_exact(d).zip(out.par_chunks_exact_mut(d)).enumerate().with_min_len(32).for_each(|(r, (xr, or))| {
         ln0.row(xr, or);
         let mr = &m[mrow(r) * 6 * d..(mrow(r) + 1) * 6 * d];
         let (sh, sc) = (&mr[shift * d..(shift + 1) * d], &mr[scale * d..(scale + 1) * d]);
         for c in 0..d {
             or[c] = or[c] * (1.0 + sc[c]) + sh[c];
         }
-    }
+    });
 }
 
 /// `x += gate * y` with the gate in chunk `gi` of modulation row `mrow(r)`.
-fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], mrow: &dyn Fn(usize) -> usize, gi: usize, d: usize) {
-    for (r, (xr, yr)) in x.chunks_exact_mut(d).zip(y.chunks_exact(d)).enumerate() {
+fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), gi: usize, d: usize) {
+    x.par_chunks_exact_mut(d).zip(y.par_chunks_exact(d)).enumerate().with_min_len(32).for_each(|(r, (xr, yr))| {
         let g = &m[mrow(r) * 6 * d + gi * d..mrow(r) * 6 * d + (gi + 1) * d];
         for c in 0..d {
             xr[c] += g[c] * yr[c];
         }
-    }
+    });
 }
 
-fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32], mrow: &dyn Fn(usize) -> usize, d: usize) {
+fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), d: usize) {
     modulate(ln0, &ws.x[..rows * d], m, mrow, 3, 4, d, &mut ws.h[..rows * d]);
     blk.mlp_norm.in_place(&mut ws.h[..rows * d]);
     let hid = blk.fc1.dout;
     blk.fc1.forward(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
-    gelu_in_place(&mut ws.h1[..rows * hid]);
+    ws.h1[..rows * hid].par_chunks_mut(8192).for_each(gelu_in_place);
     blk.fc2.forward(&ws.h1[..rows * hid], rows, &mut ws.ao[..rows * d]);
     gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], m, mrow, 5, d);
 }

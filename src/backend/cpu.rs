@@ -31,18 +31,18 @@ impl CpuBackend {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::input(format!("cannot start {threads} CPU threads: {e}")))?;
-        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 128 })
+        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384 })
     }
 
     pub fn model(&self) -> &Model {
         &self.model
     }
 
-    /// Rows per work block: at most `self.block`, and a block count that is a multiple of the
-    /// thread count so no thread idles at the end of a call.
+    /// Rows per work block: at most `self.block`, blocks of equal size. Within a block the
+    /// threads share the work of every GEMM (each packs only its share of the weights, which
+    /// matters at a few hundred rows) and of the attention.
     fn block_size(&self, rows: usize) -> usize {
-        let nb = rows.div_ceil(self.block.max(1)).div_ceil(self.threads) * self.threads;
-        rows.div_ceil(nb).max(1)
+        rows.div_ceil(rows.div_ceil(self.block.max(1))).max(1)
     }
 
     /// Rollouts of every candidate: `[E*N, h, D]`, by blocks in parallel.
@@ -55,7 +55,9 @@ impl CpuBackend {
         let sv = self.savings;
         let mut out = vec![0.0f32; rows * h * d];
         self.pool.install(|| {
-            out.par_chunks_mut(bs * h * d).enumerate().for_each(|(bi, o)| {
+            // Blocks run one after another; the threads share each block's GEMMs (column
+            // split) and attention, which keeps a block's activations in cache.
+            out.chunks_mut(bs * h * d).enumerate().for_each(|(bi, o)| {
                 let r0 = bi * bs;
                 let nb = o.len() / (h * d);
                 let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();
@@ -109,7 +111,7 @@ impl WorldModel for CpuBackend {
         }
         let d = self.model.config.latent_dim();
         let img = s * s * 3;
-        let bs = self.block_size(frames.count).min(8);
+        let bs = frames.count.div_ceil(self.threads).clamp(1, 8);
         let model = &self.model;
         let mut out = vec![0.0f32; frames.count * d];
         self.pool.install(|| {
@@ -148,7 +150,7 @@ impl WorldModel for CpuBackend {
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         super::check_chunks(&self.model.config, chunks, lens, shape)?;
         let dl = self.model.config.high.as_ref().map(|h| h.macro_encoder.latent_dim).unwrap_or(0);
-        let bs = self.block_size(shape.batch).min(256);
+        let bs = shape.batch.div_ceil(self.threads).clamp(1, 256);
         let model = &self.model;
         let row = shape.max_len * shape.dim;
         let mut out = vec![0.0f32; shape.batch * dl];

@@ -1,6 +1,7 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
 use anyhow::{Context, Result};
 use clap::Subcommand;
+use super::engine::BackendKind;
 use hilewm::data::read_dataset;
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell};
@@ -40,12 +41,11 @@ pub enum EvalCmd {
         /// Override one field, e.g. --set low.cem.samples=64 (repeatable).
         #[arg(long = "set")]
         sets: Vec<String>,
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BackendKind,
         /// CPU threads (0 = all cores).
         #[arg(long, default_value_t = 0)]
         threads: usize,
-        /// cpu, gpu, or auto (the GPU when an adapter opens, else the CPU).
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: super::engine::BackendKind,
         /// Append one JSON line per cell (config, records, summary) to this file.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -58,7 +58,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, dataset, variant, preset, episodes, seeds, staged, config, sets, threads, backend, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, dataset, variant, preset, episodes, seeds, staged, config, sets, backend, threads, out, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names() {
             println!("{n}");

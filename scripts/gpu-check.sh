@@ -22,5 +22,5 @@ step() { # name, timeout seconds, command...
 step info 30 "$BIN" info
 step parity 150 "$BIN" parity --preset hilewm-pusht --envs 2 --samples 300 --horizon 5 --high-horizon 3 --images 4
 step profile 60 "$BIN" profile --preset lewm-pusht --envs 50 --samples 300 --horizon 5 --trace "$OUT/profile-trace.json"
-step bench 200 "$BIN" bench --backend gpu --preset lewm-pusht --envs 1,50 --samples 300 --iterations 30 --horizon 5 --images 64 --out "$OUT/bench-gpu.json"
+step bench 240 "$BIN" bench --backend gpu --preset hilewm-pusht --high-envs 50 --envs 1,50 --samples 300 --iterations 30 --horizon 5 --images 64 --out "$OUT/bench-gpu.json"
 echo "results in $OUT/"

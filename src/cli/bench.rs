@@ -44,6 +44,15 @@ pub struct BenchArgs {
     /// known adapters).
     #[arg(long)]
     peak_tflops: Option<f64>,
+    /// Env counts of high-level solves (Hi-LeWM weights or presets only; none by default).
+    #[arg(long, value_delimiter = ',')]
+    high_envs: Vec<usize>,
+    #[arg(long, default_value_t = 1500)]
+    high_samples: usize,
+    #[arg(long, default_value_t = 40)]
+    high_iterations: usize,
+    #[arg(long, default_value_t = 2)]
+    high_horizon: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -52,6 +61,9 @@ pub struct BenchArgs {
 pub fn run(a: BenchArgs) -> Result<()> {
     if a.samples == 0 || a.iterations == 0 || a.horizon == 0 || a.images == 0 || a.envs.iter().any(|&e| e == 0) {
         bail!("--samples, --iterations, --horizon, --images and every --envs value must be > 0");
+    }
+    if !a.high_envs.is_empty() && (a.high_samples < 10 || a.high_iterations == 0 || a.high_horizon == 0 || a.high_envs.contains(&0)) {
+        bail!("--high-samples must be >= 10 (top-k 10), --high-iterations, --high-horizon and every --high-envs value > 0");
     }
     let w = match &a.weights {
         Some(p) => LoadedWeights::load(p)?,
@@ -83,6 +95,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         horizon: a.horizon,
         envs: a.envs.clone(),
         savings: if a.no_savings { Savings::NONE } else { Savings::ALL },
+        high_envs: a.high_envs.clone(),
+        high_samples: a.high_samples,
+        high_iterations: a.high_iterations,
+        high_horizon: a.high_horizon,
     };
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
     let mut figs = if info.backend == "gpu" {

@@ -80,6 +80,11 @@ pub struct BenchOptions {
     pub horizon: usize,
     pub envs: Vec<usize>,
     pub savings: Savings,
+    /// High-level solves (Hi-LeWM files only): env counts, samples, iterations, h_h.
+    pub high_envs: Vec<usize>,
+    pub high_samples: usize,
+    pub high_iterations: usize,
+    pub high_horizon: usize,
 }
 
 pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figure)) -> Result<Vec<Figure>> {
@@ -127,6 +132,25 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
             fig(&format!("flat-solve-E{e}"), dt, "s", format!("{} x {} x h {h}, {tf:.1} TFLOP, {:.1} GFLOP/s", o.samples, o.iterations, tf * 1e3 / dt)),
             &mut figs,
         );
+    }
+    // High-level solves: Gaussian CEM over h_h macro latents through p_hi (top-k 10, as the
+    // paper's high level).
+    if let Some(hc) = cfg.high.as_ref() {
+        let dl = hc.macro_encoder.latent_dim;
+        for &e in &o.high_envs {
+            let ctx = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+            let goal = Latents::new(e, d, (0..e * d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+            let cem = CemConfig::new(o.high_samples, o.high_iterations, 10.min(o.high_samples));
+            let ids: Vec<u64> = (0..e as u64).collect();
+            let mut rngs = streams(0, Purpose::High, &ids);
+            let t = Instant::now();
+            gaussian(&cem, PlanShape { envs: e, horizon: o.high_horizon, dim: dl }, None, &mut rngs, |c, s| wm.high_costs(&ctx, &goal, c, s))?;
+            let dt = t.elapsed().as_secs_f64();
+            push(
+                fig(&format!("high-solve-E{e}"), dt, "s", format!("{} x {} x h_h {}", o.high_samples, o.high_iterations, o.high_horizon)),
+                &mut figs,
+            );
+        }
     }
     Ok(figs)
 }

@@ -98,17 +98,8 @@ impl WorldModel for CpuBackend {
     }
 
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
+        super::check_frames(&self.model.config, frames)?;
         let s = self.model.config.encoder.image_size;
-        if frames.count == 0 {
-            return Err(Error::input("encode: empty batch of frames"));
-        }
-        if frames.height != s || frames.width != s || frames.data.len() != frames.count * s * s * 3 {
-            return Err(Error::Shape {
-                what: "frames".into(),
-                expected: vec![frames.count, s, s, 3],
-                got: vec![frames.count, frames.height, frames.width, frames.data.len() / (frames.count * 3).max(1)],
-            });
-        }
         let d = self.model.config.latent_dim();
         let img = s * s * 3;
         let bs = frames.count.div_ceil(self.threads).clamp(1, 8);

@@ -123,6 +123,22 @@ pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandS
     Ok(())
 }
 
+/// Shared checks of `encode` arguments: a non-empty batch at the encoder's image size.
+pub fn check_frames(cfg: &ModelConfig, frames: &Frames) -> Result<()> {
+    let s = cfg.encoder.image_size;
+    if frames.count == 0 {
+        return Err(Error::input("encode: empty batch of frames"));
+    }
+    if frames.height != s || frames.width != s || frames.data.len() != frames.count * s * s * 3 {
+        return Err(Error::Shape {
+            what: "frames".into(),
+            expected: vec![frames.count, s, s, 3],
+            got: vec![frames.count, frames.height, frames.width, frames.data.len() / (frames.count * 3).max(1)],
+        });
+    }
+    Ok(())
+}
+
 /// Shared checks of `encode_macros` arguments.
 pub fn check_chunks(cfg: &ModelConfig, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<()> {
     let h = cfg.high.as_ref().ok_or_else(|| Error::input("this model has no macro encoder (load a Hi-LeWM file)"))?;

@@ -240,17 +240,7 @@ impl WorldModel for GpuBackend {
     }
 
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
-        let s = self.model.config.encoder.image_size;
-        if frames.count == 0 {
-            return Err(Error::input("encode: empty batch of frames"));
-        }
-        if frames.height != s || frames.width != s || frames.data.len() != frames.count * s * s * 3 {
-            return Err(Error::Shape {
-                what: "frames".into(),
-                expected: vec![frames.count, s, s, 3],
-                got: vec![frames.count, frames.height, frames.width, frames.data.len() / (frames.count * 3).max(1)],
-            });
-        }
+        crate::backend::check_frames(&self.model.config, frames)?;
         let v = &self.model.encoder;
         let proj = &self.model.projector;
         let d = proj.fc2.dout;

@@ -17,6 +17,7 @@ Writes RUN/ckpt.pt, RUN/log.jsonl, RUN/latents.pt and RUN/hilewm.safetensors (th
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -35,7 +36,7 @@ from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoi
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
 from hilewm_train.training import (JsonlLog, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
-                                   truncate_log, warmup_cosine)
+                                   recalibrate_bn, truncate_log, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
 
@@ -71,7 +72,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ckpt-every", type=int, default=50)
     p.add_argument("--export-every", type=int, default=200)
     p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
+    p.add_argument("--bn-recal-batches", type=int, default=16,
+                   help="evaluate and export a copy whose high_pred_proj BatchNorm statistics are recomputed "
+                        "from the current weights over this many training batches (0: as trained)")
     p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
+    p.add_argument("--reschedule-steps", type=int, default=None,
+                   help="with --resume: change the total steps (the cosine then ends there; logged)")
     p.add_argument("--max-steps-now", type=int, default=None)
     return p
 
@@ -165,9 +171,14 @@ def main(argv=None):
         if not ckpt_path.exists():
             raise SystemExit(f"--resume: {ckpt_path} does not exist")
         state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        saved = state["args"]
+        # arguments added after the checkpoint was written take their defaults
+        saved = {**vars(parser().parse_args(["--run", str(run)])), **state["args"]}
+        if a.reschedule_steps is not None:
+            if a.reschedule_steps < state["step"]:
+                raise SystemExit(f"--reschedule-steps {a.reschedule_steps} is before the checkpoint's step {state['step']}")
+            saved["steps"] = a.reschedule_steps
         # how to run (not what to train) comes from this invocation
-        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every"):
+        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every", "reschedule_steps"):
             saved[k] = getattr(a, k)
         a = argparse.Namespace(**saved)
     elif ckpt_path.exists():
@@ -220,7 +231,7 @@ def main(argv=None):
         sched.load_state_dict(state["sched"])
         step, wall = state["step"], state["wall_s"]
         truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=wall)
+        log.write(step=step, event="resume", wall_s=wall, steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
         log.write(step=0, event="start", trainable=sum(p.numel() for p in params), train_clips=len(train_s),
                   heldout_clips=len(held_s), config=model.config.to_json())
@@ -230,8 +241,28 @@ def main(argv=None):
             return sample_waypoints_random_sorted(b, g)
         return fixed_stride_waypoints(b)
 
+    n_recal = getattr(a, "bn_recal_batches", 0)
+
+    def deployed():
+        if not n_recal:
+            return model
+        m = copy.deepcopy(model)
+        rng = np.random.default_rng(a.seed + 555)
+        g = torch.Generator().manual_seed(a.seed + 556)
+        batches = []
+        for _ in range(n_recal):
+            z, act = train_s.batch(rng.integers(0, len(train_s), a.batch))
+            batches.append((z.to(device), act.to(device), tau_for(a.batch, g).to(device)))
+
+        def fwd():
+            for z, act, tau in batches:
+                high_loss(m, z, act, tau)
+
+        recalibrate_bn(m, [(m.high_pred_proj, fwd)])
+        return m
+
     @torch.no_grad()
-    def evaluate():
+    def evaluate(model):
         set_train(model, False)
         g = torch.Generator().manual_seed(4321)
         tot = {"val_loss": 0.0, "val_copy": 0.0}
@@ -253,14 +284,14 @@ def main(argv=None):
                            "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step,
                            "args": vars(a), "wall_s": wall}, ckpt_path)
 
-    def export(path):
+    def export(path, model):
         atomic_export(lambda p: save_model(model, p, a.export_dtype, extra_metadata={
             "hilewm_train": json.dumps({"high_step": step, "high_steps": a.steps, "high_wall_s": round(wall, 1),
                                         "waypoints": a.waypoints})}), path)
 
     set_train(model, True)
     if step == 0:
-        log.write(step=0, event="eval", **evaluate())
+        log.write(step=0, event="eval", **evaluate(model))
     stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
     acc, n_acc, t_last = 0.0, 0, time.time()
     while step < stop:
@@ -284,14 +315,18 @@ def main(argv=None):
             log.write(step=step, loss=acc / n_acc, grad_norm=float(gnorm), lr=sched.get_last_lr()[0],
                       wall_s=round(wall, 1), s_per_step=round((time.time() - t_last) / n_acc, 3))
             acc, n_acc, t_last = 0.0, 0, time.time()
-        if step % a.eval_every == 0 or step == stop:
-            log.write(step=step, event="eval", wall_s=round(wall, 1), **evaluate())
+        do_eval = step % a.eval_every == 0 or step == stop
+        do_export = step % a.export_every == 0 or step == stop
+        if do_eval or do_export:
+            m = deployed()
+            if do_eval:
+                log.write(step=step, event="eval", wall_s=round(wall, 1), **evaluate(m))
+            if do_export:
+                export(run / "hilewm.safetensors", m)
+            del m
             t_last = time.time()
         if step % a.ckpt_every == 0 or step == stop:
             save_ckpt()
-        if step % a.export_every == 0 or step == stop:
-            export(run / "hilewm.safetensors")
-            t_last = time.time()
     if step >= a.steps:
         if a.hilewm:
             errs = check_with_hilewm(run / "hilewm.safetensors", a.hilewm)

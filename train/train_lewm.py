@@ -14,6 +14,7 @@ the end), args.json.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import time
@@ -33,7 +34,7 @@ from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
 from hilewm_train.training import (JsonlLog, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
-                                   truncate_log, warmup_cosine)
+                                   recalibrate_lewm, truncate_log, warmup_cosine)
 
 FRAMES = 4
 
@@ -73,7 +74,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ckpt-every", type=int, default=50)
     p.add_argument("--export-every", type=int, default=200)
     p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
+    p.add_argument("--bn-recal-batches", type=int, default=16,
+                   help="evaluate and export a copy whose BatchNorm statistics are recomputed from the current "
+                        "weights over this many training batches (0: the running averages as trained)")
+    p.add_argument("--bn-recal-batch", type=int, default=64)
     p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
+    p.add_argument("--reschedule-steps", type=int, default=None,
+                   help="with --resume: change the total steps (the cosine then ends there; logged)")
     p.add_argument("--max-steps-now", type=int, default=None,
                    help="stop after this step (the schedule still spans --steps; resume later)")
     return p
@@ -134,9 +141,14 @@ def main(argv=None):
         if not ckpt_path.exists():
             raise SystemExit(f"--resume: {ckpt_path} does not exist")
         state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        saved = state["args"]
+        # arguments added after the checkpoint was written take their defaults
+        saved = {**vars(parser().parse_args(["--run", str(run)])), **state["args"]}
+        if a.reschedule_steps is not None:
+            if a.reschedule_steps < state["step"]:
+                raise SystemExit(f"--reschedule-steps {a.reschedule_steps} is before the checkpoint's step {state['step']}")
+            saved["steps"] = a.reschedule_steps
         # how to run (not what to train) comes from this invocation
-        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every"):
+        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every", "reschedule_steps"):
             saved[k] = getattr(a, k)
         a = argparse.Namespace(**saved)
     elif ckpt_path.exists():
@@ -170,7 +182,7 @@ def main(argv=None):
         sched.load_state_dict(state["sched"])
         step = state["step"]
         truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=state["wall_s"])
+        log.write(step=step, event="resume", wall_s=state["wall_s"], steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
         n_params = sum(p.numel() for p in model.parameters())
         log.write(step=0, event="start", params=n_params, train_episodes=len(train_eps),
@@ -182,9 +194,24 @@ def main(argv=None):
         atomic_torch_save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                            "step": step, "args": vars(a), "wall_s": wall, "config": cfg.to_json()}, ckpt_path)
 
-    def export(path):
-        atomic_export(lambda p: save_model(model, p, a.export_dtype, extra_metadata={
-            "hilewm_train": json.dumps({"step": step, "steps": a.steps, "wall_s": round(wall, 1)})}), path)
+    recal_rng_seed = a.seed + 555
+    n_recal = getattr(a, "bn_recal_batches", 0)
+
+    def deployed():
+        """The model as exported: a copy with recalibrated BatchNorm statistics (or the model)."""
+        if not n_recal:
+            return model
+        m = copy.deepcopy(model)
+        rng = np.random.default_rng(recal_rng_seed)
+        batches = [to_inputs(train_s.batch(rng.integers(0, len(train_s), a.bn_recal_batch)), device)
+                   for _ in range(n_recal)]
+        recalibrate_lewm(m, batches)
+        return m
+
+    def export(path, m):
+        atomic_export(lambda p: save_model(m, p, a.export_dtype, extra_metadata={
+            "hilewm_train": json.dumps({"step": step, "steps": a.steps, "wall_s": round(wall, 1),
+                                        "bn_recalibrated_batches": n_recal * a.bn_recal_batch if n_recal else 0})}), path)
 
     stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
     t_last = time.time()
@@ -214,16 +241,20 @@ def main(argv=None):
                       s_per_step=round((time.time() - t_last) / n, 3))
             acc = {"loss": 0.0, "pred": 0.0, "sigreg": 0.0, "n": 0}
             t_last = time.time()
-        if step % a.eval_every == 0 or step == stop:
-            rec = heldout_error(model, held_s, eval_idx, device, a.sigreg_lambda)
-            rec.update(probe(model, device))
-            log.write(step=step, event="eval", wall_s=round(wall, 1), **rec)
+        do_eval = step % a.eval_every == 0 or step == stop
+        do_export = step % a.export_every == 0 or step == stop
+        if do_eval or do_export:
+            m = deployed()
+            if do_eval:
+                rec = heldout_error(m, held_s, eval_idx, device, a.sigreg_lambda)
+                rec.update(probe(m, device))
+                log.write(step=step, event="eval", wall_s=round(wall, 1), **rec)
+            if do_export:
+                export(run / "lewm.safetensors", m)
+            del m
             t_last = time.time()
         if step % a.ckpt_every == 0 or step == stop:
             save_ckpt()
-        if step % a.export_every == 0 or step == stop:
-            export(run / "lewm.safetensors")
-            t_last = time.time()
     if step >= a.steps:
         final = run / "lewm.safetensors"
         if a.hilewm:

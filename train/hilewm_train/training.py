@@ -94,3 +94,46 @@ def check_with_hilewm(path, hilewm: str, seed: int = 0, tol: float = 1e-4) -> di
         errs[k] = rel_err(got[k], v)
     errs["ok"] = all(e <= tol for e in errs.values())
     return errs
+
+
+def _bn_layers(module):
+    return [m for m in module.modules() if isinstance(m, torch.nn.BatchNorm1d)]
+
+
+@torch.no_grad()
+def recalibrate_bn(model, stages) -> None:
+    """Replaces BatchNorm running statistics with the exact averages of the batch statistics the
+    final weights produce. `stages` is a list of (module, forward) in dependency order: each
+    stage's BatchNorms are reset and average over every `forward()` call while everything else
+    stays in eval mode (so later stages see the recalibrated earlier ones).
+
+    Why: with few optimizer steps the weights move faster than the momentum-0.1 running averages
+    follow, and the exported (eval-mode) model then sees latents shifted by the lag."""
+    was = model.training
+    model.eval()
+    for module, forward in stages:
+        bns = _bn_layers(module)
+        for bn in bns:
+            bn.reset_running_stats()
+            bn.momentum = None  # cumulative average
+            bn.train()
+        forward()
+        for bn in bns:
+            bn.momentum = 0.1
+            bn.eval()
+    model.train(was)
+
+
+def recalibrate_lewm(model, batches) -> None:
+    """batches: list of (frames [B,4,3,H,W] normalized, action tokens [B,4,A])."""
+    def proj():
+        for fr, _ in batches:
+            model.encode_normalized(fr.flatten(0, 1))
+
+    def pred():
+        for fr, act in batches:
+            b, t = fr.shape[:2]
+            emb = model.encode_normalized(fr.flatten(0, 1)).view(b, t, -1)
+            model.predict(emb[:, :-1], model.action_encoder(act)[:, :-1])
+
+    recalibrate_bn(model, [(model.projector, proj), (model.low_pred_proj_module, pred)])

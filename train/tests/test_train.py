@@ -130,7 +130,8 @@ def test_one_step_lowers_loss():
 LEWM_ARGS = ["--heldout-episodes", "2", "--batch", "4", "--patch", "7", "--enc-layers", "1", "--enc-width", "32",
              "--enc-heads", "2", "--enc-mlp", "64", "--pred-depth", "1", "--pred-heads", "2", "--pred-dim-head", "16",
              "--pred-mlp", "64", "--proj-hidden", "64", "--eval-every", "2", "--eval-clips", "6",
-             "--probe-fit", "40", "--probe-test", "20", "--ckpt-every", "1", "--export-every", "2", "--log-every", "1"]
+             "--probe-fit", "40", "--probe-test", "20", "--ckpt-every", "1", "--export-every", "2", "--log-every", "1",
+             "--bn-recal-batches", "2", "--bn-recal-batch", "8"]
 
 
 def run_lewm(dataset, run, steps, now=None, resume=False):
@@ -160,7 +161,9 @@ def test_lewm_resume_identical_and_export(dataset, tmp_path):
     assert m.config.encoder.image_size == SIZE and m.config.predictor.dropout == 0.1
     sd = m.state_dict()
     for k, v in whole["model"].items():
-        if not k.endswith("num_batches_tracked"):
+        if k.endswith(("running_mean", "running_var")):
+            assert not torch.equal(sd[k], v), f"{k}: BatchNorm statistics were not recalibrated"
+        elif not k.endswith("num_batches_tracked"):
             assert torch.equal(sd[k], v), k
     log = (tmp_path / "a" / "log.jsonl").read_text()
     assert '"val_pred"' in log and '"r2_mean"' in log
@@ -170,7 +173,8 @@ def test_lewm_resume_identical_and_export(dataset, tmp_path):
 
 HIGH_ARGS = ["--heldout-episodes", "2", "--batch", "4", "--high-depth", "1", "--high-heads", "2",
              "--high-dim-head", "16", "--high-mlp", "64", "--macro-dim", "8", "--eval-every", "2",
-             "--eval-clips", "6", "--ckpt-every", "1", "--export-every", "2", "--log-every", "1", "--phases", "0", "3"]
+             "--eval-clips", "6", "--ckpt-every", "1", "--export-every", "2", "--log-every", "1", "--phases", "0", "3",
+             "--bn-recal-batches", "2"]
 
 
 @pytest.mark.parametrize("waypoints", ["random_sorted", "fixed_stride"])
@@ -202,6 +206,7 @@ def test_high_resume_identical_and_export(dataset, tmp_path, waypoints):
         assert torch.equal(hi.projector.state_dict()[k], v), k
     for (k, v) in whole["high"]["high_predictor"].items():
         assert torch.equal(hi.high_predictor.state_dict()[k], v), k
+    assert torch.equal(hi.high_pred_proj.net[0].weight, whole["high"]["high_pred_proj"]["net.0.weight"])
 
 
 def test_probe_r2_linear_and_noise():
@@ -212,3 +217,30 @@ def test_probe_r2_linear_and_noise():
     assert r["r2_mean"] > 0.99
     r = fit_r2(rng.normal(size=(400, 16)), y[:400], rng.normal(size=(200, 16)), y[400:])
     assert r["r2_mean"] < 0.1
+
+
+def test_recalibrated_bn_statistics_are_the_batch_averages():
+    torch.manual_seed(0)
+    model = LeWM(tiny_lewm_config())
+    batches = [(torch.randn(4, 4, 3, SIZE, SIZE), torch.randn(4, 4, 10)) for _ in range(3)]
+    from hilewm_train.training import recalibrate_lewm
+    recalibrate_lewm(model, batches)
+    model.eval()
+    with torch.no_grad():
+        h = torch.cat([model.projector.net[0](model.encoder(f.flatten(0, 1))[:, 0]) for f, _ in batches])
+    bn = model.projector.net[1]
+    torch.testing.assert_close(bn.running_mean, h.mean(0), rtol=1e-5, atol=1e-6)
+    # the average of per-batch unbiased variances (equal batch sizes)
+    v = torch.stack([h[i * 16:(i + 1) * 16].var(0) for i in range(3)]).mean(0)
+    torch.testing.assert_close(bn.running_var, v, rtol=1e-4, atol=1e-6)
+    assert bn.momentum == 0.1 and not bn.training
+
+
+def test_lewm_reschedule_on_resume(dataset, tmp_path):
+    run_lewm(dataset, tmp_path / "r", 6, now=2)
+    train_lewm.main(["--run", str(tmp_path / "r"), "--resume", "--reschedule-steps", "3", "--threads", "1"])
+    s = torch.load(tmp_path / "r" / "ckpt.pt", weights_only=False)
+    assert s["step"] == 3 and s["args"]["steps"] == 3
+    assert '"rescheduled": true' in (tmp_path / "r" / "log.jsonl").read_text()
+    with pytest.raises(SystemExit, match="before the checkpoint"):
+        train_lewm.main(["--run", str(tmp_path / "r"), "--resume", "--reschedule-steps", "1"])

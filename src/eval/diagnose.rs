@@ -9,7 +9,7 @@
 //! A stage spans d / h_h env steps; its true macro is g of that span's z-scored actions, cut
 //! into blocks of `frameskip` actions. Errors are per-dimension MSE over pairs and latent dims.
 use super::pusht::{DatasetActions, PushtBatch};
-use super::run::dataset_stats;
+use super::run::action_stats;
 use crate::backend::{CandShape, ChunkShape, Latents, WorldModel};
 use crate::data::{sample_eval_episodes, Dataset};
 use crate::env::pusht::Renderer;
@@ -75,7 +75,7 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
     }
     let eps = sample_eval_episodes(ds, d, spec.pairs, spec.seed, false)?;
     let n = eps.len();
-    let stats = dataset_stats(ds)?;
+    let stats = action_stats(wm, ds)?;
     let renderer = Renderer::new(cfg.encoder.image_size)?;
     // True latents z_0 .. z_{h_h}, each [n, D].
     let mut z: Vec<Latents> = Vec::with_capacity(h_h + 1);

@@ -51,6 +51,15 @@ pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {
     Ok(ActionStats { mean: s.mean.to_vec(), std: s.std.to_vec() })
 }
 
+/// The statistics the model was trained with when its file carries them (an evaluation
+/// split's own statistics differ slightly), else the dataset's.
+pub fn action_stats(wm: &dyn WorldModel, ds: &Dataset) -> Result<ActionStats> {
+    match &wm.config().action_stats {
+        Some(s) => Ok(s.clone()),
+        None => dataset_stats(ds),
+    }
+}
+
 /// Builds the cell's policy; `bank` only for hilewm-c.
 fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn Policy>> {
     let low = LowLevel::new(wm, cfg.low.clone(), stats, cfg.seed)?;
@@ -70,7 +79,7 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 /// positions in the cell's start list, which key their random streams): the bank for
 /// hilewm-c, goal latents, oracle waypoints.
 pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
-    let stats = dataset_stats(ds)?;
+    let stats = action_stats(wm, ds)?;
     let renderer = Renderer::new(wm.config().encoder.image_size)?;
     let bank = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {

@@ -33,7 +33,7 @@ from hilewm_train.losses import lewm_loss, sigreg  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
-from hilewm_train.training import (JsonlLog, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+from hilewm_train.training import (JsonlLog, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
                                    recalibrate_lewm, truncate_log, warmup_cosine)
 
 FRAMES = 4
@@ -136,23 +136,7 @@ def main(argv=None):
     a = parser().parse_args(argv)
     run = Path(a.run)
     ckpt_path = run / "ckpt.pt"
-    state = None
-    if a.resume:
-        if not ckpt_path.exists():
-            raise SystemExit(f"--resume: {ckpt_path} does not exist")
-        state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        # arguments added after the checkpoint was written take their defaults
-        saved = {**vars(parser().parse_args(["--run", str(run)])), **state["args"]}
-        if a.reschedule_steps is not None:
-            if a.reschedule_steps < state["step"]:
-                raise SystemExit(f"--reschedule-steps {a.reschedule_steps} is before the checkpoint's step {state['step']}")
-            saved["steps"] = a.reschedule_steps
-        # how to run (not what to train) comes from this invocation
-        for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every", "reschedule_steps"):
-            saved[k] = getattr(a, k)
-        a = argparse.Namespace(**saved)
-    elif ckpt_path.exists():
-        raise SystemExit(f"{ckpt_path} exists: pass --resume to continue it or choose another --run")
+    a, state = resume_args(a, parser, run, ckpt_path)
     if not a.data:
         raise SystemExit("--data is required")
     torch.set_num_threads(a.threads)

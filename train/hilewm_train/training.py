@@ -137,3 +137,29 @@ def recalibrate_lewm(model, batches) -> None:
             model.predict(emb[:, :-1], model.action_encoder(act)[:, :-1])
 
     recalibrate_bn(model, [(model.projector, proj), (model.low_pred_proj_module, pred)])
+
+
+def resume_args(a, parser, run, ckpt_path):
+    """The run's arguments and checkpoint state (None for a fresh run).
+
+    With --resume, what to train comes from the checkpoint (arguments added since take their
+    defaults; --reschedule-steps may change the total), how to run from this invocation.
+    Without it, an existing checkpoint is an error rather than silently overwritten.
+    """
+    import argparse
+
+    if not a.resume:
+        if ckpt_path.exists():
+            raise SystemExit(f"{ckpt_path} exists: pass --resume to continue it or choose another --run")
+        return a, None
+    if not ckpt_path.exists():
+        raise SystemExit(f"--resume: {ckpt_path} does not exist")
+    state = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    saved = {**vars(parser().parse_args(["--run", str(run)])), **state["args"]}
+    if a.reschedule_steps is not None:
+        if a.reschedule_steps < state["step"]:
+            raise SystemExit(f"--reschedule-steps {a.reschedule_steps} is before the checkpoint's step {state['step']}")
+        saved["steps"] = a.reschedule_steps
+    for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every", "reschedule_steps"):
+        saved[k] = getattr(a, k)
+    return argparse.Namespace(**saved), state

@@ -1,13 +1,15 @@
 //! CPU backend: the reference math of `model`, batched over envs x candidates and run on a
-//! rayon pool. Work is split into blocks of candidates (each block a single-threaded rollout
-//! with large GEMMs), so threads never synchronise inside a forward pass.
+//! rayon pool. Rollouts are split into blocks of candidates, each a single-threaded rollout
+//! with large GEMMs on one core, so threads never synchronise inside a forward pass.
 use super::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
-use crate::model::predictor::Savings;
+use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
 use crate::weights::LoadedWeights;
 use crate::{Error, Result};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 pub struct CpuBackend {
     model: Model,
@@ -17,6 +19,9 @@ pub struct CpuBackend {
     /// Candidates per work block: bounds memory (modulations of a block are
     /// depth x block x h x 6D floats) while keeping GEMMs large.
     pub block: usize,
+    /// Per thread of `pool`: a one-thread pool that runs a block's rollout (inside it the
+    /// layers see one thread and do not split their work) and its buffers, kept between calls.
+    workers: Vec<(rayon::ThreadPool, Mutex<Scratch>)>,
 }
 
 impl CpuBackend {
@@ -31,22 +36,28 @@ impl CpuBackend {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::input(format!("cannot start {threads} CPU threads: {e}")))?;
-        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384 })
+        let workers = (0..threads)
+            .map(|_| {
+                let p = rayon::ThreadPoolBuilder::new().num_threads(1).build().map_err(|e| Error::input(format!("cannot start a CPU worker thread: {e}")))?;
+                Ok((p, Mutex::new(Scratch::default())))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384, workers })
     }
 
     pub fn model(&self) -> &Model {
         &self.model
     }
 
-    /// Rows per work block: at most `self.block`, blocks of equal size. Within a block the
-    /// threads share the work of every GEMM (each packs only its share of the weights, which
-    /// matters at a few hundred rows) and of the attention.
+    /// Rows per work block: at most `self.block` and at most an equal share per thread, blocks
+    /// of equal size.
     fn block_size(&self, rows: usize) -> usize {
-        rows.div_ceil(rows.div_ceil(self.block.max(1))).max(1)
+        let cap = self.block.max(1).min(rows.div_ceil(self.threads));
+        rows.div_ceil(rows.div_ceil(cap.max(1))).max(1)
     }
 
     /// Rollouts of every candidate: `[E*N, h, D]`, by blocks in parallel.
-    fn rollout(&self, ctx: &Latents, cands: &[f32], shape: CandShape, high: bool) -> Vec<f32> {
+    fn rollout(&mut self, ctx: &Latents, cands: &[f32], shape: CandShape, high: bool) -> Vec<f32> {
         let d = ctx.dim;
         let (n, h, a) = (shape.cands, shape.horizon, shape.dim);
         let rows = shape.envs * n;
@@ -54,18 +65,33 @@ impl CpuBackend {
         let model = &self.model;
         let sv = self.savings;
         let mut out = vec![0.0f32; rows * h * d];
-        self.pool.install(|| {
-            // Blocks run one after another; the threads share each block's GEMMs (column
-            // split) and attention, which keeps a block's activations in cache.
-            out.chunks_mut(bs * h * d).enumerate().for_each(|(bi, o)| {
-                let r0 = bi * bs;
-                let nb = o.len() / (h * d);
-                let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();
-                let c = &cands[r0 * h * a..(r0 + nb) * h * a];
-                let z = if high { model.high_rollout(&z0, c, nb, h, sv) } else { model.low_rollout(&z0, c, nb, h, sv) };
-                o.copy_from_slice(&z);
-            })
+        let blocks: Vec<Mutex<(usize, &mut [f32])>> = out.chunks_mut(bs * h * d).enumerate().map(Mutex::new).collect();
+        let next = AtomicUsize::new(0);
+        // One OS thread per worker takes blocks until none are left. Each installs into its
+        // own one-thread pool from outside rayon, which blocks plainly (a rayon worker would
+        // steal other blocks while it waits and re-enter its own buffers).
+        std::thread::scope(|s| {
+            for (one, scratch) in &self.workers {
+                let (blocks, next) = (&blocks, &next);
+                s.spawn(move || {
+                    let mut guard = scratch.lock().unwrap_or_else(|e| e.into_inner());
+                    let scratch: &mut Scratch = &mut guard;
+                    one.install(|| {
+                        while let Some(blk) = blocks.get(next.fetch_add(1, Ordering::Relaxed)) {
+                            let mut blk = blk.lock().unwrap_or_else(|e| e.into_inner());
+                            let (bi, ref mut o) = *blk;
+                            let r0 = bi * bs;
+                            let nb = o.len() / (h * d);
+                            let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();
+                            let c = &cands[r0 * h * a..(r0 + nb) * h * a];
+                            let z = if high { model.high_rollout(&z0, c, nb, h, sv, scratch) } else { model.low_rollout(&z0, c, nb, h, sv, scratch) };
+                            o.copy_from_slice(&z);
+                        }
+                    })
+                });
+            }
         });
+        drop(blocks);
         out
     }
 

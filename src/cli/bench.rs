@@ -109,6 +109,18 @@ pub fn run(a: BenchArgs) -> Result<()> {
     figs.iter().for_each(show);
     let mut log = show;
     figs.extend(bench::run(be.as_mut(), &opts, &mut log)?);
+    if info.backend != "gpu" {
+        // The ceiling once more after the model's figures, keeping the better of the two for
+        // each shape: a shared machine's load comes and goes.
+        for f in bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)? {
+            if let Some(old) = figs.iter_mut().find(|o| o.name == f.name) {
+                if f.value > old.value {
+                    *old = f;
+                }
+            }
+        }
+        figs.iter().filter(|f| f.name.starts_with("gemm-")).for_each(show);
+    }
     let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value).unwrap_or(f64::NAN);
     let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value).unwrap_or(f64::NAN);
     println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * pred / ceiling);

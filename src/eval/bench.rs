@@ -12,7 +12,6 @@ use crate::plan::rng::{streams, Purpose};
 use crate::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -72,6 +71,22 @@ fn best_of(reps: usize, mut f: impl FnMut() -> Result<()>) -> Result<f64> {
     Ok(best)
 }
 
+/// The shortest time per call of `f`, over `reps` samples that each repeat `f` for at least
+/// `min_s` seconds: short calls measured one by one would see only the quietest instants of
+/// a shared machine, longer ones (the predictor's) its average, and their ratio would lie.
+fn best_per_call(reps: usize, min_s: f64, mut f: impl FnMut()) -> f64 {
+    let mut best = f64::INFINITY;
+    for _ in 0..reps {
+        let (t, mut n) = (Instant::now(), 0u32);
+        while n == 0 || t.elapsed().as_secs_f64() < min_s {
+            f();
+            n += 1;
+        }
+        best = best.min(t.elapsed().as_secs_f64() / n as f64);
+    }
+    best
+}
+
 pub struct BenchOptions {
     pub images: usize,
     pub samples: usize,
@@ -111,7 +126,7 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     let shape = CandShape { envs: 1, cands: o.samples, horizon: h, dim: a };
     let cands: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
     wm.low_rollout(&ctx, &cands, shape)?;
-    let dt = best_of(5, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
+    let dt = best_of(7, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
     let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.savings.reuse_kv);
     push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)), &mut figs);
     let gflops = o.samples as f64 * rollout_flops(&cfg, h, o.savings) / dt / 1e9;
@@ -155,35 +170,36 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     Ok(figs)
 }
 
-/// The CPU GEMM ceiling at predictor shapes: the same library and the same split into
-/// independent row blocks over `threads` as the CPU backend. Returns GFLOP/s per shape
-/// (rows, in, out) and their FLOP-weighted mean.
+/// The CPU GEMM ceiling at predictor shapes: the same `Linear` (library and packing) as the
+/// CPU backend, into preallocated outputs, on `threads` threads split the faster of two ways
+/// for each shape: by output columns (what the backend does) or by rows (each thread the
+/// whole W). Returns GFLOP/s per shape (rows, in, out) and their FLOP-weighted mean.
 pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> Result<Vec<Figure>> {
+    use rayon::prelude::*;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| crate::Error::input(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut figs = Vec::new();
     let (mut tot_f, mut tot_t) = (0.0, 0.0);
     for &(din, dout) in shapes {
-        let lin = Linear { w: (0..din * dout).map(|_| rng.random_range(-0.1f32..0.1)).collect(), b: Some(vec![0.1; dout]), din, dout };
+        let lin = Linear::from_parts((0..din * dout).map(|_| rng.random_range(-0.1f32..0.1)).collect(), Some(vec![0.1; dout]), din, dout);
         let x: Vec<f32> = (0..rows * din).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let mut out = vec![0.0f32; rows * dout];
         let per = rows.div_ceil(threads);
-        let run = || {
+        let by_cols = || pool.install(|| lin.forward(&x, rows, &mut out));
+        let t_cols = best_per_call(5, 0.3, by_cols);
+        let by_rows = || {
             pool.install(|| {
-                x.par_chunks(per * din).for_each(|xc| {
-                    let r = xc.len() / din;
-                    std::hint::black_box(lin.apply(xc, r));
-                })
+                // Each thread its rows against the whole W (the column halves a `Linear` spawns
+                // stay on the thread that spawned them: every thread is busy).
+                x.par_chunks(per * din).zip(out.par_chunks_mut(per * dout)).for_each(|(xc, oc)| lin.forward(xc, xc.len() / din, oc))
             })
         };
-        run();
-        let dt = best_of(7, || {
-            run();
-            Ok(())
-        })?;
+        let t_rows = best_per_call(5, 0.3, by_rows);
+        let (dt, how) = if t_cols <= t_rows { (t_cols, "column split") } else { (t_rows, "row split") };
         let f = 2.0 * (rows * din * dout) as f64;
         tot_f += f;
         tot_t += dt;
-        figs.push(fig(&format!("gemm-{rows}x{din}x{dout}"), f / dt / 1e9, "GFLOP/s", format!("matrixmultiply, {threads} threads")));
+        figs.push(fig(&format!("gemm-{rows}x{din}x{dout}"), f / dt / 1e9, "GFLOP/s", format!("{}, {threads} threads, {how}", crate::model::gemm::library())));
     }
     figs.push(fig("gemm-ceiling", tot_f / tot_t / 1e9, "GFLOP/s", "FLOP-weighted over the predictor's GEMM shapes".into()));
     Ok(figs)

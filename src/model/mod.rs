@@ -4,6 +4,7 @@
 //! backend parallelises over blocks.
 pub mod config;
 pub mod embedder;
+pub mod gemm;
 pub mod init;
 pub mod macro_encoder;
 pub mod names;
@@ -19,7 +20,7 @@ use embedder::Embedder;
 use macro_encoder::MacroEncoder;
 use ops::Linear;
 use params::Params;
-use predictor::{Predictor, Savings};
+use predictor::{Predictor, Savings, Scratch};
 use proj::ProjMlp;
 use vit::Vit;
 
@@ -71,17 +72,17 @@ impl Model {
 
     /// Low-level rollout of `b` candidates from `z0 [b, D]` with normalized action blocks
     /// `[b, h, A]`: all predicted latents `[b, h, D]`.
-    pub fn low_rollout(&self, z0: &[f32], actions: &[f32], b: usize, h: usize, sv: Savings) -> Vec<f32> {
+    pub fn low_rollout(&self, z0: &[f32], actions: &[f32], b: usize, h: usize, sv: Savings, scratch: &mut Scratch) -> Vec<f32> {
         let conds = self.action_encoder.forward(actions, b * h);
-        self.predictor.rollout(z0, &conds, b, h, &self.pred_proj, sv)
+        self.predictor.rollout(z0, &conds, b, h, &self.pred_proj, sv, scratch)
     }
 
     /// High-level rollout with macro latents `[b, h, d_l]`: waypoints `[b, h, D]`.
     /// Panics if the model has no high level (the backend checks first).
-    pub fn high_rollout(&self, z0: &[f32], macros: &[f32], b: usize, h: usize, sv: Savings) -> Vec<f32> {
+    pub fn high_rollout(&self, z0: &[f32], macros: &[f32], b: usize, h: usize, sv: Savings, scratch: &mut Scratch) -> Vec<f32> {
         let hl = self.high.as_ref().expect("high level present");
         let conds = hl.macro_to_condition.apply(macros, b * h);
-        hl.predictor.rollout(z0, &conds, b, h, &hl.pred_proj, sv)
+        hl.predictor.rollout(z0, &conds, b, h, &hl.pred_proj, sv, scratch)
     }
 
     pub fn encode_macros(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> Vec<f32> {

@@ -1,22 +1,31 @@
 //! Dense building blocks of the reference math, single-threaded: callers parallelise over
 //! independent row blocks (images, candidate chunks), which keeps every GEMM large and
 //! free of synchronisation.
+use super::gemm::{self, PackedW};
 use crate::tensor::Tensor;
 
-/// `y = x W^T + b` with W in PyTorch `[out, in]` layout.
+/// `y = x W^T + b` with W in PyTorch `[out, in]` layout. Fields are read-only after
+/// construction: `packed` is W packed for the AVX-512 GEMM (when the CPU has it).
 #[derive(Clone, Debug)]
 pub struct Linear {
     pub w: Vec<f32>,
     pub b: Option<Vec<f32>>,
     pub din: usize,
     pub dout: usize,
+    packed: Option<PackedW>,
 }
 
 impl Linear {
     pub fn new(w: &Tensor, b: Option<&Tensor>) -> Self {
         let dout = w.shape[0];
         let din = w.data.len() / dout.max(1);
-        Linear { w: w.data.clone(), b: b.map(|t| t.data.clone()), din, dout }
+        Self::from_parts(w.data.clone(), b.map(|t| t.data.clone()), din, dout)
+    }
+
+    pub fn from_parts(w: Vec<f32>, b: Option<Vec<f32>>, din: usize, dout: usize) -> Self {
+        assert_eq!(w.len(), din * dout, "weight is not [dout, din]");
+        let packed = (gemm::available() && din * dout > 0).then(|| PackedW::pack(&w, dout, din));
+        Linear { w, b, din, dout, packed }
     }
 
     /// `out[rows, dout] = x[rows, din] W^T + b` (overwrites `out`).
@@ -48,25 +57,36 @@ impl Linear {
         let parts = rayon::current_num_threads().min(self.dout / 64).max(1);
         let big = rows * self.din * self.dout >= 1 << 22;
         let out_ptr = SendPtr(out.as_mut_ptr());
-        let run = |c0: usize, c1: usize| {
-            // SAFETY: parts write disjoint column ranges [c0, c1) of `out`; bounds asserted above.
-            unsafe { self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, c0, c1) }
+        // Split unit: packed panels, or 16 columns for matrixmultiply.
+        let (unit, units) = match &self.packed {
+            Some(p) => (gemm::NR, p.panels()),
+            None => (16, self.dout.div_ceil(16)),
+        };
+        let run = |u0: usize, u1: usize| {
+            // SAFETY: parts write disjoint column ranges of `out`; bounds asserted above.
+            unsafe {
+                match &self.packed {
+                    Some(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
+                    None => self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, u0 * unit, (u1 * unit).min(self.dout)),
+                }
+            }
         };
         if parts > 1 && big {
-            let step = self.dout.div_ceil(parts).div_ceil(16) * 16;
+            let step = units.div_ceil(parts);
             rayon::scope(|s| {
-                for c0 in (0..self.dout).step_by(step) {
-                    let c1 = (c0 + step).min(self.dout);
+                for u0 in (0..units).step_by(step) {
+                    let u1 = (u0 + step).min(units);
                     let run = &run;
-                    s.spawn(move |_| run(c0, c1));
+                    s.spawn(move |_| run(u0, u1));
                 }
             });
         } else {
-            run(0, self.dout);
+            run(0, units);
         }
     }
 
-    /// Output columns `[c0, c1)`: bias (when beta is 0 it replaces the old values), then sgemm.
+    /// Output columns `[c0, c1)` with matrixmultiply (CPUs without AVX-512): bias (when beta
+    /// is 0 it replaces the old values), then sgemm.
     #[allow(clippy::too_many_arguments)]
     unsafe fn gemm_cols(&self, x: &[f32], rows: usize, x_stride: usize, out: SendPtr, out_stride: usize, beta: f32, c0: usize, c1: usize) {
         let out = out.0;
@@ -138,8 +158,8 @@ impl LayerNorm {
 
     pub fn row(&self, xr: &[f32], or: &mut [f32]) {
         let d = self.dim as f32;
-        let mean = xr.iter().sum::<f32>() / d;
-        let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d;
+        let mean = lanes_sum(xr, |v| v) / d;
+        let var = lanes_sum(xr, |v| (v - mean) * (v - mean)) / d;
         let inv = 1.0 / (var + self.eps).sqrt();
         match (&self.weight, &self.bias) {
             (Some(w), Some(b)) => {
@@ -168,6 +188,49 @@ impl LayerNorm {
             r.copy_from_slice(&tmp);
         }
     }
+}
+
+/// Lanes of partial sums: a plain `iter().sum()` of f32 is one dependent add per element
+/// (LLVM may not reassociate floats), which made the attention and the norms cost a fifth of
+/// a rollout. 16 lanes vectorise.
+const LANES: usize = 16;
+
+#[inline]
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    debug_assert_eq!(a.len(), b.len());
+    let mut acc = [0.0f32; LANES];
+    let (ca, cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for l in 0..LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Asks the CPU to bring `s` into cache (a hint: no effect on results, none off x86-64).
+#[inline]
+pub fn prefetch(s: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    for c in (0..s.len()).step_by(16) {
+        // SAFETY: the address is inside `s`; prefetching never faults or writes.
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(s.as_ptr().add(c) as *const i8) }
+    }
+}
+
+/// `sum_i f(x_i)` in lanes (see `dot`).
+#[inline]
+fn lanes_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0.0f32; LANES];
+    let c = x.chunks_exact(LANES);
+    let tail: f32 = c.remainder().iter().map(|v| f(*v)).sum();
+    for ch in c {
+        for l in 0..LANES {
+            acc[l] += f(ch[l]);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
 }
 
 /// GELU in its erf form, as PyTorch's default (not the tanh approximation).
@@ -230,7 +293,14 @@ pub fn attention(
 ) {
     let scale = 1.0 / (dh as f32).sqrt();
     let inner = heads * dh;
-    let mut scores = vec![0.0f32; nk];
+    // Windows are a few tokens: scores live on the stack unless they are long.
+    let (mut stack, mut heap) = ([0.0f32; 32], Vec::new());
+    let scores: &mut [f32] = if nk <= stack.len() {
+        &mut stack[..nk]
+    } else {
+        heap.resize(nk, 0.0);
+        &mut heap
+    };
     for i in 0..nq {
         let kmax = match causal_offset {
             Some(off) => (off + i + 1).min(nk),
@@ -245,7 +315,7 @@ pub fn attention(
                     continue;
                 }
                 let kj = &k[j * ks + h * dh..j * ks + (h + 1) * dh];
-                let s = qi.iter().zip(kj).map(|(a, b)| a * b).sum::<f32>() * scale;
+                let s = dot(qi, kj) * scale;
                 scores[j] = s;
                 m = m.max(s);
             }

@@ -2,7 +2,7 @@
 //! 1.5, 2.2). The rollout works on a block of candidates at once, single-threaded; callers
 //! parallelise over blocks.
 use super::config::PredictorConfig;
-use super::ops::{attention, gelu_in_place, silu, LayerNorm, Linear};
+use super::ops::{attention, gelu_in_place, prefetch, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
 use rayon::prelude::*;
@@ -77,17 +77,14 @@ impl Predictor {
         }
     }
 
-    /// adaLN modulations `[rows, 6D]` of conditions `[rows, D]` for block `j`.
-    fn modulation(&self, j: usize, conds: &[f32], rows: usize) -> Vec<f32> {
-        let s: Vec<f32> = conds.iter().map(|v| silu(*v)).collect();
-        self.blocks[j].ada.apply(&s, rows)
-    }
-
     /// Autoregressive rollout of `b` candidates: from `z0 [b, D]` with per-step conditions
     /// `conds [b, h, D]`, step t runs the window of the last <= num_frames latents of
     /// [z0, z1^, ..., zt^] (positions restarting at 0, condition of latent a = conds[a]),
     /// applies `head` to the last output token and appends it. Returns `[b, h, D]`.
-    pub fn rollout(&self, z0: &[f32], conds: &[f32], b: usize, h: usize, head: &ProjMlp, sv: Savings) -> Vec<f32> {
+    /// `scratch` holds the buffers between calls (fresh ones of ~100 MB per call cost
+    /// page faults and clearing comparable to the attention); its contents do not matter.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout(&self, z0: &[f32], conds: &[f32], b: usize, h: usize, head: &ProjMlp, sv: Savings, scratch: &mut Scratch) -> Vec<f32> {
         let d = self.cfg.dim;
         let f = self.cfg.num_frames;
         let depth = self.blocks.len();
@@ -95,21 +92,35 @@ impl Predictor {
         let q3 = 3 * inner;
         let d6 = 6 * d;
         let (heads, dh) = (self.cfg.heads, self.cfg.dim_head);
+        let Scratch { lat, mods, cache, ws, cbuf, mtmp, silu: sbuf } = scratch;
         // Latents z0..zh per candidate.
-        let mut lat = vec![0.0f32; b * (h + 1) * d];
+        grow(lat, b * (h + 1) * d);
         for i in 0..b {
             lat[i * (h + 1) * d..i * (h + 1) * d + d].copy_from_slice(&z0[i * d..(i + 1) * d]);
         }
-        let mods: Vec<Vec<f32>> = if sv.cache_modulation {
-            (0..depth).map(|j| self.modulation(j, conds, b * h)).collect()
-        } else {
-            Vec::new()
-        };
-        // Per-block qkv rows of the tokens in the current window: [b, f, 3*inner].
-        let mut cache: Vec<Vec<f32>> = vec![vec![0.0; b * f * q3]; depth];
-        let mut ws = Workspace::new(b * f, d, inner, self.cfg.mlp_dim);
+        mods.resize_with(depth, Vec::new);
+        if sv.cache_modulation {
+            grow(sbuf, b * h * d);
+            for (o, c) in sbuf.iter_mut().zip(&conds[..b * h * d]) {
+                *o = silu(*c);
+            }
+            for (j, m) in mods.iter_mut().enumerate() {
+                grow(m, b * h * d6);
+                self.blocks[j].ada.forward(&sbuf[..b * h * d], b * h, &mut m[..b * h * d6]);
+            }
+        }
+        // Per-block qkv rows of the tokens in the current window: [b, f, 3*inner]. Every row
+        // is written before it is read, so stale contents from an earlier call are harmless.
+        cache.resize_with(depth, Vec::new);
+        for c in cache.iter_mut() {
+            grow(c, b * f * q3);
+        }
+        ws.ensure(b * f, d, inner, self.cfg.mlp_dim);
         // Per-window modulations when they are not cached per action token.
-        let (mut cbuf, mut mtmp) = if sv.cache_modulation { (Vec::new(), Vec::new()) } else { (vec![0.0; b * f * d], vec![0.0; b * f * d6]) };
+        if !sv.cache_modulation {
+            grow(cbuf, b * f * d);
+            grow(mtmp, b * f * d6);
+        }
         let mut out = vec![0.0f32; b * h * d];
         for t in 0..h {
             let s = (t + 1).saturating_sub(f);
@@ -134,7 +145,7 @@ impl Predictor {
             for (j, blk) in self.blocks.iter().enumerate() {
                 // Modulation rows of the computed tokens, as (buffer, row index of computed row).
                 let (mbuf, mrow): (&[f32], &(dyn Fn(usize) -> usize + Sync)) = if sv.cache_modulation {
-                    (&mods[j], &latent)
+                    (&mods[j][..], &latent)
                 } else {
                     for r in 0..rows {
                         let a = latent(r);
@@ -143,7 +154,7 @@ impl Predictor {
                         }
                     }
                     blk.ada.forward(&cbuf[..rows * d], rows, &mut mtmp[..rows * d6]);
-                    (&mtmp, &|r| r)
+                    (&mtmp[..], &|r| r)
                 };
                 let tail = sv.last_token_tail && j + 1 == depth;
                 // --- attention ---
@@ -165,6 +176,12 @@ impl Predictor {
                 let q_first = nn - nq; // index (within computed tokens) of the first query
                 let c = &*c;
                 ws.att[..b * nq * inner].par_chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
+                    // The qkv rows of a block's candidates outgrow L2 and are read in short
+                    // runs the hardware prefetcher does not pick up: fetch the next
+                    // candidate's while this one is computed (attention was latency-bound).
+                    if i + 1 < b {
+                        prefetch(&c[(i + 1) * f * q3..((i + 1) * f + p0 + nn) * q3]);
+                    }
                     let cb = &c[i * f * q3..(i * f + p0 + nn) * q3];
                     attention(&cb[(p0 + q_first) * q3..], q3, &cb[inner..], &cb[2 * inner..], q3, nq, p0 + nn, heads, dh, Some(p0 + q_first), None, att);
                 });
@@ -178,10 +195,10 @@ impl Predictor {
                     held = 1;
                     let last = |i: usize| mrow(i * nn + nn - 1);
                     gated_add(&mut ws.x[..qrows * d], &ws.ao[..qrows * d], mbuf, &last, 2, d);
-                    mlp(blk, &self.ln0, &mut ws, qrows, mbuf, &last, d);
+                    mlp(blk, &self.ln0, ws, qrows, mbuf, &last, d);
                 } else {
                     gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], mbuf, mrow, 2, d);
-                    mlp(blk, &self.ln0, &mut ws, rows, mbuf, mrow, d);
+                    mlp(blk, &self.ln0, ws, rows, mbuf, mrow, d);
                 }
             }
             for i in 0..b {
@@ -207,7 +224,27 @@ impl Predictor {
     }
 }
 
-/// Buffers of one rollout, sized for its largest step and reused by every step and block.
+/// Buffers of rollouts, kept between calls by the caller (one per concurrent rollout).
+#[derive(Default)]
+pub struct Scratch {
+    lat: Vec<f32>,
+    mods: Vec<Vec<f32>>,
+    cache: Vec<Vec<f32>>,
+    ws: Workspace,
+    cbuf: Vec<f32>,
+    mtmp: Vec<f32>,
+    silu: Vec<f32>,
+}
+
+/// Grows `v` to at least `n` floats (never shrinks: the next call is likely the same size).
+fn grow(v: &mut Vec<f32>, n: usize) {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+}
+
+/// Buffers of one rollout step, sized for its largest step and reused by every step and block.
+#[derive(Default)]
 struct Workspace {
     x: Vec<f32>,
     h: Vec<f32>,
@@ -218,15 +255,13 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn new(rows: usize, d: usize, inner: usize, mlp: usize) -> Self {
-        Workspace {
-            x: vec![0.0; rows * d],
-            h: vec![0.0; rows * d],
-            qkv: vec![0.0; rows * 3 * inner],
-            att: vec![0.0; rows * inner],
-            ao: vec![0.0; rows * d],
-            h1: vec![0.0; rows * mlp],
-        }
+    fn ensure(&mut self, rows: usize, d: usize, inner: usize, mlp: usize) {
+        grow(&mut self.x, rows * d);
+        grow(&mut self.h, rows * d);
+        grow(&mut self.qkv, rows * 3 * inner);
+        grow(&mut self.att, rows * inner);
+        grow(&mut self.ao, rows * d);
+        grow(&mut self.h1, rows * mlp);
     }
 }
 

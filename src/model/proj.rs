@@ -14,19 +14,19 @@ pub struct ProjMlp {
 
 impl ProjMlp {
     pub fn load(p: &Params) -> Self {
-        let mut fc1 = p.linear("net.0");
+        let fc1 = p.linear("net.0");
+        let (mut w, mut b) = (fc1.w, fc1.b.unwrap_or_else(|| vec![0.0; fc1.dout]));
         let bn = p.sub("net.1");
         let (g, beta, mean, var) = (bn.t("weight"), bn.t("bias"), bn.t("running_mean"), bn.t("running_var"));
-        let b = fc1.b.get_or_insert_with(|| vec![0.0; fc1.dout]);
         for o in 0..fc1.dout {
             // Fold in f64 so the folded weights are the exact f32 rounding of the BN formula.
             let s = g.data[o] as f64 / (var.data[o] as f64 + BN_EPS as f64).sqrt();
-            for w in &mut fc1.w[o * fc1.din..(o + 1) * fc1.din] {
+            for w in &mut w[o * fc1.din..(o + 1) * fc1.din] {
                 *w = (*w as f64 * s) as f32;
             }
             b[o] = (s * (b[o] as f64 - mean.data[o] as f64) + beta.data[o] as f64) as f32;
         }
-        ProjMlp { fc1, fc2: p.linear("net.3") }
+        ProjMlp { fc1: Linear::from_parts(w, Some(b), fc1.din, fc1.dout), fc2: p.linear("net.3") }
     }
 
     pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {

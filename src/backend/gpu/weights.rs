@@ -148,7 +148,7 @@ fn stack(ls: &[Linear]) -> Linear {
         w.extend_from_slice(&l.w);
         b.extend(l.b.clone().unwrap_or_else(|| vec![0.0; l.dout]));
     }
-    Linear { w, b: Some(b), din: ls[0].din, dout: ls.iter().map(|l| l.dout).sum() }
+    Linear::from_parts(w, Some(b), ls[0].din, ls.iter().map(|l| l.dout).sum())
 }
 
 impl GModel {

@@ -94,30 +94,36 @@ pub unsafe fn gemm_panels(
         let accumulate = beta != 0.0;
         debug_assert!(beta == 0.0 || beta == 1.0, "beta is 0 (overwrite) or 1 (accumulate)");
         let k = w.k;
-        for r0 in (0..rows).step_by(MR) {
-            let mr = MR.min(rows - r0);
-            let xr = x.add(r0 * x_stride);
-            let orow = out.add(r0 * out_stride);
+        // Rows in chunks whose activations stay in L2 (~512 KB); within a chunk, panels
+        // outside and row blocks inside, so each weight panel is read once per chunk (from L3
+        // the first time: a layer's W is evicted by the other layers') and then from L1/L2.
+        let mc = ((512 * 1024 / (4 * k.max(1))) / MR * MR).max(MR);
+        for c0 in (0..rows).step_by(mc) {
             for p in p0..p1 {
-                let c0 = p * NR;
-                let ncols = NR.min(w.n - c0);
-                let b = w.data.as_ptr().add(p * k * NR);
-                let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr().add(c0));
-                let o = orow.add(c0);
-                let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols };
-                match mr {
-                    12 => avx512::kernel::<12>(a),
-                    11 => avx512::kernel::<11>(a),
-                    10 => avx512::kernel::<10>(a),
-                    9 => avx512::kernel::<9>(a),
-                    8 => avx512::kernel::<8>(a),
-                    7 => avx512::kernel::<7>(a),
-                    6 => avx512::kernel::<6>(a),
-                    5 => avx512::kernel::<5>(a),
-                    4 => avx512::kernel::<4>(a),
-                    3 => avx512::kernel::<3>(a),
-                    2 => avx512::kernel::<2>(a),
-                    _ => avx512::kernel::<1>(a),
+                for r0 in (c0..rows.min(c0 + mc)).step_by(MR) {
+                    let mr = MR.min(rows - r0);
+                    let xr = x.add(r0 * x_stride);
+                    let orow = out.add(r0 * out_stride);
+                    let col = p * NR;
+                    let ncols = NR.min(w.n - col);
+                    let b = w.data.as_ptr().add(p * k * NR);
+                    let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col));
+                    let o = orow.add(col);
+                    let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols };
+                    match mr {
+                        12 => avx512::kernel::<12>(a),
+                        11 => avx512::kernel::<11>(a),
+                        10 => avx512::kernel::<10>(a),
+                        9 => avx512::kernel::<9>(a),
+                        8 => avx512::kernel::<8>(a),
+                        7 => avx512::kernel::<7>(a),
+                        6 => avx512::kernel::<6>(a),
+                        5 => avx512::kernel::<5>(a),
+                        4 => avx512::kernel::<4>(a),
+                        3 => avx512::kernel::<3>(a),
+                        2 => avx512::kernel::<2>(a),
+                        _ => avx512::kernel::<1>(a),
+                    }
                 }
             }
         }

@@ -2,6 +2,8 @@
 //! `Model` holds every module of a LeWM or Hi-LeWM file, built once from validated weights
 //! (BatchNorm folded). Its methods work on one block of inputs, single-threaded; the CPU
 //! backend parallelises over blocks.
+#[macro_use]
+mod simd;
 pub mod config;
 pub mod embedder;
 pub mod gemm;

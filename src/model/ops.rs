@@ -156,6 +156,7 @@ impl LayerNorm {
         }
     }
 
+    #[inline]
     pub fn row(&self, xr: &[f32], or: &mut [f32]) {
         let d = self.dim as f32;
         let mean = lanes_sum(xr, |v| v) / d;
@@ -182,11 +183,7 @@ impl LayerNorm {
     }
 
     pub fn in_place(&self, x: &mut [f32]) {
-        let mut tmp = vec![0.0; self.dim];
-        for r in x.chunks_exact_mut(self.dim) {
-            self.row(r, &mut tmp);
-            r.copy_from_slice(&tmp);
-        }
+        ln_in_place(self, x)
     }
 }
 
@@ -195,7 +192,7 @@ impl LayerNorm {
 /// a rollout. 16 lanes vectorise.
 const LANES: usize = 16;
 
-#[inline]
+#[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     debug_assert_eq!(a.len(), b.len());
     let mut acc = [0.0f32; LANES];
@@ -233,6 +230,23 @@ fn lanes_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+multiversion! {
+    fn ln_in_place(ln: &LayerNorm, x: &mut [f32]) {
+        // Rows are normalised through a copy: `row` reads the whole row before writing.
+        let (mut stack, mut heap) = ([0.0f32; 1024], Vec::new());
+        let tmp: &mut [f32] = if ln.dim <= stack.len() {
+            &mut stack[..ln.dim]
+        } else {
+            heap.resize(ln.dim, 0.0);
+            &mut heap
+        };
+        for r in x.chunks_exact_mut(ln.dim) {
+            ln.row(r, tmp);
+            r.copy_from_slice(tmp);
+        }
+    }
+}
+
 /// GELU in its erf form, as PyTorch's default (not the tanh approximation).
 #[inline]
 pub fn gelu(x: f32) -> f32 {
@@ -264,75 +278,79 @@ pub fn silu(x: f32) -> f32 {
     x / (1.0 + (-x).exp())
 }
 
-pub fn gelu_in_place(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = gelu(*v));
+multiversion! {
+    pub fn gelu_in_place(x: &mut [f32]) {
+        x.iter_mut().for_each(|v| *v = gelu(*v));
+    }
 }
 
 pub fn silu_in_place(x: &mut [f32]) {
     x.iter_mut().for_each(|v| *v = silu(*v));
 }
 
-/// Multi-head attention for one sequence group. `q` rows `[nq, qs]`, `k`/`v` rows `[nk, ks]`
-/// (row strides `qs`, `ks`, heads at `h*dh` inside a row). Query i may attend to keys
-/// `0..=limit(i)` (causal: `limit(i) = key_offset + i`), masked keys are skipped.
-/// Writes `out[nq, heads*dh]`.
-#[allow(clippy::too_many_arguments)]
-pub fn attention(
-    q: &[f32],
-    qs: usize,
-    k: &[f32],
-    v: &[f32],
-    ks: usize,
-    nq: usize,
-    nk: usize,
-    heads: usize,
-    dh: usize,
-    causal_offset: Option<usize>,
-    key_mask: Option<&[bool]>,
-    out: &mut [f32],
-) {
-    let scale = 1.0 / (dh as f32).sqrt();
-    let inner = heads * dh;
-    // Windows are a few tokens: scores live on the stack unless they are long.
-    let (mut stack, mut heap) = ([0.0f32; 32], Vec::new());
-    let scores: &mut [f32] = if nk <= stack.len() {
-        &mut stack[..nk]
-    } else {
-        heap.resize(nk, 0.0);
-        &mut heap
-    };
-    for i in 0..nq {
-        let kmax = match causal_offset {
-            Some(off) => (off + i + 1).min(nk),
-            None => nk,
+multiversion! {
+    /// Multi-head attention for one sequence group. `q` rows `[nq, qs]`, `k`/`v` rows `[nk, ks]`
+    /// (row strides `qs`, `ks`, heads at `h*dh` inside a row). Query i may attend to keys
+    /// `0..=limit(i)` (causal: `limit(i) = key_offset + i`), masked keys are skipped.
+    /// Writes `out[nq, heads*dh]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn attention(
+        q: &[f32],
+        qs: usize,
+        k: &[f32],
+        v: &[f32],
+        ks: usize,
+        nq: usize,
+        nk: usize,
+        heads: usize,
+        dh: usize,
+        causal_offset: Option<usize>,
+        key_mask: Option<&[bool]>,
+        out: &mut [f32],
+    ) {
+        let scale = 1.0 / (dh as f32).sqrt();
+        let inner = heads * dh;
+        // Windows are a few tokens: scores live on the stack unless they are long.
+        let (mut stack, mut heap) = ([0.0f32; 32], Vec::new());
+        let scores: &mut [f32] = if nk <= stack.len() {
+            &mut stack[..nk]
+        } else {
+            heap.resize(nk, 0.0);
+            &mut heap
         };
-        for h in 0..heads {
-            let qi = &q[i * qs + h * dh..i * qs + (h + 1) * dh];
-            let mut m = f32::NEG_INFINITY;
-            for j in 0..kmax {
-                if key_mask.is_some_and(|km| !km[j]) {
-                    scores[j] = f32::NEG_INFINITY;
-                    continue;
+        for i in 0..nq {
+            let kmax = match causal_offset {
+                Some(off) => (off + i + 1).min(nk),
+                None => nk,
+            };
+            for h in 0..heads {
+                let qi = &q[i * qs + h * dh..i * qs + (h + 1) * dh];
+                let mut m = f32::NEG_INFINITY;
+                for j in 0..kmax {
+                    if key_mask.is_some_and(|km| !km[j]) {
+                        scores[j] = f32::NEG_INFINITY;
+                        continue;
+                    }
+                    let kj = &k[j * ks + h * dh..j * ks + (h + 1) * dh];
+                    let s = dot(qi, kj) * scale;
+                    scores[j] = s;
+                    m = m.max(s);
                 }
-                let kj = &k[j * ks + h * dh..j * ks + (h + 1) * dh];
-                let s = dot(qi, kj) * scale;
-                scores[j] = s;
-                m = m.max(s);
-            }
-            let mut z = 0.0;
-            for s in scores[..kmax].iter_mut() {
-                *s = if *s == f32::NEG_INFINITY { 0.0 } else { (*s - m).exp() };
-                z += *s;
-            }
-            let o = &mut out[i * inner + h * dh..i * inner + (h + 1) * dh];
-            o.iter_mut().for_each(|x| *x = 0.0);
-            for j in 0..kmax {
-                let p = scores[j] / z;
-                if p == 0.0 {
-                    continue;
+                let mut z = 0.0;
+                for s in scores[..kmax].iter_mut() {
+                    *s = if *s == f32::NEG_INFINITY { 0.0 } else { (*s - m).exp() };
+                    z += *s;
                 }
-                let vj = &v[j * ks + h * dh..j * ks + (h + 1) * dh];
-                o.iter_mut().zip(vj).for_each(|(x, y)| *x += p * y);
+                let o = &mut out[i * inner + h * dh..i * inner + (h + 1) * dh];
+                o.iter_mut().for_each(|x| *x = 0.0);
+                for j in 0..kmax {
+                    let p = scores[j] / z;
+                    if p == 0.0 {
+                        continue;
+                    }
+                    let vj = &v[j * ks + h * dh..j * ks + (h + 1) * dh];
+                    o.iter_mut().zip(vj).for_each(|(x, y)| *x += p * y);
+                }
             }
         }
     }

@@ -5,7 +5,6 @@ use super::config::PredictorConfig;
 use super::ops::{attention, gelu_in_place, prefetch, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
-use rayon::prelude::*;
 
 /// The exact savings of spec/models.md 1.5. Each can be switched off to show it changes no
 /// number (tests compare all-on with all-off).
@@ -175,7 +174,7 @@ impl Predictor {
                 let nq = if tail { 1 } else { nn };
                 let q_first = nn - nq; // index (within computed tokens) of the first query
                 let c = &*c;
-                ws.att[..b * nq * inner].par_chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
+                ws.att[..b * nq * inner].chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
                     // The qkv rows of a block's candidates outgrow L2 and are read in short
                     // runs the hardware prefetcher does not pick up: fetch the next
                     // candidate's while this one is computed (attention was latency-bound).
@@ -265,27 +264,31 @@ impl Workspace {
     }
 }
 
-/// `out = LN0(x) * (1 + scale) + shift`, shift/scale in chunks of modulation row `mrow(r)`.
-#[allow(clippy::too_many_arguments)]
-fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), shift: usize, scale: usize, d: usize, out: &mut [f32]) {
-    x.par_chunks_exact(d).zip(out.par_chunks_exact_mut(d)).enumerate().with_min_len(32).for_each(|(r, (xr, or))| {
-        ln0.row(xr, or);
-        let mr = &m[mrow(r) * 6 * d..(mrow(r) + 1) * 6 * d];
-        let (sh, sc) = (&mr[shift * d..(shift + 1) * d], &mr[scale * d..(scale + 1) * d]);
-        for c in 0..d {
-            or[c] = or[c] * (1.0 + sc[c]) + sh[c];
-        }
-    });
+multiversion! {
+    /// `out = LN0(x) * (1 + scale) + shift`, shift/scale in chunks of modulation row `mrow(r)`.
+    #[allow(clippy::too_many_arguments)]
+    fn modulate(ln0: &LayerNorm, x: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), shift: usize, scale: usize, d: usize, out: &mut [f32]) {
+        x.chunks_exact(d).zip(out.chunks_exact_mut(d)).enumerate().for_each(|(r, (xr, or))| {
+            ln0.row(xr, or);
+            let mr = &m[mrow(r) * 6 * d..(mrow(r) + 1) * 6 * d];
+            let (sh, sc) = (&mr[shift * d..(shift + 1) * d], &mr[scale * d..(scale + 1) * d]);
+            for c in 0..d {
+                or[c] = or[c] * (1.0 + sc[c]) + sh[c];
+            }
+        });
+    }
 }
 
-/// `x += gate * y` with the gate in chunk `gi` of modulation row `mrow(r)`.
-fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), gi: usize, d: usize) {
-    x.par_chunks_exact_mut(d).zip(y.par_chunks_exact(d)).enumerate().with_min_len(32).for_each(|(r, (xr, yr))| {
-        let g = &m[mrow(r) * 6 * d + gi * d..mrow(r) * 6 * d + (gi + 1) * d];
-        for c in 0..d {
-            xr[c] += g[c] * yr[c];
-        }
-    });
+multiversion! {
+    /// `x += gate * y` with the gate in chunk `gi` of modulation row `mrow(r)`.
+    fn gated_add(x: &mut [f32], y: &[f32], m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), gi: usize, d: usize) {
+        x.chunks_exact_mut(d).zip(y.chunks_exact(d)).enumerate().for_each(|(r, (xr, yr))| {
+            let g = &m[mrow(r) * 6 * d + gi * d..mrow(r) * 6 * d + (gi + 1) * d];
+            for c in 0..d {
+                xr[c] += g[c] * yr[c];
+            }
+        });
+    }
 }
 
 fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), d: usize) {
@@ -293,7 +296,7 @@ fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32],
     blk.mlp_norm.in_place(&mut ws.h[..rows * d]);
     let hid = blk.fc1.dout;
     blk.fc1.forward(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
-    ws.h1[..rows * hid].par_chunks_mut(8192).for_each(gelu_in_place);
+    gelu_in_place(&mut ws.h1[..rows * hid]);
     blk.fc2.forward(&ws.h1[..rows * hid], rows, &mut ws.ao[..rows * d]);
     gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], m, mrow, 5, d);
 }

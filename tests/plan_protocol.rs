@@ -6,7 +6,7 @@ mod stub;
 use hilewm::data::{sample_eval_episodes, Dataset};
 use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
 use hilewm::eval::presets::find;
-use hilewm::eval::run::run_cell;
+use hilewm::eval::run::{run_cell, EvalData};
 use hilewm::eval::{CellConfig, Variant};
 use stub::{Call, Stub};
 
@@ -32,8 +32,8 @@ fn small(variant: Variant, preset: &str) -> CellConfig {
 
 #[test]
 fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
-    let ds = dataset();
-    let want: Vec<usize> = sample_eval_episodes(&ds, 25, 4, 42, false).unwrap().iter().map(|e| e.row).collect();
+    let ds = EvalData::new(dataset());
+    let want: Vec<usize> = sample_eval_episodes(&ds.episodes, 25, 4, 42, false).unwrap().iter().map(|e| e.row).collect();
     for (v, preset) in [(Variant::Flat, "pusht-d25"), (Variant::Hilewm, "pusht-d25"), (Variant::HilewmC, "pusht-d25-staged"), (Variant::Oracle, "pusht-d25-staged")] {
         let mut wm = Stub::new();
         let cfg = small(v, preset);
@@ -64,7 +64,7 @@ fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
 
 #[test]
 fn cell_errors_come_before_any_planning() {
-    let ds = dataset();
+    let ds = EvalData::new(dataset());
     let mut wm = Stub::lewm_only();
     let e = run_cell(&small(Variant::Hilewm, "pusht-d25"), &mut wm, &ds, &mut |_, _, _| {}).unwrap_err();
     assert!(e.to_string().contains("needs high-level weights"), "{e}");

@@ -2,7 +2,7 @@
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use super::engine::BackendKind;
-use hilewm::data::read_dataset;
+use super::data::{weights_for, DataArgs};
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell};
 use hilewm::eval::{mean_std, CellConfig, Variant};
@@ -15,12 +15,12 @@ use std::path::PathBuf;
 pub enum EvalCmd {
     /// Evaluate one planner configuration on PushT (E episodes batched through one backend).
     Eval {
-        /// Model file (LeWM for flat; Hi-LeWM for hierarchical variants).
+        /// Model file (LeWM for flat; Hi-LeWM for hierarchical variants). Default: the
+        /// shipped one in weights/pusht/.
         #[arg(long)]
-        weights: PathBuf,
-        /// Dataset file or directory: eval starts, goals, action stats and the macro bank.
-        #[arg(long)]
-        dataset: PathBuf,
+        weights: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataArgs,
         /// flat, hilewm, hilewm-c or oracle.
         #[arg(long)]
         variant: String,
@@ -58,7 +58,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, dataset, variant, preset, episodes, seeds, staged, config, sets, backend, threads, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, data, variant, preset, episodes, seeds, staged, config, sets, backend, threads, out, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names() {
             println!("{n}");
@@ -86,9 +86,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         println!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
+    let weights = weights_for(weights, variant)?;
     let w = LoadedWeights::load(&weights)?;
     let mut be = backend.open(&w, threads)?;
-    let ds = read_dataset(&dataset)?;
+    let ds = data.load()?;
     for &s in &seeds {
         check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;
     }

@@ -2,7 +2,9 @@
 use super::engine::BackendKind;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
+use super::data::DataArgs;
 use hilewm::data::read_dataset;
+use hilewm::eval::shipped;
 use hilewm::eval::diagnose::{self, ForecastSpec};
 use hilewm::eval::report::{self, Merged};
 use hilewm::eval::sweep::{self, Appender, GridOptions, Models, BUILTIN_GRIDS};
@@ -19,14 +21,16 @@ pub enum SweepCmd {
         /// Built-in grid name (`--list`) or a TOML grid file.
         #[arg(default_value = "pusht-paper")]
         grid: String,
-        /// Model file for the hierarchical and oracle cells (and flat ones without --flat-weights).
+        /// Model file for the hierarchical and oracle cells (and flat ones without
+        /// --flat-weights). Default: the shipped Hi-LeWM, when there is one.
         #[arg(long)]
         weights: Option<PathBuf>,
-        /// Model file for the flat cells (a LeWM file), when not --weights.
+        /// Model file for the flat cells (a LeWM file). Default: the shipped LeWM, when
+        /// there is one.
         #[arg(long)]
         flat_weights: Option<PathBuf>,
-        #[arg(long)]
-        dataset: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataArgs,
         /// Results file (JSON lines), created or resumed.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -67,13 +71,13 @@ pub enum SweepCmd {
         /// pusht-d50-staged/hilewm-c/42:0,3.
         #[arg(long)]
         video: Vec<String>,
-        /// Model files and dataset for --video (the episodes are re-run).
+        /// Model files and data for --video (the episodes are re-run; defaults as for sweep).
         #[arg(long)]
         weights: Option<PathBuf>,
         #[arg(long)]
         flat_weights: Option<PathBuf>,
-        #[arg(long)]
-        dataset: Option<PathBuf>,
+        #[command(flatten)]
+        data: DataArgs,
         /// Pixels per side of each GIF panel.
         #[arg(long, default_value_t = 192)]
         video_size: usize,
@@ -123,7 +127,7 @@ pub enum SweepCmd {
 
 pub fn run(cmd: SweepCmd) -> Result<()> {
     match cmd {
-        SweepCmd::Sweep { grid, weights, flat_weights, dataset, out, shard, episodes, seeds, sets, backend, threads, dry_run, list } => {
+        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, episodes, seeds, sets, backend, threads, dry_run, list } => {
             if list {
                 for (n, what) in BUILTIN_GRIDS {
                     println!("{n}: {what}");
@@ -167,14 +171,14 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 println!("nothing to run: every cell of this shard is in {}", out.display());
                 return Ok(());
             }
+            let (weights, flat_weights) = (weights.or_else(|| shipped::existing(shipped::HILEWM)), flat_weights.or_else(|| shipped::existing(shipped::LEWM)));
             let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
             let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
             let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
             if need_main && models.main.is_none() {
                 bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
             }
-            let dataset = dataset.context("--dataset is required (eval starts, goals, action stats, macro bank)")?;
-            let ds = read_dataset(&dataset)?;
+            let ds = data.load()?;
             sweep::check_all(&todo, &mut models, &ds)?;
             let mut app = Appender::open(&out, &g, &resume)?;
             let n = todo.len();
@@ -216,7 +220,8 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             println!("{n} cells appended to {}", out.display());
             Ok(())
         }
-        SweepCmd::Report { results, out_dir, video, weights, flat_weights, dataset, video_size, backend, threads } => {
+        SweepCmd::Report { results, out_dir, video, weights, flat_weights, data, video_size, backend, threads } => {
+            let (weights, flat_weights) = (weights.or_else(|| shipped::existing(shipped::HILEWM)), flat_weights.or_else(|| shipped::existing(shipped::LEWM)));
             let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
             let m = report::merge(&files);
             if m.records.is_empty() {
@@ -242,14 +247,13 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             print!("{md}");
             println!("\nwrote report.md, report.csv, cells.csv, success_vs_offset.svg to {}", out_dir.display());
             if !picks.is_empty() {
-                let dataset = dataset.context("--video needs --dataset (the episodes are re-run)")?;
                 let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
                 let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
                 if need_main && weights.is_none() {
                     bail!("--video needs --weights (the model the cell ran with)");
                 }
                 let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
-                let ds = read_dataset(&dataset)?;
+                let ds = data.load()?;
                 for (i, eps) in picks {
                     let rec = &m.records[i];
                     let wm = models.for_variant(rec.result.config.variant)?;

@@ -6,6 +6,7 @@ pub mod presets;
 pub mod pusht;
 pub mod report;
 pub mod run;
+pub mod shipped;
 pub mod sweep;
 pub mod video;
 

@@ -23,8 +23,34 @@ pub struct CellResult {
     pub setup_seconds: f64,
 }
 
-/// Checks the cell against the model and the dataset before any work starts.
-pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, ds: &Dataset) -> Result<Vec<EvalEpisode>> {
+/// What a cell reads: the trajectories its episodes come from (starts, goals, oracle
+/// waypoints) and those its empirical macro bank is built from. Held-out evaluation draws
+/// episodes from trajectories never trained on and the bank from the training split, as the
+/// bank stands for "macro-actions seen in training".
+#[derive(Clone, Debug)]
+pub struct EvalData {
+    pub episodes: Dataset,
+    bank: Option<Dataset>,
+}
+
+impl EvalData {
+    /// Episodes and bank from one dataset.
+    pub fn new(episodes: Dataset) -> Self {
+        EvalData { episodes, bank: None }
+    }
+
+    pub fn with_bank(self, bank: Dataset) -> Self {
+        EvalData { bank: Some(bank), ..self }
+    }
+
+    pub fn bank(&self) -> &Dataset {
+        self.bank.as_ref().unwrap_or(&self.episodes)
+    }
+}
+
+/// Checks the cell against the model and the data before any work starts.
+pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<Vec<EvalEpisode>> {
+    let ds = &data.episodes;
     cfg.validate()?;
     if cfg.variant.hierarchical() && wm.config().high.is_none() {
         return Err(Error::input(format!(
@@ -35,8 +61,8 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, ds: &Dataset) -> Result
     if let (Some(h), Variant::HilewmC) = (&cfg.high, cfg.variant) {
         if let HighSolver::Empirical(e) = &h.solver {
             let span = h.horizon * e.chunk_len * wm.config().frameskip;
-            if ds.span_starts(span).is_empty() {
-                return Err(Error::config(format!("h_h {} x chunk_len {} x frameskip: a {span}-step bank span is longer than every dataset episode", h.horizon, e.chunk_len)));
+            if data.bank().span_starts(span).is_empty() {
+                return Err(Error::config(format!("h_h {} x chunk_len {} x frameskip: a {span}-step bank span is longer than every episode of the bank's dataset", h.horizon, e.chunk_len)));
             }
         }
     }
@@ -78,7 +104,8 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 /// The policy and episode batch of `eps` (some or all of the cell's episodes; `ids` their
 /// positions in the cell's start list, which key their random streams): the bank for
 /// hilewm-c, goal latents, oracle waypoints.
-pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
+pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
+    let ds = &data.episodes;
     let stats = action_stats(wm, ds)?;
     let renderer = Renderer::new(wm.config().encoder.image_size)?;
     let bank = match (&cfg.high, cfg.variant) {
@@ -86,7 +113,7 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, eps: &[E
             HighSolver::Empirical(e) => {
                 let spec = BankSpec { entries: e.bank_size, stages: h.horizon, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
                 let mut rng = stream(cfg.seed, Purpose::Bank, 0);
-                Some(Arc::new(build_bank(wm, &DatasetActions(ds), spec, &stats, &mut rng)?))
+                Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, &stats, &mut rng)?))
             }
             HighSolver::Gaussian(_) => None,
         },
@@ -109,11 +136,11 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, eps: &[E
 }
 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
-pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
     let setup = std::time::Instant::now();
-    let eps = check_cell(cfg, wm, ds)?;
+    let eps = check_cell(cfg, wm, data)?;
     let size = wm.config().encoder.image_size;
-    let (mut pol, episodes) = prepare(cfg, wm, ds, &eps, (0..eps.len() as u64).collect())?;
+    let (mut pol, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
     let mut env = PushtBatch::new(&eps, size)?;
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();

@@ -8,10 +8,9 @@
 //! n-th cell of the grid, each into its own file; `hilewm report` merges the files.
 use super::cell::{CellConfig, Variant};
 use super::presets::{self, best_flat, Preset, FLAT_ROWS, HIER_ROWS};
-use super::run::{check_cell, run_cell, CellResult};
+use super::run::{check_cell, run_cell, CellResult, EvalData};
 use crate::backend::WorldModel;
 use crate::data::checksum;
-use crate::data::Dataset;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -495,10 +494,10 @@ pub fn pending(cells: &[GridCell], resume: &Resume) -> Vec<GridCell> {
 }
 
 /// Checks every cell against its model and the dataset before any work starts.
-pub fn check_all(cells: &[GridCell], models: &mut Models, ds: &Dataset) -> Result<()> {
+pub fn check_all(cells: &[GridCell], models: &mut Models, data: &EvalData) -> Result<()> {
     for c in cells {
         let wm = models.for_variant(c.config.variant)?;
-        check_cell(&c.config, wm, ds).map_err(|e| Error::config(format!("cell {} (preset {}): {e}", c.key, c.preset)))?;
+        check_cell(&c.config, wm, data).map_err(|e| Error::config(format!("cell {} (preset {}): {e}", c.key, c.preset)))?;
     }
     Ok(())
 }
@@ -509,14 +508,14 @@ pub fn check_all(cells: &[GridCell], models: &mut Models, ds: &Dataset) -> Resul
 pub fn run_cells(
     cells: &[GridCell],
     models: &mut Models,
-    ds: &Dataset,
+    data: &EvalData,
     out: &mut Appender,
     progress: &mut dyn FnMut(usize, usize, usize, usize),
     done: &mut dyn FnMut(usize, &SweepRecord),
 ) -> Result<()> {
     for (i, c) in cells.iter().enumerate() {
         let wm = models.for_variant(c.config.variant)?;
-        let result = run_cell(&c.config, wm, ds, &mut |s, b, k| progress(i, s, b, k))?;
+        let result = run_cell(&c.config, wm, data, &mut |s, b, k| progress(i, s, b, k))?;
         let rec = SweepRecord { key: c.key.clone(), preset: c.preset.clone(), result };
         out.append(&rec)?;
         done(i, &rec);

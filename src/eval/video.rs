@@ -3,9 +3,8 @@
 //! the goal beside the scene.
 use super::cell::{run_batch, CellConfig, EnvBatch, GoalStatus};
 use super::pusht::PushtBatch;
-use super::run::{check_cell, prepare};
+use super::run::{check_cell, prepare, EvalData};
 use crate::backend::{Frames, WorldModel};
-use crate::data::Dataset;
 use crate::env::pusht::{Renderer, State};
 use crate::{Error, Result};
 use std::path::Path;
@@ -50,8 +49,8 @@ impl EnvBatch for Recording {
 /// Re-runs episodes `picks` (positions in the cell's start list) of the cell `cfg`. Each
 /// episode's random streams are keyed by its position, so it plans as it did in the full
 /// batch; the backend's sums may still differ in the last bits with the batch size.
-pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, picks: &[usize]) -> Result<Vec<EpisodeTrace>> {
-    let all = check_cell(cfg, wm, ds)?;
+pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks: &[usize]) -> Result<Vec<EpisodeTrace>> {
+    let all = check_cell(cfg, wm, data)?;
     if picks.is_empty() {
         return Err(Error::input("no episodes chosen for the video"));
     }
@@ -59,7 +58,7 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, ds: &Dataset, picks: &[
         return Err(Error::input(format!("episode {p} out of range: the cell has {} episodes (0..{})", all.len(), all.len())));
     }
     let eps: Vec<_> = picks.iter().map(|&p| all[p]).collect();
-    let (mut pol, episodes) = prepare(cfg, wm, ds, &eps, picks.iter().map(|&p| p as u64).collect())?;
+    let (mut pol, episodes) = prepare(cfg, wm, data, &eps, picks.iter().map(|&p| p as u64).collect())?;
     let inner = PushtBatch::new(&eps, wm.config().encoder.image_size)?;
     let states = inner.states().iter().map(|s| vec![*s]).collect();
     let mut env = Recording { inner, states };

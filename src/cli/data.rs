@@ -1,0 +1,69 @@
+//! Where evaluation data and models come from when the flags do not say: the shipped files
+//! of `weights/pusht/` (held-out episodes, the training split's macro bank).
+use anyhow::{bail, Result};
+use clap::{Args, ValueEnum};
+use hilewm::data::read_dataset;
+use hilewm::eval::run::EvalData;
+use hilewm::eval::shipped;
+use hilewm::eval::Variant;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Split {
+    /// Episodes never trained on (weights/pusht/trajectories-heldout.safetensors).
+    Heldout,
+    /// Training episodes (weights/pusht/trajectories-train.safetensors), as the reference does.
+    Train,
+}
+
+#[derive(Args, Clone, Debug)]
+pub struct DataArgs {
+    /// Trajectories the episodes come from (starts, goals; action statistics when the model
+    /// has none). Default: the shipped split chosen by --split.
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Which shipped trajectories the episodes come from, when --dataset is not given
+    /// [default: heldout].
+    #[arg(long, value_enum)]
+    pub split: Option<Split>,
+    /// Trajectories the empirical macro bank (hilewm-c) is built from. Default: the shipped
+    /// training split when the episodes are shipped ones, else the --dataset itself.
+    #[arg(long)]
+    pub bank: Option<PathBuf>,
+}
+
+impl DataArgs {
+    pub fn load(&self) -> Result<EvalData> {
+        if self.dataset.is_some() && self.split.is_some() {
+            bail!("--split picks one of the shipped trajectory files; with --dataset it has no meaning (give one or the other)");
+        }
+        let (episodes, shipped_eps) = match (&self.dataset, self.split.unwrap_or(Split::Heldout)) {
+            (Some(p), _) => (p.clone(), false),
+            (None, Split::Heldout) => (shipped::require(shipped::HELDOUT, "--dataset")?, true),
+            (None, Split::Train) => (shipped::require(shipped::TRAIN, "--dataset")?, true),
+        };
+        let data = EvalData::new(read_dataset(&episodes)?);
+        let bank = match &self.bank {
+            Some(p) => Some(p.clone()),
+            None if shipped_eps => Some(shipped::require(shipped::TRAIN, "--bank")?),
+            None => None,
+        };
+        Ok(match bank {
+            Some(b) if b != episodes => data.with_bank(read_dataset(&b)?),
+            _ => data,
+        })
+    }
+}
+
+/// The model file of a variant: the flag's, else the shipped one (LeWM for flat, Hi-LeWM
+/// otherwise; flat falls back to the Hi-LeWM file's low level when no LeWM is shipped).
+pub fn weights_for(flag: Option<PathBuf>, variant: Variant) -> Result<PathBuf> {
+    if let Some(p) = flag {
+        return Ok(p);
+    }
+    if variant == Variant::Flat && !shipped::path(shipped::LEWM).exists() && shipped::path(shipped::HILEWM).exists() {
+        return Ok(shipped::path(shipped::HILEWM));
+    }
+    let name = if variant == Variant::Flat { shipped::LEWM } else { shipped::HILEWM };
+    Ok(shipped::require(name, "--weights")?)
+}

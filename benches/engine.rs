@@ -27,7 +27,7 @@ fn bench(c: &mut Criterion) {
     let cands: Vec<f32> = (0..shape.len()).map(|i| (i as f32 * 0.11).cos()).collect();
     g.throughput(Throughput::Elements(300 * 9));
     g.bench_function("predictor-300x5-token-passes", |b| b.iter(|| black_box(be.low_costs(&ctx, &ctx, &cands, shape).unwrap())));
-    let lin = Linear { w: vec![0.01; 192 * 3072], b: None, din: 192, dout: 3072 };
+    let lin = Linear::from_parts(vec![0.01; 192 * 3072], None, 192, 3072);
     let x = vec![0.5f32; 900 * 192];
     g.throughput(Throughput::Elements(2 * 900 * 192 * 3072));
     g.bench_function("gemm-900x192x3072-1thread-flops", |b| b.iter(|| black_box(lin.apply(&x, 900))));

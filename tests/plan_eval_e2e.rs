@@ -98,7 +98,11 @@ fn bad_input_fails_before_any_work() {
     let (ok, t) = run(&["--variant", "flat", "--preset", "pusht-d25", "--set", "low.cem.topk=400"]);
     assert!(!ok && t.contains("top-k 400 exceeds samples 300"), "{t}");
     let (ok, t) = run(&["--variant", "hilewm-c", "--preset", "pusht-d25", "--set", "high.horizon=12"]);
-    assert!(!ok && t.contains("longer than every dataset episode"), "{t}");
+    assert!(!ok && t.contains("longer than every episode of the bank's dataset"), "{t}");
+    let (ok, t) = run(&["--variant", "flat", "--preset", "pusht-d25", "--split", "train"]);
+    assert!(!ok && t.contains("--split picks one of the shipped trajectory files"), "{t}");
+    let (ok, t) = run(&["--variant", "hilewm-c", "--preset", "pusht-d25", "--bank", "no-such-bank.safetensors"]);
+    assert!(!ok && t.contains("no-such-bank.safetensors"), "{t}");
     let (ok, t) = hilewm(&["eval", "--weights", &lewm, "--dataset", &ds, "--variant", "hilewm", "--preset", "pusht-d25"]);
     assert!(!ok && t.contains("needs high-level weights"), "{t}");
     let (ok, t) = hilewm(&["eval", "--weights", &model, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "100000"]);

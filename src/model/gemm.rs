@@ -120,10 +120,19 @@ pub unsafe fn gemm_panels(
                     let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col));
                     let o = orow.add(col);
                     let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols, gelu: epilogue == Epilogue::Gelu };
-                    if a.gelu {
-                        dispatch::<true>(mr, a)
-                    } else {
-                        dispatch::<false>(mr, a)
+                    match mr {
+                        12 => avx512::kernel::<12>(a),
+                        11 => avx512::kernel::<11>(a),
+                        10 => avx512::kernel::<10>(a),
+                        9 => avx512::kernel::<9>(a),
+                        8 => avx512::kernel::<8>(a),
+                        7 => avx512::kernel::<7>(a),
+                        6 => avx512::kernel::<6>(a),
+                        5 => avx512::kernel::<5>(a),
+                        4 => avx512::kernel::<4>(a),
+                        3 => avx512::kernel::<3>(a),
+                        2 => avx512::kernel::<2>(a),
+                        _ => avx512::kernel::<1>(a),
                     }
                 }
             }
@@ -133,27 +142,6 @@ pub unsafe fn gemm_panels(
     {
         let _ = (x, rows, x_stride, w, bias, beta, out, out_stride, p0, p1, epilogue);
         unreachable!("the packed GEMM is only available on x86-64");
-    }
-}
-
-/// The kernel for `mr` rows, GELU or not as a constant: with the epilogue a run-time branch
-/// inside the kernel, the compiler spilled the accumulators in the k loop (2.5x slower).
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn dispatch<const G: bool>(mr: usize, a: Args) {
-    match mr {
-        12 => avx512::kernel::<12, G>(a),
-        11 => avx512::kernel::<11, G>(a),
-        10 => avx512::kernel::<10, G>(a),
-        9 => avx512::kernel::<9, G>(a),
-        8 => avx512::kernel::<8, G>(a),
-        7 => avx512::kernel::<7, G>(a),
-        6 => avx512::kernel::<6, G>(a),
-        5 => avx512::kernel::<5, G>(a),
-        4 => avx512::kernel::<4, G>(a),
-        3 => avx512::kernel::<3, G>(a),
-        2 => avx512::kernel::<2, G>(a),
-        _ => avx512::kernel::<1, G>(a),
     }
 }
 
@@ -199,7 +187,7 @@ mod avx512 {
 
     /// `R` rows x 32 columns, accumulators in registers for the whole K.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn kernel<const R: usize, const G: bool>(a: Args) {
+    pub(super) unsafe fn kernel<const R: usize>(a: Args) {
         let lo: __mmask16 = if a.ncols >= 16 { 0xffff } else { ((1u32 << a.ncols) - 1) as __mmask16 };
         let hi: __mmask16 = if a.ncols >= NR { 0xffff } else if a.ncols > 16 { ((1u32 << (a.ncols - 16)) - 1) as __mmask16 } else { 0 };
         let mut acc0 = [_mm512_setzero_ps(); R];
@@ -229,7 +217,7 @@ mod avx512 {
             }
             b = b.add(NR);
         }
-        if G {
+        if a.gelu {
             for r in 0..R {
                 acc0[r] = gelu(acc0[r]);
                 acc1[r] = gelu(acc1[r]);

@@ -69,15 +69,6 @@ pub fn library() -> &'static str {
     }
 }
 
-/// What the kernel applies to the sums before storing them.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Epilogue {
-    None,
-    /// GELU (erf form, `ops::erf`'s rational approximation with FMAs): an MLP's first layer
-    /// without a second pass over its wide output.
-    Gelu,
-}
-
 /// Output columns of panels `[p0, p1)` for `rows` rows.
 ///
 /// # Safety
@@ -96,7 +87,6 @@ pub unsafe fn gemm_panels(
     out_stride: usize,
     p0: usize,
     p1: usize,
-    epilogue: Epilogue,
 ) {
     #[cfg(target_arch = "x86_64")]
     {
@@ -119,7 +109,7 @@ pub unsafe fn gemm_panels(
                     let b = w.data.as_ptr().add(p * k * NR);
                     let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col));
                     let o = orow.add(col);
-                    let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols, gelu: epilogue == Epilogue::Gelu };
+                    let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols };
                     match mr {
                         12 => avx512::kernel::<12>(a),
                         11 => avx512::kernel::<11>(a),
@@ -140,7 +130,7 @@ pub unsafe fn gemm_panels(
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (x, rows, x_stride, w, bias, beta, out, out_stride, p0, p1, epilogue);
+        let _ = (x, rows, x_stride, w, bias, beta, out, out_stride, p0, p1);
         unreachable!("the packed GEMM is only available on x86-64");
     }
 }
@@ -157,33 +147,12 @@ struct Args {
     out: *mut f32,
     os: usize,
     ncols: usize,
-    gelu: bool,
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{Args, NR};
     use std::arch::x86_64::*;
-
-    /// `ops::gelu` on 16 lanes: the same rational erf, evaluated with FMAs.
-    #[inline(always)]
-    unsafe fn gelu(x: __m512) -> __m512 {
-        let c = _mm512_set1_ps;
-        let z = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(x, c(std::f32::consts::FRAC_1_SQRT_2)), c(-4.0)), c(4.0));
-        let z2 = _mm512_mul_ps(z, z);
-        let mut p = _mm512_fmadd_ps(z2, c(-2.726_142_3e-10), c(2.770_681_4e-8));
-        p = _mm512_fmadd_ps(p, z2, c(-2.101_024e-6));
-        p = _mm512_fmadd_ps(p, z2, c(-5.692_506_4e-5));
-        p = _mm512_fmadd_ps(p, z2, c(-7.349_906_3e-4));
-        p = _mm512_fmadd_ps(p, z2, c(-2.954_600e-3));
-        p = _mm512_fmadd_ps(p, z2, c(-1.609_603_3e-2));
-        let mut q = _mm512_fmadd_ps(z2, c(-1.456_607_2e-5), c(-2.133_740_6e-4));
-        q = _mm512_fmadd_ps(q, z2, c(-1.682_827e-3));
-        q = _mm512_fmadd_ps(q, z2, c(-7.373_329_2e-3));
-        q = _mm512_fmadd_ps(q, z2, c(-1.426_474e-2));
-        let erf = _mm512_div_ps(_mm512_mul_ps(z, p), q);
-        _mm512_mul_ps(_mm512_mul_ps(c(0.5), x), _mm512_add_ps(c(1.0), erf))
-    }
 
     /// `R` rows x 32 columns, accumulators in registers for the whole K.
     #[target_feature(enable = "avx512f")]
@@ -216,12 +185,6 @@ mod avx512 {
                 acc1[r] = _mm512_fmadd_ps(v, b1, acc1[r]);
             }
             b = b.add(NR);
-        }
-        if a.gelu {
-            for r in 0..R {
-                acc0[r] = gelu(acc0[r]);
-                acc1[r] = gelu(acc1[r]);
-            }
         }
         for r in 0..R {
             let o = a.out.add(r * a.os);
@@ -263,17 +226,11 @@ mod tests {
             let pw = PackedW::pack(&w, n, k);
             for (b, beta) in [(None, 0.0f32), (Some(&bias[..]), 0.0), (Some(&bias[..]), 1.0), (None, 1.0)] {
                 let mut out = init.clone();
-                unsafe { gemm_panels(x.as_ptr(), rows, k, &pw, b, beta, out.as_mut_ptr(), n, 0, pw.panels(), Epilogue::None) };
+                unsafe { gemm_panels(x.as_ptr(), rows, k, &pw, b, beta, out.as_mut_ptr(), n, 0, pw.panels()) };
                 let zero = vec![0.0; rows * n];
                 let want = naive(&x, rows, &w, n, k, b, if beta == 0.0 { &zero } else { &init });
                 for (g, e) in out.iter().zip(&want) {
                     assert!((g - e).abs() <= 1e-5 * (1.0 + e.abs()), "{rows}x{k}x{n}: {g} vs {e}");
-                }
-                let mut fused = init.clone();
-                unsafe { gemm_panels(x.as_ptr(), rows, k, &pw, b, beta, fused.as_mut_ptr(), n, 0, pw.panels(), Epilogue::Gelu) };
-                for (g, e) in fused.iter().zip(&out) {
-                    let e = crate::model::ops::gelu(*e);
-                    assert!((g - e).abs() <= 1e-6 * (1.0 + e.abs()), "gelu {rows}x{k}x{n}: {g} vs {e}");
                 }
             }
         }

@@ -1,7 +1,7 @@
 //! Dense building blocks of the reference math, single-threaded: callers parallelise over
 //! independent row blocks (images, candidate chunks), which keeps every GEMM large and
 //! free of synchronisation.
-use super::gemm::{self, Epilogue, PackedW};
+use super::gemm::{self, PackedW};
 use crate::tensor::Tensor;
 
 /// `y = x W^T + b` with W in PyTorch `[out, in]` layout. Fields are read-only after
@@ -33,16 +33,6 @@ impl Linear {
         self.forward_strided(x, rows, self.din, out, self.dout, 0.0);
     }
 
-    /// `out = gelu(x W^T + b)`: the packed kernel applies GELU before storing.
-    pub fn forward_gelu(&self, x: &[f32], rows: usize, out: &mut [f32]) {
-        if self.packed.is_some() {
-            self.forward_impl(x, rows, self.din, out, self.dout, 0.0, Epilogue::Gelu);
-        } else {
-            self.forward(x, rows, out);
-            gelu_in_place(&mut out[..rows * self.dout]);
-        }
-    }
-
     /// As `forward` but adds into `out` (a residual): `out += x W^T + b`.
     pub fn forward_add(&self, x: &[f32], rows: usize, out: &mut [f32]) {
         self.forward_strided(x, rows, self.din, out, self.dout, 1.0);
@@ -60,11 +50,6 @@ impl Linear {
     /// for packing the whole weight matrix once per thread. Inside an already busy pool the
     /// halves simply run one after the other.
     pub fn forward_strided(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32) {
-        self.forward_impl(x, rows, x_stride, out, out_stride, beta, Epilogue::None)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn forward_impl(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32, epilogue: Epilogue) {
         if rows == 0 {
             return;
         }
@@ -81,7 +66,7 @@ impl Linear {
             // SAFETY: parts write disjoint column ranges of `out`; bounds asserted above.
             unsafe {
                 match &self.packed {
-                    Some(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1, epilogue),
+                    Some(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
                     None => self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, u0 * unit, (u1 * unit).min(self.dout)),
                 }
             }

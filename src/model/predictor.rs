@@ -2,7 +2,7 @@
 //! 1.5, 2.2). The rollout works on a block of candidates at once, single-threaded; callers
 //! parallelise over blocks.
 use super::config::PredictorConfig;
-use super::ops::{attention, prefetch, silu, LayerNorm, Linear};
+use super::ops::{attention, gelu_in_place, prefetch, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
 
@@ -295,7 +295,8 @@ fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32],
     modulate(ln0, &ws.x[..rows * d], m, mrow, 3, 4, d, &mut ws.h[..rows * d]);
     blk.mlp_norm.in_place(&mut ws.h[..rows * d]);
     let hid = blk.fc1.dout;
-    blk.fc1.forward_gelu(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
+    blk.fc1.forward(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
+    gelu_in_place(&mut ws.h1[..rows * hid]);
     blk.fc2.forward(&ws.h1[..rows * hid], rows, &mut ws.ao[..rows * d]);
     gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], m, mrow, 5, d);
 }

@@ -1,7 +1,7 @@
 //! Projector / pred_proj: Linear -> BatchNorm1d (eval) -> GELU -> Linear, with the BatchNorm
 //! folded into the first Linear at load (`W' = s W`, `b' = s (b - mean) + beta`,
 //! `s = gamma / sqrt(var + eps)`).
-use super::ops::Linear;
+use super::ops::{gelu_in_place, Linear};
 use super::params::Params;
 
 pub const BN_EPS: f32 = 1e-5;
@@ -30,8 +30,8 @@ impl ProjMlp {
     }
 
     pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
-        let mut h = vec![0.0; rows * self.fc1.dout];
-        self.fc1.forward_gelu(x, rows, &mut h);
+        let mut h = self.fc1.apply(x, rows);
+        gelu_in_place(&mut h);
         self.fc2.apply(&h, rows)
     }
 }

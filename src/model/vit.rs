@@ -1,7 +1,7 @@
 //! ViT encoder in the Hugging Face `ViTModel` layout (pre-norm, LayerNorm eps 1e-12, no
 //! pooler); the embedding is the CLS token of the final LayerNorm.
 use super::config::VitConfig;
-use super::ops::{attention, LayerNorm, Linear};
+use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
 use crate::tensor::Tensor;
 
@@ -120,8 +120,8 @@ impl Vit {
             x.truncate(nq * d);
             l.o.forward_add(&a, nq, &mut x);
             let h2 = l.ln2.apply(&x);
-            let mut m = vec![0.0; nq * l.fc1.dout];
-            l.fc1.forward_gelu(&h2, nq, &mut m);
+            let mut m = l.fc1.apply(&h2, nq);
+            gelu_in_place(&mut m);
             l.fc2.forward_add(&m, nq, &mut x);
         }
         self.norm.apply(&x[..d])

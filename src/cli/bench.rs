@@ -1,5 +1,5 @@
 //! `hilewm bench`: throughput figures of a backend, printed and written as JSON.
-use super::engine::BackendKind;
+use super::engine::{BackendKind, EngineArgs};
 use anyhow::{bail, Result};
 use clap::Args;
 use hilewm::backend::cpu::CpuBackend;
@@ -13,8 +13,8 @@ use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct BenchArgs {
-    #[arg(long, value_enum, default_value = "cpu")]
-    backend: BackendKind,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// Random model of this preset (ignored with --weights).
     #[arg(long, default_value = "lewm-pusht")]
     preset: String,
@@ -31,9 +31,6 @@ pub struct BenchArgs {
     horizon: usize,
     #[arg(long, default_value_t = 32)]
     images: usize,
-    /// CPU threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
     /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
@@ -72,9 +69,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             LoadedWeights::from_file(&model_file(&cfg, &random_params(&cfg, 0), false)?, cfg)?
         }
     };
-    let mut be: Box<dyn WorldModel> = match a.backend {
+    let mut be: Box<dyn WorldModel> = match a.engine.backend {
         BackendKind::Cpu => {
-            let mut c = CpuBackend::new(&w, a.threads)?;
+            let mut c = CpuBackend::new(&w, a.engine.threads)?;
             c.block = a.cpu_block;
             if a.no_savings {
                 c.savings = Savings::NONE;
@@ -82,9 +79,9 @@ pub fn run(a: BenchArgs) -> Result<()> {
             Box::new(c)
         }
         _ if a.no_savings => bail!("--no-savings is a CPU-backend comparison; the GPU backend always uses the exact savings"),
-        k => k.open(&w, a.threads)?,
+        _ => a.engine.open(&w)?,
     };
-    let threads = rayon_threads(a.threads);
+    let threads = rayon_threads(a.engine.threads);
     let info = be.describe();
     println!("backend: {} ({})", info.backend, info.device);
     let opts = BenchOptions {

@@ -55,6 +55,11 @@ impl DataArgs {
     }
 }
 
+/// The model files of a sweep (main, flat): the flags', else the shipped ones that exist.
+pub fn shipped_models(main: Option<PathBuf>, flat: Option<PathBuf>) -> (Option<PathBuf>, Option<PathBuf>) {
+    (main.or_else(|| shipped::existing(shipped::HILEWM)), flat.or_else(|| shipped::existing(shipped::LEWM)))
+}
+
 /// The model file of a variant: the flag's, else the shipped one (LeWM for flat, Hi-LeWM
 /// otherwise; flat falls back to the Hi-LeWM file's low level when no LeWM is shipped).
 pub fn weights_for(flag: Option<PathBuf>, variant: Variant) -> Result<PathBuf> {

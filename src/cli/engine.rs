@@ -1,6 +1,6 @@
 //! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
 use anyhow::{bail, Result};
-use clap::{Subcommand, ValueEnum};
+use clap::{Args, Subcommand, ValueEnum};
 use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
@@ -16,6 +16,22 @@ pub enum BackendKind {
     Gpu,
     /// The GPU when an adapter opens, else the CPU (saying so).
     Auto,
+}
+
+/// `--backend` and `--threads`, shared by every command that runs a model.
+#[derive(Args, Clone, Copy, Debug)]
+pub struct EngineArgs {
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub backend: BackendKind,
+    /// CPU threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+}
+
+impl EngineArgs {
+    pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
+        self.backend.open(w, self.threads)
+    }
 }
 
 impl BackendKind {
@@ -59,11 +75,8 @@ pub enum EngineCmd {
         inputs: PathBuf,
         #[arg(long)]
         out: PathBuf,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: BackendKind,
-        /// CPU threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        engine: EngineArgs,
     },
 }
 
@@ -77,9 +90,9 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
             Ok(())
         }
-        EngineCmd::Forward { weights, inputs, out, backend, threads } => {
+        EngineCmd::Forward { weights, inputs, out, engine } => {
             let w = LoadedWeights::load(&weights)?;
-            let mut be = backend.open(&w, threads)?;
+            let mut be = engine.open(&w)?;
             let written = forward(be.as_mut(), &TensorFile::read(&inputs)?)?;
             written.write(&out)?;
             println!("wrote {}: {}", out.display(), written.tensors.keys().cloned().collect::<Vec<_>>().join(", "));

@@ -1,7 +1,7 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use super::engine::BackendKind;
+use super::engine::EngineArgs;
 use super::data::{weights_for, DataArgs};
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell};
@@ -41,11 +41,8 @@ pub enum EvalCmd {
         /// Override one field, e.g. --set low.cem.samples=64 (repeatable).
         #[arg(long = "set")]
         sets: Vec<String>,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: BackendKind,
-        /// CPU threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// Append one JSON line per cell (config, records, summary) to this file.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -58,7 +55,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, data, variant, preset, episodes, seeds, staged, config, sets, backend, threads, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names() {
             println!("{n}");
@@ -88,7 +85,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
     let weights = weights_for(weights, variant)?;
     let w = LoadedWeights::load(&weights)?;
-    let mut be = backend.open(&w, threads)?;
+    let mut be = engine.open(&w)?;
     let ds = data.load()?;
     for &s in &seeds {
         check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;

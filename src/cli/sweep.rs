@@ -1,10 +1,9 @@
 //! `hilewm sweep`, `hilewm report` and `hilewm diagnose`.
-use super::engine::BackendKind;
+use super::engine::EngineArgs;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use super::data::DataArgs;
+use super::data::{shipped_models, DataArgs};
 use hilewm::data::read_dataset;
-use hilewm::eval::shipped;
 use hilewm::eval::diagnose::{self, ForecastSpec};
 use hilewm::eval::report::{self, Merged};
 use hilewm::eval::sweep::{self, Appender, GridOptions, Models, BUILTIN_GRIDS};
@@ -46,11 +45,8 @@ pub enum SweepCmd {
         /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
         #[arg(long = "set")]
         sets: Vec<String>,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: BackendKind,
-        /// CPU threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// List the cells (with their state in --out) and exit.
         #[arg(long)]
         dry_run: bool,
@@ -81,10 +77,8 @@ pub enum SweepCmd {
         /// Pixels per side of each GIF panel.
         #[arg(long, default_value_t = 192)]
         video_size: usize,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: BackendKind,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        engine: EngineArgs,
     },
     /// The high-level forecast diagnostic on dataset trajectories: per-dimension MSE of the
     /// stage predictions, teacher-forced, open-loop with true macros, open-loop with CEM macros.
@@ -115,10 +109,8 @@ pub enum SweepCmd {
         /// Override a cell field, e.g. --set high.solver.samples=64 (repeatable).
         #[arg(long = "set")]
         sets: Vec<String>,
-        #[arg(long, value_enum, default_value = "cpu")]
-        backend: BackendKind,
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// Write the numbers as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -127,7 +119,7 @@ pub enum SweepCmd {
 
 pub fn run(cmd: SweepCmd) -> Result<()> {
     match cmd {
-        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, episodes, seeds, sets, backend, threads, dry_run, list } => {
+        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, episodes, seeds, sets, engine, dry_run, list } => {
             if list {
                 for (n, what) in BUILTIN_GRIDS {
                     println!("{n}: {what}");
@@ -171,10 +163,10 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 println!("nothing to run: every cell of this shard is in {}", out.display());
                 return Ok(());
             }
-            let (weights, flat_weights) = (weights.or_else(|| shipped::existing(shipped::HILEWM)), flat_weights.or_else(|| shipped::existing(shipped::LEWM)));
+            let (weights, flat_weights) = shipped_models(weights, flat_weights);
             let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
             let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
-            let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+            let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
             if need_main && models.main.is_none() {
                 bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
             }
@@ -220,8 +212,8 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             println!("{n} cells appended to {}", out.display());
             Ok(())
         }
-        SweepCmd::Report { results, out_dir, video, weights, flat_weights, data, video_size, backend, threads } => {
-            let (weights, flat_weights) = (weights.or_else(|| shipped::existing(shipped::HILEWM)), flat_weights.or_else(|| shipped::existing(shipped::LEWM)));
+        SweepCmd::Report { results, out_dir, video, weights, flat_weights, data, video_size, engine } => {
+            let (weights, flat_weights) = shipped_models(weights, flat_weights);
             let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
             let m = report::merge(&files);
             if m.records.is_empty() {
@@ -252,7 +244,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 if need_main && weights.is_none() {
                     bail!("--video needs --weights (the model the cell ran with)");
                 }
-                let mut models = open_models(backend, threads, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+                let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
                 let ds = data.load()?;
                 for (i, eps) in picks {
                     let rec = &m.records[i];
@@ -279,7 +271,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             }
             Ok(())
         }
-        SweepCmd::Diagnose { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, backend, threads, out } => {
+        SweepCmd::Diagnose { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out } => {
             let v = Variant::parse(&variant)?;
             if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
                 bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
@@ -293,7 +285,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
             let high = cell.high.context("the preset has no high-level config")?;
             let w = LoadedWeights::load(&weights)?;
-            let mut be = backend.open(&w, threads)?;
+            let mut be = engine.open(&w)?;
             let ds = read_dataset(&dataset)?;
             let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
             print!("{}", diagnose::markdown(&f));
@@ -305,12 +297,12 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
     }
 }
 
-fn open_models(backend: BackendKind, threads: usize, main: Option<&Path>, flat: Option<&Path>) -> Result<Models> {
+fn open_models(engine: EngineArgs, main: Option<&Path>, flat: Option<&Path>) -> Result<Models> {
     let open = |p: Option<&Path>| -> Result<Option<Box<dyn hilewm::backend::WorldModel>>> {
         match p {
             Some(p) => {
                 let w = LoadedWeights::load(p)?;
-                Ok(Some(backend.open(&w, threads)?))
+                Ok(Some(engine.open(&w)?))
             }
             None => Ok(None),
         }

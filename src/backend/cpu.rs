@@ -65,7 +65,7 @@ impl CpuBackend {
         let model = &self.model;
         let sv = self.savings;
         let mut out = vec![0.0f32; rows * h * d];
-        let blocks: Vec<Mutex<(usize, &mut [f32])>> = out.chunks_mut(bs * h * d).enumerate().map(Mutex::new).collect();
+        let blocks: Vec<Mutex<&mut [f32]>> = out.chunks_mut(bs * h * d).map(Mutex::new).collect();
         let next = AtomicUsize::new(0);
         // One OS thread per worker takes blocks until none are left. Each installs into its
         // own one-thread pool from outside rayon, which blocks plainly (a rayon worker would
@@ -77,9 +77,10 @@ impl CpuBackend {
                     let mut guard = scratch.lock().unwrap_or_else(|e| e.into_inner());
                     let scratch: &mut Scratch = &mut guard;
                     one.install(|| {
-                        while let Some(blk) = blocks.get(next.fetch_add(1, Ordering::Relaxed)) {
-                            let mut blk = blk.lock().unwrap_or_else(|e| e.into_inner());
-                            let (bi, ref mut o) = *blk;
+                        loop {
+                            let bi = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(blk) = blocks.get(bi) else { break };
+                            let mut o = blk.lock().unwrap_or_else(|e| e.into_inner());
                             let r0 = bi * bs;
                             let nb = o.len() / (h * d);
                             let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();

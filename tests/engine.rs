@@ -231,6 +231,25 @@ fn savings_change_no_number() {
 }
 
 #[test]
+fn mlp_row_chunks_change_no_number() {
+    // A wide MLP makes the predictor's L2-sized MLP chunks 24 rows: one block of 21
+    // candidates x 3 window tokens spans several chunks, one candidate per block spans one.
+    let mut cfg = ModelConfig::tiny();
+    cfg.predictor.mlp_dim = 8192;
+    let f = model_file(&cfg, &random_params(&cfg, 3), false).unwrap();
+    let w = LoadedWeights::from_file(&f, cfg).unwrap();
+    let mut a = CpuBackend::new(&w, 1).unwrap();
+    a.block = 1;
+    let mut b = CpuBackend::new(&w, 1).unwrap();
+    b.block = 1000;
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let ctx = Latents::new(3, 32, randn(&mut rng, 96)).unwrap();
+    let shape = CandShape { envs: 3, cands: 7, horizon: 5, dim: 10 };
+    let acts = randn(&mut rng, shape.len());
+    assert_eq!(a.low_rollout(&ctx, &acts, shape).unwrap(), b.low_rollout(&ctx, &acts, shape).unwrap());
+}
+
+#[test]
 fn batching_and_threads_change_no_number() {
     let mut a = tiny_backend();
     a.block = 1;

@@ -34,6 +34,10 @@ pub struct BenchArgs {
     /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
+    /// Only the flat (and high-level) solves: no GEMM ceiling, encoder or predictor figures
+    /// (timing runs, e.g. train/bench_side_by_side.sh).
+    #[arg(long)]
+    solves_only: bool,
     /// Candidates per CPU work block (memory vs GEMM size).
     #[arg(long, default_value_t = 384)]
     cpu_block: usize,
@@ -92,13 +96,16 @@ pub fn run(a: BenchArgs) -> Result<()> {
         horizon: a.horizon,
         envs: a.envs.clone(),
         savings: if a.no_savings { Savings::NONE } else { Savings::ALL },
+        solves_only: a.solves_only,
         high_envs: a.high_envs.clone(),
         high_samples: a.high_samples,
         high_iterations: a.high_iterations,
         high_horizon: a.high_horizon,
     };
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
-    let mut figs = if info.backend == "gpu" {
+    let mut figs = if a.solves_only {
+        Vec::new()
+    } else if info.backend == "gpu" {
         super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops)?
     } else {
         bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?
@@ -106,7 +113,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     figs.iter().for_each(show);
     let mut log = show;
     figs.extend(bench::run(be.as_mut(), &opts, &mut log)?);
-    if info.backend != "gpu" {
+    if info.backend != "gpu" && !a.solves_only {
         // The ceiling once more after the model's figures, keeping the better of the two for
         // each shape: a shared machine's load comes and goes.
         for f in bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)? {
@@ -118,9 +125,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
         figs.iter().filter(|f| f.name.starts_with("gemm-")).for_each(show);
     }
-    let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value).unwrap_or(f64::NAN);
-    let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value).unwrap_or(f64::NAN);
-    println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * pred / ceiling);
+    let ceiling = figs.iter().find(|f| f.name == "gemm-ceiling").map(|f| f.value);
+    let pred = figs.iter().find(|f| f.name == "predictor-gflops").map(|f| f.value);
+    if let (Some(c), Some(p)) = (ceiling, pred) {
+        println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * p / c);
+    }
     if let Some(p) = &a.out {
         let json = serde_json::json!({"backend": info.backend, "device": info.device, "preset": a.preset, "figures": figs});
         hilewm::weights::write_atomic(p, serde_json::to_string_pretty(&json)?.as_bytes())?;

@@ -95,11 +95,38 @@ pub struct BenchOptions {
     pub horizon: usize,
     pub envs: Vec<usize>,
     pub savings: Savings,
+    /// Only the solves (no encoder or predictor figures): for timing runs such as the
+    /// side-by-side with the reference.
+    pub solves_only: bool,
     /// High-level solves (Hi-LeWM files only): env counts, samples, iterations, h_h.
     pub high_envs: Vec<usize>,
     pub high_samples: usize,
     pub high_iterations: usize,
     pub high_horizon: usize,
+}
+
+/// Encoder images/s, and one predictor call of `samples` candidates (token-passes/s, GFLOP/s).
+fn encoder_and_predictor(wm: &mut dyn WorldModel, o: &BenchOptions, cfg: &ModelConfig, rng: &mut ChaCha8Rng, push: &mut dyn FnMut(Figure)) -> Result<()> {
+    let (d, a) = (cfg.latent_dim(), cfg.block_dim());
+    let s = cfg.encoder.image_size;
+    let frames = Frames { count: o.images, height: s, width: s, data: (0..o.images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
+    wm.encode(&Frames { count: 1, data: frames.data[..s * s * 3].to_vec(), ..frames.clone() })?;
+    let t = Instant::now();
+    wm.encode(&frames)?;
+    let dt = t.elapsed().as_secs_f64();
+    push(fig("encoder", o.images as f64 / dt, "images/s", format!("{} images {s}x{s}", o.images)));
+    // Predictor: one call of `samples` candidates.
+    let h = o.horizon;
+    let ctx = Latents::new(1, d, (0..d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
+    let shape = CandShape { envs: 1, cands: o.samples, horizon: h, dim: a };
+    let cands: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+    wm.low_rollout(&ctx, &cands, shape)?;
+    let dt = best_of(7, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
+    let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.savings.reuse_kv);
+    push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)));
+    let gflops = o.samples as f64 * rollout_flops(&cfg, h, o.savings) / dt / 1e9;
+    push(fig("predictor-gflops", gflops, "GFLOP/s", "GEMM work actually executed (exact savings applied)".into()));
+    Ok(())
 }
 
 pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figure)) -> Result<Vec<Figure>> {
@@ -112,25 +139,10 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     let d = cfg.latent_dim();
     let a = cfg.block_dim();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    // Encoder.
-    let s = cfg.encoder.image_size;
-    let frames = Frames { count: o.images, height: s, width: s, data: (0..o.images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
-    wm.encode(&Frames { count: 1, data: frames.data[..s * s * 3].to_vec(), ..frames.clone() })?;
-    let t = Instant::now();
-    wm.encode(&frames)?;
-    let dt = t.elapsed().as_secs_f64();
-    push(fig("encoder", o.images as f64 / dt, "images/s", format!("{} images {s}x{s}", o.images)), &mut figs);
-    // Predictor: one call of `samples` candidates.
     let h = o.horizon;
-    let ctx = Latents::new(1, d, (0..d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;
-    let shape = CandShape { envs: 1, cands: o.samples, horizon: h, dim: a };
-    let cands: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
-    wm.low_rollout(&ctx, &cands, shape)?;
-    let dt = best_of(7, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
-    let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.savings.reuse_kv);
-    push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)), &mut figs);
-    let gflops = o.samples as f64 * rollout_flops(&cfg, h, o.savings) / dt / 1e9;
-    push(fig("predictor-gflops", gflops, "GFLOP/s", "GEMM work actually executed (exact savings applied)".into()), &mut figs);
+    if !o.solves_only {
+        encoder_and_predictor(wm, o, &cfg, &mut rng, &mut |f| push(f, &mut figs))?;
+    }
     // Flat solves: the real Gaussian CEM (top-k 30), all envs through one cost call per
     // iteration.
     for &e in &o.envs {

@@ -260,7 +260,7 @@ impl Workspace {
         grow(&mut self.qkv, rows * 3 * inner);
         grow(&mut self.att, rows * inner);
         grow(&mut self.ao, rows * d);
-        grow(&mut self.h1, rows * mlp);
+        grow(&mut self.h1, rows.min(mlp_chunk_rows(mlp)) * mlp);
     }
 }
 
@@ -291,12 +291,25 @@ multiversion! {
     }
 }
 
+/// Rows of an MLP chunk: about 1 MB of hidden activations (half a core's L2, leaving room
+/// for fc2's 256 KB weight panel), a multiple of the GEMM microkernel's rows.
+fn mlp_chunk_rows(hid: usize) -> usize {
+    let mr = crate::model::gemm::MR;
+    ((1 << 20) / (4 * hid.max(1)) / mr * mr).max(mr)
+}
+
 fn mlp(blk: &Block, ln0: &LayerNorm, ws: &mut Workspace, rows: usize, m: &[f32], mrow: &(dyn Fn(usize) -> usize + Sync), d: usize) {
     modulate(ln0, &ws.x[..rows * d], m, mrow, 3, 4, d, &mut ws.h[..rows * d]);
     blk.mlp_norm.in_place(&mut ws.h[..rows * d]);
+    // Row chunks whose hidden activations (chunk x MLP width) stay in L2 from fc1 through
+    // GELU into fc2, instead of streaming the whole block's hidden layer through L3 three times.
     let hid = blk.fc1.dout;
-    blk.fc1.forward(&ws.h[..rows * d], rows, &mut ws.h1[..rows * hid]);
-    gelu_in_place(&mut ws.h1[..rows * hid]);
-    blk.fc2.forward(&ws.h1[..rows * hid], rows, &mut ws.ao[..rows * d]);
+    let chunk = mlp_chunk_rows(hid);
+    for c0 in (0..rows).step_by(chunk) {
+        let n = chunk.min(rows - c0);
+        blk.fc1.forward(&ws.h[c0 * d..(c0 + n) * d], n, &mut ws.h1[..n * hid]);
+        gelu_in_place(&mut ws.h1[..n * hid]);
+        blk.fc2.forward(&ws.h1[..n * hid], n, &mut ws.ao[c0 * d..(c0 + n) * d]);
+    }
     gated_add(&mut ws.x[..rows * d], &ws.ao[..rows * d], m, mrow, 5, d);
 }

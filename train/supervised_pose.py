@@ -1,0 +1,82 @@
+#!/usr/bin/env python3
+"""How fast can an encoder architecture learn the block pose when told to? A diagnostic for
+choosing the LeWM encoder: a fresh encoder + projector of a weight file's config (the weights
+are not used) and a linear head regress the block's (x, y, cos, sin) from single frames; R^2 on
+held-out frames every --every steps (BatchNorm in batch mode throughout, so no running
+statistics are involved). JEPA is not told to look at the pose, so it learns it no faster.
+
+    python train/supervised_pose.py --config-from /work/runs/lewm-p8/run/lewm.safetensors \
+        --data /work/runs/data64 --steps 400 --lr 5e-4
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from hilewm_train.data import PushTData, block_pose  # noqa: E402
+from hilewm_train.export import load_model  # noqa: E402
+from hilewm_train.models import build  # noqa: E402
+from hilewm_train.probe import sample_rows  # noqa: E402
+
+
+def frames_and_targets(data, episodes, n, seed):
+    rows = sample_rows(data, episodes, n, seed)
+    frames = np.stack([data.frames(ep, [r])[0] for ep, r in rows])
+    pose = np.stack([block_pose(data.states(ep)[r]) for ep, r in rows])
+    pose[:, :2] = (pose[:, :2] - 256.0) / 100.0  # pixels of the 512 px world -> O(1)
+    return torch.from_numpy(frames), torch.from_numpy(pose.astype(np.float32))
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config-from", required=True, help="weight file whose model config is used")
+    p.add_argument("--data", required=True)
+    p.add_argument("--heldout-episodes", type=int, default=200)
+    p.add_argument("--fit", type=int, default=20000, help="training frames drawn")
+    p.add_argument("--test", type=int, default=1000)
+    p.add_argument("--steps", type=int, default=400)
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--lr", type=float, default=5e-4)
+    p.add_argument("--every", type=int, default=100)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    if min(a.steps, a.batch, a.every, a.fit, a.test) < 1:
+        p.error("steps, batch, every, fit and test must be >= 1")
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(a.seed)
+    model = build(load_model(a.config_from, torch.float32).config)
+    data = PushTData(a.data)
+    if data.image_size != model.config.encoder.image_size:
+        raise SystemExit(f"dataset frames are {data.image_size} px, the config wants {model.config.encoder.image_size}")
+    train, held = data.split(a.heldout_episodes)
+    xf, yf = frames_and_targets(data, train, a.fit, a.seed)
+    xt, yt = frames_and_targets(data, held, a.test, a.seed + 1)
+    head = torch.nn.Linear(model.config.latent_dim, 4)
+    params = [*model.encoder.parameters(), *model.projector.parameters(), *head.parameters()]
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-3)
+    gen = torch.Generator().manual_seed(a.seed)
+    t0 = time.time()
+    for step in range(1, a.steps + 1):
+        idx = torch.randint(0, len(xf), (a.batch,), generator=gen)
+        loss = ((head(model.encode_pixels(xf[idx])) - yf[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % a.every == 0:
+            with torch.no_grad():
+                pred = head(model.encode_pixels(xt))
+            r2 = 1 - ((pred - yt) ** 2).sum(0) / ((yt - yt.mean(0)) ** 2).sum(0)
+            print(f"step {step} ({time.time() - t0:.0f} s): loss {loss.item():.3f}, held-out R^2 "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in zip(("x", "y", "cos", "sin"), r2.tolist())), flush=True)
+
+
+if __name__ == "__main__":
+    main()

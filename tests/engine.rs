@@ -219,6 +219,7 @@ fn savings_change_no_number() {
         Savings { reuse_kv: true, ..Savings::NONE },
         Savings { last_token_tail: true, ..Savings::NONE },
         Savings { cache_modulation: true, ..Savings::NONE },
+        Savings { first_token_value: true, ..Savings::NONE },
     ] {
         let mut one = tiny_backend();
         one.savings = sv;

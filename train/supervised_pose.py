@@ -11,6 +11,7 @@ statistics are involved). JEPA is not told to look at the pose, so it learns it 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -38,6 +39,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config-from", required=True, help="weight file whose model config is used")
     p.add_argument("--data", required=True)
+    p.add_argument("--image-size", type=int, help="override the config's encoder image size")
+    p.add_argument("--patch", type=int, help="override the config's encoder patch size")
     p.add_argument("--heldout-episodes", type=int, default=200)
     p.add_argument("--fit", type=int, default=20000, help="training frames drawn")
     p.add_argument("--test", type=int, default=1000)
@@ -52,7 +55,12 @@ def main(argv=None):
         p.error("steps, batch, every, fit and test must be >= 1")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    model = build(load_model(a.config_from, torch.float32).config)
+    cfg = load_model(a.config_from, torch.float32).config
+    enc = dataclasses.replace(cfg.encoder, image_size=a.image_size or cfg.encoder.image_size,
+                              patch_size=a.patch or cfg.encoder.patch_size)
+    if enc.image_size % enc.patch_size:
+        p.error(f"image size {enc.image_size} is not a multiple of patch {enc.patch_size}")
+    model = build(dataclasses.replace(cfg, encoder=enc))
     data = PushTData(a.data)
     if data.image_size != model.config.encoder.image_size:
         raise SystemExit(f"dataset frames are {data.image_size} px, the config wants {model.config.encoder.image_size}")

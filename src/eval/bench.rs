@@ -5,7 +5,7 @@
 use crate::backend::{CandShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::ops::Linear;
-use crate::model::predictor::Savings;
+use crate::model::predictor::{computed_tokens, Savings};
 use crate::plan::cem::{gaussian, PlanShape};
 use crate::plan::config::CemConfig;
 use crate::plan::rng::{streams, Purpose};
@@ -30,28 +30,34 @@ fn fig(name: &str, value: f64, unit: &str, note: String) -> Figure {
 /// Token passes of one low-level rollout of `h` blocks through a window of `f` frames, with
 /// (`reuse`) or without the reuse of earlier tokens while the window fills.
 pub fn token_passes(h: usize, f: usize, reuse: bool) -> usize {
-    (0..h).map(|t| if reuse && t < f { 1 } else { (t + 1).min(f) }).sum()
+    (0..h).map(|t| computed_tokens(t, f, reuse).1).sum()
 }
 
 /// FLOPs the CPU backend executes for one low-level rollout of `h` blocks: the GEMMs of
-/// every token pass (qkv in every block; attention output and MLP for every computed token,
-/// only the last in the last block with the tail saving), adaLN once per action token (or per
-/// pass without that saving), the embedder and the head once per step. Attention scores,
-/// norms and activations are not counted (they are the overhead the ceiling comparison shows).
+/// every token pass (keys / values in every block, queries where `Savings::needs_query`;
+/// attention output and MLP for every computed token, only the last in the last block with
+/// the tail saving), adaLN once per action token (or per pass without that saving), the
+/// embedder and the head once per step. Attention scores, norms and activations are not
+/// counted (they are the overhead the ceiling comparison shows).
 pub fn rollout_flops(c: &ModelConfig, h: usize, sv: Savings) -> f64 {
     let p = &c.predictor;
-    let (d, inner, m, depth) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64, p.depth as f64);
+    let (d, inner, m) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64);
+    let q = 2.0 * d * inner;
+    let rest = 2.0 * (inner * d + 2.0 * d * m);
+    let mut blocks = 0.0;
+    for t in 0..h {
+        let (p0, nn) = computed_tokens(t, p.num_frames, sv.reuse_kv);
+        for j in 0..p.depth {
+            let tail = sv.last_token_tail && j + 1 == p.depth;
+            let queries = (0..nn).filter(|&k| sv.needs_query(p0 + k, k, nn, tail)).count();
+            let outs = if tail { 1 } else { nn };
+            blocks += nn as f64 * 2.0 * q + queries as f64 * q + outs as f64 * rest;
+        }
+    }
     let passes = token_passes(h, p.num_frames, sv.reuse_kv) as f64;
     let h = h as f64;
-    let qkv = 2.0 * d * 3.0 * inner;
-    let rest = 2.0 * (inner * d + 2.0 * d * m);
     let ada = 2.0 * d * 6.0 * d;
-    let blocks = if sv.last_token_tail {
-        passes * depth * qkv + passes * (depth - 1.0) * rest + h * rest
-    } else {
-        passes * depth * (qkv + rest)
-    };
-    let ada = if sv.cache_modulation { h * depth * ada } else { passes * depth * ada };
+    let ada = if sv.cache_modulation { h * p.depth as f64 * ada } else { passes * p.depth as f64 * ada };
     let e = &c.action_encoder;
     let hid = (e.mlp_scale * e.emb_dim) as f64;
     let embed = 2.0 * h * (e.input_dim * e.smoothed_dim) as f64 + 2.0 * h * hid * (e.smoothed_dim + e.emb_dim) as f64;
@@ -224,5 +230,20 @@ mod tests {
         // spec/performance.md: H = 5, window 3 -> 12 passes, 9 with reuse.
         assert_eq!(super::token_passes(5, 3, false), 12);
         assert_eq!(super::token_passes(5, 3, true), 9);
+    }
+
+    #[test]
+    fn rollout_flops_by_hand() {
+        // Published LeWM, h 5, window 3. Per token and block: query 2*192*1024 = 393,216,
+        // keys + values 786,432, attention output + MLP 2*(1024*192 + 2*192*2048) = 1,966,080.
+        // All savings: 9 passes; queries in blocks 1-5: 6 (no query at window position 0, steps
+        // 0, 3, 4), in the last block 4 (only the last token, none at step 0), outputs 9 / 5:
+        // 5 * 27,131,904 + 18,481,152 = 154,140,672; adaLN 5*6*2*192*1152 = 13,271,040;
+        // embedder 2*5*10*10 + 2*5*768*(10+192) = 1,552,360; head 2*5*2*192*2048 = 7,864,320.
+        use crate::model::{config::ModelConfig, predictor::Savings};
+        let c = ModelConfig::preset("lewm-pusht").unwrap();
+        assert_eq!(super::rollout_flops(&c, 5, Savings::ALL), 176_828_392.0);
+        // None: 12 passes of everything in every block, adaLN per pass.
+        assert_eq!(super::rollout_flops(&c, 5, Savings::NONE), 226_492_416.0 + 12.0 * 6.0 * 442_368.0 + 1_552_360.0 + 7_864_320.0);
     }
 }

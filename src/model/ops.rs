@@ -50,7 +50,19 @@ impl Linear {
     /// for packing the whole weight matrix once per thread. Inside an already busy pool the
     /// halves simply run one after the other.
     pub fn forward_strided(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32) {
-        if rows == 0 {
+        self.forward_range(x, rows, x_stride, out, out_stride, beta, 0);
+    }
+
+    /// Output columns from `col0` on (e.g. the key / value part of a fused qkv projection),
+    /// for callers to whom the columns before `col0` do not matter: whole GEMM panels are
+    /// computed, so when `col0` is not a multiple of 32 a few columns before it are written too.
+    pub fn forward_cols(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, col0: usize) {
+        self.forward_range(x, rows, x_stride, out, out_stride, 0.0, col0);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn forward_range(&self, x: &[f32], rows: usize, x_stride: usize, out: &mut [f32], out_stride: usize, beta: f32, col0: usize) {
+        if rows == 0 || col0 >= self.dout {
             return;
         }
         assert!(x.len() >= (rows - 1) * x_stride + self.din && out.len() >= (rows - 1) * out_stride + self.dout);
@@ -62,6 +74,7 @@ impl Linear {
             Some(p) => (gemm::NR, p.panels()),
             None => (16, self.dout.div_ceil(16)),
         };
+        let first = col0 / unit;
         let run = |u0: usize, u1: usize| {
             // SAFETY: parts write disjoint column ranges of `out`; bounds asserted above.
             unsafe {
@@ -72,16 +85,16 @@ impl Linear {
             }
         };
         if parts > 1 && big {
-            let step = units.div_ceil(parts);
+            let step = (units - first).div_ceil(parts);
             rayon::scope(|s| {
-                for u0 in (0..units).step_by(step) {
+                for u0 in (first..units).step_by(step) {
                     let u1 = (u0 + step).min(units);
                     let run = &run;
                     s.spawn(move |_| run(u0, u1));
                 }
             });
         } else {
-            run(0, units);
+            run(first, units);
         }
     }
 

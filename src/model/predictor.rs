@@ -16,11 +16,21 @@ pub struct Savings {
     pub last_token_tail: bool,
     /// adaLN modulations once per (candidate, action token), not once per window.
     pub cache_modulation: bool,
+    /// A window's first token attends to itself alone (softmax weight exactly 1): its
+    /// attention output is its value row, and it needs no query.
+    pub first_token_value: bool,
 }
 
 impl Savings {
-    pub const ALL: Savings = Savings { reuse_kv: true, last_token_tail: true, cache_modulation: true };
-    pub const NONE: Savings = Savings { reuse_kv: false, last_token_tail: false, cache_modulation: false };
+    pub const ALL: Savings = Savings { reuse_kv: true, last_token_tail: true, cache_modulation: true, first_token_value: true };
+    pub const NONE: Savings = Savings { reuse_kv: false, last_token_tail: false, cache_modulation: false, first_token_value: false };
+
+    /// Whether computed token `k` of `nn` (window position `pos`) needs its query: not the
+    /// window's first token under `first_token_value`, and in the last block (`tail`) only the
+    /// last token queries.
+    pub fn needs_query(&self, pos: usize, k: usize, nn: usize, tail: bool) -> bool {
+        !(self.first_token_value && pos == 0) && !(tail && k + 1 < nn)
+    }
 }
 
 impl Default for Savings {
@@ -123,11 +133,7 @@ impl Predictor {
         let mut out = vec![0.0f32; b * h * d];
         for t in 0..h {
             let s = (t + 1).saturating_sub(f);
-            let wlen = t + 1 - s;
-            // Positions of the tokens computed at this step: only the newest while the window
-            // fills (its predecessors are cached and unchanged), else the whole window.
-            let p0 = if sv.reuse_kv && s == 0 { t } else { 0 };
-            let nn = wlen - p0;
+            let (p0, nn) = computed_tokens(t, f, sv.reuse_kv);
             let rows = b * nn;
             // Computed row r = i*nn + k is latent a = s + p0 + k of candidate i.
             let latent = move |r: usize| (r / nn) * h + s + p0 + r % nn;
@@ -159,20 +165,17 @@ impl Predictor {
                 // --- attention ---
                 modulate(&self.ln0, &ws.x[..rows * d], mbuf, mrow, 0, 1, d, &mut ws.h[..rows * d]);
                 blk.attn_norm.in_place(&mut ws.h[..rows * d]);
+                // qkv of computed token k: rows i*nn + k of ws.h into cache row i*f + p0 + k,
+                // one strided GEMM per k (the rows that need no query skip its columns).
                 let c = &mut cache[j];
-                if nn == 1 || nn == f {
-                    // The computed rows sit at a fixed stride in the cache: write them in place.
-                    let stride = if nn == 1 { f * q3 } else { q3 };
-                    blk.qkv.forward_strided(&ws.h, rows, d, &mut c[p0 * q3..], stride, 0.0);
-                } else {
-                    blk.qkv.forward(&ws.h[..rows * d], rows, &mut ws.qkv[..rows * q3]);
-                    for r in 0..rows {
-                        let (i, k) = (r / nn, r % nn);
-                        c[(i * f + p0 + k) * q3..(i * f + p0 + k + 1) * q3].copy_from_slice(&ws.qkv[r * q3..(r + 1) * q3]);
-                    }
+                for k in 0..nn {
+                    let col0 = if sv.needs_query(p0 + k, k, nn, tail) { 0 } else { inner };
+                    blk.qkv.forward_cols(&ws.h[k * d..rows * d], b, nn * d, &mut c[(p0 + k) * q3..], f * q3, col0);
                 }
                 let nq = if tail { 1 } else { nn };
-                let q_first = nn - nq; // index (within computed tokens) of the first query
+                let qpos = p0 + nn - nq; // window position of the first query
+                // That query's output is its own value row when it sits at position 0.
+                let own = usize::from(sv.first_token_value && qpos == 0);
                 let c = &*c;
                 ws.att[..b * nq * inner].chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
                     // The qkv rows of a block's candidates outgrow L2 and are read in short
@@ -182,7 +185,13 @@ impl Predictor {
                         prefetch(&c[(i + 1) * f * q3..((i + 1) * f + p0 + nn) * q3]);
                     }
                     let cb = &c[i * f * q3..(i * f + p0 + nn) * q3];
-                    attention(&cb[(p0 + q_first) * q3..], q3, &cb[inner..], &cb[2 * inner..], q3, nq, p0 + nn, heads, dh, Some(p0 + q_first), None, att);
+                    if own == 1 {
+                        att[..inner].copy_from_slice(&cb[2 * inner..3 * inner]);
+                    }
+                    if nq > own {
+                        let qp = qpos + own;
+                        attention(&cb[qp * q3..], q3, &cb[inner..], &cb[2 * inner..], q3, nq - own, p0 + nn, heads, dh, Some(qp), None, &mut att[own * inner..]);
+                    }
                 });
                 let qrows = b * nq;
                 blk.out.forward(&ws.att[..qrows * inner], qrows, &mut ws.ao[..qrows * d]);
@@ -235,6 +244,15 @@ pub struct Scratch {
     silu: Vec<f32>,
 }
 
+/// The tokens rollout step `t` computes through a window of `f` frames, as (window position
+/// of the first, count): only the newest while the window fills and `reuse_kv` holds (its
+/// predecessors are cached and unchanged), else the whole window (positions restart at 0).
+pub fn computed_tokens(t: usize, f: usize, reuse_kv: bool) -> (usize, usize) {
+    let wlen = (t + 1).min(f);
+    let p0 = if reuse_kv && t < f { t } else { 0 };
+    (p0, wlen - p0)
+}
+
 /// Grows `v` to at least `n` floats (never shrinks: the next call is likely the same size).
 fn grow(v: &mut Vec<f32>, n: usize) {
     if v.len() < n {
@@ -247,7 +265,6 @@ fn grow(v: &mut Vec<f32>, n: usize) {
 struct Workspace {
     x: Vec<f32>,
     h: Vec<f32>,
-    qkv: Vec<f32>,
     att: Vec<f32>,
     ao: Vec<f32>,
     h1: Vec<f32>,
@@ -257,7 +274,6 @@ impl Workspace {
     fn ensure(&mut self, rows: usize, d: usize, inner: usize, mlp: usize) {
         grow(&mut self.x, rows * d);
         grow(&mut self.h, rows * d);
-        grow(&mut self.qkv, rows * 3 * inner);
         grow(&mut self.att, rows * inner);
         grow(&mut self.ao, rows * d);
         grow(&mut self.h1, rows.min(mlp_chunk_rows(mlp)) * mlp);

@@ -130,7 +130,7 @@ fn encoder_and_predictor(wm: &mut dyn WorldModel, o: &BenchOptions, cfg: &ModelC
     let dt = best_of(7, || wm.low_rollout(&ctx, &cands, shape).map(|_| ()))?;
     let passes = o.samples * token_passes(h, cfg.predictor.num_frames, o.savings.reuse_kv);
     push(fig("predictor", passes as f64 / dt, "token-passes/s", format!("{} candidates x h {h}, {:.1} ms per call", o.samples, dt * 1e3)));
-    let gflops = o.samples as f64 * rollout_flops(&cfg, h, o.savings) / dt / 1e9;
+    let gflops = o.samples as f64 * rollout_flops(cfg, h, o.savings) / dt / 1e9;
     push(fig("predictor-gflops", gflops, "GFLOP/s", "GEMM work actually executed (exact savings applied)".into()));
     Ok(())
 }

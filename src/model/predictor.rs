@@ -29,7 +29,9 @@ impl Savings {
     /// window's first token under `first_token_value`, and in the last block (`tail`) only the
     /// last token queries.
     pub fn needs_query(&self, pos: usize, k: usize, nn: usize, tail: bool) -> bool {
-        !(self.first_token_value && pos == 0) && !(tail && k + 1 < nn)
+        let own_value = self.first_token_value && pos == 0;
+        let not_queried = tail && k + 1 < nn;
+        !(own_value || not_queried)
     }
 }
 

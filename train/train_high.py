@@ -35,7 +35,7 @@ from hilewm_train.export import load_model, save_model  # noqa: E402
 from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
-from hilewm_train.training import (JsonlLog, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
                                    recalibrate_bn, truncate_log, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
@@ -63,22 +63,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dropout", type=float, default=0.1)
     p.add_argument("--phases", type=int, nargs="+", default=[0, 1, 2, 3, 4],
                    help="clip starts (row mod 5) to use; fewer phases = fewer frames to encode")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--log-every", type=int, default=10)
-    p.add_argument("--eval-every", type=int, default=100)
-    p.add_argument("--eval-clips", type=int, default=512)
-    p.add_argument("--ckpt-every", type=int, default=50)
-    p.add_argument("--export-every", type=int, default=200)
-    p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
+    add_run_args(p)
     p.add_argument("--bn-recal-batches", type=int, default=16,
                    help="evaluate and export a copy whose high_pred_proj BatchNorm statistics are recomputed "
                         "from the current weights over this many training batches (0: as trained)")
-    p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
-    p.add_argument("--reschedule-steps", type=int, default=None,
-                   help="with --resume: change the total steps (the cosine then ends there; logged)")
-    p.add_argument("--max-steps-now", type=int, default=None)
     return p
 
 

@@ -33,7 +33,7 @@ from hilewm_train.losses import lewm_loss, sigreg  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
-from hilewm_train.training import (JsonlLog, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
                                    recalibrate_lewm, truncate_log, warmup_cosine)
 
 FRAMES = 4
@@ -63,26 +63,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--pred-mlp", type=int, default=2048)
     p.add_argument("--proj-hidden", type=int, default=2048)
     p.add_argument("--dropout", type=float, default=0.1)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu", help="cpu | cuda")
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
-    p.add_argument("--log-every", type=int, default=10)
-    p.add_argument("--eval-every", type=int, default=100, help="held-out error + probe every N steps")
-    p.add_argument("--eval-clips", type=int, default=512)
+    add_run_args(p)
     p.add_argument("--probe-fit", type=int, default=2000)
     p.add_argument("--probe-test", type=int, default=1000)
-    p.add_argument("--ckpt-every", type=int, default=50)
-    p.add_argument("--export-every", type=int, default=200)
-    p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
     p.add_argument("--bn-recal-batches", type=int, default=16,
                    help="evaluate and export a copy whose BatchNorm statistics are recomputed from the current "
                         "weights over this many training batches (0: the running averages as trained)")
     p.add_argument("--bn-recal-batch", type=int, default=64)
-    p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
-    p.add_argument("--reschedule-steps", type=int, default=None,
-                   help="with --resume: change the total steps (the cosine then ends there; logged)")
-    p.add_argument("--max-steps-now", type=int, default=None,
-                   help="stop after this step (the schedule still spans --steps; resume later)")
     return p
 
 

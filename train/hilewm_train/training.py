@@ -163,3 +163,22 @@ def resume_args(a, parser, run, ckpt_path):
     for k in ("device", "threads", "hilewm", "max_steps_now", "log_every", "export_every", "ckpt_every", "reschedule_steps"):
         saved[k] = getattr(a, k)
     return argparse.Namespace(**saved), state
+
+def add_run_args(p) -> None:
+    """The arguments both training scripts share: seed and device, the cadence of logs,
+    held-out evaluations, checkpoints and exports, the `hilewm forward` check, and schedule
+    control across sittings."""
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu | cuda")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--eval-every", type=int, default=100, help="held-out evaluation every N steps")
+    p.add_argument("--eval-clips", type=int, default=512)
+    p.add_argument("--ckpt-every", type=int, default=50)
+    p.add_argument("--export-every", type=int, default=200)
+    p.add_argument("--export-dtype", default="f32", choices=["f32", "f16", "bf16"])
+    p.add_argument("--hilewm", help="hilewm binary: check the final export with `hilewm forward`")
+    p.add_argument("--reschedule-steps", type=int, default=None,
+                   help="with --resume: change the total steps (the cosine then ends there; logged)")
+    p.add_argument("--max-steps-now", type=int, default=None,
+                   help="stop after this step (the schedule still spans --steps; resume later)")

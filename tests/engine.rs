@@ -23,9 +23,7 @@ fn tiny_file() -> TensorFile {
 }
 
 fn tiny_backend() -> CpuBackend {
-    let cfg = ModelConfig::tiny();
-    let f = model_file(&cfg, &random_params(&cfg, 7), false).unwrap();
-    CpuBackend::new(&LoadedWeights::from_file(&f, cfg).unwrap(), 2).unwrap()
+    CpuBackend::new(&LoadedWeights::from_file(&tiny_file(), ModelConfig::tiny()).unwrap(), 2).unwrap()
 }
 
 fn randn(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {

@@ -120,8 +120,9 @@ impl Predictor {
                 self.blocks[j].ada.forward(&sbuf[..b * h * d], b * h, &mut m[..b * h * d6]);
             }
         }
-        // Per-block qkv rows of the tokens in the current window: [b, f, 3*inner]. Every row
-        // is written before it is read, so stale contents from an earlier call are harmless.
+        // Per-block qkv rows of the tokens in the current window: [b, f, 3*inner]. Every key,
+        // value and needed query is written before it is read (a skipped query is never read),
+        // so stale contents from an earlier call are harmless.
         cache.resize_with(depth, Vec::new);
         for c in cache.iter_mut() {
             grow(c, b * f * q3);

@@ -44,6 +44,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--data", help="dataset file or shard folder (hilewm collect --image-size)")
     p.add_argument("--run", required=True, help="run folder (checkpoints, logs, exports)")
     p.add_argument("--resume", action="store_true", help="continue from RUN/ckpt.pt with its saved arguments")
+    p.add_argument("--init-from", help="start this new run from the model weights of another run's ckpt.pt "
+                                       "(fresh optimizer and schedule: to go on with a changed recipe)")
     p.add_argument("--heldout-episodes", type=int, default=200, help="the last N episode ids are held out")
     p.add_argument("--steps", type=int, default=1000, help="optimizer steps (the cosine schedule ends here)")
     p.add_argument("--batch", type=int, default=128)
@@ -119,6 +121,22 @@ def heldout_error(model, sampler, idx, device, lam, batch=128) -> dict:
             "val_pred_over_copy": tot["pred"] / max(tot["copy"], 1e-12)}
 
 
+def init_model(model, path) -> None:
+    """Load another run's model weights (its ckpt.pt, or a run folder holding one)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "ckpt.pt"
+    if not path.is_file():
+        raise SystemExit(f"--init-from: {path} does not exist")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    if "model" not in state:
+        raise SystemExit(f"--init-from: {path} is not a train_lewm.py checkpoint (no 'model' entry)")
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as e:
+        raise SystemExit(f"--init-from: {path} does not fit this run's model configuration: {e}") from None
+
+
 def main(argv=None):
     a = parser().parse_args(argv)
     run = Path(a.run)
@@ -155,8 +173,10 @@ def main(argv=None):
         truncate_log(run / "log.jsonl", step)
         log.write(step=step, event="resume", wall_s=state["wall_s"], steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
+        if a.init_from:
+            init_model(model, a.init_from)
         n_params = sum(p.numel() for p in model.parameters())
-        log.write(step=0, event="start", params=n_params, train_episodes=len(train_eps),
+        log.write(step=0, event="start", params=n_params, init_from=a.init_from, train_episodes=len(train_eps),
                   heldout_episodes=len(held_eps), train_clips=len(train_s), heldout_clips=len(held_s),
                   action_mean=stats[0], action_std=stats[1], config=cfg.to_json())
     wall = state["wall_s"] if state is not None else 0.0

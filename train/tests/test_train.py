@@ -134,9 +134,9 @@ LEWM_ARGS = ["--heldout-episodes", "2", "--batch", "4", "--patch", "7", "--enc-l
              "--bn-recal-batches", "2", "--bn-recal-batch", "8"]
 
 
-def run_lewm(dataset, run, steps, now=None, resume=False):
+def run_lewm(dataset, run, steps, now=None, resume=False, extra=()):
     argv = ["--run", str(run), "--threads", "1"]
-    argv += ["--resume"] if resume else ["--data", str(dataset), "--steps", str(steps)] + LEWM_ARGS
+    argv += ["--resume"] if resume else ["--data", str(dataset), "--steps", str(steps)] + LEWM_ARGS + list(extra)
     if now is not None:
         argv += ["--max-steps-now", str(now)]
     train_lewm.main(argv)
@@ -244,3 +244,18 @@ def test_lewm_reschedule_on_resume(dataset, tmp_path):
     assert '"rescheduled": true' in (tmp_path / "r" / "log.jsonl").read_text()
     with pytest.raises(SystemExit, match="before the checkpoint"):
         train_lewm.main(["--run", str(tmp_path / "r"), "--resume", "--reschedule-steps", "1"])
+
+
+def test_lewm_init_from_starts_a_new_schedule(dataset, tmp_path):
+    first = run_lewm(dataset, tmp_path / "a", 2)
+    # one step at lr 0 leaves the weights as loaded (BatchNorm statistics still move in train mode)
+    start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(tmp_path / "a"), "--lr", "0"])
+    assert start["step"] == 1 and start["sched"]["last_epoch"] == 1
+    for k, v in first["model"].items():
+        if not k.endswith(("running_mean", "running_var", "num_batches_tracked")):
+            assert torch.equal(start["model"][k], v), k
+    assert '"init_from"' in (tmp_path / "b" / "log.jsonl").read_text()
+    with pytest.raises(SystemExit, match="does not exist"):
+        run_lewm(dataset, tmp_path / "c", 1, extra=["--init-from", str(tmp_path / "none")])
+    with pytest.raises(SystemExit, match="does not fit"):
+        run_lewm(dataset, tmp_path / "d", 1, extra=["--init-from", str(tmp_path / "a"), "--enc-layers", "2"])

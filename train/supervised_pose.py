@@ -27,9 +27,19 @@ from hilewm_train.models import build  # noqa: E402
 from hilewm_train.probe import sample_rows  # noqa: E402
 
 
-def frames_and_targets(data, episodes, n, seed):
+def downsample(frames: np.ndarray, k: int) -> np.ndarray:
+    """Average k x k pixel blocks of uint8 [N,H,W,3] frames (a stand-in for frames rendered k
+    times smaller, to try a lower resolution before collecting a dataset at it)."""
+    if k == 1:
+        return frames
+    n, h, w, c = frames.shape
+    blocks = frames.reshape(n, h // k, k, w // k, k, c).astype(np.float32).mean((2, 4))
+    return np.rint(blocks).astype(np.uint8)
+
+
+def frames_and_targets(data, episodes, n, seed, k=1):
     rows = sample_rows(data, episodes, n, seed)
-    frames = np.stack([data.frames(ep, [r])[0] for ep, r in rows])
+    frames = downsample(np.stack([data.frames(ep, [r])[0] for ep, r in rows]), k)
     pose = np.stack([block_pose(data.states(ep)[r]) for ep, r in rows])
     pose[:, :2] = (pose[:, :2] - 256.0) / 100.0  # pixels of the 512 px world -> O(1)
     return torch.from_numpy(frames), torch.from_numpy(pose.astype(np.float32))
@@ -41,6 +51,8 @@ def main(argv=None):
     p.add_argument("--data", required=True)
     p.add_argument("--image-size", type=int, help="override the config's encoder image size")
     p.add_argument("--patch", type=int, help="override the config's encoder patch size")
+    p.add_argument("--downsample", type=int, default=1,
+                   help="average k x k pixel blocks of the dataset's frames (try a k times lower resolution)")
     p.add_argument("--heldout-episodes", type=int, default=200)
     p.add_argument("--fit", type=int, default=20000, help="training frames drawn")
     p.add_argument("--test", type=int, default=1000)
@@ -51,8 +63,8 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
-    if min(a.steps, a.batch, a.every, a.fit, a.test) < 1:
-        p.error("steps, batch, every, fit and test must be >= 1")
+    if min(a.steps, a.batch, a.every, a.fit, a.test, a.downsample) < 1:
+        p.error("steps, batch, every, fit, test and downsample must be >= 1")
     torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     cfg = load_model(a.config_from, torch.float32).config
@@ -62,11 +74,14 @@ def main(argv=None):
         p.error(f"image size {enc.image_size} is not a multiple of patch {enc.patch_size}")
     model = build(dataclasses.replace(cfg, encoder=enc))
     data = PushTData(a.data)
-    if data.image_size != model.config.encoder.image_size:
-        raise SystemExit(f"dataset frames are {data.image_size} px, the config wants {model.config.encoder.image_size}")
+    if data.image_size % a.downsample:
+        raise SystemExit(f"--downsample {a.downsample} does not divide the dataset's {data.image_size} px frames")
+    if data.image_size // a.downsample != model.config.encoder.image_size:
+        raise SystemExit(f"dataset frames are {data.image_size} px (/{a.downsample}), "
+                         f"the config wants {model.config.encoder.image_size}")
     train, held = data.split(a.heldout_episodes)
-    xf, yf = frames_and_targets(data, train, a.fit, a.seed)
-    xt, yt = frames_and_targets(data, held, a.test, a.seed + 1)
+    xf, yf = frames_and_targets(data, train, a.fit, a.seed, a.downsample)
+    xt, yt = frames_and_targets(data, held, a.test, a.seed + 1, a.downsample)
     head = torch.nn.Linear(model.config.latent_dim, 4)
     params = [*model.encoder.parameters(), *model.projector.parameters(), *head.parameters()]
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-3)

@@ -259,3 +259,16 @@ def test_lewm_init_from_starts_a_new_schedule(dataset, tmp_path):
         run_lewm(dataset, tmp_path / "c", 1, extra=["--init-from", str(tmp_path / "none")])
     with pytest.raises(SystemExit, match="does not fit"):
         run_lewm(dataset, tmp_path / "d", 1, extra=["--init-from", str(tmp_path / "a"), "--enc-layers", "2"])
+
+
+def test_supervised_pose_downsample_averages_blocks():
+    import supervised_pose
+
+    f = np.zeros((1, 4, 4, 3), np.uint8)
+    f[0, :2, :2] = [10, 20, 30]  # one whole 2 x 2 block
+    f[0, 2, 2] = 255  # one pixel of the last block: 63.75 rounds to 64
+    d = supervised_pose.downsample(f, 2)
+    assert d.shape == (1, 2, 2, 3) and d.dtype == np.uint8
+    assert d[0, 0, 0].tolist() == [10, 20, 30] and d[0, 1, 1].tolist() == [64, 64, 64]
+    assert d[0, 0, 1].tolist() == d[0, 1, 0].tolist() == [0, 0, 0]
+    assert supervised_pose.downsample(f, 1) is f

@@ -21,6 +21,9 @@ LEWM_S=${LEWM_S:-240}          # seconds of LeWM training steps
 HIGH_S=${HIGH_S:-80}           # seconds of high-level training steps
 CAL_STEPS=${CAL_STEPS:-40}
 LR=${LR:-2e-4}
+IMAGE=${IMAGE:-64}             # encoder: image size, patch, layers (width 192)
+PATCH=${PATCH:-8}
+ENC_LAYERS=${ENC_LAYERS:-4}
 BATCH=${BATCH:-256}     # a small model leaves a GPU idle at 128; SIGReg sees more per batch
 THREADS=${THREADS:-8}
 WORK=${WORK:-/tmp/hilewm-train}
@@ -36,11 +39,11 @@ stamp() { echo "[$(( $(date +%s) - t0 )) s] $*" | tee -a "$OUT/summary.txt"; }
 s_per_step() { "$PY" -c 'import json,sys; print([r for r in map(json.loads, open(sys.argv[1])) if "s_per_step" in r][-1]["s_per_step"])' "$1"; }
 steps_for() { "$PY" -c 'import sys; print(max(10, int(float(sys.argv[1]) / float(sys.argv[2]))))' "$1" "$2"; }
 
-stamp "collect $EPISODES episodes at 64 px"
-"$BIN" collect --episodes "$EPISODES" --seed 1 --image-size 64 --out "$WORK/data" | tee -a "$OUT/summary.txt"
+stamp "collect $EPISODES episodes at $IMAGE px"
+"$BIN" collect --episodes "$EPISODES" --seed 1 --image-size "$IMAGE" --out "$WORK/data" | tee -a "$OUT/summary.txt"
 
-LEWM=(--data "$WORK/data" --heldout-episodes "$HELDOUT" --batch "$BATCH" --lr "$LR" --warmup 0.02 --patch 8
-      --enc-layers 4 --eval-clips 512 --device "$DEVICE" --threads "$THREADS" --seed 0)
+LEWM=(--data "$WORK/data" --heldout-episodes "$HELDOUT" --batch "$BATCH" --lr "$LR" --warmup 0.02 --patch "$PATCH"
+      --enc-layers "$ENC_LAYERS" --eval-clips 512 --device "$DEVICE" --threads "$THREADS" --seed 0)
 stamp "LeWM calibration ($CAL_STEPS steps)"
 "$PY" "$HERE/train_lewm.py" --run "$WORK/lewm-cal" --steps 1000000 --max-steps-now "$CAL_STEPS" "${LEWM[@]}" \
     --eval-every 1000000 --export-every 1000000 --ckpt-every 1000000 --bn-recal-batches 0 > "$WORK/lewm-cal.log"

@@ -74,7 +74,7 @@ pub fn forward(be: &mut dyn WorldModel, inp: &TensorFile) -> Result<TensorFile> 
         out.insert("macro_latents", Entry::from_f32(vec![shape.batch, l.len() / shape.batch], &l));
     }
     if out.tensors.is_empty() {
-        return Err(Error::input(format!("inputs give nothing to compute: provide pixels, context+actions, context+macros or chunks+chunk_lens")));
+        return Err(Error::input("inputs give nothing to compute: provide pixels, context+actions, context+macros or chunks+chunk_lens"));
     }
     Ok(out)
 }

@@ -60,7 +60,7 @@ pub struct BenchArgs {
 }
 
 pub fn run(a: BenchArgs) -> Result<()> {
-    if a.samples == 0 || a.iterations == 0 || a.horizon == 0 || a.images == 0 || a.envs.iter().any(|&e| e == 0) {
+    if a.samples == 0 || a.iterations == 0 || a.horizon == 0 || a.images == 0 || a.envs.contains(&0) {
         bail!("--samples, --iterations, --horizon, --images and every --envs value must be > 0");
     }
     if !a.high_envs.is_empty() && (a.high_samples < 10 || a.high_iterations == 0 || a.high_horizon == 0 || a.high_envs.contains(&0)) {

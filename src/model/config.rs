@@ -136,10 +136,10 @@ impl ModelConfig {
         let mut p = Vec::new();
         let d = self.latent_dim();
         let e = &self.encoder;
-        if e.patch_size == 0 || e.image_size % e.patch_size != 0 {
+        if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {
             p.push(format!("encoder image_size {} is not a multiple of patch_size {}", e.image_size, e.patch_size));
         }
-        if e.heads == 0 || e.hidden % e.heads != 0 {
+        if e.heads == 0 || !e.hidden.is_multiple_of(e.heads) {
             p.push(format!("encoder hidden {} is not divisible by its {} heads", e.hidden, e.heads));
         }
         if self.projector.input != e.hidden {
@@ -165,7 +165,7 @@ impl ModelConfig {
             if s.mean.len() != self.action_dim || s.std.len() != self.action_dim {
                 p.push(format!("action_stats must have {} means and stds", self.action_dim));
             }
-            if s.std.iter().any(|v| !(*v > 0.0) || !v.is_finite()) || s.mean.iter().any(|v| !v.is_finite()) {
+            if s.std.iter().any(|v| *v <= 0.0 || !v.is_finite()) || s.mean.iter().any(|v| !v.is_finite()) {
                 p.push("action_stats std must be finite and > 0, mean finite".into());
             }
         }

@@ -128,8 +128,11 @@ def init_model(model, path) -> None:
         path = path / "ckpt.pt"
     if not path.is_file():
         raise SystemExit(f"--init-from: {path} does not exist")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    if "model" not in state:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise SystemExit(f"--init-from: {path} is not a readable checkpoint: {e}") from None
+    if not isinstance(state, dict) or "model" not in state:
         raise SystemExit(f"--init-from: {path} is not a train_lewm.py checkpoint (no 'model' entry)")
     try:
         model.load_state_dict(state["model"])

@@ -257,6 +257,9 @@ def test_lewm_init_from_starts_a_new_schedule(dataset, tmp_path):
     assert '"init_from"' in (tmp_path / "b" / "log.jsonl").read_text()
     with pytest.raises(SystemExit, match="does not exist"):
         run_lewm(dataset, tmp_path / "c", 1, extra=["--init-from", str(tmp_path / "none")])
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(SystemExit, match="not a readable checkpoint"):
+        run_lewm(dataset, tmp_path / "e", 1, extra=["--init-from", str(tmp_path / "junk.pt")])
     with pytest.raises(SystemExit, match="does not fit"):
         run_lewm(dataset, tmp_path / "d", 1, extra=["--init-from", str(tmp_path / "a"), "--enc-layers", "2"])
 

@@ -42,29 +42,30 @@ steps_for() { "$PY" -c 'import sys; print(max(10, int(float(sys.argv[1]) / float
 stamp "collect $EPISODES episodes at $IMAGE px"
 "$BIN" collect --episodes "$EPISODES" --seed 1 --image-size "$IMAGE" --out "$WORK/data" | tee -a "$OUT/summary.txt"
 
-LEWM=(--data "$WORK/data" --heldout-episodes "$HELDOUT" --batch "$BATCH" --lr "$LR" --warmup 0.02 --patch "$PATCH"
-      --enc-layers "$ENC_LAYERS" --eval-clips 512 --device "$DEVICE" --threads "$THREADS" --seed 0)
-stamp "LeWM calibration ($CAL_STEPS steps)"
-"$PY" "$HERE/train_lewm.py" --run "$WORK/lewm-cal" --steps 1000000 --max-steps-now "$CAL_STEPS" "${LEWM[@]}" \
-    --eval-every 1000000 --export-every 1000000 --ckpt-every 1000000 --bn-recal-batches 0 > "$WORK/lewm-cal.log"
-n=$(steps_for "$LEWM_S" "$(s_per_step "$WORK/lewm-cal/log.jsonl")")
-stamp "LeWM: $n steps of batch $BATCH"
-"$PY" "$HERE/train_lewm.py" --run "$WORK/lewm" --steps "$n" "${LEWM[@]}" --eval-every $(( (n + 3) / 4 )) \
-    --export-every "$n" --ckpt-every 500 --hilewm "$BIN" > "$WORK/lewm.log"
-cp "$WORK/lewm/log.jsonl" "$OUT/lewm-log.jsonl"
-grep '"eval"' "$WORK/lewm/log.jsonl" | tail -1 | tee -a "$OUT/summary.txt"
+# train SCRIPT NAME SECONDS EVALS ARGS...: a CAL_STEPS calibration run, then a run of as many
+# steps as SECONDS allow at its pace, with EVALS held-out evaluations; its log goes to OUT.
+train_for() {
+    local script=$1 name=$2 seconds=$3 evals=$4 n
+    shift 4
+    stamp "$name calibration ($CAL_STEPS steps)"
+    "$PY" "$HERE/$script" --run "$WORK/$name-cal" --steps 1000000 --max-steps-now "$CAL_STEPS" "$@" \
+        --eval-every 1000000 --export-every 1000000 --ckpt-every 1000000 --bn-recal-batches 0 > "$WORK/$name-cal.log"
+    n=$(steps_for "$seconds" "$(s_per_step "$WORK/$name-cal/log.jsonl")")
+    stamp "$name: $n steps of batch $BATCH"
+    mkdir -p "$WORK/$name"
+    [ ! -f "$WORK/$name-cal/latents.pt" ] || cp "$WORK/$name-cal/latents.pt" "$WORK/$name/"  # encoded once
+    "$PY" "$HERE/$script" --run "$WORK/$name" --steps "$n" "$@" --eval-every $(( (n + evals - 1) / evals )) \
+        --export-every "$n" --ckpt-every 500 --hilewm "$BIN" > "$WORK/$name.log"
+    cp "$WORK/$name/log.jsonl" "$OUT/$name-log.jsonl"
+    grep '"eval"' "$WORK/$name/log.jsonl" | tail -1 | tee -a "$OUT/summary.txt"
+}
 
-HIGH=(--lewm "$WORK/lewm/lewm.safetensors" --data "$WORK/data" --heldout-episodes "$HELDOUT" --batch "$BATCH"
-      --high-depth 3 --phases 0 2 --device "$DEVICE" --threads "$THREADS" --seed 0)
-stamp "high-level calibration ($CAL_STEPS steps, latents encoded once)"
-"$PY" "$HERE/train_high.py" --run "$WORK/high-cal" --steps 1000000 --max-steps-now "$CAL_STEPS" "${HIGH[@]}" \
-    --eval-every 1000000 --export-every 1000000 --ckpt-every 1000000 --bn-recal-batches 0 > "$WORK/high-cal.log"
-n=$(steps_for "$HIGH_S" "$(s_per_step "$WORK/high-cal/log.jsonl")")
-stamp "high level: $n steps of batch $BATCH"
-mkdir -p "$WORK/high" && cp "$WORK/high-cal/latents.pt" "$WORK/high/"   # encoded once
-"$PY" "$HERE/train_high.py" --run "$WORK/high" --steps "$n" "${HIGH[@]}" --eval-every $(( (n + 1) / 2 )) \
-    --export-every "$n" --ckpt-every 500 --hilewm "$BIN" > "$WORK/high.log"
-cp "$WORK/high/log.jsonl" "$OUT/high-log.jsonl"
+train_for train_lewm.py lewm "$LEWM_S" 4 --data "$WORK/data" --heldout-episodes "$HELDOUT" --batch "$BATCH" \
+    --lr "$LR" --warmup 0.02 --patch "$PATCH" --enc-layers "$ENC_LAYERS" --eval-clips 512 --device "$DEVICE" \
+    --threads "$THREADS" --seed 0
+train_for train_high.py high "$HIGH_S" 2 --lewm "$WORK/lewm/lewm.safetensors" --data "$WORK/data" \
+    --heldout-episodes "$HELDOUT" --batch "$BATCH" --high-depth 3 --phases 0 2 --device "$DEVICE" \
+    --threads "$THREADS" --seed 0
 
 stamp "ship f16"
 "$PY" "$HERE/ship_weights.py" --src "$WORK/high/hilewm.safetensors" --out "$WORK/hilewm.safetensors" \

@@ -164,6 +164,7 @@ def resume_args(a, parser, run, ckpt_path):
         saved[k] = getattr(a, k)
     return argparse.Namespace(**saved), state
 
+
 def add_run_args(p) -> None:
     """The arguments both training scripts share: seed and device, the cadence of logs,
     held-out evaluations, checkpoints and exports, the `hilewm forward` check, and schedule

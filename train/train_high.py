@@ -36,7 +36,7 @@ from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoi
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
-                                   recalibrate_bn, truncate_log, warmup_cosine)
+                                   recalibrate_bn, select_device, truncate_log, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
 
@@ -157,8 +157,7 @@ def main(argv=None):
     a, state = resume_args(a, parser, run, ckpt_path)
     if not a.lewm or not a.data:
         raise SystemExit("--lewm and --data are required")
-    torch.set_num_threads(a.threads)
-    device = torch.device(a.device)
+    device = select_device(a.device, a.threads)
     run.mkdir(parents=True, exist_ok=True)
     (run / "args.json").write_text(json.dumps(vars(a), indent=1))
     log = JsonlLog(run / "log.jsonl")

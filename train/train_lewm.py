@@ -34,7 +34,7 @@ from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
-                                   recalibrate_lewm, truncate_log, warmup_cosine)
+                                   recalibrate_lewm, select_device, truncate_log, warmup_cosine)
 
 FRAMES = 4
 
@@ -95,8 +95,9 @@ def step_seed(seed: int, step: int) -> int:
 
 def to_inputs(batch, device):
     b, f = batch["frames"].shape[:2]
-    px = torch.from_numpy(batch["frames"].reshape(b * f, *batch["frames"].shape[2:]))
-    frames = preprocess_pixels(px).view(b, f, 3, px.shape[1], px.shape[2]).to(device)
+    # uint8 crosses to the device (a quarter of the float32 bytes) and is normalized there
+    px = torch.from_numpy(batch["frames"].reshape(b * f, *batch["frames"].shape[2:])).to(device)
+    frames = preprocess_pixels(px).view(b, f, 3, px.shape[1], px.shape[2])
     return frames, torch.from_numpy(batch["actions"]).to(device)
 
 
@@ -147,8 +148,7 @@ def main(argv=None):
     a, state = resume_args(a, parser, run, ckpt_path)
     if not a.data:
         raise SystemExit("--data is required")
-    torch.set_num_threads(a.threads)
-    device = torch.device(a.device)
+    device = select_device(a.device, a.threads)
     run.mkdir(parents=True, exist_ok=True)
     (run / "args.json").write_text(json.dumps(vars(a), indent=1))
 

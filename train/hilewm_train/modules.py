@@ -146,8 +146,8 @@ def preprocess_pixels(pixels: torch.Tensor, dtype=torch.float32) -> torch.Tensor
     if pixels.dtype != torch.uint8 or pixels.ndim != 4 or pixels.shape[-1] != 3:
         raise ValueError(f"pixels must be uint8 [B,H,W,3], got {pixels.dtype} {list(pixels.shape)}")
     x = pixels.to(dtype) / 255.0
-    mean = torch.tensor(IMAGENET_MEAN, dtype=dtype)
-    std = torch.tensor(IMAGENET_STD, dtype=dtype)
+    mean = torch.tensor(IMAGENET_MEAN, dtype=dtype, device=pixels.device)
+    std = torch.tensor(IMAGENET_STD, dtype=dtype, device=pixels.device)
     return ((x - mean) / std).permute(0, 3, 1, 2).contiguous()
 
 

@@ -30,6 +30,23 @@ def warmup_cosine(total_steps: int, warmup_frac: float = 0.01):
     return f
 
 
+def select_device(name: str, threads: int) -> torch.device:
+    """The training device: a clear error when CUDA is asked for and absent; on CUDA, float32
+    matmuls and convolutions run as TF32 (several times faster on tensor cores; the 10-bit
+    mantissa is far below the noise of SGD, and exports and checks stay float32)."""
+    torch.set_num_threads(threads)
+    try:
+        device = torch.device(name)
+    except RuntimeError as e:
+        raise SystemExit(f"--device {name}: {e}") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise SystemExit(f"--device {name}: this torch sees no CUDA device")
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
+    return device
+
+
 def atomic_torch_save(obj, path: Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

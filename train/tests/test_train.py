@@ -275,3 +275,14 @@ def test_supervised_pose_downsample_averages_blocks():
     assert d[0, 0, 0].tolist() == [10, 20, 30] and d[0, 1, 1].tolist() == [64, 64, 64]
     assert d[0, 0, 1].tolist() == d[0, 1, 0].tolist() == [0, 0, 0]
     assert supervised_pose.downsample(f, 1) is f
+
+
+def test_a_device_that_is_not_there_is_a_clear_error(dataset, tmp_path):
+    from hilewm_train.training import select_device
+
+    assert select_device("cpu", 1) == torch.device("cpu")
+    with pytest.raises(SystemExit, match="--device gpu0"):
+        select_device("gpu0", 1)
+    if not torch.cuda.is_available():
+        with pytest.raises(SystemExit, match="no CUDA device"):
+            run_lewm(dataset, tmp_path / "r", 1, extra=["--device", "cuda"])

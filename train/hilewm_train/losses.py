@@ -69,8 +69,9 @@ def chunks_between(actions: torch.Tensor, tau: torch.Tensor, max_len: int):
     lens = tau[:, 1:] - tau[:, :-1]
     if (lens < 1).any() or (lens > max_len).any():
         raise ValueError(f"waypoint gaps must lie in 1..={max_len}")
-    idx = tau[:, :-1, None] + torch.arange(max_len)[None, None, :]  # [B, n-1, L]
-    valid = torch.arange(max_len)[None, None, :] < lens[..., None]
+    steps = torch.arange(max_len, device=tau.device)[None, None, :]
+    idx = tau[:, :-1, None] + steps  # [B, n-1, L]
+    valid = steps < lens[..., None]
     idx = torch.where(valid, idx, torch.zeros_like(idx)).clamp(max=actions.shape[1] - 1)
     chunks = torch.gather(actions[:, None].expand(b, idx.shape[1], -1, a), 2, idx[..., None].expand(-1, -1, -1, a))
     return chunks * valid[..., None], lens

@@ -54,3 +54,20 @@ def test_losses_backpropagate():
     loss.backward()
     assert m.latent_action_encoder.input_proj.weight.grad.abs().sum() > 0
     assert m.low_predictor.pos_embedding.grad is None
+
+
+def test_training_math_stays_on_the_models_device():
+    """On CUDA every tensor of a step must live on the GPU: a constant made on the CPU (an
+    arange, a normalization mean) raises there. The meta device raises the same way, so the
+    LeWM step and the high level's model calls are run on it (shapes only) to catch such
+    constants without a GPU (high_loss and encode_macros check the gaps' values, which a meta
+    tensor does not have)."""
+    m = h.build(h.tiny()).to("meta").train()
+    px = torch.zeros(6, 28, 28, 3, dtype=torch.uint8, device="meta")
+    assert m.encode_pixels(px).shape == (6, 32)
+    frames = torch.zeros(3, 4, 3, 28, 28, device="meta")
+    out = lewm_loss(m, frames, torch.zeros(3, 4, 10, device="meta"))
+    out["loss"].backward()
+    mask = torch.ones(3, 15, dtype=torch.bool, device="meta")
+    macros = m.latent_action_encoder(torch.zeros(3, 15, 10, device="meta"), mask)
+    assert m.high_predict(torch.zeros(3, 1, 32, device="meta"), macros[:, None]).shape == (3, 1, 32)

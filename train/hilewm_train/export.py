@@ -60,15 +60,16 @@ def v5_key(k: str) -> str:
 
 
 def export_tensors(model, dtype="f32", vit_names=4, counters=True) -> "OrderedDict[str, torch.Tensor]":
-    """The state_dict as it goes to disk: float tensors in `dtype`, int counters kept as i64."""
+    """The state_dict as it goes to disk (on the CPU, whatever the model's device): float tensors
+    in `dtype`, int counters kept as i64."""
     out = OrderedDict()
     for k, v in model.state_dict().items():
         if k.endswith("num_batches_tracked"):
             if counters:
-                out[k] = v.detach().to(torch.int64).clone()
+                out[k] = v.detach().to("cpu", torch.int64).clone()
             continue
         key = v5_key(k) if vit_names == 5 else k
-        out[key] = v.detach().to(DTYPES[dtype]).contiguous().clone()
+        out[key] = v.detach().to("cpu", DTYPES[dtype]).contiguous().clone()
     return out
 
 

@@ -153,13 +153,35 @@ class ClipSampler:
         return out
 
     def batch(self, idx, pixels: bool = True):
-        clips = [self.clip(int(i), pixels) for i in idx]
-        out = {"actions": np.stack([c["actions"] for c in clips]),
-               "states": np.stack([c["states"] for c in clips]),
-               "episode": np.array([c["episode"] for c in clips]),
-               "start": np.array([c["start"] for c in clips])}
+        """The clips `idx` stacked, as `clip` gives them one by one; gathered with one fancy index
+        per file (a Python loop over 256 clips cost ~40 ms a step, more than a GPU step)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        j = np.searchsorted(self.cum, idx, side="right") - 1
+        start = idx - self.cum[j]
+        file = np.array([self.eps[k].file for k in j], dtype=np.int64)
+        first = np.array([self.eps[k].offset for k in j], dtype=np.int64) + start  # row in its file
+        window = first[:, None] + np.arange(self.window)
+        frame_rows = first[:, None] + self.skip * np.arange(self.frames_n)
+        b = len(idx)
+        c0 = self.data.cols[0]
+        act = np.empty((b, self.window, *c0["action"].shape[1:]), c0["action"].dtype)
+        states = np.empty((b, self.frames_n, *c0["state"].shape[1:]), c0["state"].dtype)
+        frames = None
+        for f in np.unique(file):
+            sel = file == f
+            cols = self.data.cols[f]
+            act[sel] = cols["action"][window[sel]]
+            states[sel] = cols["state"][frame_rows[sel]]
+            if pixels:
+                px = cols["pixels"]
+                if frames is None:
+                    frames = np.empty((b, self.frames_n, *px.shape[1:]), px.dtype)
+                frames[sel] = px[frame_rows[sel].ravel()].reshape(-1, self.frames_n, *px.shape[1:])
+        tokens = normalize_actions(act, self.mean, self.std).reshape(b, self.frames_n, -1)
+        out = {"actions": tokens, "states": states,
+               "episode": np.array([self.eps[k].id for k in j], dtype=np.int64), "start": start}
         if pixels:
-            out["frames"] = np.stack([c["frames"] for c in clips])  # [B, F, P, P, 3] uint8
+            out["frames"] = frames  # [B, F, P, P, 3] uint8
         return out
 
 

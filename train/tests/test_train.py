@@ -98,6 +98,16 @@ def test_sampler_never_crosses_episodes(dataset, frames):
             np.testing.assert_array_equal(c["actions"], want)
             assert np.isfinite(c["actions"]).all()
     assert len(seen) == len(s)  # every valid window exactly once
+    # a batch (both files, repeats, any order) is the clips stacked, with and without pixels
+    idx = np.random.default_rng(0).integers(0, len(s), 40)
+    for pixels in (True, False):
+        b = s.batch(idx, pixels)
+        clips = [s.clip(int(i), pixels) for i in idx]
+        assert sorted(b) == sorted(clips[0])
+        for k in b:
+            want = np.stack([np.asarray(c[k]) for c in clips])
+            assert b[k].dtype == want.dtype, k
+            np.testing.assert_array_equal(b[k], want)
 
 
 def tiny_lewm_config():

@@ -7,6 +7,9 @@ statistics are involved). JEPA is not told to look at the pose, so it learns it 
 
     python train/supervised_pose.py --config-from /work/runs/lewm-p8/run/lewm.safetensors \
         --data /work/runs/data64 --steps 400 --lr 5e-4
+
+`--save FILE` writes the model (the pose head aside) as a checkpoint that `train_lewm.py
+--init-from FILE` starts from: does the JEPA objective keep a pose the encoder already has?
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ from hilewm_train.data import PushTData, block_pose  # noqa: E402
 from hilewm_train.export import load_model  # noqa: E402
 from hilewm_train.models import build  # noqa: E402
 from hilewm_train.probe import sample_rows  # noqa: E402
+from hilewm_train.training import atomic_torch_save  # noqa: E402
 
 
 def downsample(frames: np.ndarray, k: int) -> np.ndarray:
@@ -62,6 +66,7 @@ def main(argv=None):
     p.add_argument("--every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--save", help="write the trained model here (a checkpoint for train_lewm.py --init-from)")
     a = p.parse_args(argv)
     if min(a.steps, a.batch, a.every, a.fit, a.test, a.downsample) < 1:
         p.error("steps, batch, every, fit, test and downsample must be >= 1")
@@ -99,6 +104,8 @@ def main(argv=None):
             r2 = 1 - ((pred - yt) ** 2).sum(0) / ((yt - yt.mean(0)) ** 2).sum(0)
             print(f"step {step} ({time.time() - t0:.0f} s): loss {loss.item():.3f}, held-out R^2 "
                   + ", ".join(f"{k} {v:.3f}" for k, v in zip(("x", "y", "cos", "sin"), r2.tolist())), flush=True)
+    if a.save:
+        atomic_torch_save({"model": model.state_dict(), "supervised_pose": vars(a)}, Path(a.save))
 
 
 if __name__ == "__main__":

@@ -296,3 +296,17 @@ def test_a_device_that_is_not_there_is_a_clear_error(dataset, tmp_path):
     if not torch.cuda.is_available():
         with pytest.raises(SystemExit, match="no CUDA device"):
             run_lewm(dataset, tmp_path / "r", 1, extra=["--device", "cuda"])
+
+
+def test_supervised_pose_save_is_an_init_for_lewm(dataset, tmp_path):
+    import supervised_pose
+
+    run_lewm(dataset, tmp_path / "a", 1)
+    sup = tmp_path / "sup.pt"
+    supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
+                          "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "2", "--batch", "4",
+                          "--every", "1", "--save", str(sup)])
+    saved = torch.load(sup, weights_only=False)["model"]
+    start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(sup), "--lr", "0"])
+    enc = [k for k in saved if k.startswith("encoder.")]
+    assert enc and all(torch.equal(start["model"][k], saved[k]) for k in enc)

@@ -107,4 +107,8 @@ fn bad_input_fails_before_any_work() {
     assert!(!ok && t.contains("needs high-level weights"), "{t}");
     let (ok, t) = hilewm(&["eval", "--weights", &model, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "100000"]);
     assert!(!ok && t.contains("requested"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--list-presets"]);
+    assert!(ok && t.lines().any(|l| l == "pusht-d25"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--weights", &model, "--dataset", &ds]);
+    assert!(!ok && t.contains("--variant"), "{t}");
 }

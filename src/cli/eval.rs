@@ -22,8 +22,8 @@ pub enum EvalCmd {
         #[command(flatten)]
         data: DataArgs,
         /// flat, hilewm, hilewm-c or oracle.
-        #[arg(long)]
-        variant: String,
+        #[arg(long, required_unless_present = "list_presets")]
+        variant: Option<String>,
         /// A paper configuration, e.g. pusht-d50 or pusht-d50-staged (`--list-presets`).
         #[arg(long, default_value = "pusht-d50")]
         preset: String,
@@ -49,6 +49,7 @@ pub enum EvalCmd {
         /// Print the resolved config and exit.
         #[arg(long)]
         dry_run: bool,
+        /// Print the names of the paper configurations (`--preset`) and exit.
         #[arg(long)]
         list_presets: bool,
     },
@@ -62,7 +63,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         return Ok(());
     }
-    let variant = Variant::parse(&variant)?;
+    let variant = Variant::parse(&variant.context("--variant is required")?)?;
     let p = presets::find(&preset)?;
     let mut cfg = p.cell(variant)?;
     if let Some(path) = &config {

@@ -41,11 +41,20 @@ def downsample(frames: np.ndarray, k: int) -> np.ndarray:
     return np.rint(blocks).astype(np.uint8)
 
 
-def frames_and_targets(data, episodes, n, seed, k=1):
+TARGETS = ("x", "y", "cos", "sin")
+AGENT_TARGETS = ("agent_x", "agent_y")
+
+
+def frames_and_targets(data, episodes, n, seed, k=1, agent=False):
+    """Frames and the block's (x, y, cos, sin), then the agent's (x, y) with `agent`."""
     rows = sample_rows(data, episodes, n, seed)
     frames = downsample(np.stack([data.frames(ep, [r])[0] for ep, r in rows]), k)
-    pose = np.stack([block_pose(data.states(ep)[r]) for ep, r in rows])
-    pose[:, :2] = (pose[:, :2] - 256.0) / 100.0  # pixels of the 512 px world -> O(1)
+    states = np.stack([data.states(ep)[r] for ep, r in rows])
+    pose = block_pose(states)
+    if agent:
+        pose = np.hstack([pose, states[:, :2]])
+    pos = [0, 1, 4, 5] if agent else [0, 1]
+    pose[:, pos] = (pose[:, pos] - 256.0) / 100.0  # pixels of the 512 px world -> O(1)
     return torch.from_numpy(frames), torch.from_numpy(pose.astype(np.float32))
 
 
@@ -66,6 +75,8 @@ def main(argv=None):
     p.add_argument("--every", type=int, default=100)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--agent", action="store_true",
+                   help="regress the agent's (x, y) too: a JEPA start needs every factor of the dynamics")
     p.add_argument("--save", help="write the trained model here (a checkpoint for train_lewm.py --init-from)")
     a = p.parse_args(argv)
     if min(a.steps, a.batch, a.every, a.fit, a.test, a.downsample) < 1:
@@ -85,9 +96,10 @@ def main(argv=None):
         raise SystemExit(f"dataset frames are {data.image_size} px (/{a.downsample}), "
                          f"the config wants {model.config.encoder.image_size}")
     train, held = data.split(a.heldout_episodes)
-    xf, yf = frames_and_targets(data, train, a.fit, a.seed, a.downsample)
-    xt, yt = frames_and_targets(data, held, a.test, a.seed + 1, a.downsample)
-    head = torch.nn.Linear(model.config.latent_dim, 4)
+    xf, yf = frames_and_targets(data, train, a.fit, a.seed, a.downsample, a.agent)
+    xt, yt = frames_and_targets(data, held, a.test, a.seed + 1, a.downsample, a.agent)
+    names = TARGETS + (AGENT_TARGETS if a.agent else ())
+    head = torch.nn.Linear(model.config.latent_dim, len(names))
     params = [*model.encoder.parameters(), *model.projector.parameters(), *head.parameters()]
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=1e-3)
     gen = torch.Generator().manual_seed(a.seed)
@@ -103,7 +115,7 @@ def main(argv=None):
                 pred = head(model.encode_pixels(xt))
             r2 = 1 - ((pred - yt) ** 2).sum(0) / ((yt - yt.mean(0)) ** 2).sum(0)
             print(f"step {step} ({time.time() - t0:.0f} s): loss {loss.item():.3f}, held-out R^2 "
-                  + ", ".join(f"{k} {v:.3f}" for k, v in zip(("x", "y", "cos", "sin"), r2.tolist())), flush=True)
+                  + ", ".join(f"{k} {v:.3f}" for k, v in zip(names, r2.tolist())), flush=True)
     if a.save:
         atomic_torch_save({"model": model.state_dict(), "supervised_pose": vars(a)}, Path(a.save))
 

@@ -306,6 +306,15 @@ def test_supervised_pose_save_is_an_init_for_lewm(dataset, tmp_path):
     supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
                           "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "2", "--batch", "4",
                           "--every", "1", "--save", str(sup)])
+    supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
+                          "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "1", "--batch", "4",
+                          "--agent"])
+    d = PushTData(dataset)
+    _, y = supervised_pose.frames_and_targets(d, d.episodes, 5, 0, agent=True)
+    rows = supervised_pose.sample_rows(d, d.episodes, 5, 0)
+    st = np.stack([d.states(ep)[r] for ep, r in rows])
+    np.testing.assert_allclose(y[:, 4:].numpy(), (st[:, :2] - 256) / 100, rtol=1e-6)
+    np.testing.assert_allclose(y[:, 2].numpy(), np.cos(st[:, 4]), rtol=1e-6)
     saved = torch.load(sup, weights_only=False)["model"]
     start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(sup), "--lr", "0"])
     enc = [k for k in saved if k.startswith("encoder.")]

@@ -133,6 +133,10 @@ class ClipSampler:
             raise ValueError(f"no episode has the {self.window} rows a clip needs")
         counts = np.array([e.length - self.window + 1 for e in self.eps], dtype=np.int64)
         self.cum = np.concatenate([[0], np.cumsum(counts)])
+        # per episode, for gathering a batch without a Python loop
+        self.ep_file = np.array([e.file for e in self.eps], dtype=np.int64)
+        self.ep_offset = np.array([e.offset for e in self.eps], dtype=np.int64)
+        self.ep_id = np.array([e.id for e in self.eps], dtype=np.int64)
 
     def __len__(self) -> int:
         return int(self.cum[-1])
@@ -143,45 +147,41 @@ class ClipSampler:
         return self.eps[j], int(i - self.cum[j])
 
     def clip(self, i: int, pixels: bool = True):
-        ep, start = self.locate(i)
-        rows = start + self.skip * np.arange(self.frames_n)
-        act = self.data.actions(ep)[start:start + self.window]
-        tokens = normalize_actions(act, self.mean, self.std).reshape(self.frames_n, -1)
-        out = {"actions": tokens, "states": self.data.states(ep)[rows], "episode": ep.id, "start": start}
-        if pixels:
-            out["frames"] = self.data.frames(ep, rows)
+        """One clip: `batch([i])` without its batch axis."""
+        b = self.batch([i], pixels)
+        out = {k: v[0] for k, v in b.items()}
+        out["episode"], out["start"] = int(out["episode"]), int(out["start"])
         return out
 
     def batch(self, idx, pixels: bool = True):
-        """The clips `idx` stacked, as `clip` gives them one by one; gathered with one fancy index
-        per file (a Python loop over 256 clips cost ~40 ms a step, more than a GPU step)."""
+        """The clips `idx` stacked: actions [B,F,A*skip] z-scored, states [B,F,7], episode ids and
+        start rows [B], frames [B,F,P,P,3] uint8; gathered with one fancy index per file (a
+        Python loop over 256 clips cost ~40 ms a step, more than a GPU step)."""
         idx = np.asarray(idx, dtype=np.int64)
         j = np.searchsorted(self.cum, idx, side="right") - 1
         start = idx - self.cum[j]
-        file = np.array([self.eps[k].file for k in j], dtype=np.int64)
-        first = np.array([self.eps[k].offset for k in j], dtype=np.int64) + start  # row in its file
+        file = self.ep_file[j]
+        first = self.ep_offset[j] + start  # row in its file
         window = first[:, None] + np.arange(self.window)
         frame_rows = first[:, None] + self.skip * np.arange(self.frames_n)
         b = len(idx)
         c0 = self.data.cols[0]
         act = np.empty((b, self.window, *c0["action"].shape[1:]), c0["action"].dtype)
         states = np.empty((b, self.frames_n, *c0["state"].shape[1:]), c0["state"].dtype)
-        frames = None
+        if pixels:
+            frames = np.empty((b, self.frames_n, *c0["pixels"].shape[1:]), c0["pixels"].dtype)
         for f in np.unique(file):
             sel = file == f
             cols = self.data.cols[f]
             act[sel] = cols["action"][window[sel]]
             states[sel] = cols["state"][frame_rows[sel]]
             if pixels:
-                px = cols["pixels"]
-                if frames is None:
-                    frames = np.empty((b, self.frames_n, *px.shape[1:]), px.dtype)
-                frames[sel] = px[frame_rows[sel].ravel()].reshape(-1, self.frames_n, *px.shape[1:])
+                frames[sel] = cols["pixels"][frame_rows[sel].ravel()].reshape(-1, *frames.shape[1:])
         tokens = normalize_actions(act, self.mean, self.std).reshape(b, self.frames_n, -1)
         out = {"actions": tokens, "states": states,
-               "episode": np.array([self.eps[k].id for k in j], dtype=np.int64), "start": start}
+               "episode": self.ep_id[j], "start": start}
         if pixels:
-            out["frames"] = frames  # [B, F, P, P, 3] uint8
+            out["frames"] = frames
         return out
 
 

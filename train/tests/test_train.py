@@ -306,6 +306,16 @@ def test_supervised_pose_save_is_an_init_for_lewm(dataset, tmp_path):
     supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
                           "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "2", "--batch", "4",
                           "--every", "1", "--save", str(sup)])
+    saved = torch.load(sup, weights_only=False)["model"]
+    start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(sup), "--lr", "0"])
+    enc = [k for k in saved if k.startswith("encoder.")]
+    assert enc and all(torch.equal(start["model"][k], saved[k]) for k in enc)
+
+
+def test_supervised_pose_agent_targets(dataset, tmp_path):
+    import supervised_pose
+
+    run_lewm(dataset, tmp_path / "a", 1)
     supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
                           "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "1", "--batch", "4",
                           "--agent"])
@@ -315,7 +325,3 @@ def test_supervised_pose_save_is_an_init_for_lewm(dataset, tmp_path):
     st = np.stack([d.states(ep)[r] for ep, r in rows])
     np.testing.assert_allclose(y[:, 4:].numpy(), (st[:, :2] - 256) / 100, rtol=1e-6)
     np.testing.assert_allclose(y[:, 2].numpy(), np.cos(st[:, 4]), rtol=1e-6)
-    saved = torch.load(sup, weights_only=False)["model"]
-    start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(sup), "--lr", "0"])
-    enc = [k for k in saved if k.startswith("encoder.")]
-    assert enc and all(torch.equal(start["model"][k], saved[k]) for k in enc)

@@ -39,12 +39,24 @@ def tiny_lewm_config() -> cfg.ModelConfig:
     return c
 
 
+def tiny_cnn_config() -> cfg.ModelConfig:
+    """The tiny Hi-LeWM with the conv encoder: 3 stride-2 convs (5x5 x4, 3x3 x6, 3x3 x8) over
+    24x24 images (-> 3x3 x 8 = 72 features) and a Linear 72 -> 20 (hidden != latent 32)."""
+    c = cfg.tiny()
+    c.encoder = cfg.CnnConfig(image_size=24, channels=[4, 6, 8], kernels=[5, 3, 3], hidden=20)
+    c.projector = cfg.ProjConfig(20, 48, 32)
+    c.validate()
+    return c
+
+
 # name -> (config, seed, storage dtype, ViT key names, input shapes)
 FIXTURES = {
     "tiny": (cfg.tiny, 1, "f32", 4, dict(pixels_b=3, e=2, n=3, h_low=5, h_high=3, chunk_lens=(1, 11, 4, 9, 6))),
     "tiny-lewm": (tiny_lewm_config, 2, "f32", 4, dict(pixels_b=2, e=3, n=2, h_low=7)),
     "tiny-v5-f16": (cfg.tiny, 3, "f16", 5, dict(pixels_b=2, e=1, n=4, h_low=6, h_high=5,
                                                 chunk_lens=(15, 1, 7), chunk_len=15)),
+    "tiny-cnn": (tiny_cnn_config, 5, "f32", 4, dict(pixels_b=3, e=2, n=2, h_low=4, h_high=2,
+                                                   chunk_lens=(3, 5), chunk_len=5)),
     "tiny-bf16": (cfg.tiny, 4, "bf16", 4, dict(pixels_b=1, e=2, n=2, h_low=4, h_high=2,
                                                chunk_lens=(3, 1, 5, 2), chunk_len=5)),
 }

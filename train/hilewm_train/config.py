@@ -38,6 +38,21 @@ class VitConfig:
 
 
 @dataclass
+class CnnConfig:
+    """Conv encoder (hilewm's own, not upstream): per layer Conv2d(k, stride 2, padding k // 2)
+    + GELU, then the feature map flattened in (channel, row, column) order -> Linear -> hidden."""
+
+    image_size: int
+    channels: list
+    kernels: list
+    hidden: int
+
+    @property
+    def final_size(self) -> int:
+        return self.image_size >> len(self.channels)
+
+
+@dataclass
 class ProjConfig:
     input: int
     hidden: int
@@ -99,7 +114,7 @@ class ModelConfig:
     """layout is "lewm" (`predictor`, `pred_proj`) or "hilewm" (`low_*`, `high_*`, ...)."""
 
     layout: str
-    encoder: VitConfig
+    encoder: "VitConfig | CnnConfig"
     projector: ProjConfig
     action_encoder: EmbedderConfig
     predictor: PredictorConfig
@@ -137,10 +152,19 @@ class ModelConfig:
         p = []
         d = self.latent_dim
         e = self.encoder
-        if e.patch_size == 0 or e.image_size % e.patch_size != 0:
-            p.append(f"encoder image_size {e.image_size} is not a multiple of patch_size {e.patch_size}")
-        if e.heads == 0 or e.hidden % e.heads != 0:
-            p.append(f"encoder hidden {e.hidden} is not divisible by its {e.heads} heads")
+        if isinstance(e, CnnConfig):
+            n = len(e.channels)
+            if n == 0 or len(e.kernels) != n:
+                p.append(f"encoder: {n} channels and {len(e.kernels)} kernel_sizes; give one of each per conv layer")
+            elif e.image_size == 0 or e.image_size % (1 << n) != 0:
+                p.append(f"encoder image_size {e.image_size} is not a multiple of 2^{n} ({n} stride-2 convs)")
+            if any(k % 2 == 0 for k in e.kernels) or 0 in e.channels or e.hidden == 0:
+                p.append("encoder kernel_sizes must be odd, channels and hidden_size > 0")
+        else:
+            if e.patch_size == 0 or e.image_size % e.patch_size != 0:
+                p.append(f"encoder image_size {e.image_size} is not a multiple of patch_size {e.patch_size}")
+            if e.heads == 0 or e.hidden % e.heads != 0:
+                p.append(f"encoder hidden {e.hidden} is not divisible by its {e.heads} heads")
         if self.projector.input != e.hidden:
             p.append(f"projector input_dim {self.projector.input} != encoder hidden {e.hidden}")
         if self.predictor.dim != d:
@@ -194,11 +218,16 @@ class ModelConfig:
             return {"input_dim": c.input, "hidden_dim": c.hidden, "output_dim": c.output,
                     "norm_fn": {"_target_": "torch.nn.BatchNorm1d"}}
 
+        if isinstance(e, CnnConfig):
+            enc = {"_target_": "hilewm.cnn", "kind": "cnn", "image_size": e.image_size,
+                   "channels": list(e.channels), "kernel_sizes": list(e.kernels), "hidden_size": e.hidden}
+        else:
+            enc = {"_target_": "stable_worldmodel.wm.utils.vit_hf", "size": "custom",
+                   "patch_size": e.patch_size, "image_size": e.image_size, "pretrained": False,
+                   "hidden_size": e.hidden, "num_hidden_layers": e.layers,
+                   "num_attention_heads": e.heads, "intermediate_size": e.mlp}
         v: dict[str, Any] = {
-            "encoder": {"_target_": "stable_worldmodel.wm.utils.vit_hf", "size": "custom",
-                        "patch_size": e.patch_size, "image_size": e.image_size, "pretrained": False,
-                        "hidden_size": e.hidden, "num_hidden_layers": e.layers,
-                        "num_attention_heads": e.heads, "intermediate_size": e.mlp},
+            "encoder": enc,
             "projector": proj(self.projector),
             "action_encoder": {"input_dim": self.action_encoder.input_dim,
                                "smoothed_dim": self.action_encoder.smoothed_dim,
@@ -238,23 +267,7 @@ class ModelConfig:
         if isinstance(v, (str, bytes)):
             v = json.loads(v)
         root = _Obj(v, "")
-        enc = root.child("encoder")
-        size = enc.opt_str("size")
-        if size in VIT_SIZES:
-            hidden, layers, heads, mlp = VIT_SIZES[size]
-        elif size in (None, "custom"):
-            hidden = layers = heads = mlp = 0
-        else:
-            raise ConfigError(f"encoder.size '{size}' is not one of tiny, small, base, custom")
-        hidden = enc.opt_int("hidden_size", hidden)
-        layers = enc.opt_int("num_hidden_layers", layers)
-        heads = enc.opt_int("num_attention_heads", heads)
-        mlp = enc.opt_int("intermediate_size", mlp)
-        if 0 in (hidden, layers, heads, mlp):
-            raise ConfigError("encoder: give a size preset (tiny/small/base) or hidden_size, "
-                              "num_hidden_layers, num_attention_heads and intermediate_size")
-        encoder = VitConfig(enc.opt_int("image_size", 224), enc.opt_int("patch_size", 14),
-                            hidden, layers, heads, mlp)
+        encoder = _encoder_from(root.child("encoder"))
         hi = root.has("high_predictor")
         pn, ppn = ("low_predictor", "low_pred_proj") if hi else ("predictor", "pred_proj")
         ae = root.child("action_encoder")
@@ -300,6 +313,30 @@ class ModelConfig:
         )
         c.validate()
         return c
+
+
+def _encoder_from(enc: "_Obj") -> "VitConfig | CnnConfig":
+    kind = enc.opt_str("kind") or "vit"
+    if kind == "cnn":
+        return CnnConfig(enc.int("image_size"), enc.int_list("channels"), enc.int_list("kernel_sizes"),
+                         enc.int("hidden_size"))
+    if kind != "vit":
+        raise ConfigError(f"encoder.kind '{kind}' is not one of vit, cnn")
+    size = enc.opt_str("size")
+    if size in VIT_SIZES:
+        hidden, layers, heads, mlp = VIT_SIZES[size]
+    elif size in (None, "custom"):
+        hidden = layers = heads = mlp = 0
+    else:
+        raise ConfigError(f"encoder.size '{size}' is not one of tiny, small, base, custom")
+    hidden = enc.opt_int("hidden_size", hidden)
+    layers = enc.opt_int("num_hidden_layers", layers)
+    heads = enc.opt_int("num_attention_heads", heads)
+    mlp = enc.opt_int("intermediate_size", mlp)
+    if 0 in (hidden, layers, heads, mlp):
+        raise ConfigError("encoder: give a size preset (tiny/small/base) or hidden_size, "
+                          "num_hidden_layers, num_attention_heads and intermediate_size")
+    return VitConfig(enc.opt_int("image_size", 224), enc.opt_int("patch_size", 14), hidden, layers, heads, mlp)
 
 
 def _predictor_from(o: "_Obj") -> PredictorConfig:
@@ -367,6 +404,12 @@ class _Obj:
         if not isinstance(x, str):
             raise ConfigError(f"'{self.key(k)}' must be a string, got {x!r}")
         return x
+
+    def int_list(self, k: str) -> list:
+        x = self.v.get(k)
+        if not isinstance(x, list) or not all(isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in x):
+            raise ConfigError(f"'{self.key(k)}' must be a list of non-negative integers")
+        return list(x)
 
     def float_list(self, k: str) -> list:
         x = self.v.get(k)

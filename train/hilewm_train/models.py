@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from .config import ModelConfig
-from .modules import (ARPredictor, Embedder, LatentActionEncoder, MLP, ViTEncoder,
+from .modules import (ARPredictor, Embedder, LatentActionEncoder, MLP, build_encoder,
                       lengths_to_mask, preprocess_pixels)
 
 
@@ -26,8 +26,8 @@ class _WorldModel(nn.Module):
     # ----- encoding -----
 
     def encode_normalized(self, images: torch.Tensor) -> torch.Tensor:
-        """ImageNet-normalized [B,3,H,W] -> latents [B,D] (projector of the CLS token)."""
-        return self.projector(self.encoder(images)[:, 0])
+        """ImageNet-normalized [B,3,H,W] -> latents [B,D] (projector of the image embedding)."""
+        return self.projector(self.encoder.embed(images))
 
     def encode_pixels(self, pixels: torch.Tensor) -> torch.Tensor:
         """uint8 [B,H,W,3] -> latents [B,D]."""
@@ -72,7 +72,7 @@ class LeWM(_WorldModel):
         if config.layout != "lewm":
             config = config.lewm_only()
         self.config = config
-        self.encoder = ViTEncoder(config.encoder)
+        self.encoder = build_encoder(config.encoder)
         self.projector = MLP(config.projector)
         self.action_encoder = Embedder(config.action_encoder)
         self.predictor = ARPredictor(config.predictor)
@@ -87,7 +87,7 @@ class HiJEPA(_WorldModel):
             raise ValueError("HiJEPA needs a config with a high level (high_predictor, ...)")
         self.config = config
         h = config.high
-        self.encoder = ViTEncoder(config.encoder)
+        self.encoder = build_encoder(config.encoder)
         self.projector = MLP(config.projector)
         self.action_encoder = Embedder(config.action_encoder)
         self.low_predictor = ARPredictor(config.predictor)

@@ -11,7 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import EmbedderConfig, MacroEncoderConfig, PredictorConfig, ProjConfig, VitConfig
+from .config import CnnConfig, EmbedderConfig, MacroEncoderConfig, PredictorConfig, ProjConfig, VitConfig
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -139,6 +139,34 @@ class ViTEncoder(nn.Module):
 
     def forward(self, pixel_values):
         return self.layernorm(self.encoder(self.embeddings(pixel_values)))
+
+    def embed(self, pixel_values):
+        """The image embedding [B, hidden]: the CLS token of the last hidden state."""
+        return self(pixel_values)[:, 0]
+
+
+class CnnEncoder(nn.Module):
+    """hilewm's conv encoder: per layer Conv2d(k, stride 2, padding k // 2) + GELU, the last
+    feature map flattened (channel, row, column) -> Linear -> [B, hidden]. Far cheaper to train
+    than a ViT on 64 px frames, and it learns the block's angle within minutes on a CPU."""
+
+    def __init__(self, c: CnnConfig):
+        super().__init__()
+        self.config = c
+        ins = [3, *c.channels[:-1]]
+        self.convs = nn.ModuleList([nn.Conv2d(i, o, k, stride=2, padding=k // 2)
+                                    for i, o, k in zip(ins, c.channels, c.kernels)])
+        self.fc = nn.Linear(c.channels[-1] * c.final_size ** 2, c.hidden)
+
+    def embed(self, pixel_values):
+        x = pixel_values
+        for conv in self.convs:
+            x = F.gelu(conv(x))
+        return self.fc(x.flatten(1))
+
+
+def build_encoder(c: "VitConfig | CnnConfig") -> nn.Module:
+    return CnnEncoder(c) if isinstance(c, CnnConfig) else ViTEncoder(c)
 
 
 def preprocess_pixels(pixels: torch.Tensor, dtype=torch.float32) -> torch.Tensor:

@@ -43,19 +43,25 @@ def expected_tensors(c):
         norm(f"{p}.transformer.norm", pc.dim)
 
     e = c.encoder
-    conv("encoder.embeddings.patch_embeddings.projection", e.hidden, (3, e.patch_size, e.patch_size))
-    add("encoder.embeddings.cls_token", (1, 1, e.hidden))
-    add("encoder.embeddings.position_embeddings", (1, e.tokens, e.hidden))
-    for i in range(e.layers):
-        l = f"encoder.encoder.layer.{i}"
-        norm(f"{l}.layernorm_before", e.hidden)
-        for q in ("query", "key", "value"):
-            linear(f"{l}.attention.attention.{q}", e.hidden, e.hidden)
-        linear(f"{l}.attention.output.dense", e.hidden, e.hidden)
-        norm(f"{l}.layernorm_after", e.hidden)
-        linear(f"{l}.intermediate.dense", e.mlp, e.hidden)
-        linear(f"{l}.output.dense", e.hidden, e.mlp)
-    norm("encoder.layernorm", e.hidden)
+    if hasattr(e, "channels"):  # the conv encoder
+        ins = [3, *e.channels[:-1]]
+        for i, (ci, co, k) in enumerate(zip(ins, e.channels, e.kernels)):
+            conv(f"encoder.convs.{i}", co, (ci, k, k))
+        linear("encoder.fc", e.hidden, e.channels[-1] * e.final_size ** 2)
+    else:
+        conv("encoder.embeddings.patch_embeddings.projection", e.hidden, (3, e.patch_size, e.patch_size))
+        add("encoder.embeddings.cls_token", (1, 1, e.hidden))
+        add("encoder.embeddings.position_embeddings", (1, e.tokens, e.hidden))
+        for i in range(e.layers):
+            l = f"encoder.encoder.layer.{i}"
+            norm(f"{l}.layernorm_before", e.hidden)
+            for q in ("query", "key", "value"):
+                linear(f"{l}.attention.attention.{q}", e.hidden, e.hidden)
+            linear(f"{l}.attention.output.dense", e.hidden, e.hidden)
+            norm(f"{l}.layernorm_after", e.hidden)
+            linear(f"{l}.intermediate.dense", e.mlp, e.hidden)
+            linear(f"{l}.output.dense", e.hidden, e.mlp)
+        norm("encoder.layernorm", e.hidden)
     proj("projector", c.projector)
     a = c.action_encoder
     conv("action_encoder.patch_embed", a.smoothed_dim, (a.input_dim, 1))

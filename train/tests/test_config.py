@@ -5,10 +5,10 @@ import pytest
 
 import hilewm_train as h
 from hilewm_train.config import ConfigError
-from make_fixtures import tiny_lewm_config
+from make_fixtures import tiny_cnn_config, tiny_lewm_config
 
 
-@pytest.mark.parametrize("make", [h.lewm_pusht, h.hilewm_pusht, h.tiny, tiny_lewm_config])
+@pytest.mark.parametrize("make", [h.lewm_pusht, h.hilewm_pusht, h.tiny, tiny_lewm_config, tiny_cnn_config])
 def test_json_round_trip(make):
     c = make()
     back = h.ModelConfig.from_json(json.loads(c.to_json_string()))
@@ -48,4 +48,19 @@ def test_bad_configs_name_the_problem(edit, needle):
     v = h.tiny().to_json()
     edit(v)
     with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")):
+        h.ModelConfig.from_json(v)
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda e: e.update(kind="resnet"), "encoder.kind 'resnet'"),
+    (lambda e: e.update(image_size=20), "not a multiple of 2^3"),
+    (lambda e: e.update(kernel_sizes=[5, 3]), "3 channels and 2 kernel_sizes"),
+    (lambda e: e.update(kernel_sizes=[5, 4, 3]), "kernel_sizes must be odd"),
+    (lambda e: e.update(channels=[4, "6", 8]), "'encoder.channels' must be a list of non-negative integers"),
+    (lambda e: e.pop("hidden_size"), "missing 'encoder.hidden_size'"),
+])
+def test_bad_cnn_configs_name_the_problem(edit, needle):
+    v = tiny_cnn_config().to_json()
+    edit(v["encoder"])
+    with pytest.raises(ConfigError, match=needle.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.").replace("^", r"\^")):
         h.ModelConfig.from_json(v)

@@ -41,7 +41,9 @@ def test_fixture_storage(name):
     h.ModelConfig.from_json(json.loads(meta["config"]))
     want = {"f32": "F32", "f16": "F16", "bf16": "BF16"}[dtype]
     assert dtypes == {want, "I64"}
-    if vit_names == 5:
+    if "channels" in json.loads(meta["config"])["encoder"]:
+        assert "encoder.convs.0.weight" in keys
+    elif vit_names == 5:
         assert "encoder.layers.0.attention.q_proj.weight" in keys
     else:
         assert "encoder.encoder.layer.0.attention.attention.query.weight" in keys

@@ -237,7 +237,7 @@ def test_recalibrated_bn_statistics_are_the_batch_averages():
     recalibrate_lewm(model, batches)
     model.eval()
     with torch.no_grad():
-        h = torch.cat([model.projector.net[0](model.encoder(f.flatten(0, 1))[:, 0]) for f, _ in batches])
+        h = torch.cat([model.projector.net[0](model.encoder.embed(f.flatten(0, 1))) for f, _ in batches])
     bn = model.projector.net[1]
     torch.testing.assert_close(bn.running_mean, h.mean(0), rtol=1e-5, atol=1e-6)
     # the average of per-batch unbiased variances (equal batch sizes)

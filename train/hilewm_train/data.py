@@ -137,6 +137,8 @@ class ClipSampler:
         self.ep_file = np.array([e.file for e in self.eps], dtype=np.int64)
         self.ep_offset = np.array([e.offset for e in self.eps], dtype=np.int64)
         self.ep_id = np.array([e.id for e in self.eps], dtype=np.int64)
+        # first row of each file in the dataset's row order (file 0's rows, then file 1's, ...)
+        self.file_base = np.concatenate([[0], np.cumsum([len(c["state"]) for c in data.cols])])[:-1]
 
     def __len__(self) -> int:
         return int(self.cum[-1])
@@ -155,7 +157,8 @@ class ClipSampler:
 
     def batch(self, idx, pixels: bool = True):
         """The clips `idx` stacked: actions [B,F,A*skip] z-scored, states [B,F,7], episode ids and
-        start rows [B], frames [B,F,P,P,3] uint8; gathered with one fancy index per file (a
+        start rows [B], `rows` [B,F] (each frame's row in the whole dataset, files in order: the
+        index into latents cached per row), frames [B,F,P,P,3] uint8; gathered with one fancy index per file (a
         Python loop over 256 clips cost ~40 ms a step, more than a GPU step)."""
         idx = np.asarray(idx, dtype=np.int64)
         j = np.searchsorted(self.cum, idx, side="right") - 1
@@ -178,7 +181,7 @@ class ClipSampler:
             if pixels:
                 frames[sel] = cols["pixels"][frame_rows[sel].ravel()].reshape(-1, *frames.shape[1:])
         tokens = normalize_actions(act, self.mean, self.std).reshape(b, self.frames_n, -1)
-        out = {"actions": tokens, "states": states,
+        out = {"actions": tokens, "states": states, "rows": self.file_base[file][:, None] + frame_rows,
                "episode": self.ep_id[j], "start": start}
         if pixels:
             out["frames"] = frames

@@ -1,6 +1,7 @@
-"""Linear probe of the block pose (x, y, cos angle, sin angle) from the latent: least squares
-(tiny ridge) fitted on frames of training episodes, R^2 measured on held-out episodes' frames.
-Tells whether the encoder learned where the block is, independent of the planner."""
+"""Linear probe of the state from the latent: the block pose (x, y, cos angle, sin angle) and the
+agent's position; least squares (tiny ridge) fitted on frames of training episodes, R^2 measured
+on held-out episodes' frames. Tells whether the encoder learned where the block and the pusher
+are, independent of the planner."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +9,7 @@ import torch
 
 from .data import block_pose
 
-TARGETS = ("x", "y", "cos", "sin")
+TARGETS = ("x", "y", "cos", "sin", "agent_x", "agent_y")
 
 
 def sample_rows(data, episodes, n: int, seed: int):
@@ -22,7 +23,7 @@ def sample_rows(data, episodes, n: int, seed: int):
 
 def frames_and_poses(data, rows):
     frames = np.stack([data.frames(ep, [r])[0] for ep, r in rows])
-    poses = np.stack([block_pose(data.states(ep)[r]) for ep, r in rows])
+    poses = np.stack([np.concatenate([block_pose(data.states(ep)[r]), data.states(ep)[r][:2]]) for ep, r in rows])
     return frames, poses
 
 

@@ -1,0 +1,115 @@
+"""The shipped recipe's two stages on the tiny dataset: a state-grounded encoder
+(train_encoder.py), then the predictor on its frozen, cached latents (train_predictor.py)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train_encoder  # noqa: E402
+import train_predictor  # noqa: E402
+from hilewm_train.config import CnnConfig  # noqa: E402
+from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
+from hilewm_train.export import load_model  # noqa: E402
+from test_train import assert_same_state, write_dataset  # noqa: E402
+
+ENC_ARGS = ["--heldout-episodes", "2", "--batch", "8", "--channels", "4,8", "--kernels", "5,3",
+            "--enc-width", "16", "--proj-hidden", "32", "--pred-depth", "1", "--pred-mlp", "32",
+            "--eval-every", "2", "--ckpt-every", "1", "--log-every", "1", "--probe-fit", "40",
+            "--probe-test", "20", "--bn-recal-batches", "2", "--threads", "1"]
+PRED_ARGS = ["--heldout-episodes", "2", "--batch", "8", "--eval-every", "2", "--eval-clips", "12",
+             "--ckpt-every", "1", "--log-every", "1", "--export-every", "2", "--threads", "1"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("data") / "ds")
+
+
+def run_encoder(dataset, run, steps, now=None, resume=False):
+    argv = ["--run", str(run), "--threads", "1"]
+    argv += ["--resume"] if resume else ["--data", str(dataset), "--steps", str(steps)] + ENC_ARGS
+    if now is not None:
+        argv += ["--max-steps-now", str(now)]
+    train_encoder.main(argv)
+    return torch.load(run / "ckpt.pt", weights_only=False)
+
+
+def run_predictor(dataset, encoder, run, steps, now=None, resume=False):
+    argv = ["--run", str(run), "--threads", "1"]
+    argv += ["--resume"] if resume else ["--encoder", str(encoder), "--data", str(dataset), "--steps", str(steps)] + PRED_ARGS
+    if now is not None:
+        argv += ["--max-steps-now", str(now)]
+    train_predictor.main(argv)
+    return torch.load(run / "ckpt.pt", weights_only=False)
+
+
+def test_state_targets_scale_positions():
+    s = np.array([[356.0, 156.0, 256.0, 306.0, np.pi / 2, 5.0, 7.0]], np.float32)
+    t = train_encoder.state_targets(s)
+    np.testing.assert_allclose(t, [[0.0, 0.5, 0.0, 1.0, 1.0, -1.0]], atol=1e-6)
+
+
+def test_frame_sampler_gives_each_rows_frame_and_state(dataset):
+    d = PushTData(dataset)
+    s = train_encoder.FrameSampler(d, d.episodes)
+    assert len(s) == sum(e.length for e in d.episodes)
+    idx = np.array([5, 0, 468, 5, 300, 101])  # both files, repeats, out of order
+    frames, states = s.batch(idx)
+    for k, i in enumerate(idx):
+        f, r = s.file[i], s.row[i]
+        np.testing.assert_array_equal(frames[k], d.cols[f]["pixels"][r])
+        np.testing.assert_array_equal(states[k], d.cols[f]["state"][r])
+
+
+def test_encoder_stage_resumes_identically_and_writes_encoder_pt(dataset, tmp_path):
+    whole = run_encoder(dataset, tmp_path / "a", 4)
+    run_encoder(dataset, tmp_path / "b", 4, now=2)
+    assert not (tmp_path / "b" / "encoder.pt").exists()
+    resumed = run_encoder(dataset, tmp_path / "b", 4, resume=True)
+    assert_same_state(whole["model"], resumed["model"])
+    assert_same_state(whole["head"], resumed["head"])
+    enc = torch.load(tmp_path / "a" / "encoder.pt", weights_only=False)
+    assert enc["stage"] == "train_encoder" and enc["step"] == 4
+    assert enc["config"]["encoder"]["kind"] == "cnn"
+    log = (tmp_path / "a" / "log.jsonl").read_text()
+    assert '"r2_cos"' in log and '"r2_agent_x"' in log
+    with pytest.raises(SystemExit, match="not a multiple of 2"):
+        train_encoder.main(["--run", str(tmp_path / "c"), "--data", str(dataset), "--steps", "1",
+                            "--channels", "4,8,8", "--kernels", "3,3,3", "--heldout-episodes", "2"])
+
+
+def test_predictor_stage_on_cached_latents(dataset, tmp_path):
+    run_encoder(dataset, tmp_path / "enc", 2)
+    enc_pt = tmp_path / "enc" / "encoder.pt"
+    whole = run_predictor(dataset, enc_pt, tmp_path / "p1", 4)
+    run_predictor(dataset, enc_pt, tmp_path / "p2", 4, now=2)
+    resumed = run_predictor(dataset, enc_pt, tmp_path / "p2", 4, resume=True)
+    assert_same_state(whole["model"], resumed["model"])
+    # the cache holds every row's latent in dataset row order, as the frozen encoder gives it
+    enc = torch.load(enc_pt, weights_only=False)
+    m = load_model(tmp_path / "p1" / "lewm.safetensors")
+    assert isinstance(m.config.encoder, CnnConfig)
+    for k, v in enc["model"].items():
+        if k.startswith(("encoder.", "projector.")):
+            assert torch.equal(m.state_dict()[k], v), f"{k}: the frozen encoder moved"
+    z = np.load(tmp_path / "p1" / "latents.npy")
+    d = PushTData(dataset)
+    s = ClipSampler(d, d.episodes, 4, 5, [0.0, 0.0], [1.0, 1.0])
+    b = s.batch([0, len(s) - 1, 17])
+    with torch.no_grad():
+        m.eval()
+        want = m.encode_pixels(torch.from_numpy(b["frames"].reshape(-1, *b["frames"].shape[2:]))).numpy()
+    np.testing.assert_allclose(z[b["rows"].ravel()], want, rtol=1e-4, atol=1e-5)
+    assert json.loads((tmp_path / "p1" / "latents.json").read_text())["rows"] == len(z)
+    log = (tmp_path / "p1" / "log.jsonl").read_text()
+    assert '"val_pred_over_copy"' in log and log.count('"event": "latents"') == 1
+    with pytest.raises(SystemExit, match="not a train_encoder.py encoder.pt"):
+        run_predictor(dataset, tmp_path / "p1" / "ckpt.pt", tmp_path / "p3", 1)

@@ -1,0 +1,248 @@
+#!/usr/bin/env python3
+"""Stage 2 of the shipped PushT recipe: the LeWM predictor on frozen, cached latents.
+
+The encoder and projector of a train_encoder.py run are frozen; every frame of the dataset is
+encoded once (eval mode, what planning sees) and cached in RUN/latents.npy. The action encoder,
+predictor and pred_proj then train with LeWM's teacher-forced objective on 4-frame clips at
+frameskip 5: MSE(pred(z_0..2, a_0..2), z_1..3). No SIGReg: the latent is fixed. Each step costs
+the predictor alone (no image passes), as DINO-WM trains on frozen features.
+
+    python train/train_predictor.py --encoder RUN1/encoder.pt --data DATA --run RUN2 --steps 6000
+    python train/train_predictor.py --run RUN2 --resume          # continue
+Outputs in RUN2: latents.npy (+ latents.json: which encoder made it), ckpt.pt (atomic),
+log.jsonl (train loss, held-out prediction MSE against "no change"), lewm.safetensors (export).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from hilewm_train.config import ModelConfig  # noqa: E402
+from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
+from hilewm_train.export import save_model  # noqa: E402
+from hilewm_train.models import LeWM  # noqa: E402
+from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save,  # noqa: E402
+                                   check_with_hilewm, recalibrate_bn, resume_args, select_device,
+                                   truncate_log, warmup_cosine)
+
+FRAMES = 4
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--encoder", help="encoder.pt of a train_encoder.py run (frozen here)")
+    p.add_argument("--data", help="dataset file or shard folder with frames")
+    p.add_argument("--run", required=True)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--heldout-episodes", type=int, default=200)
+    p.add_argument("--steps", type=int, default=6000)
+    p.add_argument("--batch", type=int, default=128)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--wd", type=float, default=1e-3)
+    p.add_argument("--warmup", type=float, default=0.02)
+    p.add_argument("--clip", type=float, default=1.0)
+    p.add_argument("--bf16", action="store_true", help="bf16 autocast for the predictor (CPU AMX / CUDA)")
+    p.add_argument("--encode-batch", type=int, default=512)
+    add_run_args(p)
+    return p
+
+
+def step_seed(seed: int, step: int) -> int:
+    return (seed * 1_000_003 + step * 7919 + 23) % (2**63)
+
+
+def file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@torch.no_grad()
+def cache_latents(model, data: PushTData, run: Path, encoder_digest: str, batch: int, device, log) -> np.ndarray:
+    """Latents of every row of the dataset, in row order (files in order); reused when the same
+    encoder made them for the same dataset."""
+    out, meta = run / "latents.npy", run / "latents.json"
+    rows = sum(len(c["state"]) for c in data.cols)
+    want = {"encoder_sha256": encoder_digest, "rows": rows, "files": [str(f) for f in data.files]}
+    if out.exists() and meta.exists() and json.loads(meta.read_text()) == want:
+        return np.load(out, mmap_mode="r")
+    model.eval()
+    z = np.empty((rows, model.config.latent_dim), np.float32)
+    t0, r = time.time(), 0
+    for c in data.cols:
+        px = c["pixels"]
+        for i in range(0, len(px), batch):
+            x = torch.from_numpy(np.asarray(px[i:i + batch])).to(device)
+            z[r + i:r + i + len(x)] = model.encode_pixels(x).float().cpu().numpy()
+        r += len(px)
+    tmp = out.with_name(".latents.tmp.npy")
+    np.save(tmp, z)
+    tmp.replace(out)
+    meta.write_text(json.dumps(want))
+    log.write(step=0, event="latents", rows=rows, encode_s=round(time.time() - t0, 1))
+    return z
+
+
+def clip_latents(z, batch, device):
+    return torch.from_numpy(np.asarray(z[batch["rows"].ravel()]).reshape(*batch["rows"].shape, -1)).to(device)
+
+
+def predict_loss(model, z, actions, autocast):
+    with autocast():
+        pred = model.predict(z[:, :-1], model.action_encoder(actions)[:, :-1])
+    return F.mse_loss(pred.float(), z[:, 1:])
+
+
+@torch.no_grad()
+def heldout_error(model, z, sampler, idx, device, batch=256) -> dict:
+    was = model.training
+    model.eval()
+    pred = copy_ = 0.0
+    for i in range(0, len(idx), batch):
+        b = sampler.batch(idx[i:i + batch], pixels=False)
+        zc = clip_latents(z, b, device)
+        w = len(idx[i:i + batch]) / len(idx)
+        pred += predict_loss(model, zc, torch.from_numpy(b["actions"]).to(device), contextlib.nullcontext).item() * w
+        copy_ += F.mse_loss(zc[:, :-1], zc[:, 1:]).item() * w
+    model.train(was)
+    return {"val_pred": pred, "val_copy": copy_, "val_pred_over_copy": pred / max(copy_, 1e-12)}
+
+
+def load_encoder_run(path: Path, device):
+    if not path.is_file():
+        raise SystemExit(f"--encoder: {path} does not exist")
+    try:
+        st = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise SystemExit(f"--encoder: {path} is not a readable checkpoint: {e}") from None
+    if not isinstance(st, dict) or st.get("stage") != "train_encoder":
+        raise SystemExit(f"--encoder: {path} is not a train_encoder.py encoder.pt")
+    cfg = ModelConfig.from_json(st["config"])
+    model = LeWM(cfg)
+    model.load_state_dict(st["model"])
+    return model.to(device)
+
+
+def main(argv=None):
+    a = parser().parse_args(argv)
+    run = Path(a.run)
+    ckpt_path = run / "ckpt.pt"
+    a, state = resume_args(a, parser, run, ckpt_path)
+    if not (a.data and a.encoder):
+        raise SystemExit("--data and --encoder are required")
+    device = select_device(a.device, a.threads)
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "args.json").write_text(json.dumps(vars(a), indent=1))
+    log = JsonlLog(run / "log.jsonl")
+
+    data = PushTData(a.data)
+    train_eps, held_eps = data.split(a.heldout_episodes)
+    enc_path = Path(a.encoder)
+    model = load_encoder_run(enc_path, device)
+    cfg = model.config
+    if data.image_size != cfg.encoder.image_size:
+        raise SystemExit(f"dataset frames are {data.image_size} px, the encoder wants {cfg.encoder.image_size}")
+    stats = (cfg.action_stats.mean, cfg.action_stats.std)
+    train_s = ClipSampler(data, train_eps, FRAMES, cfg.frameskip, *stats)
+    held_s = ClipSampler(data, held_eps, FRAMES, cfg.frameskip, *stats)
+    eval_idx = np.sort(np.random.default_rng(a.seed + 99).choice(len(held_s), min(a.eval_clips, len(held_s)), replace=False))
+    if state is None:
+        log.write(step=0, event="start", encoder=str(enc_path), train_clips=len(train_s), heldout_clips=len(held_s),
+                  config=cfg.to_json())
+    z = cache_latents(model, data, run, file_digest(enc_path), a.encode_batch, device, log)
+
+    for m in (model.encoder, model.projector):
+        m.requires_grad_(False)
+        m.eval()
+    trained = [model.action_encoder, model.predictor, model.pred_proj]
+    params = [p for m in trained for p in m.parameters()]
+    opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
+    step, wall = 0, 0.0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        step, wall = state["step"], state["wall_s"]
+        truncate_log(run / "log.jsonl", step)
+        log.write(step=step, event="resume", wall_s=wall)
+    for m in trained:
+        m.train()
+    autocast = ((lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext)
+
+    def deployed():
+        """A copy with pred_proj's BatchNorm statistics recomputed from the current weights."""
+        m = copy.deepcopy(model)
+        rng = np.random.default_rng(a.seed + 555)
+        batches = [train_s.batch(rng.integers(0, len(train_s), 64), pixels=False) for _ in range(16)]
+
+        def pred():
+            for b in batches:
+                zc = clip_latents(z, b, device)
+                m.predict(zc[:, :-1], m.action_encoder(torch.from_numpy(b["actions"]).to(device))[:, :-1])
+
+        recalibrate_bn(m, [(m.pred_proj, pred)])
+        return m
+
+    def export(m):
+        atomic_export(lambda p: save_model(m, p, a.export_dtype, extra_metadata={
+            "hilewm_train": json.dumps({"recipe": "train_encoder.py + train_predictor.py", "step": step,
+                                        "steps": a.steps, "wall_s": round(wall, 1)})}), run / "lewm.safetensors")
+
+    stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
+    acc, n_acc, t_last = 0.0, 0, time.time()
+    while step < stop:
+        t0 = time.time()
+        rng = np.random.default_rng(step_seed(a.seed, step))
+        b = train_s.batch(rng.integers(0, len(train_s), a.batch), pixels=False)
+        torch.manual_seed(step_seed(a.seed, step))
+        loss = predict_loss(model, clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device), autocast)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
+        opt.step()
+        sched.step()
+        step += 1
+        wall += time.time() - t0
+        acc, n_acc = acc + loss.item(), n_acc + 1
+        if step % a.log_every == 0 or step == stop:
+            log.write(step=step, pred=acc / n_acc, grad_norm=float(gnorm), lr=sched.get_last_lr()[0],
+                      wall_s=round(wall, 1), s_per_step=round((time.time() - t_last) / n_acc, 3))
+            acc, n_acc, t_last = 0.0, 0, time.time()
+        do_eval = step % a.eval_every == 0 or step == stop
+        do_export = step % a.export_every == 0 or step == stop
+        if do_eval or do_export:
+            m = deployed()
+            if do_eval:
+                log.write(step=step, event="eval", wall_s=round(wall, 1), **heldout_error(m, z, held_s, eval_idx, device))
+            if do_export:
+                export(m)
+            t_last = time.time()
+        if step % a.ckpt_every == 0 or step == stop:
+            atomic_torch_save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+                               "step": step, "args": vars(a), "wall_s": wall, "config": cfg.to_json()}, ckpt_path)
+    if step >= a.steps:
+        if a.hilewm:
+            errs = check_with_hilewm(run / "lewm.safetensors", a.hilewm)
+            log.write(step=step, event="hilewm_forward_check", **errs)
+            if not errs["ok"]:
+                raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
+        log.write(step=step, event="done", wall_s=round(wall, 1))
+
+
+if __name__ == "__main__":
+    main()

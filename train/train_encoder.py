@@ -15,6 +15,7 @@ encoder.pt (at the end: the model with BatchNorm statistics recalibrated, what s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import sys
@@ -49,6 +50,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wd", type=float, default=1e-3)
     p.add_argument("--warmup", type=float, default=0.02)
     p.add_argument("--clip", type=float, default=1.0)
+    p.add_argument("--bf16", action="store_true", help="bf16 autocast (CPU AMX / CUDA); master weights stay f32")
     p.add_argument("--encoder", choices=["cnn", "vit"], default="cnn")
     p.add_argument("--channels", default="32,64,128,128", help="cnn: output channels per stride-2 conv")
     p.add_argument("--kernels", default="5,3,3,3", help="cnn: kernel size per conv")
@@ -182,6 +184,7 @@ def main(argv=None):
         recalibrate_bn(m, [(m.projector, lambda: [m.encode_pixels(x) for x in px])])
         return m
 
+    autocast = ((lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext)
     stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
     acc, n_acc, t_last = 0.0, 0, time.time()
     while step < stop:
@@ -189,7 +192,9 @@ def main(argv=None):
         rng = np.random.default_rng(step_seed(a.seed, step))
         frames, states = sampler.batch(rng.integers(0, len(sampler), a.batch))
         target = torch.from_numpy(state_targets(states)).to(device)
-        loss = ((head(model.encode_pixels(torch.from_numpy(frames).to(device))) - target) ** 2).mean()
+        with autocast():
+            out = head(model.encode_pixels(torch.from_numpy(frames).to(device)))
+        loss = ((out.float() - target) ** 2).mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, a.clip)

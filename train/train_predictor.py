@@ -86,7 +86,7 @@ def cache_latents(model, data: PushTData, run: Path, encoder_digest: str, batch:
     for c in data.cols:
         px = c["pixels"]
         for i in range(0, len(px), batch):
-            x = torch.from_numpy(np.asarray(px[i:i + batch])).to(device)
+            x = torch.from_numpy(np.array(px[i:i + batch])).to(device)
             z[r + i:r + i + len(x)] = model.encode_pixels(x).float().cpu().numpy()
         r += len(px)
     tmp = out.with_name(".latents.tmp.npy")

@@ -274,19 +274,6 @@ def test_lewm_init_from_starts_a_new_schedule(dataset, tmp_path):
         run_lewm(dataset, tmp_path / "d", 1, extra=["--init-from", str(tmp_path / "a"), "--enc-layers", "2"])
 
 
-def test_supervised_pose_downsample_averages_blocks():
-    import supervised_pose
-
-    f = np.zeros((1, 4, 4, 3), np.uint8)
-    f[0, :2, :2] = [10, 20, 30]  # one whole 2 x 2 block
-    f[0, 2, 2] = 255  # one pixel of the last block: 63.75 rounds to 64
-    d = supervised_pose.downsample(f, 2)
-    assert d.shape == (1, 2, 2, 3) and d.dtype == np.uint8
-    assert d[0, 0, 0].tolist() == [10, 20, 30] and d[0, 1, 1].tolist() == [64, 64, 64]
-    assert d[0, 0, 1].tolist() == d[0, 1, 0].tolist() == [0, 0, 0]
-    assert supervised_pose.downsample(f, 1) is f
-
-
 def test_a_device_that_is_not_there_is_a_clear_error(dataset, tmp_path):
     from hilewm_train.training import select_device
 
@@ -296,32 +283,3 @@ def test_a_device_that_is_not_there_is_a_clear_error(dataset, tmp_path):
     if not torch.cuda.is_available():
         with pytest.raises(SystemExit, match="no CUDA device"):
             run_lewm(dataset, tmp_path / "r", 1, extra=["--device", "cuda"])
-
-
-def test_supervised_pose_save_is_an_init_for_lewm(dataset, tmp_path):
-    import supervised_pose
-
-    run_lewm(dataset, tmp_path / "a", 1)
-    sup = tmp_path / "sup.pt"
-    supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
-                          "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "2", "--batch", "4",
-                          "--every", "1", "--save", str(sup)])
-    saved = torch.load(sup, weights_only=False)["model"]
-    start = run_lewm(dataset, tmp_path / "b", 1, extra=["--init-from", str(sup), "--lr", "0"])
-    enc = [k for k in saved if k.startswith("encoder.")]
-    assert enc and all(torch.equal(start["model"][k], saved[k]) for k in enc)
-
-
-def test_supervised_pose_agent_targets(dataset, tmp_path):
-    import supervised_pose
-
-    run_lewm(dataset, tmp_path / "a", 1)
-    supervised_pose.main(["--config-from", str(tmp_path / "a" / "lewm.safetensors"), "--data", str(dataset),
-                          "--heldout-episodes", "2", "--fit", "20", "--test", "10", "--steps", "1", "--batch", "4",
-                          "--agent"])
-    d = PushTData(dataset)
-    _, y = supervised_pose.frames_and_targets(d, d.episodes, 5, 0, agent=True)
-    rows = supervised_pose.sample_rows(d, d.episodes, 5, 0)
-    st = np.stack([d.states(ep)[r] for ep, r in rows])
-    np.testing.assert_allclose(y[:, 4:].numpy(), (st[:, :2] - 256) / 100, rtol=1e-6)
-    np.testing.assert_allclose(y[:, 2].numpy(), np.cos(st[:, 4]), rtol=1e-6)

@@ -7,7 +7,7 @@ use gpu_support::*;
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::backend::gpu::{GpuBackend, GpuOptions};
 use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
-use hilewm::model::config::ModelConfig;
+use hilewm::model::config::{EncoderConfig, ModelConfig, VitConfig};
 use hilewm::model::init::random_params;
 use hilewm::weights::LoadedWeights;
 use rand::Rng;
@@ -17,10 +17,7 @@ const TOL: f64 = 1e-4;
 fn odd_config() -> ModelConfig {
     let mut c = ModelConfig::tiny();
     let d = 36;
-    c.encoder.hidden = d;
-    c.encoder.heads = 3;
-    c.encoder.mlp = 70;
-    c.encoder.layers = 2;
+    c.encoder = EncoderConfig::Vit(VitConfig { image_size: 28, patch_size: 7, hidden: d, layers: 2, heads: 3, mlp: 70 });
     c.projector.input = d;
     c.projector.hidden = 50;
     c.projector.output = d;
@@ -125,7 +122,7 @@ fn high_level_matches_cpu_in_chunks() {
 #[test]
 fn encode_matches_cpu_in_chunks() {
     let Some((mut cpu, mut gpu)) = backends("encode_matches_cpu_in_chunks", Some(2)) else { return };
-    let s = cpu.config().encoder.image_size;
+    let s = cpu.config().encoder.image_size();
     let mut r = rng(300);
     let frames = Frames { count: 5, height: s, width: s, data: (0..5 * s * s * 3).map(|_| r.random::<u8>()).collect() };
     let want = cpu.encode(&frames).unwrap();

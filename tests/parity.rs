@@ -32,3 +32,18 @@ fn transformers5_names_f16() {
 fn bf16_storage() {
     check("tiny-bf16", Savings::ALL);
 }
+
+#[test]
+fn conv_encoder() {
+    check("tiny-cnn", Savings::ALL);
+}
+
+/// The twin's `to_json` (the fixture's stored config) and ours write the same tree, so conv
+/// configs round-trip between the two.
+#[test]
+fn conv_config_json_matches_the_twin() {
+    let w = fixture_support::weights("tiny-cnn");
+    let file = hilewm::weights::TensorFile::read(fixture_support::dir("tiny-cnn").join("model.safetensors")).unwrap();
+    let stored: serde_json::Value = serde_json::from_str(&file.metadata["config"]).unwrap();
+    assert_eq!(w.config.to_json(), stored);
+}

@@ -126,7 +126,7 @@ impl WorldModel for CpuBackend {
 
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
         super::check_frames(&self.model.config, frames)?;
-        let s = self.model.config.encoder.image_size;
+        let s = self.model.config.encoder.image_size();
         let d = self.model.config.latent_dim();
         let img = s * s * 3;
         let bs = frames.count.div_ceil(self.threads).clamp(1, 8);

@@ -125,7 +125,7 @@ pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandS
 
 /// Shared checks of `encode` arguments: a non-empty batch at the encoder's image size.
 pub fn check_frames(cfg: &ModelConfig, frames: &Frames) -> Result<()> {
-    let s = cfg.encoder.image_size;
+    let s = cfg.encoder.image_size();
     if frames.count == 0 {
         return Err(Error::input("encode: empty batch of frames"));
     }

@@ -145,7 +145,7 @@ fn parity(preset: &str, envs: usize, samples: usize, horizon: usize, hh: usize, 
         let (c, tc) = time(&mut || cpu.encode_macros(&chunks, &lens, cs))?;
         report("encode_macros", &g, &c, (tg, tc));
     }
-    let s = cfg.encoder.image_size;
+    let s = cfg.encoder.image_size();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
     let frames = Frames { count: images, height: s, width: s, data: (0..images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
     let (g, tg) = time(&mut || gpu.encode(&frames).map(|l| l.data))?;
@@ -219,7 +219,7 @@ fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, sa
                 }
             }
             Level::Encode => {
-                let s = cfg.encoder.image_size;
+                let s = cfg.encoder.image_size();
                 let data = (0..samples * s * s * 3).map(|_| rng.random::<u8>()).collect();
                 be.encode(&Frames { count: samples, height: s, width: s, data })?;
             }

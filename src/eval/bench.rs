@@ -114,7 +114,7 @@ pub struct BenchOptions {
 /// Encoder images/s, and one predictor call of `samples` candidates (token-passes/s, GFLOP/s).
 fn encoder_and_predictor(wm: &mut dyn WorldModel, o: &BenchOptions, cfg: &ModelConfig, rng: &mut ChaCha8Rng, push: &mut dyn FnMut(Figure)) -> Result<()> {
     let (d, a) = (cfg.latent_dim(), cfg.block_dim());
-    let s = cfg.encoder.image_size;
+    let s = cfg.encoder.image_size();
     let frames = Frames { count: o.images, height: s, width: s, data: (0..o.images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
     wm.encode(&Frames { count: 1, data: frames.data[..s * s * 3].to_vec(), ..frames.clone() })?;
     let t = Instant::now();

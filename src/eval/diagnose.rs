@@ -76,7 +76,7 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
     let eps = sample_eval_episodes(ds, d, spec.pairs, spec.seed, false)?;
     let n = eps.len();
     let stats = action_stats(wm, ds)?;
-    let renderer = Renderer::new(cfg.encoder.image_size)?;
+    let renderer = Renderer::new(cfg.encoder.image_size())?;
     // True latents z_0 .. z_{h_h}, each [n, D].
     let mut z: Vec<Latents> = Vec::with_capacity(h_h + 1);
     for k in 0..=h_h {

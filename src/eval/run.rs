@@ -107,7 +107,7 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
     let ds = &data.episodes;
     let stats = action_stats(wm, ds)?;
-    let renderer = Renderer::new(wm.config().encoder.image_size)?;
+    let renderer = Renderer::new(wm.config().encoder.image_size())?;
     let bank = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {
             HighSolver::Empirical(e) => {
@@ -139,7 +139,7 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
 pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
     let setup = std::time::Instant::now();
     let eps = check_cell(cfg, wm, data)?;
-    let size = wm.config().encoder.image_size;
+    let size = wm.config().encoder.image_size();
     let (mut pol, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
     let mut env = PushtBatch::new(&eps, size)?;
     let budget = cfg.budget();

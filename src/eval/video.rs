@@ -59,7 +59,7 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
     }
     let eps: Vec<_> = picks.iter().map(|&p| all[p]).collect();
     let (mut pol, episodes) = prepare(cfg, wm, data, &eps, picks.iter().map(|&p| p as u64).collect())?;
-    let inner = PushtBatch::new(&eps, wm.config().encoder.image_size)?;
+    let inner = PushtBatch::new(&eps, wm.config().encoder.image_size())?;
     let states = inner.states().iter().map(|s| vec![*s]).collect();
     let mut env = Recording { inner, states };
     let (out, _) = run_batch(wm, pol.as_mut(), &mut env, &episodes, cfg.budget(), &mut |_, _| {})?;

@@ -25,6 +25,87 @@ impl VitConfig {
     }
 }
 
+/// hilewm's own conv encoder (not an upstream model): per layer a Conv2d(k, stride 2,
+/// padding k / 2, bias) and exact GELU; the last map (`final_size` squared, `channels.last()`
+/// deep) flattened in (channel, row, column) order -> Linear -> `hidden`. A ViT on 64 px frames
+/// cannot learn the block's angle within a CPU training budget; this small CNN does.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CnnConfig {
+    pub image_size: usize,
+    /// Output channels per conv layer.
+    pub channels: Vec<usize>,
+    /// Square kernel size per conv layer (odd).
+    pub kernels: Vec<usize>,
+    pub hidden: usize,
+}
+
+impl CnnConfig {
+    /// Input channels of conv layer `i` (3 for the RGB image).
+    pub fn in_channels(&self, i: usize) -> usize {
+        if i == 0 { 3 } else { self.channels[i - 1] }
+    }
+    /// Side of the map after conv layer `i` (each stride-2 conv halves it).
+    pub fn size_after(&self, i: usize) -> usize {
+        self.image_size >> (i + 1)
+    }
+    /// Side of the last feature map.
+    pub fn final_size(&self) -> usize {
+        self.image_size >> self.channels.len()
+    }
+    /// Width of the flattened last feature map (the fc layer's input).
+    pub fn flat(&self) -> usize {
+        self.channels.last().copied().unwrap_or(0) * self.final_size() * self.final_size()
+    }
+}
+
+/// Which image encoder a model has. Both end in a `hidden`-wide embedding per image that
+/// the projector maps to the latent.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EncoderConfig {
+    Vit(VitConfig),
+    Cnn(CnnConfig),
+}
+
+impl EncoderConfig {
+    /// Side of the square input frames.
+    pub fn image_size(&self) -> usize {
+        match self {
+            EncoderConfig::Vit(v) => v.image_size,
+            EncoderConfig::Cnn(c) => c.image_size,
+        }
+    }
+    /// Width of the embedding handed to the projector.
+    pub fn hidden(&self) -> usize {
+        match self {
+            EncoderConfig::Vit(v) => v.hidden,
+            EncoderConfig::Cnn(c) => c.hidden,
+        }
+    }
+    /// The config's `encoder.kind`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            EncoderConfig::Vit(_) => "vit",
+            EncoderConfig::Cnn(_) => "cnn",
+        }
+    }
+    /// Multiply-adds per image, for throughput figures.
+    pub fn macs_per_image(&self) -> f64 {
+        match self {
+            EncoderConfig::Vit(v) => {
+                let (d, t, m) = (v.hidden as f64, v.tokens() as f64, v.mlp as f64);
+                let p = (3 * v.patch_size * v.patch_size) as f64;
+                (t - 1.0) * p * d + v.layers as f64 * t * (4.0 * d * d + 2.0 * d * m + 2.0 * t * d)
+            }
+            EncoderConfig::Cnn(c) => {
+                let convs: usize = (0..c.channels.len())
+                    .map(|i| c.size_after(i).pow(2) * c.channels[i] * c.in_channels(i) * c.kernels[i].pow(2))
+                    .sum();
+                (convs + c.flat() * c.hidden) as f64
+            }
+        }
+    }
+}
+
 /// Linear -> BatchNorm1d -> GELU -> Linear (projector, pred_proj, high_pred_proj).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ProjConfig {
@@ -97,7 +178,7 @@ pub enum Layout {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ModelConfig {
     pub layout: Layout,
-    pub encoder: VitConfig,
+    pub encoder: EncoderConfig,
     pub projector: ProjConfig,
     pub action_encoder: EmbedderConfig,
     pub predictor: PredictorConfig,
@@ -135,15 +216,29 @@ impl ModelConfig {
     pub fn validate(&self) -> Result<()> {
         let mut p = Vec::new();
         let d = self.latent_dim();
-        let e = &self.encoder;
-        if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {
-            p.push(format!("encoder image_size {} is not a multiple of patch_size {}", e.image_size, e.patch_size));
+        match &self.encoder {
+            EncoderConfig::Vit(e) => {
+                if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {
+                    p.push(format!("encoder image_size {} is not a multiple of patch_size {}", e.image_size, e.patch_size));
+                }
+                if e.heads == 0 || !e.hidden.is_multiple_of(e.heads) {
+                    p.push(format!("encoder hidden {} is not divisible by its {} heads", e.hidden, e.heads));
+                }
+            }
+            EncoderConfig::Cnn(e) => {
+                let n = e.channels.len();
+                if n == 0 || e.kernels.len() != n {
+                    p.push(format!("encoder: {n} channels and {} kernel_sizes; give one of each per conv layer", e.kernels.len()));
+                } else if n >= usize::BITS as usize || e.image_size == 0 || !e.image_size.is_multiple_of(1 << n) {
+                    p.push(format!("encoder image_size {} is not a multiple of 2^{n} ({n} stride-2 convs)", e.image_size));
+                }
+                if e.kernels.iter().any(|k| k % 2 == 0) || e.channels.contains(&0) || e.hidden == 0 {
+                    p.push("encoder kernel_sizes must be odd, channels and hidden_size > 0".into());
+                }
+            }
         }
-        if e.heads == 0 || !e.hidden.is_multiple_of(e.heads) {
-            p.push(format!("encoder hidden {} is not divisible by its {} heads", e.hidden, e.heads));
-        }
-        if self.projector.input != e.hidden {
-            p.push(format!("projector input_dim {} != encoder hidden {}", self.projector.input, e.hidden));
+        if self.projector.input != self.encoder.hidden() {
+            p.push(format!("projector input_dim {} != encoder hidden {}", self.projector.input, self.encoder.hidden()));
         }
         let pr = &self.predictor;
         if pr.dim != d {
@@ -202,7 +297,7 @@ impl ModelConfig {
     pub fn lewm_pusht() -> Self {
         ModelConfig {
             layout: Layout::Lewm,
-            encoder: VitConfig { image_size: 224, patch_size: 14, hidden: 192, layers: 12, heads: 3, mlp: 768 },
+            encoder: EncoderConfig::Vit(VitConfig { image_size: 224, patch_size: 14, hidden: 192, layers: 12, heads: 3, mlp: 768 }),
             projector: ProjConfig { input: 192, hidden: 2048, output: 192 },
             action_encoder: EmbedderConfig { input_dim: 10, smoothed_dim: 10, emb_dim: 192, mlp_scale: 4 },
             predictor: PredictorConfig { num_frames: 3, dim: 192, depth: 6, heads: 16, dim_head: 64, mlp_dim: 2048 },
@@ -240,7 +335,7 @@ impl ModelConfig {
     pub fn tiny() -> Self {
         ModelConfig {
             layout: Layout::HiLewm,
-            encoder: VitConfig { image_size: 28, patch_size: 7, hidden: 32, layers: 1, heads: 2, mlp: 64 },
+            encoder: EncoderConfig::Vit(VitConfig { image_size: 28, patch_size: 7, hidden: 32, layers: 1, heads: 2, mlp: 64 }),
             projector: ProjConfig { input: 32, hidden: 64, output: 32 },
             action_encoder: EmbedderConfig { input_dim: 10, smoothed_dim: 10, emb_dim: 32, mlp_scale: 4 },
             predictor: PredictorConfig { num_frames: 3, dim: 32, depth: 1, heads: 2, dim_head: 16, mlp_dim: 64 },
@@ -278,7 +373,6 @@ impl ModelConfig {
     // ----- JSON (the upstream hydra tree) -----
 
     pub fn to_json(&self) -> Value {
-        let e = &self.encoder;
         let pred = |c: &PredictorConfig| {
             json!({"num_frames": c.num_frames, "input_dim": c.dim, "hidden_dim": c.dim, "output_dim": c.dim,
                    "depth": c.depth, "heads": c.heads, "mlp_dim": c.mlp_dim, "dim_head": c.dim_head,
@@ -289,10 +383,7 @@ impl ModelConfig {
                    "norm_fn": {"_target_": "torch.nn.BatchNorm1d"}})
         };
         let mut v = json!({
-            "encoder": {"_target_": "stable_worldmodel.wm.utils.vit_hf", "size": "custom",
-                        "patch_size": e.patch_size, "image_size": e.image_size, "pretrained": false,
-                        "hidden_size": e.hidden, "num_hidden_layers": e.layers,
-                        "num_attention_heads": e.heads, "intermediate_size": e.mlp},
+            "encoder": encoder_json(&self.encoder),
             "projector": proj(&self.projector),
             "action_encoder": {"input_dim": self.action_encoder.input_dim,
                                "smoothed_dim": self.action_encoder.smoothed_dim,
@@ -334,29 +425,7 @@ impl ModelConfig {
 
     pub fn from_json(v: &Value) -> Result<Self> {
         let root = Obj { v, path: String::new() };
-        let enc = root.child("encoder")?;
-        let (mut hidden, mut layers, mut heads, mut mlp) = match enc.opt_str("size")?.as_deref() {
-            Some("tiny") => (192, 12, 3, 768),
-            Some("small") => (384, 12, 6, 1536),
-            Some("base") => (768, 12, 12, 3072),
-            Some("custom") | None => (0, 0, 0, 0),
-            Some(o) => return Err(Error::config(format!("encoder.size '{o}' is not one of tiny, small, base, custom"))),
-        };
-        hidden = enc.opt_usize("hidden_size")?.unwrap_or(hidden);
-        layers = enc.opt_usize("num_hidden_layers")?.unwrap_or(layers);
-        heads = enc.opt_usize("num_attention_heads")?.unwrap_or(heads);
-        mlp = enc.opt_usize("intermediate_size")?.unwrap_or(mlp);
-        if hidden == 0 || layers == 0 || heads == 0 || mlp == 0 {
-            return Err(Error::config("encoder: give a size preset (tiny/small/base) or hidden_size, num_hidden_layers, num_attention_heads and intermediate_size"));
-        }
-        let encoder = VitConfig {
-            image_size: enc.usize_or("image_size", 224)?,
-            patch_size: enc.usize_or("patch_size", 14)?,
-            hidden,
-            layers,
-            heads,
-            mlp,
-        };
+        let encoder = encoder_from(&root.child("encoder")?)?;
         let hi = root.has("high_predictor");
         let layout = if hi { Layout::HiLewm } else { Layout::Lewm };
         let (pn, ppn) = if hi { ("low_predictor", "low_pred_proj") } else { ("predictor", "pred_proj") };
@@ -423,6 +492,55 @@ impl ModelConfig {
         c.validate()?;
         Ok(c)
     }
+}
+
+fn encoder_json(e: &EncoderConfig) -> Value {
+    match e {
+        EncoderConfig::Vit(e) => json!({"_target_": "stable_worldmodel.wm.utils.vit_hf", "size": "custom",
+                        "patch_size": e.patch_size, "image_size": e.image_size, "pretrained": false,
+                        "hidden_size": e.hidden, "num_hidden_layers": e.layers,
+                        "num_attention_heads": e.heads, "intermediate_size": e.mlp}),
+        EncoderConfig::Cnn(e) => json!({"_target_": "hilewm.cnn", "kind": "cnn", "image_size": e.image_size,
+                        "channels": e.channels, "kernel_sizes": e.kernels, "hidden_size": e.hidden}),
+    }
+}
+
+/// `encoder.kind` picks the encoder; without it the block is an upstream ViT.
+fn encoder_from(enc: &Obj) -> Result<EncoderConfig> {
+    match enc.opt_str("kind")?.as_deref() {
+        Some("vit") | None => {}
+        Some("cnn") => {
+            return Ok(EncoderConfig::Cnn(CnnConfig {
+                image_size: enc.usize("image_size")?,
+                channels: enc.usize_list("channels")?,
+                kernels: enc.usize_list("kernel_sizes")?,
+                hidden: enc.usize("hidden_size")?,
+            }))
+        }
+        Some(o) => return Err(Error::config(format!("{} '{o}' is not one of vit, cnn", enc.key("kind")))),
+    }
+    let (mut hidden, mut layers, mut heads, mut mlp) = match enc.opt_str("size")?.as_deref() {
+        Some("tiny") => (192, 12, 3, 768),
+        Some("small") => (384, 12, 6, 1536),
+        Some("base") => (768, 12, 12, 3072),
+        Some("custom") | None => (0, 0, 0, 0),
+        Some(o) => return Err(Error::config(format!("{} '{o}' is not one of tiny, small, base, custom", enc.key("size")))),
+    };
+    hidden = enc.opt_usize("hidden_size")?.unwrap_or(hidden);
+    layers = enc.opt_usize("num_hidden_layers")?.unwrap_or(layers);
+    heads = enc.opt_usize("num_attention_heads")?.unwrap_or(heads);
+    mlp = enc.opt_usize("intermediate_size")?.unwrap_or(mlp);
+    if hidden == 0 || layers == 0 || heads == 0 || mlp == 0 {
+        return Err(Error::config("encoder: give a size preset (tiny/small/base) or hidden_size, num_hidden_layers, num_attention_heads and intermediate_size"));
+    }
+    Ok(EncoderConfig::Vit(VitConfig {
+        image_size: enc.usize_or("image_size", 224)?,
+        patch_size: enc.usize_or("patch_size", 14)?,
+        hidden,
+        layers,
+        heads,
+        mlp,
+    }))
 }
 
 fn predictor_from(o: &Obj) -> Result<PredictorConfig> {
@@ -494,10 +612,77 @@ impl<'a> Obj<'a> {
             Some(x) => Err(Error::config(format!("'{}' must be a string, got {x}", self.key(k)))),
         }
     }
+    fn usize_list(&self, k: &str) -> Result<Vec<usize>> {
+        let bad = || Error::config(format!("'{}' must be a list of non-negative integers", self.key(k)));
+        let arr = self.v.get(k).and_then(|x| x.as_array()).ok_or_else(bad)?;
+        arr.iter().map(|x| x.as_u64().map(|u| u as usize).ok_or_else(bad)).collect()
+    }
     fn f32_list(&self, k: &str) -> Result<Vec<f32>> {
         let arr = self.v.get(k).and_then(|x| x.as_array()).ok_or_else(|| Error::config(format!("'{}' must be a list of numbers", self.key(k))))?;
         arr.iter()
             .map(|x| x.as_f64().map(|f| f as f32).ok_or_else(|| Error::config(format!("'{}' holds a non-number {x}", self.key(k)))))
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tiny preset with the conv encoder of the `tiny-cnn` fixture (train/make_fixtures.py).
+    fn tiny_cnn() -> ModelConfig {
+        let mut c = ModelConfig::tiny();
+        c.encoder = EncoderConfig::Cnn(CnnConfig { image_size: 24, channels: vec![4, 6, 8], kernels: vec![5, 3, 3], hidden: 20 });
+        c.projector = ProjConfig { input: 20, hidden: 48, output: 32 };
+        c
+    }
+
+    #[test]
+    fn cnn_config_json_round_trip() {
+        let c = tiny_cnn();
+        c.validate().unwrap();
+        let v = c.to_json();
+        assert_eq!(
+            v["encoder"],
+            json!({"_target_": "hilewm.cnn", "kind": "cnn", "image_size": 24, "channels": [4, 6, 8], "kernel_sizes": [5, 3, 3], "hidden_size": 20})
+        );
+        assert_eq!(ModelConfig::from_json(&v).unwrap(), c);
+        // An explicit kind "vit" is the default spelled out.
+        let mut v = ModelConfig::tiny().to_json();
+        v["encoder"]["kind"] = json!("vit");
+        assert_eq!(ModelConfig::from_json(&v).unwrap(), ModelConfig::tiny());
+    }
+
+    #[test]
+    fn bad_cnn_configs_name_the_problem() {
+        let cases: [(&str, Value, &str); 8] = [
+            ("kind", json!("resnet"), "encoder.kind 'resnet' is not one of vit, cnn"),
+            ("image_size", json!(20), "image_size 20 is not a multiple of 2^3"),
+            ("kernel_sizes", json!([5, 3]), "3 channels and 2 kernel_sizes"),
+            ("kernel_sizes", json!([5, 4, 3]), "kernel_sizes must be odd"),
+            ("channels", json!([4, 0, 8]), "channels and hidden_size > 0"),
+            ("channels", json!([4, "6", 8]), "'encoder.channels' must be a list of non-negative integers"),
+            ("channels", json!([]), "0 channels and 3 kernel_sizes"),
+            ("hidden_size", Value::Null, "missing 'encoder.hidden_size'"),
+        ];
+        for (key, val, needle) in cases {
+            let mut v = tiny_cnn().to_json();
+            v["encoder"][key] = val;
+            let e = ModelConfig::from_json(&v).unwrap_err().to_string();
+            assert!(e.contains(needle), "{key}: {e}");
+        }
+        let mut v = tiny_cnn().to_json();
+        v["encoder"]["hidden_size"] = json!(24);
+        let e = ModelConfig::from_json(&v).unwrap_err().to_string();
+        assert!(e.contains("projector input_dim 20 != encoder hidden 24"), "{e}");
+    }
+
+    #[test]
+    fn cnn_sizes_and_macs_by_hand() {
+        let EncoderConfig::Cnn(c) = tiny_cnn().encoder else { unreachable!() };
+        assert_eq!((c.final_size(), c.flat(), c.in_channels(0), c.in_channels(2)), (3, 72, 3, 6));
+        // 12x12x4 x (3*25) + 6x6x6 x (4*9) + 3x3x8 x (6*9) + 72*20.
+        let macs = 144 * 4 * 75 + 36 * 6 * 36 + 9 * 8 * 54 + 72 * 20;
+        assert_eq!(tiny_cnn().encoder.macs_per_image(), macs as f64);
     }
 }

@@ -4,6 +4,7 @@
 //! backend parallelises over blocks.
 #[macro_use]
 mod simd;
+pub mod cnn;
 pub mod config;
 pub mod embedder;
 pub mod gemm;
@@ -17,7 +18,8 @@ pub mod proj;
 pub mod vit;
 
 use crate::weights::LoadedWeights;
-use config::ModelConfig;
+use cnn::Cnn;
+use config::{EncoderConfig, ModelConfig};
 use embedder::Embedder;
 use macro_encoder::MacroEncoder;
 use ops::Linear;
@@ -25,6 +27,30 @@ use params::Params;
 use predictor::{Predictor, Savings, Scratch};
 use proj::ProjMlp;
 use vit::Vit;
+
+/// The image encoder of a model: an image `[S, S, 3]` u8 -> a `hidden`-wide embedding.
+#[derive(Clone, Debug)]
+pub enum Encoder {
+    Vit(Vit),
+    Cnn(Cnn),
+}
+
+impl Encoder {
+    fn load(p: &Params, cfg: &EncoderConfig) -> Self {
+        match cfg {
+            EncoderConfig::Vit(c) => Encoder::Vit(Vit::load(p, c)),
+            EncoderConfig::Cnn(c) => Encoder::Cnn(Cnn::load(p, c)),
+        }
+    }
+
+    /// Embeddings `[n, hidden]` of `n` images `[n, S, S, 3]`.
+    pub fn forward(&self, imgs: &[u8], n: usize) -> Vec<f32> {
+        match self {
+            Encoder::Vit(v) => v.forward(imgs, n),
+            Encoder::Cnn(c) => c.forward(imgs, n),
+        }
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct HighLevel {
@@ -37,7 +63,7 @@ pub struct HighLevel {
 #[derive(Clone, Debug)]
 pub struct Model {
     pub config: ModelConfig,
-    pub encoder: Vit,
+    pub encoder: Encoder,
     pub projector: ProjMlp,
     pub action_encoder: Embedder,
     pub predictor: Predictor,
@@ -57,7 +83,7 @@ impl Model {
         });
         Model {
             config: c.clone(),
-            encoder: Vit::load(&root.sub("encoder"), &c.encoder),
+            encoder: Encoder::load(&root.sub("encoder"), &c.encoder),
             projector: ProjMlp::load(&root.sub("projector")),
             action_encoder: Embedder::load(&root.sub("action_encoder")),
             predictor: Predictor::load(&root.sub(c.low_predictor_prefix()), &c.predictor),
@@ -68,8 +94,8 @@ impl Model {
 
     /// Latents `[n, D]` of `n` images `[n, S, S, 3]` (S = the encoder's image size).
     pub fn encode(&self, imgs: &[u8], n: usize) -> Vec<f32> {
-        let cls = self.encoder.forward(imgs, n);
-        self.projector.forward(&cls, n)
+        let emb = self.encoder.forward(imgs, n);
+        self.projector.forward(&emb, n)
     }
 
     /// Low-level rollout of `b` candidates from `z0 [b, D]` with normalized action blocks

@@ -61,22 +61,10 @@ impl Specs {
 /// `num_batches_tracked` counters are accepted and ignored by the loader, not listed).
 pub fn expected_tensors(c: &ModelConfig) -> Vec<ParamSpec> {
     let mut s = Specs::default();
-    let e = &c.encoder;
-    s.linear_conv("encoder.embeddings.patch_embeddings.projection", e.hidden, &[3, e.patch_size, e.patch_size]);
-    s.add("encoder.embeddings.cls_token".into(), &[1, 1, e.hidden]);
-    s.add("encoder.embeddings.position_embeddings".into(), &[1, e.tokens(), e.hidden]);
-    for i in 0..e.layers {
-        let l = format!("encoder.encoder.layer.{i}");
-        s.norm(&format!("{l}.layernorm_before"), e.hidden);
-        for q in ["query", "key", "value"] {
-            s.linear(&format!("{l}.attention.attention.{q}"), e.hidden, e.hidden, true);
-        }
-        s.linear(&format!("{l}.attention.output.dense"), e.hidden, e.hidden, true);
-        s.norm(&format!("{l}.layernorm_after"), e.hidden);
-        s.linear(&format!("{l}.intermediate.dense"), e.mlp, e.hidden, true);
-        s.linear(&format!("{l}.output.dense"), e.hidden, e.mlp, true);
+    match &c.encoder {
+        EncoderConfig::Vit(e) => s.vit(e),
+        EncoderConfig::Cnn(e) => s.cnn(e),
     }
-    s.norm("encoder.layernorm", e.hidden);
     s.proj("projector", &c.projector);
     let a = &c.action_encoder;
     s.linear_conv("action_encoder.patch_embed", a.smoothed_dim, &[a.input_dim, 1]);
@@ -108,6 +96,33 @@ pub fn expected_tensors(c: &ModelConfig) -> Vec<ParamSpec> {
 }
 
 impl Specs {
+    /// The Hugging Face ViT (transformers 4.x keys).
+    fn vit(&mut self, e: &VitConfig) {
+        self.linear_conv("encoder.embeddings.patch_embeddings.projection", e.hidden, &[3, e.patch_size, e.patch_size]);
+        self.add("encoder.embeddings.cls_token".into(), &[1, 1, e.hidden]);
+        self.add("encoder.embeddings.position_embeddings".into(), &[1, e.tokens(), e.hidden]);
+        for i in 0..e.layers {
+            let l = format!("encoder.encoder.layer.{i}");
+            self.norm(&format!("{l}.layernorm_before"), e.hidden);
+            for q in ["query", "key", "value"] {
+                self.linear(&format!("{l}.attention.attention.{q}"), e.hidden, e.hidden, true);
+            }
+            self.linear(&format!("{l}.attention.output.dense"), e.hidden, e.hidden, true);
+            self.norm(&format!("{l}.layernorm_after"), e.hidden);
+            self.linear(&format!("{l}.intermediate.dense"), e.mlp, e.hidden, true);
+            self.linear(&format!("{l}.output.dense"), e.hidden, e.mlp, true);
+        }
+        self.norm("encoder.layernorm", e.hidden);
+    }
+
+    /// hilewm's conv encoder: `encoder.convs.{i}` Conv2d layers, then `encoder.fc`.
+    fn cnn(&mut self, e: &CnnConfig) {
+        for (i, (&co, &k)) in e.channels.iter().zip(&e.kernels).enumerate() {
+            self.linear_conv(&format!("encoder.convs.{i}"), co, &[e.in_channels(i), k, k]);
+        }
+        self.linear("encoder.fc", e.hidden, e.flat(), true);
+    }
+
     /// A convolution: weight [out, ...kernel], bias [out].
     fn linear_conv(&mut self, p: &str, out: usize, kernel: &[usize]) {
         let mut shape = vec![out];

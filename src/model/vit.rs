@@ -5,8 +5,8 @@ use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
 use crate::tensor::Tensor;
 
-const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-const STD: [f32; 3] = [0.229, 0.224, 0.225];
+pub(super) const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+pub(super) const STD: [f32; 3] = [0.229, 0.224, 0.225];
 const EPS: f32 = 1e-12;
 
 #[derive(Clone, Debug)]
@@ -125,12 +125,5 @@ impl Vit {
             l.fc2.forward_add(&m, nq, &mut x);
         }
         self.norm.apply(&x[..d])
-    }
-
-    /// Multiply-adds per image, for throughput figures.
-    pub fn macs_per_image(&self) -> f64 {
-        let (d, t, m) = (self.cfg.hidden as f64, self.cfg.tokens() as f64, self.cfg.mlp as f64);
-        let p = (3 * self.cfg.patch_size * self.cfg.patch_size) as f64;
-        (t - 1.0) * p * d + self.cfg.layers as f64 * t * (4.0 * d * d + 2.0 * d * m + 2.0 * t * d)
     }
 }

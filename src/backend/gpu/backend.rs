@@ -110,6 +110,9 @@ impl GpuBackend {
     /// On an already open device (tests share one).
     pub fn with_context(ctx: Arc<GpuContext>, weights: &LoadedWeights, opts: GpuOptions) -> Result<Self> {
         weights.config.validate()?;
+        if weights.config.encoder.kind() != "vit" {
+            return Err(Error::config("the GPU backend runs ViT encoders only so far; run this conv-encoder model with --backend cpu"));
+        }
         let model = GModel::upload(&ctx, &weights.config, &weights.params);
         ctx.dev.take_errors()?;
         Ok(GpuBackend { ctx, model, opts, low: Level::default(), high: Level::default(), vit: EncLevel::default(), mac: EncLevel::default() })

@@ -1,7 +1,7 @@
 //! The model's weights, resident on the device: uploaded once at load from the same
 //! validated tensors (and the same BatchNorm folding) as the CPU reference.
 use super::GpuContext;
-use crate::model::config::{MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
+use crate::model::config::{EncoderConfig, MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
 use crate::model::embedder::Embedder;
 use crate::model::ops::{LayerNorm, Linear};
 use crate::model::params::Params;
@@ -155,11 +155,12 @@ impl GModel {
     /// Uploads every tensor of a validated weight set (canonical names).
     pub fn upload(ctx: &GpuContext, config: &ModelConfig, params: &HashMap<String, Tensor>) -> Self {
         let root = Params::new(params, "");
+        let EncoderConfig::Vit(vit_cfg) = &config.encoder else { unreachable!("GpuBackend::with_context refuses conv encoders") };
         let enc = root.sub("encoder");
         let e = enc.sub("embeddings");
         let pw = e.t("patch_embeddings.projection.weight");
         let patch = Linear::new(&Tensor { shape: vec![pw.shape[0], pw.data.len() / pw.shape[0].max(1)], data: pw.data.clone() }, Some(e.t("patch_embeddings.projection.bias")));
-        let layers = (0..config.encoder.layers)
+        let layers = (0..vit_cfg.layers)
             .map(|i| {
                 let l = enc.sub(&format!("encoder.layer.{i}"));
                 let qkv = stack(&[l.linear("attention.attention.query"), l.linear("attention.attention.key"), l.linear("attention.attention.value")]);
@@ -174,7 +175,7 @@ impl GModel {
             })
             .collect();
         let encoder = GVit {
-            cfg: config.encoder.clone(),
+            cfg: vit_cfg.clone(),
             patch: GLinear::up(ctx, &patch),
             cls: ctx.upload("cls", &e.t("cls_token").data),
             pos: ctx.upload("pos", &e.t("position_embeddings").data),

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hilewm_train.config import ModelConfig  # noqa: E402
 from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
-from hilewm_train.export import save_model  # noqa: E402
+from hilewm_train.export import load_model, save_model  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save,  # noqa: E402
                                    check_with_hilewm, recalibrate_bn, resume_args, select_device,
@@ -42,7 +42,11 @@ FRAMES = 4
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--encoder", help="encoder.pt of a train_encoder.py run (frozen here)")
+    p.add_argument("--encoder", help="the frozen encoder: encoder.pt of a train_encoder.py run, or a LeWM "
+                                     ".safetensors whose encoder and projector are taken")
+    p.add_argument("--init-from", help="a LeWM .safetensors (e.g. the committed checkpoint) whose action encoder, "
+                                       "predictor and pred_proj start this run (fresh optimizer and schedule); "
+                                       "its encoder must be the frozen one")
     p.add_argument("--data", help="dataset file or shard folder with frames")
     p.add_argument("--run", required=True)
     p.add_argument("--resume", action="store_true")
@@ -125,6 +129,14 @@ def heldout_error(model, z, sampler, idx, device, batch=256) -> dict:
 def load_encoder_run(path: Path, device):
     if not path.is_file():
         raise SystemExit(f"--encoder: {path} does not exist")
+    if path.suffix == ".safetensors":
+        try:
+            model = load_model(path, torch.float32)
+        except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+            raise SystemExit(f"--encoder: {path} is not a loadable model file: {e}") from None
+        if not isinstance(model, LeWM):
+            raise SystemExit(f"--encoder: {path} is not a LeWM file")
+        return model.to(device)
     try:
         st = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
@@ -135,6 +147,21 @@ def load_encoder_run(path: Path, device):
     model = LeWM(cfg)
     model.load_state_dict(st["model"])
     return model.to(device)
+
+
+def init_from(model, path: Path) -> None:
+    """The trained low level of a LeWM file; its encoder and projector must be the frozen ones
+    (the cached latents are theirs)."""
+    other = load_encoder_run(path, "cpu")
+    if other.config.to_json() != model.config.to_json():
+        raise SystemExit(f"--init-from: {path} has another model config than the --encoder")
+    mine = model.state_dict()
+    for k, v in other.state_dict().items():
+        if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked"):
+            if not torch.equal(v.to(mine[k].dtype), mine[k].cpu()):
+                raise SystemExit(f"--init-from: {path} has another encoder than --encoder ({k} differs)")
+    for name in ("action_encoder", "predictor", "pred_proj"):
+        getattr(model, name).load_state_dict(getattr(other, name).state_dict())
 
 
 def main(argv=None):
@@ -161,7 +188,7 @@ def main(argv=None):
     held_s = ClipSampler(data, held_eps, FRAMES, cfg.frameskip, *stats)
     eval_idx = np.sort(np.random.default_rng(a.seed + 99).choice(len(held_s), min(a.eval_clips, len(held_s)), replace=False))
     if state is None:
-        log.write(step=0, event="start", encoder=str(enc_path), train_clips=len(train_s), heldout_clips=len(held_s),
+        log.write(step=0, event="start", encoder=str(enc_path), init_from=a.init_from, train_clips=len(train_s), heldout_clips=len(held_s),
                   config=cfg.to_json())
     z = cache_latents(model, data, run, file_digest(enc_path), a.encode_batch, device, log)
 
@@ -173,6 +200,8 @@ def main(argv=None):
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
     step, wall = 0, 0.0
+    if state is None and a.init_from:
+        init_from(model, Path(a.init_from))
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])

@@ -42,9 +42,13 @@ def run_encoder(dataset, run, steps, now=None, resume=False):
     return torch.load(run / "ckpt.pt", weights_only=False)
 
 
-def run_predictor(dataset, encoder, run, steps, now=None, resume=False):
+def run_predictor(dataset, encoder, run, steps, now=None, resume=False, extra=()):
     argv = ["--run", str(run), "--threads", "1"]
-    argv += ["--resume"] if resume else ["--encoder", str(encoder), "--data", str(dataset), "--steps", str(steps)] + PRED_ARGS
+    if not resume:
+        argv += ["--data", str(dataset), "--steps", str(steps)] + PRED_ARGS + list(extra)
+        argv += ["--encoder", str(encoder)] if encoder is not None else []
+    else:
+        argv += ["--resume"]
     if now is not None:
         argv += ["--max-steps-now", str(now)]
     train_predictor.main(argv)
@@ -113,3 +117,22 @@ def test_predictor_stage_on_cached_latents(dataset, tmp_path):
     assert '"val_pred_over_copy"' in log and log.count('"event": "latents"') == 1
     with pytest.raises(SystemExit, match="not a train_encoder.py encoder.pt"):
         run_predictor(dataset, tmp_path / "p1" / "ckpt.pt", tmp_path / "p3", 1)
+
+
+def test_predictor_stage_continues_from_an_exported_lewm(dataset, tmp_path):
+    """The committed f16 checkpoint is both the frozen encoder and the start of a new run."""
+    from hilewm_train.export import save_model
+
+    run_encoder(dataset, tmp_path / "enc", 2)
+    run_predictor(dataset, tmp_path / "enc" / "encoder.pt", tmp_path / "p1", 2)
+    ck = tmp_path / "ck.safetensors"
+    save_model(load_model(tmp_path / "p1" / "lewm.safetensors"), ck, "f16")
+    start = run_predictor(dataset, None, tmp_path / "p2", 1, extra=["--encoder", str(ck), "--init-from", str(ck), "--lr", "0"])
+    want = load_model(ck).state_dict()
+    for k, v in start["model"].items():
+        if k.startswith(("predictor.", "action_encoder.", "pred_proj.net.0", "pred_proj.net.3")):
+            assert torch.equal(v, want[k]), k
+    assert '"init_from"' in (tmp_path / "p2" / "log.jsonl").read_text()
+    with pytest.raises(SystemExit, match="another encoder"):
+        run_predictor(dataset, None, tmp_path / "p3", 1,
+                      extra=["--encoder", str(tmp_path / "enc" / "encoder.pt"), "--init-from", str(ck)])

@@ -7,7 +7,7 @@ use gpu_support::*;
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::backend::gpu::{GpuBackend, GpuOptions};
 use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
-use hilewm::model::config::{EncoderConfig, ModelConfig, VitConfig};
+use hilewm::model::config::{CnnConfig, EncoderConfig, ModelConfig, VitConfig};
 use hilewm::model::init::random_params;
 use hilewm::weights::LoadedWeights;
 use rand::Rng;
@@ -47,10 +47,13 @@ fn weights() -> LoadedWeights {
 }
 
 fn backends(test: &str, max_chunk: Option<usize>) -> Option<(CpuBackend, GpuBackend)> {
+    backends_of(test, &weights(), max_chunk)
+}
+
+fn backends_of(test: &str, w: &LoadedWeights, max_chunk: Option<usize>) -> Option<(CpuBackend, GpuBackend)> {
     let ctx = gpu(test)?;
-    let w = weights();
-    let cpu = CpuBackend::new(&w, 1).unwrap();
-    let gpu = GpuBackend::with_context(ctx, &w, GpuOptions { max_chunk, ..Default::default() }).unwrap();
+    let cpu = CpuBackend::new(w, 1).unwrap();
+    let gpu = GpuBackend::with_context(ctx, w, GpuOptions { max_chunk, ..Default::default() }).unwrap();
     Some((cpu, gpu))
 }
 
@@ -119,16 +122,30 @@ fn high_level_matches_cpu_in_chunks() {
     high_case("high_level_matches_cpu_in_chunks", Some(3), 2, 4, 3);
 }
 
-#[test]
-fn encode_matches_cpu_in_chunks() {
-    let Some((mut cpu, mut gpu)) = backends("encode_matches_cpu_in_chunks", Some(2)) else { return };
+fn encode_case(test: &str, w: &LoadedWeights) {
+    let Some((mut cpu, mut gpu)) = backends_of(test, w, Some(2)) else { return };
     let s = cpu.config().encoder.image_size();
     let mut r = rng(300);
     let frames = Frames { count: 5, height: s, width: s, data: (0..5 * s * s * 3).map(|_| r.random::<u8>()).collect() };
     let want = cpu.encode(&frames).unwrap();
     let got = gpu.encode(&frames).unwrap();
     assert_eq!((got.rows, got.dim), (want.rows, want.dim));
-    assert_close("encode", &got.data, &f64s(&want.data), TOL);
+    assert_close(&format!("{test} encode"), &got.data, &f64s(&want.data), TOL);
+}
+
+#[test]
+fn encode_matches_cpu_in_chunks() {
+    encode_case("encode_matches_cpu_in_chunks", &weights());
+}
+
+/// The conv encoder with channel counts off every tile and a 1x1 (unpadded) last kernel;
+/// 5 images in chunks of 2, so later chunks read the frames from an offset.
+#[test]
+fn conv_encoder_matches_cpu_in_chunks() {
+    let mut cfg = odd_config();
+    cfg.encoder = EncoderConfig::Cnn(CnnConfig { image_size: 32, channels: vec![5, 7, 9], kernels: vec![5, 3, 1], hidden: 36 });
+    let params = random_params(&cfg, 12);
+    encode_case("conv_encoder_matches_cpu_in_chunks", &LoadedWeights { config: cfg, params, dtypes: Default::default() });
 }
 
 #[test]

@@ -33,3 +33,9 @@ fn gpu_matches_pytorch_transformers5_names_f16() {
 fn gpu_matches_pytorch_bf16_storage() {
     check("tiny-bf16", None);
 }
+
+#[test]
+fn gpu_matches_pytorch_conv_encoder() {
+    check("tiny-cnn", None);
+    check("tiny-cnn", Some(2));
+}

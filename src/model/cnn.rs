@@ -12,9 +12,9 @@ use super::vit::{MEAN, STD};
 pub struct Cnn {
     pub cfg: CnnConfig,
     /// Per layer: `[c_out, k*k*c_in]` over (ky, kx, c_in) patches.
-    convs: Vec<Linear>,
+    pub convs: Vec<Linear>,
     /// `[hidden, s*s*C]` over the NHWC-flattened last map.
-    fc: Linear,
+    pub fc: Linear,
 }
 
 /// PyTorch conv weight `[co, ci, k, k]` -> `[co, (ky, kx, ci)]`.

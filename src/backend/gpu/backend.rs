@@ -4,7 +4,7 @@
 //! nothing.
 use super::encoders::{self, EncoderArena};
 use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
-use super::weights::GModel;
+use super::weights::{GEncoder, GModel};
 use super::GpuContext;
 use crate::backend::{check_cands, check_chunks, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
@@ -110,9 +110,6 @@ impl GpuBackend {
     /// On an already open device (tests share one).
     pub fn with_context(ctx: Arc<GpuContext>, weights: &LoadedWeights, opts: GpuOptions) -> Result<Self> {
         weights.config.validate()?;
-        if weights.config.encoder.kind() != "vit" {
-            return Err(Error::config("the GPU backend runs ViT encoders only so far; run this conv-encoder model with --backend cpu"));
-        }
         let model = GModel::upload(&ctx, &weights.config, &weights.params);
         ctx.dev.take_errors()?;
         Ok(GpuBackend { ctx, model, opts, low: Level::default(), high: Level::default(), vit: EncLevel::default(), mac: EncLevel::default() })
@@ -244,10 +241,13 @@ impl WorldModel for GpuBackend {
 
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
         crate::backend::check_frames(&self.model.config, frames)?;
-        let v = &self.model.encoder;
+        let enc = &self.model.encoder;
         let proj = &self.model.projector;
         let d = proj.fc2.dout;
-        let rows = encoders::vit_rows(v, proj);
+        let rows = match enc {
+            GEncoder::Vit(v) => encoders::vit_rows(v, proj),
+            GEncoder::Cnn(v) => encoders::cnn_rows(v, proj),
+        };
         let b = self.chunk_rows(&rows, frames.count, "image")?;
         let px_bytes = frames.data.len() as u64;
         self.check_binding("frames", px_bytes)?;
@@ -264,7 +264,10 @@ impl WorldModel for GpuBackend {
         }
         c.write(&pb, 0, &frames.data);
         let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("encoder arena missing".into()))?;
-        let prog = lv.programs.entry((frames.count, 0)).or_insert_with(|| encoders::build_vit(c, v, proj, arena, &pb, &ob, frames.count));
+        let prog = lv.programs.entry((frames.count, 0)).or_insert_with(|| match enc {
+            GEncoder::Vit(v) => encoders::build_vit(c, v, proj, arena, &pb, &ob, frames.count),
+            GEncoder::Cnn(v) => encoders::build_cnn(c, v, proj, arena, &pb, &ob, frames.count),
+        });
         let data = c.run(&[prog], Some((&ob, (frames.count * d * 4) as u64)))?;
         Latents::new(frames.count, d, data)
     }

@@ -2,7 +2,7 @@
 //! over images / action chunks like the rollouts.
 use super::kernels::*;
 use super::program::{Program, ProgramBuilder};
-use super::weights::{GLinear, GMacro, GProj, GVit};
+use super::weights::{GCnn, GLinear, GMacro, GProj, GVit};
 use super::GpuContext;
 
 fn lin(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residual, x: &wgpu::Buffer, out: &wgpu::Buffer) {
@@ -38,6 +38,18 @@ pub fn vit_rows(v: &GVit, proj: &GProj) -> Vec<usize> {
     let c = &v.cfg;
     let (t, np, hid) = (c.tokens(), c.tokens() - 1, c.hidden);
     vec![np * 3 * c.patch_size * c.patch_size, np * hid, t * hid, t * hid, t * 3 * hid, t * hid, t * c.mlp, hid, proj.fc1.dout, proj.fc2.dout]
+}
+
+/// Floats per image of each arena buffer for the conv encoder: the largest im2col block
+/// (`cols`), the largest feature map (`pe`, which every conv GEMM overwrites in place of its
+/// input once the im2col has read it), the embedding (`cls`) and the head; the transformer
+/// slots stay empty.
+pub fn cnn_rows(v: &GCnn, proj: &GProj) -> Vec<usize> {
+    let c = &v.cfg;
+    let layers = 0..c.channels.len();
+    let cols = layers.clone().map(|i| c.size_after(i).pow(2) * c.kernels[i].pow(2) * c.in_channels(i)).max().unwrap_or(0);
+    let map = layers.map(|i| c.size_after(i).pow(2) * c.channels[i]).max().unwrap_or(0);
+    vec![cols, map, 0, 0, 0, 0, 0, c.hidden, proj.fc1.dout, proj.fc2.dout]
 }
 
 pub fn macro_rows(g: &GMacro, max_len: usize) -> Vec<usize> {
@@ -111,6 +123,38 @@ pub fn build_vit(ctx: &GpuContext, v: &GVit, proj: &GProj, a: &EncoderArena, pix
         let mut np_ = NormParams::new(b, hid, v.norm.eps).affine();
         np_.xmap = RowMap::affine(t, 0);
         pb.norm(np_, &a.x, Some(&v.norm.gb), None, None, &a.cls);
+        lin(&mut pb, &proj.fc1, b, Act::Gelu, Residual::None, &a.cls, &a.ph);
+        lin(&mut pb, &proj.fc2, b, Act::None, Residual::None, &a.ph, &a.outc);
+        pb.copy(&a.outc, 0, out, (i0 * dout * 4) as u64, (b * dout * 4) as u64);
+        i0 += b;
+    }
+    pb.finish()
+}
+
+/// `[count, S, S, 3]` u8 (packed in u32 words) -> projected conv-encoder latents, copied to
+/// `out`: per layer an im2col (the first one normalising the pixels) and one GEMM with bias
+/// and GELU over every cell of the chunk's images, channels-last; then fc and the projector.
+pub fn build_cnn(ctx: &GpuContext, v: &GCnn, proj: &GProj, a: &EncoderArena, pixels: &wgpu::Buffer, out: &wgpu::Buffer, count: usize) -> Program {
+    let c = &v.cfg;
+    let dout = proj.fc2.dout;
+    let mut pb = ProgramBuilder::new(ctx);
+    let mut i0 = 0;
+    while i0 < count {
+        let b = a.cap.min(count - i0);
+        let mut side = c.image_size;
+        for (li, conv) in v.convs.iter().enumerate() {
+            pb.stage(format!("encode.conv{li}"));
+            let cp = ConvColsParams::new(b, side, c.in_channels(li), c.kernels[li]);
+            if li == 0 {
+                pb.conv_cols(cp.from_pixels(i0), pixels, &a.cols);
+            } else {
+                pb.conv_cols(cp, &a.pe, &a.cols);
+            }
+            side /= 2;
+            lin(&mut pb, conv, b * side * side, Act::Gelu, Residual::None, &a.cols, &a.pe);
+        }
+        pb.stage("encode.head");
+        lin(&mut pb, &v.fc, b, Act::None, Residual::None, &a.pe, &a.cls);
         lin(&mut pb, &proj.fc1, b, Act::Gelu, Residual::None, &a.cls, &a.ph);
         lin(&mut pb, &proj.fc2, b, Act::None, Residual::None, &a.ph, &a.outc);
         pb.copy(&a.outc, 0, out, (i0 * dout * 4) as u64, (b * dout * 4) as u64);

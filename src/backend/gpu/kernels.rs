@@ -15,6 +15,7 @@ pub enum Kernel {
     Rows,
     Cost,
     Patch,
+    ConvCols,
 }
 
 impl Kernel {
@@ -27,6 +28,7 @@ impl Kernel {
             Kernel::Rows => "rows",
             Kernel::Cost => "cost",
             Kernel::Patch => "patch_embed",
+            Kernel::ConvCols => "conv_cols",
         }
     }
 
@@ -41,6 +43,7 @@ impl Kernel {
             Kernel::Rows => include_str!("../../../shaders/rows.wgsl").to_string(),
             Kernel::Cost => include_str!("../../../shaders/cost.wgsl").to_string(),
             Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
+            Kernel::ConvCols => include_str!("../../../shaders/conv_cols.wgsl").to_string(),
         };
         format!("{COMMON}\n{body}")
     }
@@ -462,6 +465,56 @@ impl PatchParams {
     }
     pub fn groups(&self) -> [u32; 3] {
         let n = (self.images * self.grid * self.grid * 3 * self.patch * self.patch) as usize;
+        grid(n, 256)
+    }
+}
+
+/// im2col of one stride-2 conv layer (shaders/conv_cols.wgsl).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct ConvColsParams {
+    pub images: u32,
+    /// Side of the input map.
+    pub side: u32,
+    /// Channels of the input map.
+    pub ch: u32,
+    pub k: u32,
+    /// Side of the output map (`side / 2`).
+    pub so: u32,
+    /// Image index of this chunk's first image in the input buffer.
+    pub first: u32,
+    /// Bit 0: the input is the u8 RGB frames (normalised on the fly), else an f32 map.
+    pub flags: u32,
+    pub _p: u32,
+    pub mean: [f32; 4],
+    pub inv_std: [f32; 4],
+}
+
+impl ConvColsParams {
+    /// A layer over f32 channels-last maps `[images, side, side, ch]`.
+    pub fn new(images: usize, side: usize, ch: usize, k: usize) -> Self {
+        let p = PatchParams::new(1, 1, 1, 1);
+        ConvColsParams {
+            images: images as u32,
+            side: side as u32,
+            ch: ch as u32,
+            k: k as u32,
+            so: (side / 2) as u32,
+            first: 0,
+            flags: 0,
+            _p: 0,
+            mean: p.mean,
+            inv_std: p.inv_std,
+        }
+    }
+    /// The first layer: the input is the u8 frames from image `first` on.
+    pub fn from_pixels(mut self, first: usize) -> Self {
+        self.flags |= 1;
+        self.first = first as u32;
+        self
+    }
+    pub fn groups(&self) -> [u32; 3] {
+        let n = (self.images * self.so * self.so * self.k * self.k * self.ch) as usize;
         grid(n, 256)
     }
 }

@@ -144,6 +144,11 @@ impl<'a> ProgramBuilder<'a> {
         self.push(Kernel::Patch, &p, vec![pixels.clone(), out.clone()], g);
     }
 
+    pub fn conv_cols(&mut self, p: ConvColsParams, input: &wgpu::Buffer, out: &wgpu::Buffer) {
+        let g = p.groups();
+        self.push(Kernel::ConvCols, &p, vec![input.clone(), out.clone()], g);
+    }
+
     pub fn copy(&mut self, src: &wgpu::Buffer, src_off: u64, dst: &wgpu::Buffer, dst_off: u64, bytes: u64) {
         if bytes > 0 {
             self.ops.push(Pending::Copy { src: src.clone(), src_off, dst: dst.clone(), dst_off, bytes });

@@ -1,7 +1,8 @@
 //! The model's weights, resident on the device: uploaded once at load from the same
 //! validated tensors (and the same BatchNorm folding) as the CPU reference.
 use super::GpuContext;
-use crate::model::config::{EncoderConfig, MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
+use crate::model::cnn::Cnn;
+use crate::model::config::{CnnConfig, EncoderConfig, MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
 use crate::model::embedder::Embedder;
 use crate::model::ops::{LayerNorm, Linear};
 use crate::model::params::Params;
@@ -103,6 +104,19 @@ pub struct GVit {
     pub norm: GNorm,
 }
 
+/// The conv encoder, with the CPU reference's channels-last weight layout.
+pub struct GCnn {
+    pub cfg: CnnConfig,
+    /// Per layer `[c_out, (ky, kx, c_in)]`.
+    pub convs: Vec<GLinear>,
+    pub fc: GLinear,
+}
+
+pub enum GEncoder {
+    Vit(GVit),
+    Cnn(GCnn),
+}
+
 pub struct GMacroLayer {
     pub in_proj: GLinear,
     pub out_proj: GLinear,
@@ -130,7 +144,7 @@ pub struct GHigh {
 
 pub struct GModel {
     pub config: ModelConfig,
-    pub encoder: GVit,
+    pub encoder: GEncoder,
     pub projector: GProj,
     pub embedder: [GLinear; 3],
     pub predictor: GPredictor,
@@ -155,32 +169,12 @@ impl GModel {
     /// Uploads every tensor of a validated weight set (canonical names).
     pub fn upload(ctx: &GpuContext, config: &ModelConfig, params: &HashMap<String, Tensor>) -> Self {
         let root = Params::new(params, "");
-        let EncoderConfig::Vit(vit_cfg) = &config.encoder else { unreachable!("GpuBackend::with_context refuses conv encoders") };
-        let enc = root.sub("encoder");
-        let e = enc.sub("embeddings");
-        let pw = e.t("patch_embeddings.projection.weight");
-        let patch = Linear::new(&Tensor { shape: vec![pw.shape[0], pw.data.len() / pw.shape[0].max(1)], data: pw.data.clone() }, Some(e.t("patch_embeddings.projection.bias")));
-        let layers = (0..vit_cfg.layers)
-            .map(|i| {
-                let l = enc.sub(&format!("encoder.layer.{i}"));
-                let qkv = stack(&[l.linear("attention.attention.query"), l.linear("attention.attention.key"), l.linear("attention.attention.value")]);
-                GVitLayer {
-                    ln1: GNorm::up(ctx, &l.layernorm("layernorm_before", VIT_EPS)),
-                    qkv: GLinear::up(ctx, &qkv),
-                    o: GLinear::up(ctx, &l.linear("attention.output.dense")),
-                    ln2: GNorm::up(ctx, &l.layernorm("layernorm_after", VIT_EPS)),
-                    fc1: GLinear::up(ctx, &l.linear("intermediate.dense")),
-                    fc2: GLinear::up(ctx, &l.linear("output.dense")),
-                }
-            })
-            .collect();
-        let encoder = GVit {
-            cfg: vit_cfg.clone(),
-            patch: GLinear::up(ctx, &patch),
-            cls: ctx.upload("cls", &e.t("cls_token").data),
-            pos: ctx.upload("pos", &e.t("position_embeddings").data),
-            layers,
-            norm: GNorm::up(ctx, &enc.layernorm("layernorm", VIT_EPS)),
+        let encoder = match &config.encoder {
+            EncoderConfig::Vit(c) => GEncoder::Vit(upload_vit(ctx, &root, c)),
+            EncoderConfig::Cnn(c) => {
+                let cnn = Cnn::load(&root.sub("encoder"), c);
+                GEncoder::Cnn(GCnn { cfg: c.clone(), convs: cnn.convs.iter().map(|l| GLinear::up(ctx, l)).collect(), fc: GLinear::up(ctx, &cnn.fc) })
+            }
         };
         let emb = Embedder::load(&root.sub("action_encoder"));
         let high = config.high.as_ref().map(|h| {
@@ -223,5 +217,35 @@ impl GModel {
             high,
             bytes: params.values().map(|t| t.data.len() as u64 * 4).sum(),
         }
+    }
+}
+
+/// The ViT with query, key and value stacked into one GEMM per layer.
+fn upload_vit(ctx: &GpuContext, root: &Params, c: &VitConfig) -> GVit {
+    let enc = root.sub("encoder");
+    let e = enc.sub("embeddings");
+    let pw = e.t("patch_embeddings.projection.weight");
+    let patch = Linear::new(&Tensor { shape: vec![pw.shape[0], pw.data.len() / pw.shape[0].max(1)], data: pw.data.clone() }, Some(e.t("patch_embeddings.projection.bias")));
+    let layers = (0..c.layers)
+        .map(|i| {
+            let l = enc.sub(&format!("encoder.layer.{i}"));
+            let qkv = stack(&[l.linear("attention.attention.query"), l.linear("attention.attention.key"), l.linear("attention.attention.value")]);
+            GVitLayer {
+                ln1: GNorm::up(ctx, &l.layernorm("layernorm_before", VIT_EPS)),
+                qkv: GLinear::up(ctx, &qkv),
+                o: GLinear::up(ctx, &l.linear("attention.output.dense")),
+                ln2: GNorm::up(ctx, &l.layernorm("layernorm_after", VIT_EPS)),
+                fc1: GLinear::up(ctx, &l.linear("intermediate.dense")),
+                fc2: GLinear::up(ctx, &l.linear("output.dense")),
+            }
+        })
+        .collect();
+    GVit {
+        cfg: c.clone(),
+        patch: GLinear::up(ctx, &patch),
+        cls: ctx.upload("cls", &e.t("cls_token").data),
+        pos: ctx.upload("pos", &e.t("position_embeddings").data),
+        layers,
+        norm: GNorm::up(ctx, &enc.layernorm("layernorm", VIT_EPS)),
     }
 }

@@ -120,7 +120,8 @@ fn encoder_and_predictor(wm: &mut dyn WorldModel, o: &BenchOptions, cfg: &ModelC
     let t = Instant::now();
     wm.encode(&frames)?;
     let dt = t.elapsed().as_secs_f64();
-    push(fig("encoder", o.images as f64 / dt, "images/s", format!("{} images {s}x{s}", o.images)));
+    let gflops = o.images as f64 * 2.0 * cfg.encoder.macs_per_image() / dt / 1e9;
+    push(fig("encoder", o.images as f64 / dt, "images/s", format!("{} images {s}x{s}, {} encoder, {gflops:.1} GFLOP/s", o.images, cfg.encoder.kind())));
     // Predictor: one call of `samples` candidates.
     let h = o.horizon;
     let ctx = Latents::new(1, d, (0..d).map(|_| rng.random_range(-1.0f32..1.0)).collect())?;

@@ -684,5 +684,7 @@ mod tests {
         // 12x12x4 x (3*25) + 6x6x6 x (4*9) + 3x3x8 x (6*9) + 72*20.
         let macs = 144 * 4 * 75 + 36 * 6 * 36 + 9 * 8 * 54 + 72 * 20;
         assert_eq!(tiny_cnn().encoder.macs_per_image(), macs as f64);
+        // tiny ViT: 16 patches x 147 x 32, then 17 tokens x (4 d^2 + 2 d mlp + 2 t d).
+        assert_eq!(ModelConfig::tiny().encoder.macs_per_image(), (16 * 147 * 32 + 17 * (4 * 1024 + 2 * 32 * 64 + 2 * 17 * 32)) as f64);
     }
 }

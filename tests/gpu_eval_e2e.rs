@@ -1,5 +1,6 @@
 //! End to end on the GPU backend (lavapipe in CI): a tiny random model through `hilewm eval`
-//! for every variant with `--backend gpu`; the records must be complete and valid. Skipped
+//! for every variant (and the iCEM and MPPI low levels) with `--backend gpu`; the records must
+//! be complete and valid. Skipped
 //! loudly without an adapter (a failure under HILEWM_REQUIRE_GPU=1).
 mod gpu_support;
 
@@ -31,8 +32,13 @@ fn every_variant_runs_on_the_gpu_backend() {
         "--set", "low.cem.samples=12", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=3",
         "--set", "high.solver.samples=12", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=3",
     ];
-    for (variant, preset) in [("flat", "pusht-d25"), ("hilewm", "pusht-d25"), ("hilewm-c", "pusht-d25-staged"), ("oracle", "pusht-d25-staged")] {
-        let out = dir.join(format!("{variant}.jsonl"));
+    let solvers = [
+        "--set", "low.icem.samples=12", "--set", "low.icem.iterations=2", "--set", "low.icem.topk=3",
+        "--set", "low.mppi.samples=12", "--set", "low.mppi.iterations=2", "--set", "low.mppi.topk=3",
+    ];
+    let cases = [("flat", "pusht-d25"), ("hilewm", "pusht-d25"), ("hilewm-c", "pusht-d25-staged"), ("oracle", "pusht-d25-staged"), ("flat", "pusht-d25-icem"), ("flat", "pusht-d25-mppi")];
+    for (variant, preset) in cases {
+        let out = dir.join(format!("{variant}-{preset}.jsonl"));
         let weights = if variant == "flat" { &lewm } else { &model };
         let mut args = vec![
             "eval", "--backend", "gpu", "--weights", weights.to_str().unwrap(), "--dataset", ds.to_str().unwrap(),
@@ -40,11 +46,14 @@ fn every_variant_runs_on_the_gpu_backend() {
         ];
         let extra: &[&str] = if variant == "flat" { &small[..6] } else { &small };
         args.extend_from_slice(extra);
+        if preset.ends_with("icem") || preset.ends_with("mppi") {
+            args.extend_from_slice(&solvers);
+        }
         if variant == "hilewm-c" {
             args.extend_from_slice(&["--set", "high.solver.bank_size=32"]);
         }
         let (ok, text) = hilewm(&args);
-        assert!(ok, "{variant}: {text}");
+        assert!(ok, "{variant} {preset}: {text}");
         let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().next().unwrap()).unwrap();
         let recs = line["records"].as_array().unwrap();
         assert_eq!(recs.len(), 2, "{variant}");

@@ -194,7 +194,7 @@ fn bad_costs_and_configs_are_clear_errors() {
     assert!(CemConfig::new(10, 1, 1).validate("x").unwrap_err().to_string().contains("ddof"));
     assert!(CemConfig::new(0, 1, 1).validate("x").is_err());
     assert!(gaussian(&cfg, shape, Some(&[0.0, 1.0]), &mut rngs, |_, s| Ok(vec![0.0; s.cands])).is_err());
-    let low = LowConfig { horizon: 2, receding: 3, warm_start: true, cem: cfg.clone() };
+    let low = LowConfig::new(2, 3, cfg.clone());
     assert!(low.validate("low").unwrap_err().to_string().contains("receding 3"));
 }
 
@@ -210,4 +210,318 @@ fn configs_read_from_toml() {
     high.validate("high").unwrap();
     assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 1\nrecede = 2\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
     assert!(toml::from_str::<HighConfig>("horizon = 2\nreplan_every = 5\n[solver]\nkind = \"gaussian\"\nsamples = 9\niterations = 2\ntopk = 2\nlambda = 1\n").is_err());
+}
+
+// ---- The Solver trait: CEM unchanged behind it, iCEM and MPPI on analytic costs. ----
+
+use hilewm::plan::config::{BankSampling, EmpiricalConfig, IcemConfig, LowSolver, MppiConfig, SolverConfig};
+use hilewm::plan::empirical::{empirical, MacroBank};
+use hilewm::plan::icem::ColoredNoise;
+use hilewm::plan::mppi::mppi_weights;
+use hilewm::plan::solver::{build, Bounds, Solver};
+use std::sync::Arc;
+
+fn icem(samples: usize, iterations: usize, topk: usize) -> IcemConfig {
+    IcemConfig { samples, iterations, topk, ..IcemConfig::default() }
+}
+
+fn mppi(samples: usize, iterations: usize, topk: usize) -> MppiConfig {
+    MppiConfig { samples, iterations, topk, ..MppiConfig::default() }
+}
+
+/// Every solver kind at a budget that converges on the costs below.
+fn all_solvers() -> Vec<SolverConfig> {
+    vec![SolverConfig::Gaussian(CemConfig::new(200, 20, 20)), SolverConfig::Icem(icem(200, 15, 20)), SolverConfig::Mppi(mppi(200, 15, 20))]
+}
+
+fn wide(dim: usize) -> Option<Bounds> {
+    Some(Bounds::new(vec![-3.0; dim], vec![3.0; dim]).unwrap())
+}
+
+/// One solve through the trait.
+fn solve_once(cfg: &SolverConfig, shape: PlanShape, seed: u64, ids: &[u64], mut cost: impl FnMut(&[f32], CandShape) -> Result<Vec<f32>>) -> hilewm::plan::Solution {
+    let mut s = build(cfg, None).unwrap();
+    s.configure(shape, wide(shape.dim)).unwrap();
+    let mut rngs = streams(seed, Purpose::Low, ids);
+    s.solve(&mut rngs, &mut cost).unwrap()
+}
+
+#[test]
+fn every_solver_converges_on_a_quadratic_bowl() {
+    let shape = PlanShape { envs: 3, horizon: 3, dim: 2 };
+    let c = centers(3, 6);
+    for cfg in all_solvers() {
+        let sol = solve_once(&cfg, shape, 42, &[0, 1, 2], bowl(c.clone()));
+        for (e, ce) in c.iter().enumerate() {
+            for (x, t) in sol.env(e).iter().zip(ce) {
+                assert!((x - t).abs() < 0.05, "{cfg:?} env {e}: {x} vs {t}");
+            }
+            assert!(sol.best_cost[e] < 0.02, "{cfg:?}: best cost {}", sol.best_cost[e]);
+        }
+    }
+}
+
+#[test]
+fn every_solver_finds_the_global_minimum_of_a_two_minimum_cost() {
+    // A shallow local minimum near the start (0) and the global one farther out.
+    let (local, global) = (-0.4f32, 1.2f32);
+    let two = |c: &[f32], s: CandShape| -> Result<Vec<f32>> {
+        Ok(c.chunks(s.horizon * s.dim)
+            .map(|x| {
+                let a: f32 = x.iter().map(|v| (v - global).powi(2)).sum();
+                let b: f32 = x.iter().map(|v| (v - local).powi(2)).sum::<f32>() + 0.5;
+                a.min(b)
+            })
+            .collect())
+    };
+    let shape = PlanShape { envs: 2, horizon: 2, dim: 2 };
+    for cfg in all_solvers() {
+        let sol = solve_once(&cfg, shape, 7, &[0, 1], two);
+        for e in 0..2 {
+            assert!(sol.env(e).iter().all(|x| (x - global).abs() < 0.1), "{cfg:?} env {e}: {:?}", sol.env(e));
+        }
+    }
+}
+
+#[test]
+fn every_solver_is_deterministic_per_seed_and_independent_of_its_batch() {
+    let shape = PlanShape { envs: 3, horizon: 4, dim: 2 };
+    let c = centers(3, 8);
+    for cfg in [SolverConfig::Gaussian(CemConfig::new(30, 4, 5)), SolverConfig::Icem(icem(30, 4, 5)), SolverConfig::Mppi(mppi(30, 4, 5))] {
+        // Two solves with a shift between them, so the warm start (and iCEM's kept elites) count.
+        let run = |seed: u64, ids: &[u64], c: Vec<Vec<f32>>, shape: PlanShape| {
+            let mut s = build(&cfg, None).unwrap();
+            s.configure(shape, wide(shape.dim)).unwrap();
+            let mut rngs = streams(seed, Purpose::Low, ids);
+            let mut cost = bowl(c);
+            let a = s.solve(&mut rngs, &mut cost).unwrap();
+            s.shift(1);
+            (a, s.solve(&mut rngs, &mut cost).unwrap())
+        };
+        let a = run(42, &[10, 11, 12], c.clone(), shape);
+        assert_eq!(a, run(42, &[10, 11, 12], c.clone(), shape), "{cfg:?}");
+        assert_ne!(a.1.plan, run(43, &[10, 11, 12], c.clone(), shape).1.plan, "{cfg:?}");
+        let alone = run(42, &[11], vec![c[1].clone()], PlanShape { envs: 1, ..shape });
+        assert_eq!(alone.0.plan, a.0.env(1), "{cfg:?}");
+        assert_eq!(alone.1.plan, a.1.env(1), "{cfg:?}: the warm-started solve too");
+    }
+}
+
+#[test]
+fn cem_behind_the_trait_gives_the_free_functions_numbers() {
+    // Gaussian CEM: two solves, the second warm-started from the first shifted by 2 steps.
+    let shape = PlanShape { envs: 2, horizon: 3, dim: 2 };
+    let cfg = CemConfig::new(24, 3, 6);
+    let mut cost = bowl(centers(2, 6));
+    let mut r1 = streams(9, Purpose::Low, &[0, 1]);
+    let a1 = gaussian(&cfg, shape, None, &mut r1, &mut cost).unwrap();
+    let a2 = gaussian(&cfg, shape, Some(&shift_plan(&a1.plan, shape, 2)), &mut r1, &mut cost).unwrap();
+    let mut s = build(&SolverConfig::Gaussian(cfg.clone()), None).unwrap();
+    assert_eq!(s.name(), "cem");
+    s.configure(shape, wide(2)).unwrap();
+    let mut r2 = streams(9, Purpose::Low, &[0, 1]);
+    let b1 = s.solve(&mut r2, &mut cost).unwrap();
+    s.shift(2);
+    let b2 = s.solve(&mut r2, &mut cost).unwrap();
+    assert_eq!((a1, a2.clone()), (b1, b2));
+    // Without a shift the next solve is cold; forget drops a shift.
+    let mut r3 = streams(9, Purpose::Low, &[0, 1]);
+    let cold = gaussian(&cfg, shape, None, &mut r3, &mut cost).unwrap();
+    let mut r4 = streams(9, Purpose::Low, &[0, 1]);
+    let c1 = s.solve(&mut r4, &mut cost).unwrap();
+    s.shift(1);
+    s.forget();
+    let mut r5 = streams(9, Purpose::Low, &[0, 1]);
+    assert_eq!(c1, cold);
+    assert_eq!(s.solve(&mut r5, &mut cost).unwrap(), cold);
+    // Empirical-macro CEM: the same numbers as the free function.
+    let bank = MacroBank::new(4, 2, 2, (0..16).map(|v| v as f32 * 0.3 - 2.0).collect()).unwrap();
+    let ecfg = EmpiricalConfig { samples: 12, iterations: 3, topk: 3, lambda_res: 0.2, bank_size: 4, chunk_len: 5, sampling: BankSampling::Sequence };
+    let hshape = PlanShape { envs: 2, horizon: 2, dim: 2 };
+    let mut hcost = bowl(centers(2, 4));
+    let mut r6 = streams(3, Purpose::High, &[0, 1]);
+    let e1 = empirical(&ecfg, &bank, hshape, &mut r6, &mut hcost).unwrap();
+    let mut es = build(&SolverConfig::Empirical(ecfg.clone()), Some(Arc::new(bank))).unwrap();
+    es.configure(hshape, None).unwrap();
+    let mut r7 = streams(3, Purpose::High, &[0, 1]);
+    assert_eq!(es.solve(&mut r7, &mut hcost).unwrap(), e1);
+    assert!(build(&SolverConfig::Empirical(ecfg), None).unwrap_err().to_string().contains("needs a macro bank"));
+}
+
+#[test]
+fn colored_noise_has_unit_variance_and_beta_sets_its_correlation() {
+    let n = 16;
+    let lag1 = |beta: f32| {
+        let noise = ColoredNoise::new(beta, n).unwrap();
+        let mut r = stream(1, Purpose::Low, 0);
+        let (mut var, mut cov) = (0.0f64, 0.0f64);
+        let mut seq = vec![0.0f32; n];
+        let draws = 4000;
+        for _ in 0..draws {
+            noise.sample(&mut r, &mut seq);
+            var += seq.iter().map(|v| (*v as f64).powi(2)).sum::<f64>() / n as f64;
+            cov += seq.windows(2).map(|w| w[0] as f64 * w[1] as f64).sum::<f64>() / (n - 1) as f64;
+        }
+        (var / draws as f64, cov / draws as f64)
+    };
+    let (v0, c0) = lag1(0.0);
+    assert!((v0 - 1.0).abs() < 0.1, "white noise variance {v0}");
+    assert!(c0.abs() < 0.05, "white noise lag-1 covariance {c0}");
+    let (v2, c2) = lag1(2.0);
+    assert!((0.5..2.5).contains(&v2), "red noise variance {v2}");
+    assert!(c2 > 0.2, "beta 2 correlates neighbouring steps: {c2}");
+    // Length 1 is a plain normal; bad arguments are errors.
+    let mut one = [0.0f32];
+    ColoredNoise::new(2.0, 1).unwrap().sample(&mut stream(1, Purpose::Low, 0), &mut one);
+    assert!(one[0].is_finite());
+    assert!(ColoredNoise::new(-1.0, 4).is_err() && ColoredNoise::new(1.0, 0).is_err());
+}
+
+#[test]
+fn icem_decays_its_population_keeps_and_shifts_elites_adds_the_mean_and_clips() {
+    let shape = PlanShape { envs: 2, horizon: 3, dim: 2 };
+    let cfg = IcemConfig { samples: 40, iterations: 4, topk: 5, keep_frac: 0.4, decay: 2.0, ..IcemConfig::default() };
+    assert_eq!((0..4).map(|i| cfg.population(i)).collect::<Vec<_>>(), vec![40, 20, 10, 10], "max(N / gamma^i, 2 K)");
+    assert_eq!(cfg.kept(), 2);
+    let mut s = build(&SolverConfig::Icem(cfg.clone()), None).unwrap();
+    let bounds = Bounds::new(vec![-0.5, -0.25], vec![0.5, 0.75]).unwrap();
+    s.configure(shape, Some(bounds.clone())).unwrap();
+    let mut calls: Vec<(Vec<f32>, Vec<f32>, usize)> = vec![];
+    let mut rngs = streams(5, Purpose::Low, &[0, 1]);
+    let mut cost = bowl(centers(2, 6));
+    let mut record = |c: &[f32], sh: CandShape| {
+        let v = cost(c, sh)?;
+        calls.push((c.to_vec(), v.clone(), sh.cands));
+        Ok(v)
+    };
+    s.solve(&mut rngs, &mut record).unwrap();
+    s.shift(1);
+    s.solve(&mut rngs, &mut record).unwrap();
+    let counts: Vec<usize> = calls.iter().map(|c| c.2).collect();
+    // Iteration 0 of the first solve has nothing to keep; the last iteration adds the mean;
+    // the second solve starts with the 2 shifted elites.
+    assert_eq!(counts, vec![40, 22, 12, 13, 42, 22, 12, 13]);
+    for (c, _, _) in &calls {
+        for row in c.chunks(2) {
+            assert!((-0.5..=0.5).contains(&row[0]) && (-0.25..=0.75).contains(&row[1]), "clipped: {row:?}");
+        }
+    }
+    let per = 6;
+    for it in 1..4 {
+        // Rows after the fresh samples are the previous iteration's two best, unchanged.
+        let (prev, pcost, pn) = &calls[it - 1];
+        let (cur, _, n) = &calls[it];
+        let fresh = cfg.population(it);
+        for e in 0..2 {
+            let pc = &pcost[e * pn..(e + 1) * pn];
+            let mut order: Vec<usize> = (0..*pn).collect();
+            order.sort_by(|a, b| pc[*a].total_cmp(&pc[*b]).then(a.cmp(b)));
+            for r in 0..2 {
+                let want = &prev[(e * pn + order[r]) * per..(e * pn + order[r] + 1) * per];
+                let got = &cur[(e * n + fresh + r) * per..(e * n + fresh + r + 1) * per];
+                assert_eq!(want, got, "iteration {it} env {e} kept elite {r}");
+            }
+        }
+    }
+    // The second solve's first iteration carries the last iteration's elites shifted by a step.
+    let (last, lcost, ln) = &calls[3];
+    let (first, _, n) = &calls[4];
+    for e in 0..2 {
+        let lc = &lcost[e * ln..(e + 1) * ln];
+        let mut order: Vec<usize> = (0..*ln).collect();
+        order.sort_by(|a, b| lc[*a].total_cmp(&lc[*b]).then(a.cmp(b)));
+        for r in 0..2 {
+            let was = &last[(e * ln + order[r]) * per..(e * ln + order[r] + 1) * per];
+            let now = &first[(e * n + 40 + r) * per..(e * n + 40 + r + 1) * per];
+            assert_eq!(&now[..4], &was[2..], "env {e} elite {r} shifted by one step");
+        }
+    }
+}
+
+#[test]
+fn mppi_weights_by_hand_and_the_noise_schedule() {
+    let w = mppi_weights(&[0.0, 1.0, 2.0], 1.0, false);
+    let z = 1.0 + (-1.0f64).exp() + (-2.0f64).exp();
+    assert!((w[0] - 1.0 / z).abs() < 1e-12 && (w[2] - (-2.0f64).exp() / z).abs() < 1e-12);
+    // Normalized costs: the same weights for costs 10x as large.
+    let n = mppi_weights(&[0.0, 10.0, 20.0], 0.5, true);
+    let m = mppi_weights(&[0.0, 0.5, 1.0], 0.5, false);
+    for (a, b) in n.iter().zip(&m) {
+        assert!((a - b).abs() < 1e-12);
+    }
+    // A constant cost: the new mean is the plain average of the elites (all weights equal), and
+    // the spread of iteration i's candidates around candidate 0 (the mean) shrinks by the decay.
+    let cfg = MppiConfig { samples: 400, iterations: 3, topk: 400, noise_decay: 0.5, clip: false, ..MppiConfig::default() };
+    let mut s = build(&SolverConfig::Mppi(cfg), None).unwrap();
+    let shape = PlanShape { envs: 1, horizon: 1, dim: 1 };
+    s.configure(shape, None).unwrap();
+    let mut spreads = vec![];
+    let mut rngs = streams(2, Purpose::Low, &[0]);
+    s.solve(&mut rngs, &mut |c: &[f32], sh: CandShape| {
+        let m = c[0];
+        spreads.push((c[1..].iter().map(|x| (x - m).powi(2)).sum::<f32>() / (c.len() - 1) as f32).sqrt());
+        Ok(vec![1.0; sh.cands])
+    })
+    .unwrap();
+    for (i, sp) in spreads.iter().enumerate() {
+        let want = 0.5f32.powi(i as i32);
+        assert!((sp - want).abs() < 0.1 * want, "iteration {i}: std {sp}, want {want}");
+    }
+}
+
+#[test]
+fn bad_solver_parameters_are_clear_errors() {
+    let e = |c: SolverConfig| c.validate("low").unwrap_err().to_string();
+    let i = |f: fn(&mut IcemConfig)| {
+        let mut c = IcemConfig::default();
+        f(&mut c);
+        e(SolverConfig::Icem(c))
+    };
+    assert!(i(|c| c.topk = 1).contains("top-k 1 must be >= 2"));
+    assert!(i(|c| c.topk = 200).contains("at most half the samples 300"));
+    assert!(i(|c| c.samples = 0).contains("samples (0)"));
+    assert!(i(|c| c.beta = -1.0).contains("beta must be in [0, 8]"));
+    assert!(i(|c| c.decay = 0.5).contains("decay (gamma) must be finite and >= 1"));
+    assert!(i(|c| c.keep_frac = 1.5).contains("keep_frac must be in [0, 1]"));
+    assert!(i(|c| c.momentum = 1.0).contains("momentum must be in [0, 1)"));
+    assert!(i(|c| c.var_scale = 0.0).contains("var_scale must be finite and > 0"));
+    assert!(i(|c| c.min_std = Some(f32::NAN)).contains("min_std"));
+    let m = |f: fn(&mut MppiConfig)| {
+        let mut c = MppiConfig::default();
+        f(&mut c);
+        e(SolverConfig::Mppi(c))
+    };
+    assert!(m(|c| c.lambda = 0.0).contains("lambda (temperature) must be finite and > 0"));
+    assert!(m(|c| c.noise_decay = 1.5).contains("noise_decay must be in (0, 1]"));
+    assert!(m(|c| c.noise_decay = 0.0).contains("noise_decay"));
+    assert!(m(|c| c.topk = 0).contains("top-k 0 must be between 1 and samples 300"));
+    assert!(m(|c| c.topk = 301).contains("top-k 301"));
+    assert!(m(|c| c.iterations = 0).contains("iterations (0)"));
+    assert!(m(|c| c.var_scale = f32::INFINITY).contains("var_scale"));
+    // The low level checks its solver's table and the action box.
+    let mut low = LowConfig::new(5, 5, CemConfig::new(300, 30, 30));
+    low.solver = LowSolver::Icem;
+    low.icem = Some(IcemConfig { beta: 9.0, ..IcemConfig::default() });
+    assert!(low.validate("low").unwrap_err().to_string().contains("low (icem): beta"));
+    low.icem = None;
+    low.validate("low").unwrap();
+    low.action_bounds = [1.0, -1.0];
+    assert!(low.validate("low").unwrap_err().to_string().contains("action_bounds"));
+    // Tables from TOML: defaults fill in, unknown fields are refused.
+    let t: LowConfig = toml::from_str("horizon = 5\nreceding = 5\nsolver = \"mppi\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n[mppi]\nlambda = 0.5\n").unwrap();
+    assert_eq!((t.solver, t.mppi.as_ref().unwrap().lambda, t.mppi.as_ref().unwrap().samples), (LowSolver::Mppi, 0.5, 300));
+    let bad = toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n[icem]\nbeta2 = 1\n").unwrap_err();
+    assert!(bad.to_string().contains("beta2"), "{bad}");
+    assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\nsolver = \"pso\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
+    // Protocol misuse.
+    let mut s = build(&SolverConfig::Icem(icem(20, 2, 3)), None).unwrap();
+    let mut rngs = streams(1, Purpose::Low, &[0]);
+    let err = s.solve(&mut rngs, &mut |_: &[f32], sh: CandShape| Ok(vec![0.0; sh.cands])).unwrap_err();
+    assert!(err.to_string().contains("before configure"), "{err}");
+    let err = s.configure(PlanShape { envs: 1, horizon: 2, dim: 3 }, wide(2)).unwrap_err();
+    assert!(err.to_string().contains("bounds cover 2 coordinates"), "{err}");
+    s.configure(PlanShape { envs: 1, horizon: 2, dim: 2 }, wide(2)).unwrap();
+    let err = s.solve(&mut rngs, &mut |_: &[f32], sh: CandShape| Ok(vec![f32::NAN; sh.cands])).unwrap_err();
+    assert!(err.to_string().contains("NaN"), "{err}");
+    assert!(Bounds::new(vec![0.0], vec![0.0]).unwrap_err().to_string().contains("lo < hi"));
 }

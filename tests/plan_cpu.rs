@@ -26,7 +26,7 @@ fn stats() -> ActionStats {
 }
 
 fn low_cfg() -> LowConfig {
-    LowConfig { horizon: 2, receding: 1, warm_start: true, cem: CemConfig::new(8, 2, 3) }
+    LowConfig::new(2, 1, CemConfig::new(8, 2, 3))
 }
 
 fn high(wm: &CpuBackend, solver: HighSolver, bank: Option<Arc<hilewm::plan::MacroBank>>) -> HighLevel {

@@ -109,7 +109,7 @@ fn runner_steps_the_budget_and_records_first_success() {
     wm.low_optimum = 0.0;
     // Normalized 0 maps to the mean 1.0: every env moves +1 per step.
     let stats = ActionStats { mean: vec![1.0, 0.0], std: vec![0.01, 1.0] };
-    let low = LowLevel::new(&wm, LowConfig { horizon: 2, receding: 2, warm_start: true, cem: CemConfig::new(64, 6, 8) }, stats, 1).unwrap();
+    let low = LowLevel::new(&wm, LowConfig::new(2, 2, CemConfig::new(64, 6, 8)), stats, 1).unwrap();
     let mut policy = Flat::new(low);
     let mut env = Line { pos: vec![0.0; 3], goal: vec![2.5, 6.5, 100.0], observed: 0 };
     let ep = Episodes::new(wm.latents(3, 0.0), vec![0, 1, 2]).unwrap();
@@ -135,4 +135,85 @@ fn runner_steps_the_budget_and_records_first_success() {
     assert_eq!(s.wall_seconds_per_step, 0.1);
     let (m, sd) = mean_std(&[40.0, 50.0, 60.0]);
     assert!((m - 50.0).abs() < 1e-12 && (sd - 10.0).abs() < 1e-12);
+}
+
+#[test]
+fn simulator_model_rollouts_are_the_env_itself() {
+    use hilewm::backend::{CandShape, Latents, WorldModel};
+    use hilewm::env::pusht::PushT;
+    use hilewm::eval::simulator::{goal_cost, latent, SimulatorModel, SIM_LATENT_DIM};
+    let stats = ActionStats { mean: vec![0.1, -0.2], std: vec![0.5, 0.8] };
+    let mut sim = SimulatorModel::new(stats.clone()).unwrap();
+    assert_eq!((sim.config().latent_dim(), sim.config().block_dim(), sim.config().frameskip), (SIM_LATENT_DIM, 10, 5));
+    // The agent starts under the block and pushes up into it, so contacts (and the block
+    // motion carried between substeps) are part of what the rollout must reproduce.
+    let mut env = PushT::new();
+    for _ in 0..3 {
+        env.step([0.0, -0.6]);
+    }
+    let ctx = Latents::new(1, SIM_LATENT_DIM, latent(&env.snapshot()).to_vec()).unwrap();
+    let shape = CandShape { envs: 1, cands: 3, horizon: 2, dim: 10 };
+    let acts: Vec<[f32; 2]> = (0..30).map(|i| [0.3 * ((i % 7) as f32 - 3.0) / 3.0, -0.9 + 0.05 * (i % 5) as f32]).collect();
+    let cands: Vec<f32> = acts.iter().flat_map(|a| [(a[0] - 0.1) / 0.5, (a[1] + 0.2) / 0.8]).collect();
+    let ends = sim.low_rollout(&ctx, &cands, shape).unwrap();
+    let goal = Latents::new(1, SIM_LATENT_DIM, latent(&PushT::new().snapshot()).to_vec()).unwrap();
+    let costs = sim.low_costs(&ctx, &goal, &cands, shape).unwrap();
+    let mut moved = false;
+    for n in 0..3 {
+        let mut e = env.clone();
+        for a in &acts[n * 10..(n + 1) * 10] {
+            e.step(*a);
+        }
+        let want = e.snapshot();
+        moved |= (want.state.0[3] - env.state().0[3]).abs() > 1.0;
+        for (j, (g, w)) in ends.row(n).iter().zip(latent(&want)).enumerate() {
+            assert!((g - w).abs() < 1e-2 * (1.0 + w.abs()), "candidate {n} value {j}: {g} vs {w}");
+        }
+        assert!((costs[n] - goal_cost(goal.row(0), &want)).abs() < 1e-3 * (1.0 + costs[n]));
+    }
+    assert!(moved, "the pushes move the block");
+    // At the goal the cost is zero; one threshold away in position it is one.
+    let at = env.snapshot();
+    let mut g = latent(&at);
+    assert_eq!(goal_cost(&g, &at), 0.0);
+    g[0] += 20.0;
+    assert!((goal_cost(&g, &at) - 1.0).abs() < 1e-5);
+    // Frames and the high level are refused with a reason.
+    let frames = Frames { count: 1, height: 28, width: 28, data: vec![0; 28 * 28 * 3] };
+    assert!(sim.encode(&frames).unwrap_err().to_string().contains("observes states, not frames"));
+    assert!(sim.high_costs(&ctx, &goal, &cands, shape).unwrap_err().to_string().contains("no high level"));
+    assert!(SimulatorModel::new(ActionStats { mean: vec![0.0, 0.0], std: vec![0.0, 1.0] }).is_err());
+}
+
+#[test]
+fn solver_presets_resolve_and_swap_only_the_low_solver() {
+    use hilewm::eval::presets::solver_names;
+    use hilewm::plan::config::LowSolver;
+    for n in solver_names() {
+        let p = find(&n).unwrap();
+        assert_eq!(p.paper(Variant::Flat), None, "the paper ran CEM only");
+        for v in [Variant::Flat, Variant::Hilewm, Variant::HilewmC, Variant::Oracle] {
+            let c = p.cell(v).unwrap();
+            c.validate().unwrap_or_else(|e| panic!("{n} {v:?}: {e}"));
+            let base = find(n.rsplit_once('-').unwrap().0).unwrap().cell(v).unwrap();
+            assert_eq!((c.low.horizon, c.low.receding, &c.high), (base.low.horizon, base.low.receding, &base.high), "{n} {v:?}");
+            assert_eq!(c.low.solver, if n.ends_with("icem") { LowSolver::Icem } else { LowSolver::Mppi });
+        }
+    }
+    let i = find("pusht-d25-icem").unwrap().cell(Variant::Flat).unwrap();
+    assert_eq!((i.low.horizon, i.low.receding, i.low.icem.as_ref().unwrap().samples), (5, 5, 300));
+    // The high level takes iCEM or MPPI by kind; hilewm-c stays empirical.
+    let h = find("pusht-d25").unwrap().cell(Variant::Hilewm).unwrap();
+    let o = h.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=icem".into(), "high.solver.beta=1.0".into()]).unwrap()).unwrap();
+    o.validate().unwrap();
+    assert!(matches!(&o.high.as_ref().unwrap().solver, HighSolver::Icem(c) if c.beta == 1.0 && c.samples == 900));
+    let hc = find("pusht-d25").unwrap().cell(Variant::HilewmC).unwrap();
+    let bad = hc.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=mppi".into()]).unwrap());
+    assert!(bad.is_err() || bad.unwrap().validate().is_err(), "hilewm-c needs the empirical solver");
+    // A CEM cell serializes as before (no new keys), so results-file hashes do not move.
+    let flat = find("pusht-d25").unwrap().cell(Variant::Flat).unwrap();
+    let json = serde_json::to_string(&flat).unwrap();
+    for k in ["solver", "icem", "mppi", "action_bounds"] {
+        assert!(!json.contains(k), "{k} in {json}");
+    }
 }

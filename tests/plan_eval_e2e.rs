@@ -112,3 +112,61 @@ fn bad_input_fails_before_any_work() {
     let (ok, t) = hilewm(&["eval", "--weights", &model, "--dataset", &ds]);
     assert!(!ok && t.contains("--variant"), "{t}");
 }
+
+#[test]
+fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
+    let dir = tmp().join("solvers");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (model, lewm, ds) = setup(&dir);
+    let icem: &[&str] = &["--set", "low.icem.samples=16", "--set", "low.icem.iterations=3", "--set", "low.icem.topk=4"];
+    let mppi: &[&str] = &["--set", "low.mppi.samples=16", "--set", "low.mppi.iterations=3", "--set", "low.mppi.topk=4"];
+    let cem: &[&str] = &["--set", "low.cem.samples=16", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=4"];
+    let high_icem: &[&str] = &["--set", "high.solver.kind=icem", "--set", "high.solver.samples=16", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4"];
+    let sim = "--simulator";
+    // (weights or --simulator, variant, preset, extra flags, low-level candidate block steps per
+    // episode when it is fixed by hand: d = 25, budget 50, r = 5 blocks = 25 steps, so 2 solves.)
+    let cases: &[(&str, &str, &str, Vec<&str>, Option<u64>)] = &[
+        (&lewm, "flat", "pusht-d25-icem", icem.to_vec(), None),
+        (&lewm, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
+        (&model, "hilewm", "pusht-d25-mppi", [mppi, high_icem].concat(), None),
+        (sim, "flat", "pusht-d25", cem.to_vec(), Some(2 * 2 * 16 * 5)),
+        (sim, "flat", "pusht-d25-icem", icem.to_vec(), None),
+        (sim, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
+        (sim, "oracle", "pusht-d25-staged", [cem, &["--set", "high.solver.samples=16", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4"]].concat(), None),
+    ];
+    for (i, (w, variant, preset, extra, steps)) in cases.iter().enumerate() {
+        let out = dir.join(format!("s{i}.jsonl"));
+        let mut args = vec!["eval", "--dataset", &ds, "--variant", variant, "--preset", preset, "--episodes", "2", "--threads", "2", "--out", out.to_str().unwrap()];
+        if *w == sim {
+            args.push(sim);
+        } else {
+            args.extend_from_slice(&["--weights", w]);
+        }
+        args.extend_from_slice(extra);
+        let (ok, text) = hilewm(&args);
+        assert!(ok, "{variant} {preset} {w}: {text}");
+        let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().next().unwrap()).unwrap();
+        let recs = line["records"].as_array().unwrap();
+        assert_eq!(recs.len(), 2);
+        for r in recs {
+            assert!(r["final_pos_error"].as_f64().unwrap().is_finite());
+            assert_eq!(r["success"].as_bool().unwrap(), !r["first_success_step"].is_null());
+        }
+        let low = line["summary"]["low_rollout_steps"].as_u64().unwrap();
+        assert!(low > 0, "{preset}: the rollout steps are counted");
+        if let Some(s) = steps {
+            assert_eq!(low, *s, "{variant} {preset} {w}");
+        }
+        let solver = line["config"]["low"]["solver"].as_str().unwrap_or("cem");
+        assert_eq!(solver, preset.rsplit_once('-').map(|(_, s)| if s == "icem" || s == "mppi" { s } else { "cem" }).unwrap());
+    }
+    // The simulator refuses what it cannot run, before any work.
+    let (ok, t) = hilewm(&["eval", "--simulator", "--dataset", &ds, "--variant", "hilewm", "--preset", "pusht-d25", "--episodes", "2"]);
+    assert!(!ok && t.contains("simulator model has no high level"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--simulator", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25"]);
+    assert!(!ok && t.contains("cannot be used with"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25-icem", "--set", "low.icem.decay=0.5"]);
+    assert!(!ok && t.contains("decay (gamma) must be finite and >= 1"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--list-presets"]);
+    assert!(ok && t.lines().any(|l| l == "pusht-d50-mppi"), "{t}");
+}

@@ -19,7 +19,7 @@ fn stats() -> ActionStats {
 }
 
 fn low_cfg(h: usize, r: usize) -> LowConfig {
-    LowConfig { horizon: h, receding: r, warm_start: true, cem: CemConfig::new(12, 3, 4) }
+    LowConfig::new(h, r, CemConfig::new(12, 3, 4))
 }
 
 fn high_cfg(h: usize, replan: usize) -> HighConfig {

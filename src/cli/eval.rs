@@ -4,7 +4,7 @@ use clap::Subcommand;
 use super::engine::EngineArgs;
 use super::data::{weights_for, DataArgs};
 use hilewm::eval::presets;
-use hilewm::eval::run::{check_cell, run_cell};
+use hilewm::eval::run::{check_cell, run_cell, run_cell_on_simulator};
 use hilewm::eval::{mean_std, CellConfig, Variant};
 use hilewm::weights::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -17,8 +17,12 @@ pub enum EvalCmd {
     Eval {
         /// Model file (LeWM for flat; Hi-LeWM for hierarchical variants). Default: the
         /// shipped one in weights/pusht/.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "simulator")]
         weights: Option<PathBuf>,
+        /// Plan with PushT's own simulator as the world model (true states as latents): the
+        /// planner's ceiling. Flat and oracle variants only; no weights, no backend.
+        #[arg(long)]
+        simulator: bool,
         #[command(flatten)]
         data: DataArgs,
         /// flat, hilewm, hilewm-c or oracle.
@@ -56,9 +60,9 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, simulator, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, dry_run, list_presets } = cmd;
     if list_presets {
-        for n in presets::names() {
+        for n in presets::names().into_iter().chain(presets::solver_names()) {
             println!("{n}");
         }
         return Ok(());
@@ -84,13 +88,18 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         println!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let weights = weights_for(weights, variant)?;
-    let w = LoadedWeights::load(&weights)?;
-    let mut be = engine.open(&w)?;
     let ds = data.load()?;
-    for &s in &seeds {
-        check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;
-    }
+    let mut be = if simulator {
+        None
+    } else {
+        let weights = weights_for(weights, variant)?;
+        let w = LoadedWeights::load(&weights)?;
+        let be = engine.open(&w)?;
+        for &s in &seeds {
+            check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;
+        }
+        Some(be)
+    };
     let mut rates = Vec::new();
     for &s in &seeds {
         let c = CellConfig { seed: s, ..cfg.clone() };
@@ -98,14 +107,18 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
         bar.set_prefix(format!("{} {} seed {s}", variant.name(), preset));
         let n = c.episodes;
-        let r = run_cell(&c, be.as_mut(), &ds, &mut |step, _budget, k| {
+        let mut tick = |step: usize, _budget: usize, k: usize| {
             bar.set_position(step as u64);
             bar.set_message(format!("success {k}/{n}"));
-        })?;
+        };
+        let r = match be.as_mut() {
+            Some(be) => run_cell(&c, be.as_mut(), &ds, &mut tick)?,
+            None => run_cell_on_simulator(&c, &ds, &mut tick)?,
+        };
         bar.finish_and_clear();
         let sm = &r.summary;
         println!(
-            "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s",
+            "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
             variant.name(),
             sm.success_rate,
             sm.successes,
@@ -114,7 +127,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
             sm.wall_seconds_per_step,
             sm.overhead_seconds_per_step * 1e3,
             sm.plan_seconds,
-            sm.wall_seconds
+            sm.wall_seconds,
+            sm.low_rollout_steps + sm.high_rollout_steps
         );
         rates.push(sm.success_rate);
         if let Some(path) = &out {

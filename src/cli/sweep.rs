@@ -238,6 +238,18 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             write("success_vs_offset.svg", &report::svg(&rows, &title))?;
             print!("{md}");
             println!("\nwrote report.md, report.csv, cells.csv, success_vs_offset.svg to {}", out_dir.display());
+            let points = hilewm::eval::compute::points(&m.records);
+            if !points.is_empty() {
+                write("success_vs_compute.csv", &hilewm::eval::compute::csv(&points))?;
+                write("success_vs_compute.svg", &hilewm::eval::compute::svg(&points, "PushT success rate vs planning compute"))?;
+                let mut also = "success_vs_compute.csv, success_vs_compute.svg".to_string();
+                if let Some(t) = hilewm::eval::compute::ceiling_markdown(&points) {
+                    write("ceiling.md", &t)?;
+                    print!("\n{t}");
+                    also.push_str(", ceiling.md");
+                }
+                println!("wrote {also} to {}", out_dir.display());
+            }
             if !picks.is_empty() {
                 let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
                 let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);

@@ -82,6 +82,10 @@ pub struct CellConfig {
     /// Env steps per stage; ceil(d / h_h) when absent.
     #[serde(default)]
     pub stage_duration: Option<usize>,
+    /// Planned with PushT's own simulator as the world model (the planner's ceiling) instead
+    /// of a learned model. Not serialized when false, so model cells keep their hashes.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub simulator: bool,
 }
 
 impl CellConfig {
@@ -94,10 +98,11 @@ impl CellConfig {
             seed: 42,
             budget: None,
             legacy_offset: false,
-            low: LowConfig { horizon: 5, receding: 5, warm_start: true, cem: crate::plan::CemConfig::new(300, 30, 30) },
+            low: LowConfig::new(5, 5, crate::plan::CemConfig::new(300, 30, 30)),
             high: None,
             staged: false,
             stage_duration: None,
+            simulator: false,
         }
     }
 
@@ -142,8 +147,12 @@ impl CellConfig {
             (v, Some(h)) => {
                 h.validate("high-level planner")?;
                 match (&h.solver, v) {
-                    (HighSolver::Empirical(_), Variant::Hilewm) => return Err(Error::config("variant hilewm uses the gaussian high-level solver; use hilewm-c for empirical")),
-                    (HighSolver::Gaussian(_), Variant::HilewmC) => return Err(Error::config("variant hilewm-c needs solver kind = \"empirical\"")),
+                    (HighSolver::Empirical(_), Variant::Hilewm) => {
+                        return Err(Error::config("variant hilewm searches macro latents with gaussian, icem or mppi; use hilewm-c for empirical"))
+                    }
+                    (HighSolver::Gaussian(_) | HighSolver::Icem(_) | HighSolver::Mppi(_), Variant::HilewmC) => {
+                        return Err(Error::config("variant hilewm-c needs solver kind = \"empirical\""))
+                    }
                     _ => {}
                 }
                 if v == Variant::Oracle && !self.staged {
@@ -200,6 +209,11 @@ pub trait EnvBatch {
     fn envs(&self) -> usize;
     /// Current observations `[E, H, W, 3]` at the model's image size.
     fn observe(&mut self) -> Result<Frames>;
+    /// The envs' true states as latents `[E, D]`, for a model whose latent is the state (the
+    /// simulator model); envs that cannot say refuse.
+    fn observe_states(&mut self) -> Result<Latents> {
+        Err(Error::input("this env batch cannot hand out its states as latents"))
+    }
     /// Steps env e with `actions[e * A..(e + 1) * A]`.
     fn step(&mut self, actions: &[f32]) -> Result<()>;
     /// Where every env stands against its goal.
@@ -252,6 +266,15 @@ pub struct BatchTiming {
     pub counts: PlanCounts,
 }
 
+/// How the policy's observations become latents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Observe {
+    /// Render the envs and encode the frames with the model (every learned model).
+    Frames,
+    /// The envs' true states are the latents (the simulator model).
+    States,
+}
+
 /// Runs one batch of episodes for `budget` env steps: the policy plans when it says so, on
 /// latents of freshly rendered observations; success is tested after every step.
 /// `progress(step, successes)` is called after every step.
@@ -261,6 +284,19 @@ pub fn run_batch(
     env: &mut dyn EnvBatch,
     episodes: &Episodes,
     budget: usize,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(Vec<EnvOutcome>, BatchTiming)> {
+    run_batch_observing(wm, policy, env, episodes, budget, Observe::Frames, progress)
+}
+
+/// `run_batch` with the observations made as `observe` says.
+pub fn run_batch_observing(
+    wm: &mut dyn WorldModel,
+    policy: &mut dyn Policy,
+    env: &mut dyn EnvBatch,
+    episodes: &Episodes,
+    budget: usize,
+    observe: Observe,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Vec<EnvOutcome>, BatchTiming)> {
     let e = env.envs();
@@ -276,8 +312,10 @@ pub fn run_batch(
     for step in 0..budget {
         let obs: Option<Latents> = if policy.needs_observation(step) {
             let t0 = Instant::now();
-            let frames = env.observe()?;
-            let z = wm.encode(&frames)?;
+            let z = match observe {
+                Observe::Frames => wm.encode(&env.observe()?)?,
+                Observe::States => env.observe_states()?,
+            };
             t.encode_seconds += t0.elapsed().as_secs_f64();
             Some(z)
         } else {
@@ -324,6 +362,13 @@ pub struct Summary {
     pub overhead_seconds_per_step: f64,
     pub low_solves: usize,
     pub high_solves: usize,
+    /// Candidate block steps the low level scored per episode (candidates x horizon over all
+    /// solves): model work, x frameskip env steps for the simulator model.
+    #[serde(default)]
+    pub low_rollout_steps: u64,
+    /// Candidate macro steps the high level scored per episode.
+    #[serde(default)]
+    pub high_rollout_steps: u64,
 }
 
 pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
@@ -344,6 +389,8 @@ pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
         overhead_seconds_per_step: per_step((timing.wall_seconds - timing.plan_seconds - timing.encode_seconds).max(0.0)),
         low_solves: timing.counts.low_solves,
         high_solves: timing.counts.high_solves,
+        low_rollout_steps: timing.counts.low_rollout_steps,
+        high_rollout_steps: timing.counts.high_rollout_steps,
     }
 }
 

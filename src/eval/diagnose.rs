@@ -119,10 +119,10 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
             let mut rng = stream(spec.seed, Purpose::Bank, 0);
             Some(Arc::new(build_bank(wm, &DatasetActions(ds), bs, &stats, &mut rng)?))
         }
-        HighSolver::Gaussian(_) => None,
+        _ => None,
     };
     let mut planner = HighLevel::new(wm, spec.high.clone(), bank, spec.seed)?;
-    planner.reset(&(0..n as u64).collect::<Vec<_>>());
+    planner.reset(&(0..n as u64).collect::<Vec<_>>())?;
     let plan = planner.plan(wm, &z[0], &z[h_h])?;
     let way = planner.waypoints(wm, &z[0], &plan, h_h)?;
     let open_loop_cem = way.iter().zip(&z[1..]).map(|(p, t)| mse(&p.data, &t.data)).collect();
@@ -134,6 +134,8 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
         solver: match spec.high.solver {
             HighSolver::Gaussian(_) => "gaussian".into(),
             HighSolver::Empirical(_) => "empirical".into(),
+            HighSolver::Icem(_) => "icem".into(),
+            HighSolver::Mppi(_) => "mppi".into(),
         },
         teacher_forced,
         open_loop_true,

@@ -1,13 +1,15 @@
 //! Evaluation cells, sweeps, reports and benchmarks.
 pub mod bench;
 pub mod cell;
+pub mod compute;
 pub mod diagnose;
 pub mod presets;
 pub mod pusht;
 pub mod report;
 pub mod run;
 pub mod shipped;
+pub mod simulator;
 pub mod sweep;
 pub mod video;
 
-pub use cell::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};
+pub use cell::{mean_std, run_batch, run_batch_observing, summarize, Observe, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};

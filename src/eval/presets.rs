@@ -3,9 +3,10 @@
 //! Names: `pusht-d{d}` (the best online row for d), `pusht-d{d}-staged` (the staged row),
 //! every sweep row as `pusht-d{d}-hh{h_h}-hr{h_replan}-hl{h_l}-rl{r_l}[-staged]`, and every
 //! flat-LeWM row as `pusht-d{d}-flat-h{h}-r{r}`. A hierarchical row used with the flat variant
-//! runs the best flat config of its offset.
+//! runs the best flat config of its offset. `pusht-d{d}-icem` and `pusht-d{d}-mppi` are
+//! `pusht-d{d}` with the low level's solver replaced by iCEM or MPPI (not in the paper).
 use super::cell::{CellConfig, Variant};
-use crate::plan::config::{BankSampling, CemConfig, EmpiricalConfig, HighConfig, HighSolver, LowConfig};
+use crate::plan::config::{BankSampling, CemConfig, EmpiricalConfig, HighConfig, HighSolver, IcemConfig, LowConfig, LowSolver, MppiConfig};
 use crate::{Error, Result};
 
 /// One row of the hierarchical sweep with the paper's PushT success % (Hi-LeWM, Hi-LeWM-C).
@@ -96,6 +97,22 @@ impl FlatRow {
 pub enum Preset {
     Hier(HierRow),
     Flat(FlatRow),
+    /// `pusht-d{d}-icem` / `-mppi`: the `pusht-d{d}` row (for the flat variant: the best flat
+    /// row) with the low level's solver replaced; the high level keeps its solver.
+    Solver(HierRow, LowSolver),
+}
+
+/// The low-level iCEM of the solver presets: 300 samples decaying by 1.25 per iteration over
+/// 10 iterations (about 1,450 candidates per solve, 16 % of flat CEM's 300 x 30), iCEM's
+/// paper defaults otherwise.
+pub fn preset_icem() -> IcemConfig {
+    IcemConfig { samples: 300, iterations: 10, topk: 30, ..IcemConfig::default() }
+}
+
+/// The low-level MPPI of the solver presets: 300 samples x 10 iterations (a third of flat
+/// CEM's candidates), weights over the 30 best at temperature 0.1 of the normalized costs.
+pub fn preset_mppi() -> MppiConfig {
+    MppiConfig { samples: 300, iterations: 10, topk: 30, ..MppiConfig::default() }
 }
 
 /// The best flat row of an offset (bold in section 3).
@@ -103,7 +120,7 @@ pub fn best_flat(d: usize) -> Option<FlatRow> {
     FLAT_ROWS.iter().filter(|r| r.d == d).copied().max_by(|a, b| a.paper.total_cmp(&b.paper))
 }
 
-/// Every preset name.
+/// Every preset name of the paper's configurations.
 pub fn names() -> Vec<String> {
     let mut v: Vec<String> = Vec::new();
     for d in [25, 50, 75] {
@@ -113,6 +130,11 @@ pub fn names() -> Vec<String> {
     v.extend(HIER_ROWS.iter().map(HierRow::name));
     v.extend(FLAT_ROWS.iter().map(FlatRow::name));
     v
+}
+
+/// The solver presets (not the paper's): `pusht-d{d}-icem` and `pusht-d{d}-mppi`.
+pub fn solver_names() -> Vec<String> {
+    [25, 50, 75].iter().flat_map(|d| [format!("pusht-d{d}-icem"), format!("pusht-d{d}-mppi")]).collect()
 }
 
 pub fn find(name: &str) -> Result<Preset> {
@@ -128,9 +150,23 @@ pub fn find(name: &str) -> Result<Preset> {
         "pusht-d25-staged" => alias(25, true),
         "pusht-d50-staged" => alias(50, true),
         "pusht-d75-staged" => alias(75, true),
+        _ if name.ends_with("-icem") || name.ends_with("-mppi") => {
+            let (base, solver) = name.rsplit_once('-').expect("checked suffix");
+            let solver = if solver == "icem" { LowSolver::Icem } else { LowSolver::Mppi };
+            match base {
+                "pusht-d25" => alias(25, false),
+                "pusht-d50" => alias(50, false),
+                "pusht-d75" => alias(75, false),
+                _ => None,
+            }
+            .and_then(|p| match p {
+                Preset::Hier(r) => Some(Preset::Solver(r, solver)),
+                _ => None,
+            })
+        }
         _ => HIER_ROWS.iter().find(|r| r.name() == name).map(|r| Preset::Hier(*r)).or_else(|| FLAT_ROWS.iter().find(|r| r.name() == name).map(|r| Preset::Flat(*r))),
     };
-    found.ok_or_else(|| Error::config(format!("unknown preset '{name}' (known: {})", names().join(", "))))
+    found.ok_or_else(|| Error::config(format!("unknown preset '{name}' (known: {}, {})", names().join(", "), solver_names().join(", "))))
 }
 
 /// Section 4's high / low CEM budgets per offset.
@@ -143,13 +179,13 @@ fn hier_budgets(d: usize) -> ((usize, usize, usize), (usize, usize, usize)) {
 }
 
 fn flat_low(r: &FlatRow) -> LowConfig {
-    LowConfig { horizon: r.h, receding: r.r, warm_start: true, cem: CemConfig::new(300, 30, 30) }
+    LowConfig::new(r.h, r.r, CemConfig::new(300, 30, 30))
 }
 
 impl Preset {
     pub fn d(&self) -> usize {
         match self {
-            Preset::Hier(r) => r.d,
+            Preset::Hier(r) | Preset::Solver(r, _) => r.d,
             Preset::Flat(r) => r.d,
         }
     }
@@ -162,6 +198,8 @@ impl Preset {
             (Preset::Hier(r), Variant::Hilewm) => Some(r.paper.0),
             (Preset::Hier(r), Variant::HilewmC) => Some(r.paper.1),
             (Preset::Hier(r), Variant::Oracle) if r.d == 50 => Some(ORACLE_PAPER_D50),
+            // The paper ran CEM only.
+            (Preset::Solver(..), _) => None,
             _ => None,
         }
     }
@@ -176,9 +214,18 @@ impl Preset {
             (Preset::Flat(r), _) => {
                 return Err(Error::config(format!("preset '{}' is a flat-LeWM row; use --variant flat or a hierarchical preset", r.name())))
             }
+            (Preset::Solver(r, solver), v) => {
+                c = Preset::Hier(*r).cell(v)?;
+                c.low.solver = *solver;
+                match solver {
+                    LowSolver::Icem => c.low.icem = Some(preset_icem()),
+                    LowSolver::Mppi => c.low.mppi = Some(preset_mppi()),
+                    LowSolver::Cem => {}
+                }
+            }
             (Preset::Hier(r), v) => {
                 let ((hs, hi, hk), (ls, li, lk)) = hier_budgets(r.d);
-                c.low = LowConfig { horizon: r.h_l, receding: r.r_l, warm_start: true, cem: CemConfig::new(ls, li, lk) };
+                c.low = LowConfig::new(r.h_l, r.r_l, CemConfig::new(ls, li, lk));
                 let solver = match v {
                     Variant::HilewmC => HighSolver::Empirical(EmpiricalConfig {
                         samples: hs,

@@ -2,7 +2,7 @@
 //! at the model's image size, the success test against each goal, and the dataset's actions
 //! as the empirical bank's source.
 use super::cell::{EnvBatch, GoalStatus};
-use crate::backend::Frames;
+use crate::backend::{Frames, Latents};
 use crate::data::{Dataset, EvalEpisode};
 use crate::env::pusht::geometry::angle_distance;
 use crate::env::pusht::{is_success, step_many, PushT, Renderer, State};
@@ -46,6 +46,9 @@ impl EnvBatch for PushtBatch {
     }
     fn observe(&mut self) -> Result<Frames> {
         Ok(Self::render(&self.renderer, &self.states))
+    }
+    fn observe_states(&mut self) -> Result<Latents> {
+        super::simulator::latents(self.envs.iter().map(|e| e.snapshot()))
     }
     fn step(&mut self, actions: &[f32]) -> Result<()> {
         if actions.len() != self.envs.len() * 2 {

@@ -111,6 +111,7 @@ pub fn interval(rates: &[f64], successes: usize, episodes: usize) -> ((f64, f64)
 /// The method a config belongs to: its name and its place in tables and plots.
 pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
     match (cfg.variant, cfg.staged) {
+        _ if cfg.simulator => ("Simulator (ceiling)", 6),
         (Variant::Flat, _) => ("LeWM", 0),
         (Variant::Hilewm, false) => ("Hi-LeWM", 1),
         (Variant::HilewmC, false) => ("Hi-LeWM-C", 2),
@@ -403,7 +404,7 @@ fn xml(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
-const COLORS: [&str; 6] = ["#222222", "#1f77b4", "#d62728", "#7fb3e0", "#2ca02c", "#9467bd"];
+const COLORS: [&str; 7] = ["#222222", "#1f77b4", "#d62728", "#7fb3e0", "#2ca02c", "#9467bd", "#ff7f0e"];
 
 /// Success % against offset d per method (the best row per offset, with +- std bars), our
 /// numbers solid and filled, the paper's dashed and hollow: like the paper's PushT figure.

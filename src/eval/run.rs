@@ -1,10 +1,11 @@
 //! Runs one cell on PushT: sample the episodes, encode goals (and oracle waypoints), build the
 //! bank and the policy, run the batch, and collect records.
-use super::cell::{run_batch, summarize, CellConfig, EpisodeRecord, Summary, Variant};
+use super::cell::{run_batch_observing, summarize, CellConfig, EpisodeRecord, Observe, Summary, Variant};
 use super::pusht::{DatasetActions, PushtBatch};
+use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
 use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
-use crate::env::pusht::Renderer;
+use crate::env::pusht::{Renderer, Snapshot};
 use crate::model::config::ActionStats;
 use crate::plan::config::HighSolver;
 use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
@@ -115,7 +116,7 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
                 let mut rng = stream(cfg.seed, Purpose::Bank, 0);
                 Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, &stats, &mut rng)?))
             }
-            HighSolver::Gaussian(_) => None,
+            _ => None,
         },
         _ => None,
     };
@@ -138,17 +139,63 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
 pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
     let setup = std::time::Instant::now();
+    if cfg.simulator {
+        return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
+    }
     let eps = check_cell(cfg, wm, data)?;
-    let size = wm.config().encoder.image_size();
-    let (mut pol, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
-    let mut env = PushtBatch::new(&eps, size)?;
+    let (pol, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
+    execute(cfg, wm, pol, &episodes, &eps, Observe::Frames, setup, progress)
+}
+
+/// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
+/// latents are the true states, goals and oracle waypoints included, and actions are z-scored
+/// with the episodes' dataset statistics. Flat and oracle only (the simulator has no p_hi).
+pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    let setup = std::time::Instant::now();
+    let cfg = &CellConfig { simulator: true, ..cfg.clone() };
+    if !matches!(cfg.variant, Variant::Flat | Variant::Oracle) {
+        return Err(Error::config(format!(
+            "the simulator model has no high level (no p_hi, no macro encoder): variant {} cannot run on it; use flat or oracle",
+            cfg.variant.name()
+        )));
+    }
+    let ds = &data.episodes;
+    let stats = dataset_stats(ds)?;
+    let mut sim = SimulatorModel::new(stats.clone())?;
+    let eps = check_cell(cfg, &sim, data)?;
+    let ids = (0..eps.len() as u64).collect();
+    let mut episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
+    if cfg.variant == Variant::Oracle {
+        let dur = cfg.stage_duration();
+        let w = (1..=cfg.stages())
+            .map(|k| latents(eps.iter().map(|e| Snapshot { state: ds.state((e.row + k * dur).min(e.goal_row)), carried: [0.0; 3] })))
+            .collect::<Result<Vec<_>>>()?;
+        episodes.waypoints = Some(w);
+    }
+    let pol = policy(cfg, &sim, stats, None)?;
+    execute(cfg, &mut sim, pol, &episodes, &eps, Observe::States, setup, progress)
+}
+
+/// Runs a prepared cell and collects its records.
+#[allow(clippy::too_many_arguments)] // the pieces of one prepared cell
+fn execute(
+    cfg: &CellConfig,
+    wm: &mut dyn WorldModel,
+    mut pol: Box<dyn Policy>,
+    episodes: &Episodes,
+    eps: &[EvalEpisode],
+    observe: Observe,
+    setup: std::time::Instant,
+    progress: &mut dyn FnMut(usize, usize, usize),
+) -> Result<CellResult> {
+    let mut env = PushtBatch::new(eps, wm.config().encoder.image_size())?;
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();
-    let (res, timing) = run_batch(wm, pol.as_mut(), &mut env, &episodes, budget, &mut |s, k| progress(s, budget, k))?;
+    let (res, timing) = run_batch_observing(wm, pol.as_mut(), &mut env, episodes, budget, observe, &mut |s, k| progress(s, budget, k))?;
     let share = (timing.plan_seconds + timing.encode_seconds) / eps.len() as f64;
     let records: Vec<EpisodeRecord> = res
         .into_iter()
-        .zip(&eps)
+        .zip(eps)
         .enumerate()
         .map(|(i, (o, ep))| EpisodeRecord {
             episode: i,

@@ -62,7 +62,35 @@ impl CemConfig {
     }
 }
 
-/// The low-level planner: CEM over `horizon` action blocks, executing `receding` of them.
+/// Which solver the low level runs. Each reads its own table (`cem`, `icem`, `mppi`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum LowSolver {
+    #[default]
+    Cem,
+    Icem,
+    Mppi,
+}
+
+impl LowSolver {
+    fn is_cem(&self) -> bool {
+        *self == LowSolver::Cem
+    }
+}
+
+/// PushT's nominal action box, in env units per coordinate.
+pub const DEFAULT_ACTION_BOUNDS: [f32; 2] = [-1.0, 1.0];
+
+fn default_bounds() -> [f32; 2] {
+    DEFAULT_ACTION_BOUNDS
+}
+fn is_default_bounds(b: &[f32; 2]) -> bool {
+    *b == DEFAULT_ACTION_BOUNDS
+}
+
+/// The low-level planner: a solve over `horizon` action blocks, executing `receding` of them.
+/// Fields at their defaults are not serialized, so a CEM cell's config (and its hash in
+/// results files) reads as it did before the other solvers existed.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LowConfig {
@@ -73,10 +101,36 @@ pub struct LowConfig {
     /// Start each solve from the previous plan shifted by `receding` blocks, zero-padded.
     #[serde(default = "yes")]
     pub warm_start: bool,
+    #[serde(default, skip_serializing_if = "LowSolver::is_cem")]
+    pub solver: LowSolver,
     pub cem: CemConfig,
+    /// iCEM's parameters when `solver = "icem"` (absent: `IcemConfig::default()`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub icem: Option<IcemConfig>,
+    /// MPPI's parameters when `solver = "mppi"` (absent: `MppiConfig::default()`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mppi: Option<MppiConfig>,
+    /// The env-unit box `[lo, hi]` of every action coordinate. iCEM and MPPI clip candidates to
+    /// it (when their `clip` is on); CEM never clips (the reference does not).
+    #[serde(default = "default_bounds", skip_serializing_if = "is_default_bounds")]
+    pub action_bounds: [f32; 2],
 }
 
 impl LowConfig {
+    /// Gaussian CEM over `horizon` blocks with the warm start on.
+    pub fn new(horizon: usize, receding: usize, cem: CemConfig) -> Self {
+        LowConfig { horizon, receding, warm_start: true, solver: LowSolver::Cem, cem, icem: None, mppi: None, action_bounds: DEFAULT_ACTION_BOUNDS }
+    }
+
+    /// The solver config this level runs.
+    pub fn solver_config(&self) -> SolverConfig {
+        match self.solver {
+            LowSolver::Cem => SolverConfig::Gaussian(self.cem.clone()),
+            LowSolver::Icem => SolverConfig::Icem(self.icem.clone().unwrap_or_default()),
+            LowSolver::Mppi => SolverConfig::Mppi(self.mppi.clone().unwrap_or_default()),
+        }
+    }
+
     pub fn validate(&self, what: &str) -> Result<()> {
         if self.horizon == 0 {
             return Err(Error::config(format!("{what}: horizon must be >= 1 block")));
@@ -87,7 +141,226 @@ impl LowConfig {
                 self.receding, self.horizon
             )));
         }
-        self.cem.validate(what)
+        let [lo, hi] = self.action_bounds;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(Error::config(format!("{what}: action_bounds must be finite with lo < hi, got [{lo}, {hi}]")));
+        }
+        // The table of every solver given is checked, so a typo in an unused one still shows.
+        self.cem.validate(&format!("{what} (cem)"))?;
+        if let Some(c) = &self.icem {
+            c.validate(&format!("{what} (icem)"))?;
+        }
+        if let Some(c) = &self.mppi {
+            c.validate(&format!("{what} (mppi)"))?;
+        }
+        self.solver_config().validate(what)
+    }
+}
+
+fn decay_default() -> f32 {
+    1.25
+}
+fn beta_default() -> f32 {
+    2.0
+}
+fn keep_default() -> f32 {
+    0.3
+}
+fn momentum_default() -> f32 {
+    0.1
+}
+fn samples_default() -> usize {
+    300
+}
+fn iterations_default() -> usize {
+    10
+}
+fn elites_default() -> usize {
+    30
+}
+
+/// iCEM (Pinneri et al. 2020): CEM with temporally correlated (colored) noise, a population
+/// that shrinks every iteration, elites carried into the next iteration and (shifted) into the
+/// next solve, the mean tried in the last iteration, and clipping to the action bounds.
+/// Every field has a default, so `--set low.icem.beta=3` alone is a complete table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IcemConfig {
+    /// Samples of the first iteration, N.
+    pub samples: usize,
+    pub iterations: usize,
+    /// Elites K refitted every iteration.
+    pub topk: usize,
+    /// Initial std of every coordinate, reset at every solve.
+    pub var_scale: f32,
+    /// Floor on the refitted std.
+    pub min_std: Option<f32>,
+    /// Return the lowest-cost candidate seen (iCEM's choice) instead of the final mean.
+    pub return_best: bool,
+    /// Colored-noise exponent: power spectrum ~ 1 / f^beta along the horizon (0 = white).
+    pub beta: f32,
+    /// Population decay gamma: iteration i draws max(N / gamma^i, 2 K) samples.
+    pub decay: f32,
+    /// Fraction of the K elites kept into the next iteration and, shifted, into the next solve.
+    pub keep_frac: f32,
+    /// Momentum alpha of the refit: new = alpha * old + (1 - alpha) * elite statistic.
+    pub momentum: f32,
+    /// Carry the last solve's kept elites, shifted by the executed steps, into the next solve.
+    pub shift_elites: bool,
+    /// Add the current mean as a candidate in the last iteration.
+    pub add_mean_last: bool,
+    /// Clip candidates to the action bounds (low level only: macro latents are unbounded).
+    pub clip: bool,
+}
+
+impl Default for IcemConfig {
+    fn default() -> Self {
+        IcemConfig {
+            samples: samples_default(),
+            iterations: iterations_default(),
+            topk: elites_default(),
+            var_scale: 1.0,
+            min_std: None,
+            return_best: true,
+            beta: beta_default(),
+            decay: decay_default(),
+            keep_frac: keep_default(),
+            momentum: momentum_default(),
+            shift_elites: true,
+            add_mean_last: true,
+            clip: true,
+        }
+    }
+}
+
+impl IcemConfig {
+    /// Samples drawn in iteration `i` (before kept elites and the mean are added).
+    pub fn population(&self, i: usize) -> usize {
+        let n = (self.samples as f64 / (self.decay as f64).powi(i as i32)).floor() as usize;
+        n.max(2 * self.topk).min(self.samples)
+    }
+
+    /// Elites carried over: round(keep_frac * K).
+    pub fn kept(&self) -> usize {
+        ((self.keep_frac * self.topk as f32).round() as usize).min(self.topk)
+    }
+
+    pub fn validate(&self, what: &str) -> Result<()> {
+        if self.samples == 0 || self.iterations == 0 {
+            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
+        }
+        if self.topk < 2 || 2 * self.topk > self.samples {
+            return Err(Error::config(format!(
+                "{what}: top-k {} must be >= 2 and at most half the samples {} (the population never shrinks below 2 K)",
+                self.topk, self.samples
+            )));
+        }
+        if !(self.var_scale.is_finite() && self.var_scale > 0.0) {
+            return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {}", self.var_scale)));
+        }
+        if let Some(m) = self.min_std {
+            if !(m.is_finite() && m >= 0.0) {
+                return Err(Error::config(format!("{what}: min_std must be finite and >= 0, got {m}")));
+            }
+        }
+        if !(self.beta.is_finite() && (0.0..=8.0).contains(&self.beta)) {
+            return Err(Error::config(format!("{what}: beta must be in [0, 8], got {}", self.beta)));
+        }
+        if !(self.decay.is_finite() && self.decay >= 1.0) {
+            return Err(Error::config(format!("{what}: decay (gamma) must be finite and >= 1, got {}", self.decay)));
+        }
+        if !(0.0..=1.0).contains(&self.keep_frac) {
+            return Err(Error::config(format!("{what}: keep_frac must be in [0, 1], got {}", self.keep_frac)));
+        }
+        if !(0.0..1.0).contains(&self.momentum) {
+            return Err(Error::config(format!("{what}: momentum must be in [0, 1), got {}", self.momentum)));
+        }
+        Ok(())
+    }
+}
+
+fn lambda_default() -> f32 {
+    0.1
+}
+
+/// MPPI: candidates around the mean with a scheduled noise std; the new mean is the
+/// exp(-cost / lambda)-weighted average of the `topk` lowest-cost candidates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MppiConfig {
+    pub samples: usize,
+    pub iterations: usize,
+    /// Elite reduction: only the `topk` lowest-cost candidates get weight (= samples: all).
+    pub topk: usize,
+    /// Temperature lambda of the weights exp(-(c - c_min) / lambda).
+    pub lambda: f32,
+    /// Rescale the weighted costs to [0, 1] first (min to max), so lambda does not depend on
+    /// the cost's units.
+    pub normalize: bool,
+    /// Noise std of iteration 0.
+    pub var_scale: f32,
+    /// Noise schedule: iteration i samples with std var_scale * noise_decay^i.
+    pub noise_decay: f32,
+    /// Return the lowest-cost candidate seen instead of the weighted mean.
+    pub return_best: bool,
+    /// Clip candidates to the action bounds (low level only).
+    pub clip: bool,
+}
+
+impl Default for MppiConfig {
+    fn default() -> Self {
+        MppiConfig {
+            samples: samples_default(),
+            iterations: iterations_default(),
+            topk: elites_default(),
+            lambda: lambda_default(),
+            normalize: true,
+            var_scale: 1.0,
+            noise_decay: 0.8,
+            return_best: false,
+            clip: true,
+        }
+    }
+}
+
+impl MppiConfig {
+    pub fn validate(&self, what: &str) -> Result<()> {
+        if self.samples == 0 || self.iterations == 0 {
+            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
+        }
+        if self.topk == 0 || self.topk > self.samples {
+            return Err(Error::config(format!("{what}: top-k {} must be between 1 and samples {}", self.topk, self.samples)));
+        }
+        if !(self.lambda.is_finite() && self.lambda > 0.0) {
+            return Err(Error::config(format!("{what}: lambda (temperature) must be finite and > 0, got {}", self.lambda)));
+        }
+        if !(self.var_scale.is_finite() && self.var_scale > 0.0) {
+            return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {}", self.var_scale)));
+        }
+        if !(self.noise_decay.is_finite() && self.noise_decay > 0.0 && self.noise_decay <= 1.0) {
+            return Err(Error::config(format!("{what}: noise_decay must be in (0, 1], got {}", self.noise_decay)));
+        }
+        Ok(())
+    }
+}
+
+/// One solver and its parameters: what `solver::build` turns into a `Solver`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SolverConfig {
+    Gaussian(CemConfig),
+    Empirical(EmpiricalConfig),
+    Icem(IcemConfig),
+    Mppi(MppiConfig),
+}
+
+impl SolverConfig {
+    pub fn validate(&self, what: &str) -> Result<()> {
+        match self {
+            SolverConfig::Gaussian(c) => c.validate(what),
+            SolverConfig::Empirical(c) => c.validate(what),
+            SolverConfig::Icem(c) => c.validate(what),
+            SolverConfig::Mppi(c) => c.validate(what),
+        }
     }
 }
 
@@ -153,12 +426,27 @@ impl EmpiricalConfig {
     }
 }
 
-/// The high-level solver: Gaussian CEM (Hi-LeWM) or empirical-macro CEM (Hi-LeWM-C).
+/// The high-level solver over macro latents: Gaussian CEM (Hi-LeWM), empirical-macro CEM
+/// (Hi-LeWM-C), or iCEM / MPPI in place of Gaussian CEM (Hi-LeWM). iCEM's and MPPI's `clip`
+/// has no effect here: macro latents have no bounds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 pub enum HighSolver {
     Gaussian(CemConfig),
     Empirical(EmpiricalConfig),
+    Icem(IcemConfig),
+    Mppi(MppiConfig),
+}
+
+impl HighSolver {
+    pub fn solver_config(&self) -> SolverConfig {
+        match self {
+            HighSolver::Gaussian(c) => SolverConfig::Gaussian(c.clone()),
+            HighSolver::Empirical(c) => SolverConfig::Empirical(c.clone()),
+            HighSolver::Icem(c) => SolverConfig::Icem(c.clone()),
+            HighSolver::Mppi(c) => SolverConfig::Mppi(c.clone()),
+        }
+    }
 }
 
 /// The high level of Hi-LeWM (spec/planning.md sections 4 to 6).
@@ -169,7 +457,7 @@ pub struct HighConfig {
     pub horizon: usize,
     /// h_replan, in env steps (online execution only).
     pub replan_every: usize,
-    /// Warm-start the Gaussian solver from the previous plan (empirical CEM ignores it).
+    /// Warm-start the solver from the previous plan (empirical CEM ignores it).
     #[serde(default = "yes")]
     pub warm_start: bool,
     /// Macros the previous plan is shifted by for the warm start.
@@ -194,10 +482,7 @@ impl HighConfig {
         if self.warm_shift == 0 {
             return Err(Error::config(format!("{what}: warm_shift must be >= 1 macro")));
         }
-        match &self.solver {
-            HighSolver::Gaussian(c) => c.validate(what),
-            HighSolver::Empirical(c) => c.validate(what),
-        }
+        self.solver.solver_config().validate(what)
     }
 }
 

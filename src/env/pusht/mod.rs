@@ -2,7 +2,8 @@
 //!
 //! - [`PushT`]: one environment. `new()`, `reset(seed) -> State`, `set_state(&State)`
 //!   (the reference's order plus its extra substep), `state()`, `step([f32; 2]) -> State`.
-//!   [`step_many`] steps a slice of envs in parallel.
+//!   [`step_many`] steps a slice of envs in parallel; `snapshot` / `restore` ([`Snapshot`])
+//!   save and continue a simulation exactly.
 //! - [`State`]: `[agent_x, agent_y, block_x, block_y, block_angle, agent_vx, agent_vy]` as f64
 //!   (world pixels, y down; block position = body origin; angle in [0, 2pi)).
 //! - [`is_success`]`(goal, cur)`: the goal-conditioned test of spec section 4.
@@ -21,6 +22,6 @@ mod physics;
 pub mod render;
 mod state;
 
-pub use physics::{step_many, PushT};
+pub use physics::{step_many, PushT, Snapshot};
 pub use render::{render_scene, Renderer};
 pub use state::{is_success, State};

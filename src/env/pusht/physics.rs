@@ -8,6 +8,15 @@ use rapier2d::prelude::*;
 use super::geometry::*;
 use super::state::State;
 
+/// A full simulation state (see `PushT::snapshot`).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Snapshot {
+    /// The state, with the block angle unwrapped (as simulated, not reduced mod 2pi).
+    pub state: State,
+    /// Block centre-of-mass displacement (x, y) and rotation carried into the next substep.
+    pub carried: [f64; 3],
+}
+
 /// One PushT environment. Deterministic: the same calls give bit-identical states.
 pub struct PushT {
     world: PhysicsWorld,
@@ -146,6 +155,26 @@ impl PushT {
         self.carried_com = DVec2::ZERO;
         self.carried_angle = 0.0;
         self.substep();
+    }
+
+    /// Everything the next step depends on: the state plus the block motion carried into the
+    /// next substep. `restore` of it continues bit-identically (unlike `set_state`, which takes
+    /// the reference's extra substep and drops the carried motion).
+    pub fn snapshot(&self) -> Snapshot {
+        let mut state = self.state();
+        state.0[4] = self.block_angle;
+        Snapshot { state, carried: [self.carried_com.x, self.carried_com.y, self.carried_angle] }
+    }
+
+    /// Puts the simulation exactly at `s` (see `snapshot`).
+    pub fn restore(&mut self, s: &Snapshot) {
+        let v = s.state.0;
+        self.agent_pos = DVec2::new(v[0], v[1]);
+        self.block_pos = DVec2::new(v[2], v[3]);
+        self.block_angle = v[4];
+        self.agent_vel = DVec2::new(v[5], v[6]);
+        self.carried_com = DVec2::new(s.carried[0], s.carried[1]);
+        self.carried_angle = s.carried[2];
     }
 
     /// `[agent_x, agent_y, block_x, block_y, block_angle mod 2pi, agent_vx, agent_vy]`.

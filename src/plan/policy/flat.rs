@@ -19,7 +19,7 @@ impl Flat {
 impl Policy for Flat {
     fn reset(&mut self, wm: &mut dyn WorldModel, ep: &Episodes) -> Result<()> {
         check_goals(wm, ep)?;
-        self.low.reset(&ep.ids);
+        self.low.reset(&ep.ids)?;
         self.goals = Some(ep.goals.clone());
         self.clock.reset();
         Ok(())
@@ -40,6 +40,6 @@ impl Policy for Flat {
     }
 
     fn counts(&self) -> PlanCounts {
-        PlanCounts { low_solves: self.low.solves(), high_solves: 0 }
+        PlanCounts { low_solves: self.low.solves(), high_solves: 0, low_rollout_steps: self.low.rollout_steps(), high_rollout_steps: 0 }
     }
 }

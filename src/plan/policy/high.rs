@@ -1,10 +1,11 @@
-//! The high level of Hi-LeWM: a solve over h_h macro latents toward the goal (Gaussian or
-//! empirical-macro CEM) and the p_hi rollout of a plan into waypoint targets.
+//! The high level of Hi-LeWM: a solve over h_h macro latents toward the goal (Gaussian CEM,
+//! iCEM, MPPI or empirical-macro CEM) and the p_hi rollout of a plan into waypoint targets.
 use crate::backend::{CandShape, Latents, WorldModel};
-use crate::plan::cem::{gaussian, shift_plan, PlanShape};
+use crate::plan::cem::PlanShape;
 use crate::plan::config::{HighConfig, HighSolver};
-use crate::plan::empirical::{empirical, MacroBank};
+use crate::plan::empirical::MacroBank;
 use crate::plan::rng::{streams, Purpose};
+use crate::plan::solver::{build, Solver};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -13,10 +14,11 @@ pub struct HighLevel {
     cfg: HighConfig,
     seed: u64,
     macro_dim: usize,
-    bank: Option<Arc<MacroBank>>,
+    solver: Box<dyn Solver>,
     rngs: Vec<ChaCha8Rng>,
-    warm: Option<Vec<f32>>,
     solves: usize,
+    /// Candidate macro steps scored per env since the reset (candidates x h_h).
+    rollout_steps: u64,
 }
 
 impl HighLevel {
@@ -39,21 +41,30 @@ impl HighLevel {
                 return Err(Error::config(format!("chunk_len {} exceeds the macro encoder's max_seq_len {}", e.chunk_len, high.macro_encoder.max_seq_len)));
             }
         }
-        Ok(HighLevel { cfg, seed, macro_dim, bank, rngs: Vec::new(), warm: None, solves: 0 })
+        let solver = build(&cfg.solver.solver_config(), bank)?;
+        Ok(HighLevel { cfg, seed, macro_dim, solver, rngs: Vec::new(), solves: 0, rollout_steps: 0 })
     }
 
     pub fn config(&self) -> &HighConfig {
         &self.cfg
     }
 
-    pub fn reset(&mut self, ids: &[u64]) {
+    pub fn reset(&mut self, ids: &[u64]) -> Result<()> {
         self.rngs = streams(self.seed, Purpose::High, ids);
-        self.warm = None;
+        // Macro latents are unbounded: no clipping at this level.
+        self.solver.configure(PlanShape { envs: ids.len(), horizon: self.cfg.horizon, dim: self.macro_dim }, None)?;
         self.solves = 0;
+        self.rollout_steps = 0;
+        Ok(())
     }
 
     pub fn solves(&self) -> usize {
         self.solves
+    }
+
+    /// Candidate macro steps scored per env since the reset.
+    pub fn rollout_steps(&self) -> u64 {
+        self.rollout_steps
     }
 
     /// A macro plan `[E, h_h, d_l]` from `ctx` toward `goal`.
@@ -62,20 +73,17 @@ impl HighLevel {
         if envs == 0 {
             return Err(Error::input("high-level planner used before reset"));
         }
-        let shape = PlanShape { envs, horizon: self.cfg.horizon, dim: self.macro_dim };
-        let cost = |c: &[f32], s: CandShape| wm.high_costs(ctx, goal, c, s);
-        let sol = match (&self.cfg.solver, &self.bank) {
-            (HighSolver::Gaussian(c), _) => {
-                let init = if self.cfg.warm_start { self.warm.as_deref() } else { None };
-                let sol = gaussian(c, shape, init, &mut self.rngs, cost)?;
-                if self.cfg.warm_start {
-                    self.warm = Some(shift_plan(&sol.plan, shape, self.cfg.warm_shift));
-                }
-                sol
-            }
-            (HighSolver::Empirical(c), Some(bank)) => empirical(c, bank, shape, &mut self.rngs, cost)?,
-            (HighSolver::Empirical(_), None) => return Err(Error::input("empirical-macro CEM needs a macro bank")),
+        let mut scored = 0u64;
+        let mut cost = |c: &[f32], s: CandShape| {
+            scored += (s.cands * s.horizon) as u64;
+            wm.high_costs(ctx, goal, c, s)
         };
+        let sol = self.solver.solve(&mut self.rngs, &mut cost)?;
+        // Empirical CEM ignores the shift: it has no warm start.
+        if self.cfg.warm_start {
+            self.solver.shift(self.cfg.warm_shift);
+        }
+        self.rollout_steps += scored;
         self.solves += 1;
         Ok(sol.plan)
     }

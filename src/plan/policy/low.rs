@@ -1,10 +1,12 @@
-//! The low-level receding-horizon executor shared by every policy: Gaussian CEM over action
-//! blocks toward a target latent, a buffer of de-normalized env actions, and the warm start.
-use crate::backend::{Latents, WorldModel};
+//! The low-level receding-horizon executor shared by every policy: a solver (CEM, iCEM or
+//! MPPI) over action blocks toward a target latent, a buffer of de-normalized env actions, and
+//! the warm start.
+use crate::backend::{CandShape, Latents, WorldModel};
 use crate::model::config::ActionStats;
-use crate::plan::cem::{gaussian, shift_plan, PlanShape};
+use crate::plan::cem::PlanShape;
 use crate::plan::config::LowConfig;
 use crate::plan::rng::{streams, Purpose};
+use crate::plan::solver::{build, Bounds, Solver};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 
@@ -16,12 +18,16 @@ pub struct LowLevel {
     action_dim: usize,
     block: usize,
     rngs: Vec<ChaCha8Rng>,
+    solver: Box<dyn Solver>,
+    /// The action box in normalized units, per coordinate of a block.
+    bounds: Bounds,
     /// `[E, steps, action_dim]` env actions of the executed prefix of the last plan.
     buffer: Vec<f32>,
     steps: usize,
     cursor: usize,
-    warm: Option<Vec<f32>>,
     solves: usize,
+    /// Candidate block steps scored per env since the reset (candidates x horizon).
+    rollout_steps: u64,
 }
 
 impl LowLevel {
@@ -36,19 +42,31 @@ impl LowLevel {
         if stats.std.iter().chain(&stats.mean).any(|v| !v.is_finite()) {
             return Err(Error::input("action stats must be finite"));
         }
+        if stats.std.iter().any(|s| *s <= 0.0) {
+            return Err(Error::input("action stats must have std > 0 in every dimension"));
+        }
+        // The env-unit box mapped through the z-scoring, for every coordinate of a block.
+        let [lo, hi] = cfg.action_bounds;
+        let block = mc.block_dim();
+        let lo_n = (0..block).map(|i| (lo - stats.mean[i % a]) / stats.std[i % a]).collect();
+        let hi_n = (0..block).map(|i| (hi - stats.mean[i % a]) / stats.std[i % a]).collect();
+        let bounds = Bounds::new(lo_n, hi_n)?;
+        let solver = build(&cfg.solver_config(), None)?;
         Ok(LowLevel {
             cfg,
             seed,
             stats,
             frameskip: mc.frameskip,
             action_dim: a,
-            block: mc.block_dim(),
+            block,
             rngs: Vec::new(),
+            solver,
+            bounds,
             buffer: Vec::new(),
             steps: 0,
             cursor: 0,
-            warm: None,
             solves: 0,
+            rollout_steps: 0,
         })
     }
 
@@ -56,10 +74,14 @@ impl LowLevel {
         &self.cfg
     }
 
-    pub fn reset(&mut self, ids: &[u64]) {
+    pub fn reset(&mut self, ids: &[u64]) -> Result<()> {
         self.rngs = streams(self.seed, Purpose::Low, ids);
+        let shape = PlanShape { envs: ids.len(), horizon: self.cfg.horizon, dim: self.block };
+        self.solver.configure(shape, Some(self.bounds.clone()))?;
         self.clear();
         self.solves = 0;
+        self.rollout_steps = 0;
+        Ok(())
     }
 
     pub fn is_empty(&self) -> bool {
@@ -69,7 +91,7 @@ impl LowLevel {
     /// Drops the buffered actions and the warm start (a stage change).
     pub fn clear(&mut self) {
         self.clear_buffer();
-        self.warm = None;
+        self.solver.forget();
     }
 
     /// Drops the buffered actions only, keeping the warm start.
@@ -81,6 +103,11 @@ impl LowLevel {
 
     pub fn solves(&self) -> usize {
         self.solves
+    }
+
+    /// Candidate block steps scored per env since the reset: the model work of this level.
+    pub fn rollout_steps(&self) -> u64 {
+        self.rollout_steps
     }
 
     fn envs(&self) -> usize {
@@ -97,9 +124,14 @@ impl LowLevel {
         if target.rows != envs || ctx.rows != envs {
             return Err(Error::input(format!("low-level planner has {envs} envs, got {} contexts and {} targets", ctx.rows, target.rows)));
         }
-        let shape = PlanShape { envs, horizon: self.cfg.horizon, dim: self.block };
-        let sol = gaussian(&self.cfg.cem, shape, self.warm.as_deref(), &mut self.rngs, |c, s| wm.low_costs(ctx, target, c, s))?;
+        let mut scored = 0u64;
+        let mut cost = |c: &[f32], s: CandShape| {
+            scored += (s.cands * s.horizon) as u64;
+            wm.low_costs(ctx, target, c, s)
+        };
+        let sol = self.solver.solve(&mut self.rngs, &mut cost)?;
         self.solves += 1;
+        self.rollout_steps += scored;
         let (r, fs, a) = (self.cfg.receding, self.frameskip, self.action_dim);
         self.steps = r * fs;
         self.cursor = 0;
@@ -111,7 +143,9 @@ impl LowLevel {
                 self.buffer.push(v * self.stats.std[j] + self.stats.mean[j]);
             }
         }
-        self.warm = if self.cfg.warm_start { Some(shift_plan(&sol.plan, shape, r)) } else { None };
+        if self.cfg.warm_start {
+            self.solver.shift(r);
+        }
         Ok(())
     }
 

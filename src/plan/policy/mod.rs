@@ -50,6 +50,11 @@ impl Episodes {
 pub struct PlanCounts {
     pub low_solves: usize,
     pub high_solves: usize,
+    /// Candidate block steps the low level scored per env (candidates x horizon, summed over
+    /// solves): the unit of model work (predictor steps, or simulator blocks).
+    pub low_rollout_steps: u64,
+    /// Candidate macro steps the high level scored per env.
+    pub high_rollout_steps: u64,
 }
 
 pub trait Policy {

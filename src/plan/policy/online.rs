@@ -36,8 +36,8 @@ impl Online {
 impl Policy for Online {
     fn reset(&mut self, wm: &mut dyn WorldModel, ep: &Episodes) -> Result<()> {
         check_goals(wm, ep)?;
-        self.high.reset(&ep.ids);
-        self.low.reset(&ep.ids);
+        self.high.reset(&ep.ids)?;
+        self.low.reset(&ep.ids)?;
         self.goals = Some(ep.goals.clone());
         self.subgoal = None;
         self.clock.reset();
@@ -68,6 +68,6 @@ impl Policy for Online {
     }
 
     fn counts(&self) -> PlanCounts {
-        PlanCounts { low_solves: self.low.solves(), high_solves: self.high.solves() }
+        PlanCounts { low_solves: self.low.solves(), high_solves: self.high.solves(), low_rollout_steps: self.low.rollout_steps(), high_rollout_steps: self.high.rollout_steps() }
     }
 }

@@ -59,7 +59,7 @@ impl Policy for Staged {
         check_goals(wm, ep)?;
         self.targets.clear();
         match &mut self.source {
-            Targets::Planned(h) => h.reset(&ep.ids),
+            Targets::Planned(h) => h.reset(&ep.ids)?,
             Targets::Oracle => {
                 let w = ep.waypoints.as_ref().filter(|w| !w.is_empty()).ok_or_else(|| Error::input("oracle-subgoal acting needs waypoint latents with the episodes"))?;
                 if let Some(bad) = w.iter().find(|l| l.rows != ep.envs() || l.dim != ep.goals.dim) {
@@ -68,7 +68,7 @@ impl Policy for Staged {
                 self.targets = w.clone();
             }
         }
-        self.low.reset(&ep.ids);
+        self.low.reset(&ep.ids)?;
         self.goals = Some(ep.goals.clone());
         self.stage = 0;
         self.clock.reset();
@@ -103,10 +103,10 @@ impl Policy for Staged {
     }
 
     fn counts(&self) -> PlanCounts {
-        let high = match &self.source {
-            Targets::Planned(h) => h.solves(),
-            Targets::Oracle => 0,
+        let (high, high_steps) = match &self.source {
+            Targets::Planned(h) => (h.solves(), h.rollout_steps()),
+            Targets::Oracle => (0, 0),
         };
-        PlanCounts { low_solves: self.low.solves(), high_solves: high }
+        PlanCounts { low_solves: self.low.solves(), high_solves: high, low_rollout_steps: self.low.rollout_steps(), high_rollout_steps: high_steps }
     }
 }

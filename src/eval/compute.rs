@@ -1,0 +1,225 @@
+//! Success per unit of planning compute: one point per configuration (seeds pooled) with its
+//! success rate and the candidate rollout steps it scored per episode, as a CSV, an SVG
+//! (success against compute, log scale, one line per offset and solver) and, for cells planned
+//! with the simulator model, the ceiling table beside the paper's flat LeWM numbers.
+//!
+//! Compute is counted in rollout steps (candidates x horizon, see `Summary::low_rollout_steps`),
+//! which is what a learned model spends its FLOPs on: multiply by the predictor's FLOPs per
+//! step for a trained model. For the simulator one block step is `frameskip` env steps.
+use super::cell::{CellConfig, Variant};
+use super::presets::best_flat;
+use super::report::wilson;
+use super::sweep::{row_hash, SweepRecord};
+use crate::plan::config::LowSolver;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+/// One configuration, seeds pooled.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ComputePoint {
+    pub d: usize,
+    pub variant: Variant,
+    pub simulator: bool,
+    /// The low level's solver: cem, icem or mppi.
+    pub solver: &'static str,
+    /// Its budget, e.g. "300x30 k30".
+    pub budget: String,
+    pub seeds: Vec<u64>,
+    pub episodes: usize,
+    pub successes: usize,
+    /// Percent, pooled over seeds.
+    pub rate: f64,
+    /// Wilson 95 % interval of the pooled episodes, percent.
+    pub ci: (f64, f64),
+    /// Candidate rollout steps scored per episode (low + high level), mean over seeds.
+    pub rollout_steps: f64,
+    /// Env actions per rollout step (the model's frameskip).
+    pub frameskip: usize,
+    pub wall_seconds_per_step: f64,
+}
+
+impl ComputePoint {
+    pub fn model(&self) -> &'static str {
+        if self.simulator {
+            "simulator"
+        } else {
+            "learned"
+        }
+    }
+}
+
+fn solver_of(c: &CellConfig) -> (&'static str, String) {
+    let l = &c.low;
+    match l.solver {
+        LowSolver::Cem => ("cem", format!("{}x{} k{}", l.cem.samples, l.cem.iterations, l.cem.topk)),
+        LowSolver::Icem => {
+            let i = l.icem.clone().unwrap_or_default();
+            ("icem", format!("{}x{} k{} decay{} beta{}", i.samples, i.iterations, i.topk, i.decay, i.beta))
+        }
+        LowSolver::Mppi => {
+            let m = l.mppi.clone().unwrap_or_default();
+            ("mppi", format!("{}x{} k{} lambda{}", m.samples, m.iterations, m.topk, m.lambda))
+        }
+    }
+}
+
+/// The points of every configuration whose records count their rollout steps (older records
+/// do not), sorted by model, offset, solver and compute.
+pub fn points(records: &[SweepRecord]) -> Vec<ComputePoint> {
+    let mut groups: BTreeMap<u64, Vec<&SweepRecord>> = BTreeMap::new();
+    for r in records.iter().filter(|r| r.result.summary.low_rollout_steps > 0) {
+        groups.entry(row_hash(&r.result.config)).or_default().push(r);
+    }
+    let mut out: Vec<ComputePoint> = groups
+        .into_values()
+        .map(|mut g| {
+            g.sort_by_key(|r| r.result.config.seed);
+            let c = &g[0].result.config;
+            let (solver, budget) = solver_of(c);
+            let successes = g.iter().map(|r| r.result.summary.successes).sum();
+            let episodes = g.iter().map(|r| r.result.summary.episodes).sum();
+            let n = g.len() as f64;
+            ComputePoint {
+                d: c.offset,
+                variant: c.variant,
+                simulator: c.simulator,
+                solver,
+                budget,
+                seeds: g.iter().map(|r| r.result.config.seed).collect(),
+                episodes,
+                successes,
+                rate: if episodes == 0 { 0.0 } else { 100.0 * successes as f64 / episodes as f64 },
+                ci: wilson(successes, episodes),
+                rollout_steps: g.iter().map(|r| (r.result.summary.low_rollout_steps + r.result.summary.high_rollout_steps) as f64).sum::<f64>() / n,
+                // Flat LeWM and the simulator act in blocks of 5 env steps (PushT's frameskip).
+                frameskip: crate::eval::simulator::SIM_FRAMESKIP,
+                wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / n,
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| (a.simulator, a.d, a.variant.name(), a.solver).cmp(&(b.simulator, b.d, b.variant.name(), b.solver)).then(a.rollout_steps.total_cmp(&b.rollout_steps)));
+    out
+}
+
+pub fn csv(points: &[ComputePoint]) -> String {
+    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,wall_s_per_step\n");
+    for p in points {
+        let seeds: Vec<String> = p.seeds.iter().map(u64::to_string).collect();
+        let env = if p.simulator { format!("{:.0}", p.rollout_steps * p.frameskip as f64) } else { String::new() };
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{:.6}",
+            p.model(),
+            p.d,
+            p.variant.name(),
+            p.solver,
+            p.budget,
+            seeds.join(" "),
+            p.episodes,
+            p.successes,
+            p.rate,
+            p.ci.0,
+            p.ci.1,
+            p.rollout_steps,
+            p.wall_seconds_per_step
+        );
+    }
+    s
+}
+
+fn solver_color(s: &str) -> &'static str {
+    match s {
+        "cem" => "#222222",
+        "icem" => "#1f77b4",
+        _ => "#d62728",
+    }
+}
+
+fn dash(i: usize) -> &'static str {
+    ["", "6 4", "2 3", "10 3 2 3"][i % 4]
+}
+
+/// Success % against rollout steps per episode (log scale): one line per (model, offset,
+/// solver) through its budgets, color by solver, dash by offset.
+pub fn svg(points: &[ComputePoint], title: &str) -> String {
+    let (w, h) = (760.0, 440.0);
+    let (left, right, top, bottom) = (60.0, 230.0, 40.0, 56.0);
+    let (pw, ph) = (w - left - right, h - top - bottom);
+    let xs: Vec<f64> = points.iter().map(|p| p.rollout_steps.max(1.0).log10()).collect();
+    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min).floor();
+    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max).ceil().max(lo + 1.0);
+    let x = |v: f64| left + pw * (v.max(1.0).log10() - lo) / (hi - lo);
+    let y = |v: f64| top + ph * (1.0 - v.clamp(0.0, 100.0) / 100.0);
+    let mut s = String::new();
+    let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#);
+    let _ = writeln!(s, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
+    let _ = writeln!(s, r#"<text x="{}" y="22" text-anchor="middle" font-size="14">{}</text>"#, left + pw / 2.0, title.replace('&', "&amp;").replace('<', "&lt;"));
+    for k in 0..=5 {
+        let v = 20.0 * k as f64;
+        let _ = writeln!(s, r##"<line x1="{left}" x2="{}" y1="{1:.1}" y2="{1:.1}" stroke="#e5e5e5"/>"##, left + pw, y(v));
+        let _ = writeln!(s, r#"<text x="{}" y="{:.1}" text-anchor="end">{v:.0}</text>"#, left - 6.0, y(v) + 4.0);
+    }
+    if lo.is_finite() {
+        for e in (lo as i32)..=(hi as i32) {
+            let px = x(10f64.powi(e));
+            let _ = writeln!(s, r##"<line x1="{px:.1}" x2="{px:.1}" y1="{top}" y2="{}" stroke="#e5e5e5"/>"##, top + ph);
+            let _ = writeln!(s, r#"<text x="{px:.1}" y="{}" text-anchor="middle">1e{e}</text>"#, top + ph + 18.0);
+        }
+    }
+    let _ = writeln!(s, r##"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
+    let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="middle">candidate rollout steps per episode (log; x 5 env steps on the simulator)</text>"#, left + pw / 2.0, h - 12.0);
+    let _ = writeln!(s, r#"<text transform="translate(16 {}) rotate(-90)" text-anchor="middle">success rate (%)</text>"#, top + ph / 2.0);
+    let mut series: BTreeMap<(bool, usize, &str, &str), Vec<&ComputePoint>> = BTreeMap::new();
+    for p in points {
+        series.entry((p.simulator, p.d, p.variant.name(), p.solver)).or_default().push(p);
+    }
+    let mut ds: Vec<usize> = points.iter().map(|p| p.d).collect();
+    ds.sort_unstable();
+    ds.dedup();
+    for (li, ((sim, d, variant, solver), pts)) in series.iter().enumerate() {
+        let c = solver_color(solver);
+        let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
+        let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.rate))).collect();
+        if line.len() > 1 {
+            let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="2" stroke-dasharray="{da}"/>"#, line.join(" "));
+        }
+        let name = format!("{} d={d} {variant} {solver}", if *sim { "sim" } else { "model" });
+        for p in pts {
+            let (cx, cy) = (x(p.rollout_steps), y(p.rate));
+            let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.ci.0), y(p.ci.1));
+            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{c}"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.rate, p.successes, p.episodes, p.rollout_steps);
+        }
+        let (lx, ly) = (left + pw + 14.0, top + 10.0 + 18.0 * li as f64);
+        let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2" stroke-dasharray="{da}"/>"#, lx + 28.0);
+        let _ = writeln!(s, r#"<text x="{}" y="{}">{name}</text>"#, lx + 34.0, ly + 4.0);
+    }
+    let _ = writeln!(s, "</svg>");
+    s
+}
+
+/// The ceiling table (markdown): flat cells planned with the simulator, beside the paper's
+/// best flat LeWM at each offset. None when there are no simulator cells.
+pub fn ceiling_markdown(points: &[ComputePoint]) -> Option<String> {
+    let sim: Vec<&ComputePoint> = points.iter().filter(|p| p.simulator && p.variant == Variant::Flat).collect();
+    if sim.is_empty() {
+        return None;
+    }
+    let mut s = String::from("| d | solver | budget (samples x iterations) | success % (k/n) | 95 % CI | env steps simulated per episode | paper flat LeWM (CEM 300 x 30) |\n|---|---|---|---|---|---|---|\n");
+    for p in sim {
+        let paper = best_flat(p.d).map(|f| format!("{:.1} (h={} r={})", f.paper, f.h, f.r)).unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.3e} | {paper} |",
+            p.d,
+            p.solver,
+            p.budget,
+            p.rate,
+            p.successes,
+            p.episodes,
+            p.ci.0,
+            p.ci.1,
+            p.rollout_steps * p.frameskip as f64
+        );
+    }
+    Some(s)
+}

@@ -1,0 +1,146 @@
+//! The planner's ceiling: PushT's own simulator behind the `WorldModel` seam.
+//!
+//! Its "latent" is the true simulation state, [`SIM_LATENT_DIM`] values: the 7-value PushT
+//! state (block angle unwrapped) and the block motion carried into the next substep, so a
+//! rollout continues the real env exactly (to f32 rounding of the state). Its rollout steps
+//! rapier2d PushT with the de-normalized candidate actions, batched over envs x candidates.
+//! Its cost is the success test's quantities, each scaled by its threshold:
+//! `(||goal[0:4] - s[0:4]|| / 20)^2 + (angle_distance / (pi / 9))^2`, so a cost below 1 is
+//! always inside the success region's box and most successes cost under 2.
+//!
+//! It lives in `eval`, not in `backend`: it needs the env, and the backend layer (models) must
+//! not know the env, nor the plan layer rapier. Observations reach it as states, not frames:
+//! the eval loop (see `cell::Observe::States`) hands it the envs' snapshots as latents and
+//! `encode` refuses frames. It has no high level, so it runs the flat and oracle variants.
+use crate::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::env::pusht::geometry::{angle_distance, SUCCESS_ANGLE_RAD, SUCCESS_POS_PX};
+use crate::env::pusht::{PushT, Snapshot, State};
+use crate::model::config::{ActionStats, Layout, ModelConfig};
+use crate::{Error, Result};
+use rayon::prelude::*;
+
+/// State (7) + carried block motion (3).
+pub const SIM_LATENT_DIM: usize = 10;
+/// PushT's frameskip: env actions per action block.
+pub const SIM_FRAMESKIP: usize = 5;
+
+pub struct SimulatorModel {
+    cfg: ModelConfig,
+    stats: ActionStats,
+}
+
+/// The latent of a snapshot.
+pub fn latent(s: &Snapshot) -> [f32; SIM_LATENT_DIM] {
+    let mut z = [0.0f32; SIM_LATENT_DIM];
+    for (o, v) in z.iter_mut().zip(s.state.0.iter().chain(&s.carried)) {
+        *o = *v as f32;
+    }
+    z
+}
+
+/// The latent of a state with nothing carried (a goal, a dataset state).
+pub fn state_latent(s: &State) -> [f32; SIM_LATENT_DIM] {
+    latent(&Snapshot { state: *s, carried: [0.0; 3] })
+}
+
+/// Latents `[n, SIM_LATENT_DIM]` of many snapshots.
+pub fn latents(snaps: impl IntoIterator<Item = Snapshot>) -> Result<Latents> {
+    let data: Vec<f32> = snaps.into_iter().flat_map(|s| latent(&s)).collect();
+    Latents::new(data.len() / SIM_LATENT_DIM, SIM_LATENT_DIM, data)
+}
+
+fn snapshot(z: &[f32]) -> Snapshot {
+    let mut st = [0.0f64; 7];
+    st.iter_mut().zip(z).for_each(|(o, v)| *o = *v as f64);
+    Snapshot { state: State(st), carried: [z[7] as f64, z[8] as f64, z[9] as f64] }
+}
+
+/// The threshold-scaled distance of `s` to the goal latent `g` (see the module docs).
+pub fn goal_cost(g: &[f32], s: &Snapshot) -> f32 {
+    let d2: f64 = (0..4).map(|i| (g[i] as f64 - s.state.0[i]).powi(2)).sum();
+    let ang = angle_distance(g[4] as f64, s.state.0[4]);
+    (d2 / (SUCCESS_POS_PX * SUCCESS_POS_PX) + (ang / SUCCESS_ANGLE_RAD).powi(2)) as f32
+}
+
+impl SimulatorModel {
+    /// `stats` z-score the planner's actions (the dataset's action statistics).
+    pub fn new(stats: ActionStats) -> Result<Self> {
+        if stats.mean.len() != 2 || stats.std.len() != 2 || stats.std.iter().chain(&stats.mean).any(|v| !v.is_finite()) || stats.std.iter().any(|s| *s <= 0.0) {
+            return Err(Error::input(format!("the simulator model needs finite 2-D action stats with std > 0, got {stats:?}")));
+        }
+        // A config that answers what the planners ask (widths, frameskip, statistics); the
+        // network fields describe no network and are never used.
+        let mut cfg = ModelConfig::tiny();
+        cfg.layout = Layout::Lewm;
+        cfg.high = None;
+        cfg.frameskip = SIM_FRAMESKIP;
+        cfg.action_dim = 2;
+        cfg.action_encoder.input_dim = SIM_FRAMESKIP * 2;
+        cfg.action_encoder.smoothed_dim = SIM_FRAMESKIP * 2;
+        cfg.projector.output = SIM_LATENT_DIM;
+        cfg.pred_proj.output = SIM_LATENT_DIM;
+        cfg.action_stats = Some(stats.clone());
+        Ok(SimulatorModel { cfg, stats })
+    }
+
+    /// The final snapshot of every candidate, `(e, n)` row-major.
+    fn rollouts(&self, ctx: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<Snapshot>> {
+        check_cands(&self.cfg, ctx, cands, shape, false)?;
+        let (per, block) = (shape.horizon * shape.dim, shape.dim);
+        let (mean, std) = (&self.stats.mean, &self.stats.std);
+        Ok((0..shape.envs * shape.cands)
+            .into_par_iter()
+            .map_init(PushT::new, |env, i| {
+                env.restore(&snapshot(ctx.row(i / shape.cands)));
+                for b in cands[i * per..(i + 1) * per].chunks(block) {
+                    for a in b.chunks(2) {
+                        env.step([a[0] * std[0] + mean[0], a[1] * std[1] + mean[1]]);
+                    }
+                }
+                env.snapshot()
+            })
+            .collect())
+    }
+}
+
+impl WorldModel for SimulatorModel {
+    fn describe(&self) -> BackendInfo {
+        BackendInfo {
+            backend: "simulator".into(),
+            device: format!("rapier2d PushT on {} threads", rayon::current_num_threads()),
+            details: vec![("latent".into(), "true state + carried block motion (10)".into())],
+        }
+    }
+
+    fn config(&self) -> &ModelConfig {
+        &self.cfg
+    }
+
+    fn encode(&mut self, _frames: &Frames) -> Result<Latents> {
+        Err(Error::input("the simulator model observes states, not frames: run it with state observations (hilewm eval --simulator)"))
+    }
+
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        if goal.rows != shape.envs || goal.dim != SIM_LATENT_DIM {
+            return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, SIM_LATENT_DIM], got: vec![goal.rows, goal.dim] });
+        }
+        let ends = self.rollouts(ctx, cands, shape)?;
+        Ok(ends.iter().enumerate().map(|(i, s)| goal_cost(goal.row(i / shape.cands), s)).collect())
+    }
+
+    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
+        latents(self.rollouts(ctx, actions, shape)?)
+    }
+
+    fn high_costs(&mut self, _ctx: &Latents, _goal: &Latents, _cands: &[f32], _shape: CandShape) -> Result<Vec<f32>> {
+        Err(Error::input("the simulator model has no high level (no macro actions): run the flat or oracle variant"))
+    }
+
+    fn high_rollout(&mut self, _ctx: &Latents, _macros: &[f32], _shape: CandShape) -> Result<Latents> {
+        Err(Error::input("the simulator model has no high level (no macro actions): run the flat or oracle variant"))
+    }
+
+    fn encode_macros(&mut self, _chunks: &[f32], _lens: &[u32], _shape: ChunkShape) -> Result<Vec<f32>> {
+        Err(Error::input("the simulator model has no macro encoder"))
+    }
+}

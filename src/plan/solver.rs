@@ -1,0 +1,147 @@
+//! The `Solver` trait: one protocol for every planner of a decision variable `[E, horizon, dim]`.
+//!
+//! `configure` once per batch of episodes (shape and bounds), then `solve` per replan. Every
+//! solver draws its candidates on the host from the caller's per-episode streams (one per env,
+//! see [`super::rng`]), so a plan does not depend on its batch and every backend scores the same
+//! candidates; costs come only through the cost function (in practice the `WorldModel` seam).
+//! A solve starts cold unless the caller said, with `shift(executed)`, how many steps of the
+//! last plan were executed: the next solve then warm-starts from that plan shifted by as many
+//! steps (and, for iCEM, from its kept elites shifted the same way). `forget` drops it.
+use super::cem::{gaussian, PlanShape, Solution};
+use super::config::{CemConfig, EmpiricalConfig, SolverConfig};
+use super::empirical::{empirical, MacroBank};
+use super::icem::Icem;
+use super::mppi::Mppi;
+use crate::backend::CandShape;
+use crate::{Error, Result};
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// Candidates `[E, N, horizon, dim]` to costs `[E, N]`.
+pub type CostFn<'a> = dyn FnMut(&[f32], CandShape) -> Result<Vec<f32>> + 'a;
+
+/// A box per coordinate of one step (`dim` values each), the same for every step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bounds {
+    pub lo: Vec<f32>,
+    pub hi: Vec<f32>,
+}
+
+impl Bounds {
+    pub fn new(lo: Vec<f32>, hi: Vec<f32>) -> Result<Self> {
+        if lo.is_empty() || lo.len() != hi.len() {
+            return Err(Error::input(format!("bounds have {} lower and {} upper values", lo.len(), hi.len())));
+        }
+        if let Some(j) = (0..lo.len()).find(|&j| !(lo[j].is_finite() && hi[j].is_finite() && lo[j] < hi[j])) {
+            return Err(Error::input(format!("bound {j} is [{}, {}]: need finite lo < hi", lo[j], hi[j])));
+        }
+        Ok(Bounds { lo, hi })
+    }
+
+    /// Clips a plan-shaped row (`[horizon, dim]`) in place.
+    pub fn clip(&self, row: &mut [f32]) {
+        let d = self.lo.len();
+        for (i, v) in row.iter_mut().enumerate() {
+            *v = v.clamp(self.lo[i % d], self.hi[i % d]);
+        }
+    }
+}
+
+pub trait Solver {
+    /// "cem", "empirical", "icem" or "mppi".
+    fn name(&self) -> &'static str;
+    /// Starts a new batch of episodes: the problem shape and, where the solver clips, the
+    /// bounds of one step. Drops every warm start.
+    fn configure(&mut self, shape: PlanShape, bounds: Option<Bounds>) -> Result<()>;
+    /// One batched solve; `rngs` holds one stream per env.
+    fn solve(&mut self, rngs: &mut [ChaCha8Rng], cost: &mut CostFn<'_>) -> Result<Solution>;
+    /// The first `executed` steps of the last plan ran: the next solve warm-starts from the
+    /// rest. Without this call the next solve starts cold.
+    fn shift(&mut self, executed: usize);
+    /// Drops the warm start (a stage change).
+    fn forget(&mut self);
+}
+
+/// The solver of `cfg`; `bank` is required by empirical-macro CEM.
+pub fn build(cfg: &SolverConfig, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn Solver>> {
+    cfg.validate("solver")?;
+    Ok(match cfg {
+        SolverConfig::Gaussian(c) => Box::new(GaussianCem::new(c.clone())),
+        SolverConfig::Empirical(c) => {
+            let bank = bank.ok_or_else(|| Error::input("empirical-macro CEM needs a macro bank (build one from the training actions)"))?;
+            Box::new(EmpiricalCem { cfg: c.clone(), bank, shape: None })
+        }
+        SolverConfig::Icem(c) => Box::new(Icem::new(c.clone())),
+        SolverConfig::Mppi(c) => Box::new(Mppi::new(c.clone())),
+    })
+}
+
+pub(crate) fn configured(shape: Option<PlanShape>, what: &str) -> Result<PlanShape> {
+    shape.ok_or_else(|| Error::input(format!("{what} solver used before configure")))
+}
+
+/// Gaussian CEM ([`gaussian`]) behind the trait: the warm start is the last plan (mean, or
+/// best with `return_best`) shifted and zero-padded.
+pub struct GaussianCem {
+    cfg: CemConfig,
+    shape: Option<PlanShape>,
+    last: Option<Vec<f32>>,
+    warm: Option<Vec<f32>>,
+}
+
+impl GaussianCem {
+    pub fn new(cfg: CemConfig) -> Self {
+        GaussianCem { cfg, shape: None, last: None, warm: None }
+    }
+}
+
+impl Solver for GaussianCem {
+    fn name(&self) -> &'static str {
+        "cem"
+    }
+    fn configure(&mut self, shape: PlanShape, _bounds: Option<Bounds>) -> Result<()> {
+        self.shape = Some(shape);
+        self.forget();
+        Ok(())
+    }
+    fn solve(&mut self, rngs: &mut [ChaCha8Rng], cost: &mut CostFn<'_>) -> Result<Solution> {
+        let shape = configured(self.shape, "CEM")?;
+        let init = self.warm.take();
+        let sol = gaussian(&self.cfg, shape, init.as_deref(), rngs, |c, s| cost(c, s))?;
+        self.last = Some(sol.plan.clone());
+        Ok(sol)
+    }
+    fn shift(&mut self, executed: usize) {
+        if let (Some(last), Some(shape)) = (&self.last, self.shape) {
+            self.warm = Some(super::cem::shift_plan(last, shape, executed));
+        }
+    }
+    fn forget(&mut self) {
+        self.last = None;
+        self.warm = None;
+    }
+}
+
+/// Empirical-macro CEM ([`empirical`]) behind the trait. It has no warm start: every solve
+/// redraws its anchors from the bank.
+pub struct EmpiricalCem {
+    cfg: EmpiricalConfig,
+    bank: Arc<MacroBank>,
+    shape: Option<PlanShape>,
+}
+
+impl Solver for EmpiricalCem {
+    fn name(&self) -> &'static str {
+        "empirical"
+    }
+    fn configure(&mut self, shape: PlanShape, _bounds: Option<Bounds>) -> Result<()> {
+        self.shape = Some(shape);
+        Ok(())
+    }
+    fn solve(&mut self, rngs: &mut [ChaCha8Rng], cost: &mut CostFn<'_>) -> Result<Solution> {
+        let shape = configured(self.shape, "empirical CEM")?;
+        empirical(&self.cfg, &self.bank, shape, rngs, |c, s| cost(c, s))
+    }
+    fn shift(&mut self, _executed: usize) {}
+    fn forget(&mut self) {}
+}

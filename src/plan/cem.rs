@@ -91,10 +91,7 @@ where
             let ce = &costs[e * n..(e + 1) * n];
             let xe = &cands[e * n * per..(e + 1) * n * per];
             let idx = elites(ce, cfg.topk);
-            if ce[idx[0]] < best_cost[e] {
-                best_cost[e] = ce[idx[0]];
-                best[e * per..(e + 1) * per].copy_from_slice(&xe[idx[0] * per..(idx[0] + 1) * per]);
-            }
+            keep_best(ce, xe, idx[0], &mut best_cost[e], &mut best[e * per..(e + 1) * per]);
             let (m, s) = (&mut mean[e * per..(e + 1) * per], &mut std[e * per..(e + 1) * per]);
             elite_stats(xe, per, &idx, 1, m, s);
             if let Some(floor) = cfg.min_std {
@@ -149,6 +146,16 @@ pub fn refit(rows: &[f32], costs: &[f32], per: usize, k: usize, ddof: usize) -> 
     let (mut mean, mut std) = (vec![0.0; per], vec![0.0; per]);
     elite_stats(rows, per, &idx, ddof, &mut mean, &mut std);
     Ok(Elites { idx, mean, std })
+}
+
+/// Keeps candidate `i` of one env's candidates `xe` (`[N, per]`) as its best when its cost
+/// beats `best_cost`.
+pub(crate) fn keep_best(costs: &[f32], xe: &[f32], i: usize, best_cost: &mut f32, best: &mut [f32]) {
+    if costs[i] < *best_cost {
+        let per = best.len();
+        *best_cost = costs[i];
+        best.copy_from_slice(&xe[i * per..(i + 1) * per]);
+    }
 }
 
 /// Indices of the `k` lowest costs, lowest first; ties go to the lower index so the choice is

@@ -6,9 +6,9 @@
 //! new tail from a fresh sample; later iterations: the previous iteration's kept elites) and, in
 //! the last iteration, the mean itself. The refit blends the elite mean and std (ddof 0) with
 //! the old ones by `momentum`.
-use super::cem::{check_costs, check_shape, elite_stats, elites, shift_plan, PlanShape, Solution};
+use super::cem::{check_costs, check_shape, elite_stats, elites, keep_best, shift_plan, PlanShape, Solution};
 use super::config::IcemConfig;
-use super::solver::{configured, Bounds, CostFn, Solver};
+use super::solver::{clip_bounds, configured, Bounds, CostFn, Solver};
 use crate::{Error, Result};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -120,13 +120,8 @@ impl Solver for Icem {
     }
 
     fn configure(&mut self, shape: PlanShape, bounds: Option<Bounds>) -> Result<()> {
-        if let Some(b) = &bounds {
-            if b.lo.len() != shape.dim {
-                return Err(Error::input(format!("iCEM bounds cover {} coordinates, the plan's steps have {}", b.lo.len(), shape.dim)));
-            }
-        }
+        self.bounds = clip_bounds(shape, bounds, self.cfg.clip, "iCEM")?;
         self.shape = Some(shape);
-        self.bounds = if self.cfg.clip { bounds } else { None };
         self.forget();
         Ok(())
     }
@@ -193,10 +188,7 @@ impl Solver for Icem {
                 let ce = &costs[e * n..(e + 1) * n];
                 let xe = &cands[e * n * per..(e + 1) * n * per];
                 let idx = elites(ce, k);
-                if ce[idx[0]] < best_cost[e] {
-                    best_cost[e] = ce[idx[0]];
-                    best[e * per..(e + 1) * per].copy_from_slice(&xe[idx[0] * per..(idx[0] + 1) * per]);
-                }
+                keep_best(ce, xe, idx[0], &mut best_cost[e], &mut best[e * per..(e + 1) * per]);
                 elite_stats(xe, per, &idx, 0, &mut em, &mut es);
                 let a = cfg.momentum;
                 let (m, s) = (&mut mean[e * per..(e + 1) * per], &mut std[e * per..(e + 1) * per]);

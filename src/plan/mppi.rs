@@ -3,10 +3,10 @@
 //! `samples - 1` perturbations `mean + var_scale * noise_decay^i * N(0, 1)`, clipped to the
 //! bounds; the new mean is the average of the `topk` lowest-cost candidates weighted by
 //! exp(-(c - c_min) / lambda), with the costs first rescaled to [0, 1] when `normalize`.
-use super::cem::{check_costs, check_shape, elites, shift_plan, PlanShape, Solution};
+use super::cem::{check_costs, check_shape, elites, keep_best, shift_plan, PlanShape, Solution};
 use super::config::MppiConfig;
-use super::solver::{configured, Bounds, CostFn, Solver};
-use crate::{Error, Result};
+use super::solver::{clip_bounds, configured, Bounds, CostFn, Solver};
+use crate::Result;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -42,13 +42,8 @@ impl Solver for Mppi {
     }
 
     fn configure(&mut self, shape: PlanShape, bounds: Option<Bounds>) -> Result<()> {
-        if let Some(b) = &bounds {
-            if b.lo.len() != shape.dim {
-                return Err(Error::input(format!("MPPI bounds cover {} coordinates, the plan's steps have {}", b.lo.len(), shape.dim)));
-            }
-        }
+        self.bounds = clip_bounds(shape, bounds, self.cfg.clip, "MPPI")?;
         self.shape = Some(shape);
-        self.bounds = if self.cfg.clip { bounds } else { None };
         self.forget();
         Ok(())
     }
@@ -84,10 +79,7 @@ impl Solver for Mppi {
                 let ce = &costs[e * n..(e + 1) * n];
                 let xe = &cands[e * n * per..(e + 1) * n * per];
                 let idx = elites(ce, cfg.topk);
-                if ce[idx[0]] < best_cost[e] {
-                    best_cost[e] = ce[idx[0]];
-                    best[e * per..(e + 1) * per].copy_from_slice(&xe[idx[0] * per..(idx[0] + 1) * per]);
-                }
+                keep_best(ce, xe, idx[0], &mut best_cost[e], &mut best[e * per..(e + 1) * per]);
                 let sel: Vec<f32> = idx.iter().map(|&i| ce[i]).collect();
                 let w = mppi_weights(&sel, cfg.lambda, cfg.normalize);
                 let m = &mut mean[e * per..(e + 1) * per];

@@ -76,6 +76,17 @@ pub fn build(cfg: &SolverConfig, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn
     })
 }
 
+/// The bounds a clipping solver keeps: checked against the step width, dropped when `clip`
+/// is off.
+pub(crate) fn clip_bounds(shape: PlanShape, bounds: Option<Bounds>, clip: bool, what: &str) -> Result<Option<Bounds>> {
+    if let Some(b) = &bounds {
+        if b.lo.len() != shape.dim {
+            return Err(Error::input(format!("{what} bounds cover {} coordinates, the plan's steps have {}", b.lo.len(), shape.dim)));
+        }
+    }
+    Ok(if clip { bounds } else { None })
+}
+
 pub(crate) fn configured(shape: Option<PlanShape>, what: &str) -> Result<PlanShape> {
     shape.ok_or_else(|| Error::input(format!("{what} solver used before configure")))
 }

@@ -126,9 +126,9 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
     // (weights or --simulator, variant, preset, extra flags, low-level candidate block steps per
     // episode when it is fixed by hand: d = 25, budget 50, r = 5 blocks = 25 steps, so 2 solves.)
     let cases: &[(&str, &str, &str, Vec<&str>, Option<u64>)] = &[
-        (&lewm, "flat", "pusht-d25-icem", icem.to_vec(), None),
-        (&lewm, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
-        (&model, "hilewm", "pusht-d25-mppi", [mppi, high_icem].concat(), None),
+        (lewm.as_str(), "flat", "pusht-d25-icem", icem.to_vec(), None),
+        (lewm.as_str(), "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
+        (model.as_str(), "hilewm", "pusht-d25-mppi", [mppi, high_icem].concat(), None),
         (sim, "flat", "pusht-d25", cem.to_vec(), Some(2 * 2 * 16 * 5)),
         (sim, "flat", "pusht-d25-icem", icem.to_vec(), None),
         (sim, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),

@@ -175,7 +175,7 @@ fn simulator_model_rollouts_are_the_env_itself() {
     // At the goal the cost is zero; one threshold away in position it is one.
     let at = env.snapshot();
     let mut g = latent(&at);
-    assert_eq!(goal_cost(&g, &at), 0.0);
+    assert!(goal_cost(&g, &at) < 1e-9, "zero up to the f32 rounding of the latent");
     g[0] += 20.0;
     assert!((goal_cost(&g, &at) - 1.0).abs() < 1e-5);
     // Frames and the high level are refused with a reason.

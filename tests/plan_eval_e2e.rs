@@ -132,7 +132,6 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
         (sim, "flat", "pusht-d25", cem.to_vec(), Some(2 * 2 * 16 * 5)),
         (sim, "flat", "pusht-d25-icem", icem.to_vec(), None),
         (sim, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
-        (sim, "oracle", "pusht-d25-staged", [cem, &["--set", "high.solver.samples=16", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4"]].concat(), None),
     ];
     for (i, (w, variant, preset, extra, steps)) in cases.iter().enumerate() {
         let out = dir.join(format!("s{i}.jsonl"));

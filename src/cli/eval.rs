@@ -20,7 +20,7 @@ pub enum EvalCmd {
         #[arg(long, conflicts_with = "simulator")]
         weights: Option<PathBuf>,
         /// Plan with PushT's own simulator as the world model (true states as latents): the
-        /// planner's ceiling. Flat and oracle variants only; no weights, no backend.
+        /// planner's ceiling. The flat variant only; no weights, no backend.
         #[arg(long)]
         simulator: bool,
         #[command(flatten)]

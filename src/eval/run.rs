@@ -148,14 +148,14 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, prog
 }
 
 /// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
-/// latents are the true states, goals and oracle waypoints included, and actions are z-scored
-/// with the episodes' dataset statistics. Flat and oracle only (the simulator has no p_hi).
+/// latents are the true states, goals included, and actions are z-scored
+/// with the episodes' dataset statistics. Flat only (the simulator has no p_hi).
 pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
-    if !matches!(cfg.variant, Variant::Flat | Variant::Oracle) {
+    if cfg.variant != Variant::Flat {
         return Err(Error::config(format!(
-            "the simulator model has no high level (no p_hi, no macro encoder): variant {} cannot run on it; use flat or oracle",
+            "the simulator model has no high level (no p_hi, no macro encoder): variant {} cannot run on it; use flat",
             cfg.variant.name()
         )));
     }
@@ -164,14 +164,7 @@ pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut d
     let mut sim = SimulatorModel::new(stats.clone())?;
     let eps = check_cell(cfg, &sim, data)?;
     let ids = (0..eps.len() as u64).collect();
-    let mut episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
-    if cfg.variant == Variant::Oracle {
-        let dur = cfg.stage_duration();
-        let w = (1..=cfg.stages())
-            .map(|k| latents(eps.iter().map(|e| Snapshot { state: ds.state((e.row + k * dur).min(e.goal_row)), carried: [0.0; 3] })))
-            .collect::<Result<Vec<_>>>()?;
-        episodes.waypoints = Some(w);
-    }
+    let episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
     let pol = policy(cfg, &sim, stats, None)?;
     execute(cfg, &mut sim, pol, &episodes, &eps, Observe::States, setup, progress)
 }

@@ -11,7 +11,7 @@
 //! It lives in `eval`, not in `backend`: it needs the env, and the backend layer (models) must
 //! not know the env, nor the plan layer rapier. Observations reach it as states, not frames:
 //! the eval loop (see `cell::Observe::States`) hands it the envs' snapshots as latents and
-//! `encode` refuses frames. It has no high level, so it runs the flat and oracle variants.
+//! `encode` refuses frames. It has no high level, so it runs the flat variant only.
 use crate::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::env::pusht::geometry::{angle_distance, SUCCESS_ANGLE_RAD, SUCCESS_POS_PX};
 use crate::env::pusht::{PushT, Snapshot, State};
@@ -133,11 +133,11 @@ impl WorldModel for SimulatorModel {
     }
 
     fn high_costs(&mut self, _ctx: &Latents, _goal: &Latents, _cands: &[f32], _shape: CandShape) -> Result<Vec<f32>> {
-        Err(Error::input("the simulator model has no high level (no macro actions): run the flat or oracle variant"))
+        Err(Error::input("the simulator model has no high level (no macro actions): run the flat variant"))
     }
 
     fn high_rollout(&mut self, _ctx: &Latents, _macros: &[f32], _shape: CandShape) -> Result<Latents> {
-        Err(Error::input("the simulator model has no high level (no macro actions): run the flat or oracle variant"))
+        Err(Error::input("the simulator model has no high level (no macro actions): run the flat variant"))
     }
 
     fn encode_macros(&mut self, _chunks: &[f32], _lens: &[u32], _shape: ChunkShape) -> Result<Vec<f32>> {

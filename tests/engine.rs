@@ -1,12 +1,12 @@
 //! Engine: weight files, configs, the CPU reference math and its exact savings.
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
-use hilewm::model::config::ModelConfig;
+use hilewm::model::config::{Layout, ModelConfig};
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
 use hilewm::model::predictor::Savings;
 use hilewm::tensor::max_rel_err;
-use hilewm::weights::{model_file, Entry, LoadedWeights, TensorFile};
+use hilewm::weights::{config_of, model_file, sha256_hex, Entry, LoadedWeights, ModelSource, TensorFile};
 use hilewm::Error;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -319,4 +319,136 @@ fn erf_is_accurate_to_a_few_ulp() {
         worst = worst.max((hilewm::model::ops::erf(x) as f64 - libm::erf(x as f64)).abs());
     }
     assert!(worst < 5e-7, "max abs error {worst:e}");
+}
+
+// ----- split Hi-LeWM files: the high level alone, naming the LeWM file it completes -----
+
+const HIGH_LEVEL: [&str; 4] = ["high_predictor.", "high_pred_proj.", "latent_action_encoder.", "macro_to_condition."];
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny").join(name)
+}
+
+/// The whole Hi-LeWM fixture cut into `dir/lewm.safetensors` (its low level, LeWM names and
+/// config) and `dir/hi/hilewm.safetensors` (its high level, naming `../lewm.safetensors`).
+/// `edit_low` changes the LeWM file before its digest is recorded. Returns the Hi-LeWM path.
+fn split_fixture(dir: &str, edit_low: impl FnOnce(&mut TensorFile)) -> std::path::PathBuf {
+    let whole = TensorFile::read(fixture("model.safetensors")).unwrap();
+    let cfg = LoadedWeights::load(fixture("model.safetensors")).unwrap().config;
+    let lewm_cfg = ModelConfig { layout: Layout::Lewm, high: None, ..cfg };
+    let (mut low, mut high) = (TensorFile::new(), TensorFile::new());
+    for (k, e) in &whole.tensors {
+        if HIGH_LEVEL.iter().any(|p| k.starts_with(p)) {
+            high.insert(k.clone(), e.clone());
+        } else {
+            let k = k.strip_prefix("low_").unwrap_or(k);
+            low.insert(k.to_string(), e.clone());
+        }
+    }
+    low.metadata.insert("config".into(), lewm_cfg.to_json().to_string());
+    edit_low(&mut low);
+    let low_path = tmp(&format!("{dir}/lewm.safetensors"));
+    std::fs::create_dir_all(low_path.parent().unwrap().join("hi")).unwrap();
+    low.write(&low_path).unwrap();
+    high.metadata = whole.metadata.clone();
+    high.metadata.insert("low_level_file".into(), "../lewm.safetensors".into());
+    high.metadata.insert("low_level_sha256".into(), sha256_hex(&std::fs::read(&low_path).unwrap()));
+    let hi_path = low_path.with_file_name("hi/hilewm.safetensors");
+    high.write(&hi_path).unwrap();
+    hi_path
+}
+
+fn hilewm_cli(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).output().unwrap()
+}
+
+fn load_err(path: &std::path::Path) -> String {
+    LoadedWeights::load(path).err().expect("an error").to_string()
+}
+
+#[test]
+fn split_hilewm_loads_and_runs_like_the_whole_file() {
+    let hi = split_fixture("split-ok", |_| {});
+    let (a, b) = (LoadedWeights::load(fixture("model.safetensors")).unwrap(), LoadedWeights::load(&hi).unwrap());
+    assert_eq!(a.config, b.config);
+    assert_eq!(a.dtypes, b.dtypes);
+    assert_eq!(a.params.len(), b.params.len());
+    for (k, t) in &a.params {
+        assert_eq!((&t.shape, &t.data), (&b.params[k].shape, &b.params[k].data), "{k}");
+    }
+    let src = ModelSource::read(&hi).unwrap();
+    assert_eq!(src.files(), [hi.as_path(), hi.parent().unwrap().join("../lewm.safetensors").as_path()]);
+    // `hilewm forward` on the pair writes the same bytes as on the whole file.
+    let mut outs = Vec::new();
+    for (w, out) in [(fixture("model.safetensors"), tmp("split-ok/whole-out.safetensors")), (hi.clone(), tmp("split-ok/split-out.safetensors"))] {
+        let o = hilewm_cli(&["forward".as_ref(), "--weights".as_ref(), w.as_os_str(), "--inputs".as_ref(),
+            fixture("inputs.safetensors").as_os_str(), "--out".as_ref(), out.as_os_str(), "--threads".as_ref(), "1".as_ref()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        outs.push(std::fs::read(&out).unwrap());
+    }
+    assert!(outs[0] == outs[1], "forward outputs differ between the whole file and the split pair");
+    let o = hilewm_cli(&["inspect".as_ref(), hi.as_os_str()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && text.contains("low level: ") && text.contains("validation: ok"), "{text}");
+}
+
+#[test]
+fn split_hilewm_with_a_changed_missing_or_foreign_lewm_is_a_clear_error() {
+    // Changed after the Hi-LeWM file was written: the digests differ.
+    let hi = split_fixture("split-changed", |_| {});
+    let low = hi.parent().unwrap().join("../lewm.safetensors");
+    let recorded = sha256_hex(&std::fs::read(&low).unwrap());
+    let mut f = TensorFile::read(&low).unwrap();
+    f.insert("projector.net.0.bias", Entry::from_f32(vec![64], &[0.5; 64]));
+    f.write(&low).unwrap();
+    let now = sha256_hex(&std::fs::read(&low).unwrap());
+    let e = load_err(&hi);
+    for needle in ["hilewm.safetensors", "lewm.safetensors", recorded.as_str(), now.as_str()] {
+        assert!(e.contains(needle), "'{needle}' not in: {e}");
+    }
+    // Missing.
+    std::fs::remove_file(&low).unwrap();
+    let e = load_err(&hi);
+    assert!(e.contains("hilewm.safetensors") && e.contains("lewm.safetensors") && e.contains("cannot be read"), "{e}");
+    // Another LeWM (other config), digest recorded: not this Hi-LeWM's low level.
+    let hi = split_fixture("split-foreign", |f| {
+        let mut cfg = config_of(f, std::path::Path::new("lewm.safetensors")).unwrap();
+        cfg.history = 1;
+        f.metadata.insert("config".into(), cfg.to_json().to_string());
+    });
+    let e = load_err(&hi);
+    assert!(e.contains("is not the low level of") && e.contains("differs in history_size"), "{e}");
+    // A referenced digest without a file name, and a whole Hi-LeWM file as the low level.
+    let mut f = TensorFile::read(&hi).unwrap();
+    f.metadata.remove("low_level_file");
+    f.write(&hi).unwrap();
+    assert!(load_err(&hi).contains("has 'low_level_sha256' but no 'low_level_file'"));
+    let low = hi.parent().unwrap().join("../lewm.safetensors");
+    std::fs::copy(fixture("model.safetensors"), &low).unwrap();
+    f.metadata.insert("low_level_file".into(), "../lewm.safetensors".into());
+    f.metadata.insert("low_level_sha256".into(), sha256_hex(&std::fs::read(&low).unwrap()));
+    f.write(&hi).unwrap();
+    assert!(load_err(&hi).contains("is a Hi-LeWM file"), "{}", load_err(&hi));
+}
+
+#[test]
+fn split_hilewm_reports_every_tensor_problem_by_file() {
+    let hi = split_fixture("split-bad", |f| {
+        f.tensors.remove("predictor.pos_embedding");
+        f.insert("low_predictor.pos_embedding", Entry::from_f32(vec![1, 3, 32], &[0.0; 96]));
+    });
+    let mut f = TensorFile::read(&hi).unwrap();
+    f.tensors.remove("macro_to_condition.bias");
+    f.insert("encoder.layernorm.bias", Entry::from_f32(vec![32], &[0.0; 32]));
+    f.write(&hi).unwrap();
+    let e = load_err(&hi);
+    for needle in [
+        "lewm.safetensors: missing: 'predictor.pos_embedding'",
+        "lewm.safetensors: unexpected: 'low_predictor.pos_embedding'",
+        "hilewm.safetensors: missing: 'macro_to_condition.bias'",
+        "hilewm.safetensors: unexpected: 'encoder.layernorm.bias'",
+        "4 problems",
+    ] {
+        assert!(e.contains(needle), "'{needle}' not in:\n{e}");
+    }
 }

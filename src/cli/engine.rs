@@ -5,7 +5,7 @@ use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
-use hilewm::weights::{config_of, model_file, LoadedWeights, TensorFile};
+use hilewm::weights::{model_file, LoadedWeights, ModelSource, TensorFile};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -102,9 +102,12 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
 }
 
 fn inspect(path: &PathBuf) -> Result<()> {
-    let file = TensorFile::read(path)?;
-    let cfg = config_of(&file, path)?;
+    let src = ModelSource::read(path)?;
+    let cfg = src.config.clone();
     println!("file: {}", path.display());
+    if let Some(low) = &src.low_level {
+        println!("low level: {} (sha256 {}, as recorded)", low.path.display(), low.sha256);
+    }
     println!("layout: {:?}", cfg.layout);
     println!("config: {}", serde_json::to_string_pretty(&cfg.to_json())?);
     let specs = expected_tensors(&cfg);
@@ -125,11 +128,13 @@ fn inspect(path: &PathBuf) -> Result<()> {
     }
     println!("  {:<24} {:>12}", "total", group(total));
     let mut dtypes: BTreeMap<String, usize> = BTreeMap::new();
-    for e in file.tensors.values() {
+    let files = std::iter::once(&src.file).chain(src.low_level.as_ref().map(|l| &l.file));
+    let entries: Vec<_> = files.flat_map(|f| f.tensors.values()).collect();
+    for e in &entries {
         *dtypes.entry(format!("{:?}", e.dtype)).or_default() += 1;
     }
-    println!("tensors: {} ({})", file.tensors.len(), dtypes.iter().map(|(d, n)| format!("{n} {d}")).collect::<Vec<_>>().join(", "));
-    match LoadedWeights::from_file(&file, cfg) {
+    println!("tensors: {} ({})", entries.len(), dtypes.iter().map(|(d, n)| format!("{n} {d}")).collect::<Vec<_>>().join(", "));
+    match src.validate() {
         Ok(_) => println!("validation: ok"),
         Err(e) => {
             println!("validation: FAILED\n{e}");

@@ -2,8 +2,15 @@
 """Write a trained model as the shipped f16 file and check it: `hilewm forward` against the
 twin on the stored weights, the pose probe, the file size.
 
+    python train/ship_weights.py --src /work/runs/lewm/run/lewm.safetensors \
+        --out weights/pusht/lewm.safetensors --hilewm /work/bin/hilewm --data /work/runs/data64
     python train/ship_weights.py --src /work/runs/high/run/hilewm.safetensors \
-        --out weights/pusht/hilewm.safetensors --hilewm /work/bin/hilewm --data /work/runs/data64
+        --out weights/pusht/hilewm.safetensors --low-level weights/pusht/lewm.safetensors \
+        --hilewm /work/bin/hilewm --data /work/runs/data64
+
+With --low-level, a Hi-LeWM model is written split: the high level only, naming the shipped LeWM
+file (path relative to the output's folder, and its sha256), which must hold the model's low
+level as stored; every check then runs on the pair.
 """
 from __future__ import annotations
 
@@ -25,6 +32,8 @@ def main(argv=None):
     p.add_argument("--src", required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--dtype", default="f16", choices=["f32", "f16", "bf16"])
+    p.add_argument("--low-level", metavar="LEWM_FILE",
+                   help="write a Hi-LeWM model's high level only, on this LeWM file as its low level")
     p.add_argument("--hilewm", help="hilewm binary for the forward check")
     p.add_argument("--data", help="dataset with frames: also run the pose probe on the shipped file")
     p.add_argument("--heldout-episodes", type=int, default=200)
@@ -35,8 +44,10 @@ def main(argv=None):
     from safetensors import safe_open
     with safe_open(a.src, framework="pt") as f:
         meta = {k: v for k, v in (f.metadata() or {}).items() if k != "config"}
-    atomic_export(lambda t: save_model(model, t, a.dtype, extra_metadata=meta), Path(a.out))
+    atomic_export(lambda t: save_model(model, t, a.dtype, extra_metadata=meta, low_level=a.low_level), Path(a.out))
     rec = {"out": a.out, "bytes": Path(a.out).stat().st_size, "dtype": a.dtype}
+    if a.low_level:
+        rec["low_level"] = {"file": a.low_level, "bytes": Path(a.low_level).stat().st_size}
     if a.hilewm:
         rec["hilewm_forward_rel_err"] = check_with_hilewm(a.out, a.hilewm)
     if a.data:

@@ -1,12 +1,19 @@
-"""safetensors export and import with the config in `__metadata__["config"]` (spec/models.md 3).
+"""safetensors export and import with the config (the upstream model tree as JSON) in
+`__metadata__["config"]`.
 
 Keys are the upstream names, no prefix. The ViT layer keys can be written in transformers 4.x
 names (as released) or 5.x names; loading accepts both, as the Rust loader does.
+
+A Hi-LeWM file is whole, or split: it holds the high level only, and its metadata names the LeWM
+file that is its low level (`low_level_file`, relative to its own folder) with that file's
+sha256 (`low_level_sha256`), so a shipped LeWM and the Hi-LeWM on it store the low level once.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import re
 from collections import OrderedDict
 from pathlib import Path
@@ -16,7 +23,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from .config import ModelConfig
-from .models import build
+from .models import HiJEPA, build
 
 DTYPES = {"f32": torch.float32, "f16": torch.float16, "bf16": torch.bfloat16}
 
@@ -73,12 +80,82 @@ def export_tensors(model, dtype="f32", vit_names=4, counters=True) -> "OrderedDi
     return out
 
 
-def save_model(model, path, dtype="f32", vit_names=4, counters=True, extra_metadata=None) -> None:
+LOW_LEVEL_FILE = "low_level_file"
+LOW_LEVEL_SHA256 = "low_level_sha256"
+HIGH_LEVEL = tuple(m + "." for m in HiJEPA.HIGH_MODULES)
+LEWM_MODULES = ("encoder.", "projector.", "action_encoder.", "predictor.", "pred_proj.")
+
+
+def hilewm_name(lewm_key: str) -> str:
+    """A LeWM tensor's name in a Hi-LeWM model: `predictor.*` -> `low_predictor.*`, `pred_proj.*`
+    -> `low_pred_proj.*`; the encoder, projector and action encoder keep theirs."""
+    for old, new in (("predictor.", "low_predictor."), ("pred_proj.", "low_pred_proj.")):
+        if lewm_key.startswith(old):
+            return new + lewm_key[len(old):]
+    return lewm_key
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def save_model(model, path, dtype="f32", vit_names=4, counters=True, extra_metadata=None, low_level=None) -> None:
+    """Writes `model` with its config. `low_level`: a LeWM file that holds this Hi-LeWM model's
+    low level (checked: its config and every tensor, as stored); then only the high level is
+    written, naming that file (relative to `path`'s folder) and its sha256."""
     meta = {"config": model.config.to_json_string()}
-    if extra_metadata:
-        meta.update(extra_metadata)
+    meta.update(extra_metadata or {})
+    for k in (LOW_LEVEL_FILE, LOW_LEVEL_SHA256):
+        meta.pop(k, None)
+    tensors = export_tensors(model, dtype, vit_names, counters)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    save_file(export_tensors(model, dtype, vit_names, counters), str(path), metadata=meta)
+    if low_level is not None:
+        _check_holds_low_level(model, low_level)
+        tensors = OrderedDict((k, v) for k, v in tensors.items() if k.startswith(HIGH_LEVEL))
+        rel = os.path.relpath(Path(low_level).resolve(), Path(path).resolve().parent)
+        meta[LOW_LEVEL_FILE] = Path(rel).as_posix()
+        meta[LOW_LEVEL_SHA256] = file_sha256(low_level)
+    save_file(tensors, str(path), metadata=meta)
+
+
+def _check_holds_low_level(model, low_level) -> None:
+    """`low_level` must be a LeWM file of `model`'s low level, each tensor equal to the model's
+    rounded to the file's dtype, so the split pair loads as the model it was written from."""
+    if model.config.high is None:
+        raise ValueError(f"only a Hi-LeWM model can be written on a low-level file ({low_level}); this is a LeWM")
+    _check_low_config(read_config(low_level), model.config, low_level, "the model being written")
+    meta, low = _read_tensors(low_level)
+    if LOW_LEVEL_FILE in meta:
+        raise ValueError(f"{low_level} names a low-level file itself; the low level must be a whole LeWM file")
+    state = model.state_dict()
+    counter = lambda k: k.endswith("num_batches_tracked")  # noqa: E731
+    held = {hilewm_name(k) for k in low}
+    differ = [k for k, v in low.items() if not counter(k)
+              and (hilewm_name(k) not in state or not torch.equal(state[hilewm_name(k)].to("cpu", v.dtype), v))]
+    differ += [f"{k} (missing)" for k in state if not k.startswith(HIGH_LEVEL) and not counter(k) and k not in held]
+    if differ:
+        raise ValueError(f"{low_level} does not hold the model's low level: {len(differ)} tensors differ or are "
+                         f"not in it ({', '.join(differ[:5])}{', ...' if len(differ) > 5 else ''})")
+
+
+def _check_low_config(low_cfg: ModelConfig, config: ModelConfig, low_path, of) -> None:
+    if low_cfg.layout != "lewm":
+        raise ValueError(f"{low_path} is a Hi-LeWM file; the low level of {of} must be a LeWM file")
+    want = config.lewm_only()
+    if low_cfg != want:
+        a, b = low_cfg.to_json(), want.to_json()
+        keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        raise ValueError(f"{low_path} is not the low level of {of}: its config differs in {', '.join(keys) or 'values'}")
+
+
+def _read_tensors(path):
+    """(metadata, tensors under canonical names) of a safetensors file."""
+    with safe_open(str(path), framework="pt") as f:
+        return (f.metadata() or {}), {canonical_key(k): f.get_tensor(k) for k in f.keys()}
 
 
 def read_config(path) -> ModelConfig:
@@ -96,23 +173,53 @@ def load_model(path, dtype=torch.float32, config: ModelConfig | None = None):
     """Build the model of the file's config and load its tensors (widened to `dtype`), in eval mode."""
     config = config or read_config(path)
     model = build(config)
-    tensors = {}
-    with safe_open(str(path), framework="pt") as f:
-        for k in f.keys():
-            tensors[canonical_key(k)] = f.get_tensor(k)
+    meta, tensors = _read_tensors(path)
+    split = []
+    if LOW_LEVEL_FILE in meta:
+        tensors, split = _with_low_level(path, meta, config, tensors)
+    elif LOW_LEVEL_SHA256 in meta:
+        raise ValueError(f"{path}: has '{LOW_LEVEL_SHA256}' but no '{LOW_LEVEL_FILE}' in its metadata")
     want = model.state_dict()
     missing = [k for k in want if k not in tensors and not k.endswith("num_batches_tracked")]
     unexpected = [k for k in tensors if k not in want]
     shapes = [f"{k}: file {list(tensors[k].shape)} != model {list(want[k].shape)}"
               for k in want if k in tensors and tensors[k].shape != want[k].shape]
     bad = [f"{k} is not finite" for k, v in tensors.items() if v.is_floating_point() and not torch.isfinite(v).all()]
-    problems = ([f"missing {k}" for k in missing] + [f"unexpected {k}" for k in unexpected] + shapes + bad)
+    problems = split + ([f"missing {k}" for k in missing] + [f"unexpected {k}" for k in unexpected] + shapes + bad)
     if problems:
         raise ValueError(f"{path}: " + "; ".join(problems))
     state = {k: (v.to(dtype) if v.is_floating_point() else v) for k, v in tensors.items()}
     model = model.to(dtype)
     model.load_state_dict(state, strict=False)
     return model.eval()
+
+
+def _with_low_level(path, meta, config: ModelConfig, high: dict):
+    """The tensors of a split Hi-LeWM file (`high`) and of the LeWM file it names, in Hi-LeWM
+    names, after checking that file's sha256 and config; and the tensors in the wrong file."""
+    name = meta[LOW_LEVEL_FILE]
+    if config.high is None:
+        raise ValueError(f"{path}: is a LeWM file but names a low-level file ('{LOW_LEVEL_FILE}': '{name}')")
+    want = meta.get(LOW_LEVEL_SHA256)
+    if want is None:
+        raise ValueError(f"{path}: names its low level '{name}' but has no '{LOW_LEVEL_SHA256}' to check it by")
+    low_path = Path(path).parent / name
+    if not low_path.is_file():
+        raise ValueError(f"{path}: its low level is the LeWM file {low_path} ('{LOW_LEVEL_FILE}': '{name}'), "
+                         "which does not exist")
+    got = file_sha256(low_path)
+    if got != want.lower():
+        raise ValueError(f"{path}: its low level {low_path} has sha256 {got}, but it was made for a LeWM file "
+                         f"with sha256 {want}: the LeWM file was changed or replaced")
+    _check_low_config(read_config(low_path), config, low_path, path)
+    low_meta, low = _read_tensors(low_path)
+    if LOW_LEVEL_FILE in low_meta:
+        raise ValueError(f"{low_path}: is the low level of {path} but names a low-level file itself")
+    wrong = [f"unexpected {k} in {path} (a split file holds the high level only)" for k in high if not k.startswith(HIGH_LEVEL)]
+    wrong += [f"unexpected {k} in {low_path} (not a LeWM tensor)" for k in low if not k.startswith(LEWM_MODULES)]
+    merged = {k: v for k, v in high.items() if k.startswith(HIGH_LEVEL)}
+    merged.update({hilewm_name(k): v for k, v in low.items() if k.startswith(LEWM_MODULES)})
+    return merged, wrong
 
 
 @torch.no_grad()

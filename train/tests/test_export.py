@@ -5,7 +5,8 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 import hilewm_train as h
-from hilewm_train.export import DTYPES, canonical_key, v5_key
+from hilewm_train.export import (DTYPES, HIGH_LEVEL, LOW_LEVEL_FILE, LOW_LEVEL_SHA256, canonical_key, file_sha256,
+                                   v5_key)
 from hilewm_train.reference import forward_all, random_inputs
 
 
@@ -100,3 +101,100 @@ def test_config_json_beside_the_file(tiny_model, tmp_path):
         h.read_config(p)
     (tmp_path / "config.json").write_text(tiny_model.config.to_json_string())
     assert h.load_model(p).config == tiny_model.config
+
+
+# ----- split Hi-LeWM files: the high level only, naming the LeWM file that is its low level -----
+
+def _lewm_of(hi):
+    """The LeWM that is `hi`'s low level."""
+    lewm = h.build(hi.config.lewm_only())
+    for name in ("encoder", "projector", "action_encoder"):
+        getattr(lewm, name).load_state_dict(getattr(hi, name).state_dict())
+    lewm.predictor.load_state_dict(hi.low_predictor.state_dict())
+    lewm.pred_proj.load_state_dict(hi.low_pred_proj.state_dict())
+    return lewm.eval()
+
+
+def _write_pair(hi, d, dtype="f32"):
+    low, out = d / "lewm.safetensors", d / "hi" / "hilewm.safetensors"
+    h.save_model(_lewm_of(hi), low, dtype=dtype)
+    h.save_model(hi, out, dtype=dtype, low_level=low)
+    return low, out
+
+
+def _set_metadata(path, **kv):
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+    save_file(load_file(str(path)), str(path), metadata={**meta, **kv})
+
+
+@pytest.mark.parametrize("dtype", ["f32", "f16"])
+def test_split_pair_loads_as_the_whole_file(tiny_model, tmp_path, dtype):
+    low, out = _write_pair(tiny_model, tmp_path, dtype)
+    with safe_open(str(out), framework="pt") as f:
+        meta, keys = f.metadata(), list(f.keys())
+    assert meta[LOW_LEVEL_FILE] == "../lewm.safetensors"
+    assert meta[LOW_LEVEL_SHA256] == file_sha256(low)
+    assert keys and all(k.startswith(HIGH_LEVEL) for k in keys)
+    h.save_model(tiny_model, tmp_path / "whole.safetensors", dtype=dtype)
+    whole, split = h.load_model(tmp_path / "whole.safetensors"), h.load_model(out)
+    assert split.config == whole.config
+    a, b = whole.state_dict(), split.state_dict()
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    inp = random_inputs(tiny_model.config, 3)
+    oa, ob = forward_all(whole, inp), forward_all(split, inp)
+    for k in oa:
+        assert torch.equal(oa[k], ob[k]), k
+
+
+def test_split_pair_with_a_changed_missing_or_foreign_lewm_is_a_clear_error(tiny_model, tmp_path):
+    low, out = _write_pair(tiny_model, tmp_path)
+    recorded = file_sha256(low)
+    t = load_file(str(low))
+    t["projector.net.0.bias"] = t["projector.net.0.bias"] + 1
+    with safe_open(str(low), framework="pt") as f:
+        save_file(t, str(low), metadata=f.metadata())
+    with pytest.raises(ValueError) as e:
+        h.load_model(out)
+    for needle in [str(out), str(low.name), recorded, file_sha256(low)]:
+        assert needle in str(e.value)
+    low.unlink()
+    with pytest.raises(ValueError, match="does not exist"):
+        h.load_model(out)
+    other = tiny_model.config.lewm_only()
+    other.history = 1
+    foreign = h.build(other)
+    h.save_model(foreign, low)
+    _set_metadata(out, low_level_sha256=file_sha256(low))
+    with pytest.raises(ValueError, match="is not the low level of .*differs in history_size"):
+        h.load_model(out)
+    _set_metadata(out, low_level_file="")
+    with pytest.raises(ValueError, match="does not exist"):
+        h.load_model(out)
+
+
+def test_split_writer_checks_the_lewm_holds_the_low_level(tiny_model, tmp_path):
+    low = tmp_path / "lewm.safetensors"
+    other = _lewm_of(tiny_model)
+    h.randomize_(other, 8)
+    h.save_model(other, low)
+    with pytest.raises(ValueError, match="does not hold the model's low level"):
+        h.save_model(tiny_model, tmp_path / "hilewm.safetensors", low_level=low)
+    with pytest.raises(ValueError, match="only a Hi-LeWM model"):
+        h.save_model(other, tmp_path / "x.safetensors", low_level=low)
+
+
+def test_split_pair_reports_tensors_in_the_wrong_file(tiny_model, tmp_path):
+    low, out = _write_pair(tiny_model, tmp_path)
+    with safe_open(str(out), framework="pt") as f:
+        meta = f.metadata()
+    t = load_file(str(out))
+    t["encoder.layernorm.bias"] = torch.zeros(32)
+    del t["macro_to_condition.bias"]
+    save_file(t, str(out), metadata={**meta, LOW_LEVEL_SHA256: file_sha256(low)})
+    with pytest.raises(ValueError) as e:
+        h.load_model(out)
+    assert "unexpected encoder.layernorm.bias in" in str(e.value)
+    assert "missing macro_to_condition.bias" in str(e.value)

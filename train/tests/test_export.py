@@ -20,14 +20,18 @@ def tiny_model():
 def test_round_trip_f32_is_exact(tiny_model, tmp_path):
     p = tmp_path / "m.safetensors"
     h.save_model(tiny_model, p)
-    back = h.load_model(p)
-    assert back.config == tiny_model.config
-    a, b = tiny_model.state_dict(), back.state_dict()
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
-    inp = random_inputs(tiny_model.config, 3)
-    oa, ob = forward_all(tiny_model, inp), forward_all(back, inp)
+    assert_same_model(tiny_model, h.load_model(p))
+
+
+def assert_same_model(a, b):
+    """Same config, same state to the bit, same outputs to the bit."""
+    assert b.config == a.config
+    sa, sb = a.state_dict(), b.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    inp = random_inputs(a.config, 3)
+    oa, ob = forward_all(a, inp), forward_all(b, inp)
     for k in oa:
         assert torch.equal(oa[k], ob[k]), k
 
@@ -137,16 +141,7 @@ def test_split_pair_loads_as_the_whole_file(tiny_model, tmp_path, dtype):
     assert meta[LOW_LEVEL_SHA256] == file_sha256(low)
     assert keys and all(k.startswith(HIGH_LEVEL) for k in keys)
     h.save_model(tiny_model, tmp_path / "whole.safetensors", dtype=dtype)
-    whole, split = h.load_model(tmp_path / "whole.safetensors"), h.load_model(out)
-    assert split.config == whole.config
-    a, b = whole.state_dict(), split.state_dict()
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
-    inp = random_inputs(tiny_model.config, 3)
-    oa, ob = forward_all(whole, inp), forward_all(split, inp)
-    for k in oa:
-        assert torch.equal(oa[k], ob[k]), k
+    assert_same_model(h.load_model(tmp_path / "whole.safetensors"), h.load_model(out))
 
 
 def test_split_pair_with_a_changed_missing_or_foreign_lewm_is_a_clear_error(tiny_model, tmp_path):

@@ -22,6 +22,8 @@ enum Cmd {
     Gpu(cli::gpu::GpuCmd),
     #[command(flatten)]
     Sweep(cli::sweep::SweepCmd),
+    #[command(flatten)]
+    Slurm(cli::slurm::SlurmCmd),
     /// Throughput figures of a backend (printed, and JSON with --out).
     Bench(cli::bench::BenchArgs),
 }
@@ -33,6 +35,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Eval(c) => cli::eval::run(c),
         Cmd::Gpu(c) => cli::gpu::run(c),
         Cmd::Sweep(c) => cli::sweep::run(c),
+        Cmd::Slurm(c) => cli::slurm::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
     }
 }

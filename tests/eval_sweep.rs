@@ -242,3 +242,133 @@ fn diagnose_gives_finite_forecast_errors_per_stage() {
     let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--d", "52", "--h_h", "2"]);
     assert!(!ok && text.contains("must split into h_h = 2 stages"), "{text}");
 }
+
+/// The model / data arguments every task of a `hilewm slurm` run gets.
+fn task_args(s: &Setup) -> Vec<String> {
+    ["--weights", &s.model, "--flat-weights", &s.model, "--dataset", &s.dataset].iter().map(|a| a.to_string()).collect()
+}
+
+#[test]
+fn slurm_plans_shards_by_flops_and_sweep_status_reads_the_run_from_its_files() {
+    let s = setup();
+    let dir = s.dir.join("slurm-run");
+    let d = dir.to_str().unwrap();
+    let task = task_args(s);
+    let slurm = |extra: &[&str]| {
+        let args = [&["slurm", &s.grid, "--out", d][..], extra, &["--"], &task.iter().map(String::as_str).collect::<Vec<_>>()].concat();
+        hilewm(&args)
+    };
+    let (ok, text) = slurm(&["--shards", "3", "--cpus", "2", "--time", "1:00:00", "--requeue", "--partition", "cpu"]);
+    assert!(ok, "{text}");
+    assert!(text.contains("12 cells") && text.contains("in 3 shards") && text.contains("submit with: sbatch"), "{text}");
+    let script = std::fs::read_to_string(dir.join("sweep.sbatch")).unwrap();
+    for want in ["#SBATCH --array=0-2", "#SBATCH --partition=cpu", "#SBATCH --cpus-per-task=2", "#SBATCH --signal=B:USR1@300", "--threads 2 --plan", "--shard \"$shard/3\""] {
+        assert!(script.contains(want), "missing {want:?} in\n{script}");
+    }
+    // The plan: every grid cell once; the longest shard within one cell of the mean (what
+    // longest-first guarantees).
+    let plan: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("plan.json")).unwrap()).unwrap();
+    let shards = plan["shards"].as_array().unwrap();
+    assert_eq!(shards.len(), 3);
+    let mut keys: Vec<String> = shards.iter().flat_map(|sh| sh["cells"].as_array().unwrap().iter().map(|c| c["key"].as_str().unwrap().to_string())).collect();
+    keys.sort();
+    let mut all = grid_keys(&[]);
+    all.sort();
+    assert_eq!(keys, all);
+    let loads: Vec<f64> = shards.iter().map(|sh| sh["flops"].as_f64().unwrap()).collect();
+    let biggest = shards.iter().flat_map(|sh| sh["cells"].as_array().unwrap().iter().map(|c| c["flops"].as_f64().unwrap())).fold(0.0, f64::max);
+    let mean = loads.iter().sum::<f64>() / 3.0;
+    assert!(loads.iter().all(|&l| l > 0.0 && l <= mean + biggest), "{loads:?}");
+    // Same run again: allowed (the plan is the same); other shards: refused.
+    let (ok, text) = slurm(&["--shards", "3"]);
+    assert!(ok, "{text}");
+    let (ok, text) = slurm(&["--shards", "2"]);
+    assert!(!ok && text.contains("holds the plan of another run"), "{text}");
+    let (ok, text) = hilewm(&["slurm", &s.grid, "--out", d, "--shards", "3", "--", "--out", "x.jsonl"]);
+    assert!(!ok && text.contains("give no --out"), "{text}");
+
+    // Shards 0 and 1 run as their array tasks would.
+    let plan_path = dir.join("plan.json");
+    let run = |i: usize, extra: &[&str]| {
+        let out = dir.join(format!("shard-{i}.jsonl"));
+        let shard = format!("{i}/3");
+        let args = [&["sweep", &s.grid][..], &task.iter().map(String::as_str).collect::<Vec<_>>(), &["--threads", "2", "--plan", plan_path.to_str().unwrap(), "--shard", &shard, "--out", out.to_str().unwrap()], extra].concat();
+        hilewm(&args)
+    };
+    for i in 0..2 {
+        let (ok, text) = run(i, &[]);
+        assert!(ok, "{text}");
+        let got: Vec<String> = lines(&dir.join(format!("shard-{i}.jsonl")))[1..].iter().map(|l| key(l)).collect();
+        let want: Vec<String> = shards[i]["cells"].as_array().unwrap().iter().map(|c| c["key"].as_str().unwrap().to_string()).collect();
+        assert_eq!(got, want, "shard {i} runs its planned cells in order");
+        // The recorded solve counts are the schedule the FLOP estimate counts.
+        for l in &lines(&dir.join(format!("shard-{i}.jsonl")))[1..] {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            let cfg: hilewm::eval::CellConfig = serde_json::from_value(v["result"]["config"].clone()).unwrap();
+            let sched = hilewm::eval::cost::schedule(&cfg, 5);
+            assert_eq!((sched.low_solves, sched.high_solves), (v["result"]["summary"]["low_solves"].as_u64().unwrap() as usize, v["result"]["summary"]["high_solves"].as_u64().unwrap() as usize), "{}", key(l));
+        }
+    }
+    let n = |i: usize| shards[i]["cells"].as_array().unwrap().len();
+    let (ok, text) = hilewm(&["sweep-status", d]);
+    assert!(ok, "{text}");
+    let row = |i: usize| text.lines().find(|l| l.split_whitespace().next() == Some(&i.to_string())).unwrap().split_whitespace().take(5).collect::<Vec<_>>().join(" ");
+    assert_eq!(row(0), format!("0 {} {} 0 0", n(0), n(0)), "{text}");
+    assert_eq!(row(2), format!("2 {} 0 0 {}", n(2), n(2)), "{text}");
+    let total = text.lines().find(|l| l.starts_with("total")).unwrap().split_whitespace().take(5).collect::<Vec<_>>().join(" ");
+    assert_eq!(total, format!("total 12 {} 0 {}", n(0) + n(1), n(2)), "{text}");
+    // A plan belongs to its grid and shard count.
+    let (ok, text) = run(2, &["--seeds", "5"]);
+    assert!(!ok && text.contains("the plan is for grid"), "{text}");
+    let (ok, text) = hilewm(&[&["sweep", &s.grid], &task.iter().map(String::as_str).collect::<Vec<_>>()[..], &["--plan", plan_path.to_str().unwrap(), "--shard", "0/4", "--out", dir.join("x.jsonl").to_str().unwrap()]].concat());
+    assert!(!ok && text.contains("the plan has 3 shards"), "{text}");
+
+    // The report merges shards of one grid and refuses another grid's file.
+    let other = s.dir.join("slurm-other-grid.jsonl");
+    let (ok, text) = sweep(&other, &["--seeds", "9", "--shard", "0/6"]);
+    assert!(ok, "{text}");
+    let (s0, s1) = (dir.join("shard-0.jsonl"), dir.join("shard-1.jsonl"));
+    let rep = s.dir.join("slurm-report");
+    let (ok, text) = hilewm(&["report", s0.to_str().unwrap(), s1.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
+    assert!(ok && text.contains("cells are present"), "{text}");
+    let (ok, text) = hilewm(&["report", s0.to_str().unwrap(), other.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
+    assert!(!ok && text.contains("report the shards of one grid at a time"), "{text}");
+}
+
+#[test]
+fn sigterm_abandons_the_cell_in_flight_and_the_rerun_resumes_without_loss_or_repeat() {
+    let s = setup();
+    let out = s.dir.join("sigterm.jsonl");
+    let marker = s.dir.join("sigterm.jsonl.inflight");
+    // Shard 1/4: three cells; slower CEM so a cell is in flight for a while.
+    let extra = ["--shard", "1/4", "--set", "low.cem.samples=64", "--set", "low.cem.iterations=4", "--threads", "1"];
+    let args = [&["sweep", &s.grid, "--weights", &s.model, "--dataset", &s.dataset, "--out", out.to_str().unwrap()][..], &extra].concat();
+    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // Wait (bounded) until one cell is recorded and the next is in flight.
+    let t = std::time::Instant::now();
+    while !(marker.exists() && out.exists() && lines(&out).len() >= 2) {
+        assert!(t.elapsed().as_secs() < 300, "no second cell in flight");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let st = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(st.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(143), "{err}");
+    assert!(err.contains("SIGTERM: abandoned cell") && err.contains("of shard 1/4"), "{err}");
+    assert!(!marker.exists(), "the marker goes with the abandoned cell");
+    let before = std::fs::read(&out).unwrap();
+    assert_eq!(before.last(), Some(&b'\n'), "no partial line");
+    let done = lines(&out).len() - 1;
+    assert!((1..3).contains(&done), "{done} cells done");
+    // The rerun resumes: the finished records stay as they were, the rest run once.
+    let (ok, text) = hilewm(&args);
+    assert!(ok, "{text}");
+    assert!(text.contains(&format!("{done} done, {} to run", 3 - done)), "{text}");
+    let after = std::fs::read(&out).unwrap();
+    assert_eq!(&after[..before.len()], &before[..]);
+    let mut keys: Vec<String> = lines(&out)[1..].iter().map(|l| key(l)).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), 3, "every cell once");
+}

@@ -6,4 +6,5 @@ pub mod engine;
 pub mod env;
 pub mod eval;
 pub mod gpu;
+pub mod slurm;
 pub mod sweep;

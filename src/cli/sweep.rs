@@ -7,6 +7,8 @@ use hilewm::data::read_dataset;
 use hilewm::eval::diagnose::{self, ForecastSpec};
 use hilewm::eval::report::{self, Merged};
 use hilewm::eval::sweep::{self, Appender, GridOptions, Models, BUILTIN_GRIDS};
+use hilewm::eval::inflight::Watch;
+use hilewm::eval::slurm::ShardPlan;
 use hilewm::eval::{presets, video, CellConfig, Variant};
 use hilewm::weights::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -33,9 +35,13 @@ pub enum SweepCmd {
         /// Results file (JSON lines), created or resumed.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th.
+        /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th, or the
+        /// cells --plan gives shard i.
         #[arg(long)]
         shard: Option<String>,
+        /// A shard plan (plan.json of `hilewm slurm`): shards balanced by estimated FLOPs.
+        #[arg(long)]
+        plan: Option<PathBuf>,
         /// Episodes per cell for every cell (makes a different grid).
         #[arg(long)]
         episodes: Option<usize>,
@@ -119,7 +125,7 @@ pub enum SweepCmd {
 
 pub fn run(cmd: SweepCmd) -> Result<()> {
     match cmd {
-        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, episodes, seeds, sets, engine, dry_run, list } => {
+        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, engine, dry_run, list } => {
             if list {
                 for (n, what) in BUILTIN_GRIDS {
                     println!("{n}: {what}");
@@ -132,7 +138,10 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 Some(s) => sweep::parse_shard(s)?,
                 None => (0, 1),
             };
-            let cells = g.shard(si, sn)?;
+            let cells = match &plan {
+                Some(p) => ShardPlan::read(p)?.cells(&g, si, sn, p)?,
+                None => g.shard(si, sn)?,
+            };
             let resume = match &out {
                 Some(p) => sweep::inspect(p, &g)?,
                 None if dry_run => Default::default(),
@@ -174,6 +183,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             sweep::check_all(&todo, &mut models, &ds)?;
             let mut app = Appender::open(&out, &g, &resume)?;
             let n = todo.len();
+            let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
             let bar = ProgressBar::new(0);
             bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
             let t0 = std::time::Instant::now();
@@ -183,6 +193,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 &ds,
                 &mut app,
                 &mut |i, step, budget, k| {
+                    watch.step(&todo[i].key, step, budget);
                     if step == 1 {
                         bar.reset();
                         bar.set_length(budget as u64);
@@ -192,6 +203,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                     bar.set_message(format!("success {k}/{}", todo[i].config.episodes));
                 },
                 &mut |i, rec| {
+                    watch.finished();
                     let sm = &rec.result.summary;
                     let line = format!(
                         "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
@@ -215,6 +227,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
         SweepCmd::Report { results, out_dir, video, weights, flat_weights, data, video_size, engine } => {
             let (weights, flat_weights) = shipped_models(weights, flat_weights);
             let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
+            report::check_one_grid(&files)?;
             let m = report::merge(&files);
             if m.records.is_empty() {
                 bail!("no finished cells in {}", results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));

@@ -3,7 +3,7 @@
 //! CPU GEMM ceiling at predictor shapes. FLOPs count the work actually done (after the exact
 //! savings), so GFLOP/s is comparable with a GEMM's.
 use crate::backend::{CandShape, Frames, Latents, WorldModel};
-use crate::model::config::ModelConfig;
+use crate::model::config::{ModelConfig, PredictorConfig};
 use crate::model::ops::Linear;
 use crate::model::predictor::{computed_tokens, Savings};
 use crate::plan::cem::{gaussian, PlanShape};
@@ -40,7 +40,23 @@ pub fn token_passes(h: usize, f: usize, reuse: bool) -> usize {
 /// embedder and the head once per step. Attention scores, norms and activations are not
 /// counted (they are the overhead the ceiling comparison shows).
 pub fn rollout_flops(c: &ModelConfig, h: usize, sv: Savings) -> f64 {
-    let p = &c.predictor;
+    let e = &c.action_encoder;
+    let hid = (e.mlp_scale * e.emb_dim) as f64;
+    let embed = 2.0 * h as f64 * (e.input_dim * e.smoothed_dim) as f64 + 2.0 * h as f64 * hid * (e.smoothed_dim + e.emb_dim) as f64;
+    predictor_flops(&c.predictor, c.pred_proj.hidden, h, sv) + embed
+}
+
+/// FLOPs of one high-level rollout of `h` macros through p_hi (as [`rollout_flops`], the
+/// macro-to-condition projection in place of the action embedder); None for a LeWM.
+pub fn high_rollout_flops(c: &ModelConfig, h: usize, sv: Savings) -> Option<f64> {
+    let hc = c.high.as_ref()?;
+    let cond = 2.0 * h as f64 * (hc.macro_encoder.latent_dim * hc.predictor.dim) as f64;
+    Some(predictor_flops(&hc.predictor, hc.pred_proj.hidden, h, sv) + cond)
+}
+
+/// The predictor's blocks, adaLN and head over a rollout of `h` steps (`head_hidden`: the
+/// hidden width of its projection head).
+fn predictor_flops(p: &PredictorConfig, head_hidden: usize, h: usize, sv: Savings) -> f64 {
     let (d, inner, m) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64);
     let q = 2.0 * d * inner;
     let rest = 2.0 * (inner * d + 2.0 * d * m);
@@ -58,11 +74,8 @@ pub fn rollout_flops(c: &ModelConfig, h: usize, sv: Savings) -> f64 {
     let h = h as f64;
     let ada = 2.0 * d * 6.0 * d;
     let ada = if sv.cache_modulation { h * p.depth as f64 * ada } else { passes * p.depth as f64 * ada };
-    let e = &c.action_encoder;
-    let hid = (e.mlp_scale * e.emb_dim) as f64;
-    let embed = 2.0 * h * (e.input_dim * e.smoothed_dim) as f64 + 2.0 * h * hid * (e.smoothed_dim + e.emb_dim) as f64;
-    let head = 2.0 * h * (2.0 * d * c.pred_proj.hidden as f64);
-    blocks + ada + embed + head
+    let head = 2.0 * h * (2.0 * d * head_hidden as f64);
+    blocks + ada + head
 }
 
 /// The fastest of `reps` runs, in seconds: on a shared machine the minimum is the figure

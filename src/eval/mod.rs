@@ -2,13 +2,16 @@
 pub mod bench;
 pub mod cell;
 pub mod compute;
+pub mod cost;
 pub mod diagnose;
+pub mod inflight;
 pub mod presets;
 pub mod pusht;
 pub mod report;
 pub mod run;
 pub mod shipped;
 pub mod simulator;
+pub mod slurm;
 pub mod sweep;
 pub mod video;
 

@@ -18,6 +18,32 @@ pub struct Merged {
     pub notes: Vec<String>,
 }
 
+/// Refuses files of different grids (name or hash): shards of one run merge, other grids'
+/// results would mix configurations the report cannot tell apart. Files without a sweep
+/// header (`hilewm eval --out`) are not checked.
+pub fn check_one_grid(files: &[ResultsFile]) -> crate::Result<()> {
+    let mut first: Option<(&Header, &ResultsFile)> = None;
+    for f in files {
+        let Some(h) = &f.header else { continue };
+        match first {
+            None => first = Some((h, f)),
+            Some((h0, f0)) if h0.grid != h.grid || h0.grid_hash != h.grid_hash => {
+                return Err(crate::Error::input(format!(
+                    "{} holds grid '{}' (hash {}) but {} holds grid '{}' (hash {}): report the shards of one grid at a time",
+                    f0.path.display(),
+                    h0.grid,
+                    h0.grid_hash,
+                    f.path.display(),
+                    h.grid,
+                    h.grid_hash
+                )))
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
 /// Merges shard files: each cell key once (the first file's record wins).
 pub fn merge(files: &[ResultsFile]) -> Merged {
     let mut m = Merged::default();

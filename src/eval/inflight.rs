@@ -1,0 +1,191 @@
+//! The cell a running sweep has in flight: a small marker file beside the results file (what
+//! `hilewm sweep-status` reads), and a clean stop on SIGTERM / SIGINT.
+//!
+//! A cluster stops a task with SIGTERM (scancel, preemption, the warning before a time limit)
+//! and kills it a grace period later. A cell can take far longer than that, so the cell in
+//! flight is abandoned: the process exits at once, writing nothing for it (it reruns on
+//! resume), unless its record is being appended right then, in which case it exits as soon as
+//! the record is on disk. Finished cells are never lost and never written twice.
+use crate::weights::write_atomic;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::iterator::{Handle, Signals};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+/// How often the marker is rewritten while a cell runs (and at each cell's first step).
+const MARKER_EVERY: Duration = Duration::from_secs(2);
+
+/// The marker's content.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InFlight {
+    pub key: String,
+    pub step: usize,
+    pub budget: usize,
+    pub pid: u32,
+    pub host: String,
+    /// Seconds since the Unix epoch of the last update.
+    pub updated: u64,
+}
+
+/// The marker of results file `out`: `out` + `.inflight`.
+pub fn marker_path(out: &Path) -> PathBuf {
+    let mut s = out.as_os_str().to_owned();
+    s.push(".inflight");
+    PathBuf::from(s)
+}
+
+/// The marker of `out`, if one is there (None also when it cannot be parsed: a marker is
+/// advisory and rewritten by the next run).
+pub fn read_marker(out: &Path) -> Option<InFlight> {
+    let text = std::fs::read_to_string(marker_path(out)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// This machine's host name ("" when it cannot be read).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname").map(|s| s.trim().to_string()).unwrap_or_default()
+}
+
+/// Whether the process that wrote `m` still runs: Some only when it ran on this host.
+pub fn writer_alive(m: &InFlight) -> Option<bool> {
+    (!m.host.is_empty() && m.host == host_name()).then(|| Path::new(&format!("/proc/{}", m.pid)).exists())
+}
+
+struct Cell {
+    key: String,
+    step: usize,
+    budget: usize,
+}
+
+struct State {
+    out: PathBuf,
+    marker: PathBuf,
+    /// e.g. "shard 1/4" (empty for a whole grid).
+    label: String,
+    cell: Option<Cell>,
+    /// The cell's record is being appended: a signal waits for it.
+    writing: bool,
+    /// A signal that arrived while writing: exit with this code once the record is down.
+    exit_after_write: Option<i32>,
+    done: usize,
+    total: usize,
+    last_marker: Option<Instant>,
+    host: String,
+}
+
+impl State {
+    fn write_marker(&mut self) {
+        let Some(c) = &self.cell else { return };
+        let m = InFlight {
+            key: c.key.clone(),
+            step: c.step,
+            budget: c.budget,
+            pid: std::process::id(),
+            host: self.host.clone(),
+            updated: SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
+        };
+        // Advisory: a marker that cannot be written costs the status display, not the sweep.
+        let _ = write_atomic(&self.marker, (serde_json::to_string(&m).expect("marker serializes") + "\n").as_bytes());
+        self.last_marker = Some(Instant::now());
+    }
+
+    fn remove_marker(&self) {
+        let _ = std::fs::remove_file(&self.marker);
+    }
+
+    /// Leaves the process with `code`, the cell in flight abandoned. Called with the lock
+    /// held, so the sweep cannot start a write meanwhile.
+    fn exit(&self, signal: i32, code: i32) -> ! {
+        self.remove_marker();
+        let name = signal_hook::low_level::signal_name(signal).unwrap_or("signal");
+        let what = match &self.cell {
+            Some(c) if !self.writing => format!("abandoned cell {} at step {}/{} (it reruns on resume)", c.key, c.step, c.budget),
+            _ => "no cell in flight".to_string(),
+        };
+        let of = if self.label.is_empty() { String::new() } else { format!(" of {}", self.label) };
+        eprintln!("hilewm sweep: {name}: {what}; {} of {} cells{of} are in {}; exiting", self.done, self.total, self.out.display());
+        std::process::exit(code)
+    }
+}
+
+/// Watches a running sweep: feed it the sweep's progress; it keeps the marker and handles
+/// SIGTERM / SIGINT (exit code 128 + the signal). Dropping it removes the marker.
+pub struct Watch {
+    state: Arc<Mutex<State>>,
+    handle: Handle,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
+    s.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+impl Watch {
+    /// Starts watching the sweep appending to `out`: `done` of `total` cells of `label`
+    /// (e.g. "shard 1/4") are finished.
+    pub fn start(out: &Path, label: &str, done: usize, total: usize) -> Result<Self> {
+        let state = Arc::new(Mutex::new(State {
+            out: out.to_path_buf(),
+            marker: marker_path(out),
+            label: label.to_string(),
+            cell: None,
+            writing: false,
+            exit_after_write: None,
+            done,
+            total,
+            last_marker: None,
+            host: host_name(),
+        }));
+        let mut signals = Signals::new([SIGTERM, SIGINT]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT handler: {e}")))?;
+        let handle = signals.handle();
+        let st = state.clone();
+        let thread = std::thread::spawn(move || {
+            for sig in signals.forever() {
+                let mut s = lock(&st);
+                if s.writing {
+                    s.exit_after_write = Some(128 + sig);
+                    eprintln!("hilewm sweep: signal {sig}: a cell's record is being written; exiting once it is on disk");
+                    continue;
+                }
+                s.exit(sig, 128 + sig);
+            }
+        });
+        Ok(Watch { state, handle, thread: Some(thread) })
+    }
+
+    /// After every env step of cell `key`; `step == budget` means its record is written next.
+    pub fn step(&self, key: &str, step: usize, budget: usize) {
+        let mut s = lock(&self.state);
+        let new = s.cell.as_ref().is_none_or(|c| c.key != key);
+        s.cell = Some(Cell { key: key.to_string(), step, budget });
+        s.writing = step >= budget;
+        if new || s.last_marker.is_none_or(|t| t.elapsed() >= MARKER_EVERY) {
+            s.write_marker();
+        }
+    }
+
+    /// After a cell's record is on disk.
+    pub fn finished(&self) {
+        let mut s = lock(&self.state);
+        s.cell = None;
+        s.writing = false;
+        s.done += 1;
+        s.remove_marker();
+        if let Some(code) = s.exit_after_write {
+            s.exit(code - 128, code);
+        }
+    }
+}
+
+impl Drop for Watch {
+    fn drop(&mut self) {
+        self.handle.close();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        lock(&self.state).remove_marker();
+    }
+}

@@ -7,7 +7,7 @@ use super::bench::{high_rollout_flops, rollout_flops};
 use super::cell::{CellConfig, Variant};
 use crate::model::config::ModelConfig;
 use crate::model::predictor::Savings;
-use crate::plan::config::{HighSolver, SolverConfig};
+use crate::plan::config::SolverConfig;
 use crate::{Error, Result};
 
 /// The solves one episode batch of a cell makes (every episode of the batch solves together).
@@ -82,13 +82,9 @@ pub fn cell_flops(cfg: &CellConfig, model: &ModelConfig) -> Result<f64> {
     let low = candidates(&cfg.low.solver_config()) * rollout_flops(model, cfg.low.horizon, sv);
     let high = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::Hilewm | Variant::HilewmC) => {
-            let (samples, iterations) = match &h.solver {
-                HighSolver::Gaussian(c) => (c.samples, c.iterations),
-                HighSolver::Empirical(e) => (e.samples, e.iterations),
-            };
             let per = high_rollout_flops(model, h.horizon, sv)
                 .ok_or_else(|| Error::config(format!("variant {} needs a Hi-LeWM model: the model config has no high level", cfg.variant.name())))?;
-            (samples * iterations) as f64 * per
+            candidates(&h.solver.solver_config()) * per
         }
         _ => 0.0,
     };

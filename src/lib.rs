@@ -4,6 +4,7 @@
 pub mod error;
 pub mod tensor;
 pub mod weights;
+pub mod outfile;
 pub mod model;
 pub mod backend;
 pub mod plan;

@@ -147,11 +147,7 @@ impl TensorFile {
     }
 }
 
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("tmp")));
-    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-}
+pub use crate::outfile::write_atomic;
 
 /// Model weights as loaded: the config and every expected tensor as f32 (canonical names).
 pub struct LoadedWeights {

@@ -206,7 +206,7 @@ fn a_results_file_of_another_grid_is_refused_before_any_work() {
     let junk = s.dir.join("junk.jsonl");
     std::fs::write(&junk, "{\"a\": 1}\n{\"b\": 2}\n").unwrap();
     let (ok, text) = sweep(&junk, &[]);
-    assert!(!ok && text.contains("neither a sweep record nor a cell result"), "{text}");
+    assert!(!ok && text.contains("not a hilewm results file"), "{text}");
     let (ok, text) = sweep(&out, &["--shard", "6/6"]);
     assert!(!ok && text.contains("shard 6/6"), "{text}");
     // A bad grid file names the problem.

@@ -58,8 +58,10 @@ fn every_variant_runs_through_hilewm_eval_and_writes_records() {
         let (ok, text) = hilewm(&args);
         assert!(ok, "{variant} {preset}: {text}");
         assert!(text.contains("over 2 seed(s)"), "{text}");
-        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-        assert_eq!(lines.len(), 2, "one line per seed");
+        let all: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        assert_eq!(all.len(), 3, "a header, then one record per seed");
+        assert_eq!(all[0]["format"], "hilewm-sweep-results");
+        let lines: Vec<&serde_json::Value> = all[1..].iter().map(|r| &r["result"]).collect();
         for (l, seed) in lines.iter().zip([42, 123]) {
             assert_eq!(l["config"]["seed"], seed);
             assert_eq!(l["config"]["variant"], *variant);

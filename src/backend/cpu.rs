@@ -1,7 +1,7 @@
 //! CPU backend: the reference math of `model`, batched over envs x candidates and run on a
 //! rayon pool. Rollouts are split into blocks of candidates, each a single-threaded rollout
 //! with large GEMMs on one core, so threads never synchronise inside a forward pass.
-use super::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
@@ -24,6 +24,23 @@ pub struct CpuBackend {
     workers: Vec<(rayon::ThreadPool, Mutex<Scratch>)>,
 }
 
+/// The cores this process may use (its affinity and cgroup quota included).
+pub fn available_cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
+
+/// A requested thread count made usable: 0 means every core, and more threads than cores
+/// (which only adds switching and shrinks each thread's work blocks) is capped to the cores,
+/// with a note saying so.
+pub fn usable_threads(requested: usize) -> (usize, Option<String>) {
+    let cores = available_cores();
+    match requested {
+        0 => (cores, None),
+        t if t > cores => (cores, Some(format!("--threads {t}: this machine gives the process {cores} cores; using {cores} threads"))),
+        t => (t, None),
+    }
+}
+
 impl CpuBackend {
     /// `threads` 0 = all cores.
     pub fn new(weights: &LoadedWeights, threads: usize) -> Result<Self> {
@@ -31,7 +48,7 @@ impl CpuBackend {
     }
 
     pub fn from_model(model: Model, threads: usize) -> Result<Self> {
-        let threads = if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads };
+        let threads = if threads == 0 { available_cores() } else { threads };
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -96,14 +113,27 @@ impl CpuBackend {
         out
     }
 
-    fn costs(&self, all: &[f32], goal: &Latents, shape: CandShape, d: usize) -> Result<Vec<f32>> {
-        if goal.rows != shape.envs || goal.dim != d {
-            return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, d], got: vec![goal.rows, goal.dim] });
-        }
+    fn costs(&self, all: &[f32], goal: &Latents, shape: CandShape, d: usize) -> Vec<f32> {
         let h = shape.horizon;
-        Ok((0..shape.envs * shape.cands)
-            .map(|r| terminal_cost(&all[(r * h + h - 1) * d..(r * h + h) * d], goal.row(r / shape.cands)))
-            .collect())
+        (0..shape.envs * shape.cands).map(|r| terminal_cost(&all[(r * h + h - 1) * d..(r * h + h) * d], goal.row(r / shape.cands))).collect()
+    }
+
+    /// Host bytes of a rollout call: the whole trajectory `[rows, h, D]` and its final rows,
+    /// plus each worker's buffers for one block (see `model::predictor::Scratch`: latents,
+    /// conditions, per-layer modulations `h x 6D` and key/value caches, the step workspace).
+    fn rollout_bytes(&self, shape: CandShape, high: bool) -> u128 {
+        let cfg = &self.model.config;
+        let p = match (&cfg.high, high) {
+            (Some(h), true) => &h.predictor,
+            _ => &cfg.predictor,
+        };
+        let (h, d, f, depth) = (shape.horizon as u128, p.dim as u128, p.num_frames as u128, p.depth as u128);
+        let (inner, mlp) = (p.inner() as u128, p.mlp_dim as u128);
+        let per_row = h * d * (5 + 6 * depth) + 2 * d + depth * f * 3 * inner + f * (3 * d + inner + mlp);
+        let rows = shape.envs as u128 * shape.cands as u128;
+        let block = (self.block.max(1) as u128).min(rows.div_ceil(self.threads as u128)).max(1);
+        let out = super::rollout_output_floats(cfg, shape);
+        4 * (out + rows * d + self.threads as u128 * block * per_row)
     }
 
     fn finals(all: &[f32], rows: usize, h: usize, d: usize) -> Vec<f32> {
@@ -142,8 +172,9 @@ impl WorldModel for CpuBackend {
 
     fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.model.config, ctx, cands, shape, false)?;
+        check_goal(&self.model.config, goal, shape)?;
         let all = self.rollout(ctx, cands, shape, false);
-        self.costs(&all, goal, shape, ctx.dim)
+        check_costs(self.costs(&all, goal, shape, ctx.dim), shape, "low-level")
     }
 
     fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
@@ -155,14 +186,19 @@ impl WorldModel for CpuBackend {
 
     fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.model.config, ctx, cands, shape, true)?;
+        check_goal(&self.model.config, goal, shape)?;
         let all = self.rollout(ctx, cands, shape, true);
-        self.costs(&all, goal, shape, ctx.dim)
+        check_costs(self.costs(&all, goal, shape, ctx.dim), shape, "high-level")
     }
 
     fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
         check_cands(&self.model.config, ctx, macros, shape, true)?;
         let all = self.rollout(ctx, macros, shape, true);
         Latents::new(shape.envs * shape.cands * shape.horizon, ctx.dim, all)
+    }
+
+    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
+        CallBytes { host: self.rollout_bytes(shape, high), device: 0 }
     }
 
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {

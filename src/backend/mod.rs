@@ -65,6 +65,22 @@ pub struct ChunkShape {
     pub dim: usize,
 }
 
+/// Memory one batched rollout call takes beyond the resident weights, bytes (estimates,
+/// for checking a budget before it is run; u128 so absurd budgets do not wrap).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CallBytes {
+    /// Host memory: outputs, copies, per-thread buffers.
+    pub host: u128,
+    /// Device memory (0 for the CPU backend).
+    pub device: u128,
+}
+
+/// Floats of a rollout's output: the costs, the final latents or every waypoint, whichever
+/// the call returns is at most `rows * h * D`, which backends hold on the host.
+pub fn rollout_output_floats(cfg: &ModelConfig, shape: CandShape) -> u128 {
+    (shape.envs as u128) * (shape.cands as u128) * (shape.horizon as u128) * (cfg.latent_dim() as u128)
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct BackendInfo {
     /// "cpu" or "gpu".
@@ -90,6 +106,12 @@ pub trait WorldModel {
     fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents>;
     /// Macro latents `[B, d_l]` of normalized action chunks.
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>>;
+    /// What a rollout call of `shape` (high level when `high`) would take (see [`CallBytes`]);
+    /// by default its output, held on the host.
+    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
+        let _ = high;
+        CallBytes { host: 4 * rollout_output_floats(self.config(), shape), device: 0 }
+    }
 }
 
 /// Shared argument checks, so both backends reject the same bad calls with the same words.
@@ -117,10 +139,39 @@ pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandS
     if ctx.dim != d || ctx.rows != shape.envs {
         return Err(Error::Shape { what: "context latents".into(), expected: vec![shape.envs, d], got: vec![ctx.rows, ctx.dim] });
     }
-    if let Some(i) = cands.iter().position(|v| !v.is_finite()) {
-        return Err(Error::input(format!("{what} candidate value {i} is not finite ({})", cands[i])));
+    check_finite("context latent", &ctx.data)?;
+    check_finite(&format!("{what} candidate"), cands)
+}
+
+/// Shared checks of the goal latents of a cost call: one finite row per env.
+pub fn check_goal(cfg: &ModelConfig, goal: &Latents, shape: CandShape) -> Result<()> {
+    let d = cfg.latent_dim();
+    if goal.rows != shape.envs || goal.dim != d {
+        return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, d], got: vec![goal.rows, goal.dim] });
     }
-    Ok(())
+    check_finite("goal latent", &goal.data)
+}
+
+/// Costs as a backend returns them: a non-finite cost (a rollout that diverged) is an error
+/// here, before it can reach a planner's elite selection, where NaN would order arbitrarily.
+pub fn check_costs(costs: Vec<f32>, shape: CandShape, what: &str) -> Result<Vec<f32>> {
+    if let Some(i) = costs.iter().position(|v| !v.is_finite()) {
+        return Err(Error::input(format!(
+            "{what} cost of env {} candidate {} is {} (the model's rollout diverged)",
+            i / shape.cands.max(1),
+            i % shape.cands.max(1),
+            costs[i]
+        )));
+    }
+    Ok(costs)
+}
+
+/// Every value of `v` finite, else an error naming the first bad one.
+fn check_finite(what: &str, v: &[f32]) -> Result<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(Error::input(format!("{what} value {i} is not finite ({})", v[i]))),
+        None => Ok(()),
+    }
 }
 
 /// Shared checks of `encode` arguments: a non-empty batch at the encoder's image size.
@@ -129,12 +180,19 @@ pub fn check_frames(cfg: &ModelConfig, frames: &Frames) -> Result<()> {
     if frames.count == 0 {
         return Err(Error::input("encode: empty batch of frames"));
     }
-    if frames.height != s || frames.width != s || frames.data.len() != frames.count * s * s * 3 {
-        return Err(Error::Shape {
-            what: "frames".into(),
-            expected: vec![frames.count, s, s, 3],
-            got: vec![frames.count, frames.height, frames.width, frames.data.len() / (frames.count * 3).max(1)],
-        });
+    let pixels = frames.count * frames.height * frames.width;
+    if frames.data.len() != pixels * 3 {
+        return Err(Error::input(format!(
+            "frames: {} bytes of data, [{}, {}, {}, 3] needs {}",
+            frames.data.len(),
+            frames.count,
+            frames.height,
+            frames.width,
+            pixels * 3
+        )));
+    }
+    if frames.height != s || frames.width != s {
+        return Err(Error::Shape { what: "frames".into(), expected: vec![frames.count, s, s, 3], got: vec![frames.count, frames.height, frames.width, 3] });
     }
     Ok(())
 }
@@ -161,8 +219,5 @@ pub fn check_chunks(cfg: &ModelConfig, chunks: &[f32], lens: &[u32], shape: Chun
     if let Some(i) = lens.iter().position(|&l| l == 0 || l as usize > shape.max_len) {
         return Err(Error::input(format!("chunk {i} has length {}, must be in 1..={}", lens[i], shape.max_len)));
     }
-    if let Some(i) = chunks.iter().position(|v| !v.is_finite()) {
-        return Err(Error::input(format!("action chunk value {i} is not finite ({})", chunks[i])));
-    }
-    Ok(())
+    check_finite("action chunk", chunks)
 }

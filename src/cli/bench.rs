@@ -66,6 +66,11 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if !a.high_envs.is_empty() && (a.high_samples < 10 || a.high_iterations == 0 || a.high_horizon == 0 || a.high_envs.contains(&0)) {
         bail!("--high-samples must be >= 10 (top-k 10), --high-iterations, --high-horizon and every --high-envs value > 0");
     }
+    if let Some(out) = &a.out {
+        let inputs: Vec<(&str, &std::path::Path)> = a.weights.iter().map(|w| ("weights file", w.as_path())).collect();
+        hilewm::outfile::check_output(out, &inputs).map_err(|e| anyhow::anyhow!("--out: {e}"))?;
+    }
+    let threads = a.engine.threads();
     let w = match &a.weights {
         Some(p) => LoadedWeights::load(p)?,
         None => {
@@ -75,7 +80,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     };
     let mut be: Box<dyn WorldModel> = match a.engine.backend {
         BackendKind::Cpu => {
-            let mut c = CpuBackend::new(&w, a.engine.threads)?;
+            let mut c = CpuBackend::new(&w, threads)?;
             c.block = a.cpu_block;
             if a.no_savings {
                 c.savings = Savings::NONE;
@@ -85,7 +90,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
         _ if a.no_savings => bail!("--no-savings is a CPU-backend comparison; the GPU backend always uses the exact savings"),
         _ => a.engine.open(&w)?,
     };
-    let threads = rayon_threads(a.engine.threads);
     let info = be.describe();
     println!("backend: {} ({})", info.backend, info.device);
     let opts = BenchOptions {
@@ -136,14 +140,6 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("wrote {}", p.display());
     }
     Ok(())
-}
-
-fn rayon_threads(t: usize) -> usize {
-    if t == 0 {
-        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-    } else {
-        t
-    }
 }
 
 /// (in, out) of the predictor's GEMMs: adaLN, qkv, attention out, MLP in and out.

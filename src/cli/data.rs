@@ -6,7 +6,8 @@ use hilewm::data::read_dataset;
 use hilewm::eval::run::EvalData;
 use hilewm::eval::shipped;
 use hilewm::eval::Variant;
-use std::path::PathBuf;
+use hilewm::eval::identity::{binary, fingerprint, Identity, PRECISION};
+use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Split {
@@ -33,7 +34,8 @@ pub struct DataArgs {
 }
 
 impl DataArgs {
-    pub fn load(&self) -> Result<EvalData> {
+    /// The trajectory files the episodes and (when not the same) the macro bank come from.
+    pub fn paths(&self) -> Result<(PathBuf, Option<PathBuf>)> {
         if self.dataset.is_some() && self.split.is_some() {
             bail!("--split picks one of the shipped trajectory files; with --dataset it has no meaning (give one or the other)");
         }
@@ -42,15 +44,68 @@ impl DataArgs {
             (None, Split::Heldout) => (shipped::require(shipped::HELDOUT, "--dataset")?, true),
             (None, Split::Train) => (shipped::require(shipped::TRAIN, "--dataset")?, true),
         };
-        let data = EvalData::new(read_dataset(&episodes)?);
         let bank = match &self.bank {
             Some(p) => Some(p.clone()),
             None if shipped_eps => Some(shipped::require(shipped::TRAIN, "--bank")?),
             None => None,
         };
+        Ok((episodes.clone(), bank.filter(|b| *b != episodes)))
+    }
+
+    pub fn load(&self) -> Result<EvalData> {
+        let (episodes, bank) = self.paths()?;
+        let data = EvalData::new(read_dataset(&episodes)?);
         Ok(match bank {
-            Some(b) if b != episodes => data.with_bank(read_dataset(&b)?),
-            _ => data,
+            Some(b) => data.with_bank(read_dataset(&b)?),
+            None => data,
+        })
+    }
+}
+
+/// The inputs of an evaluation run, for checking outputs against and for its identity.
+pub struct RunInputs {
+    pub weights: Option<PathBuf>,
+    pub flat_weights: Option<PathBuf>,
+    pub dataset: PathBuf,
+    pub bank: Option<PathBuf>,
+    /// Other files read (a grid or config file).
+    pub others: Vec<(&'static str, PathBuf)>,
+}
+
+impl RunInputs {
+    /// `(what, path)` of every input.
+    pub fn list(&self) -> Vec<(&str, &Path)> {
+        let mut v: Vec<(&str, &Path)> = Vec::new();
+        if let Some(p) = &self.weights {
+            v.push(("weights file", p));
+        }
+        if let Some(p) = &self.flat_weights {
+            v.push(("flat weights file", p));
+        }
+        v.push(("dataset", &self.dataset));
+        if let Some(p) = &self.bank {
+            v.push(("bank dataset", p));
+        }
+        v.extend(self.others.iter().map(|(w, p)| (*w, p.as_path())));
+        v
+    }
+
+    /// Checks `out` is a usable output and none of these inputs.
+    pub fn check_output(&self, out: &Path) -> Result<()> {
+        Ok(hilewm::outfile::check_output(out, &self.list())?)
+    }
+
+    /// The identity of a run on these inputs with a backend of kind `backend`.
+    pub fn identity(&self, backend: &str) -> Result<Identity> {
+        let fp = |p: &Option<PathBuf>| p.as_deref().map(fingerprint).transpose();
+        Ok(Identity {
+            weights: fp(&self.weights)?,
+            flat_weights: fp(&self.flat_weights)?,
+            dataset: fingerprint(&self.dataset)?,
+            bank: fp(&self.bank)?,
+            binary: binary(),
+            precision: PRECISION.into(),
+            backend: backend.into(),
         })
     }
 }

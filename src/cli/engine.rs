@@ -1,5 +1,6 @@
 //! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
+use hilewm::outfile::check_output;
 use clap::{Args, Subcommand, ValueEnum};
 use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
@@ -30,8 +31,22 @@ pub struct EngineArgs {
 
 impl EngineArgs {
     pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
-        self.backend.open(w, self.threads)
+        self.backend.open(w, self.threads())
     }
+
+    /// `--threads` made usable (0 = all cores; more than the cores is capped, saying so).
+    pub fn threads(self) -> usize {
+        cpu_threads(self.threads)
+    }
+}
+
+/// A `--threads` value made usable, printing the note when it was capped.
+pub fn cpu_threads(requested: usize) -> usize {
+    let (t, note) = hilewm::backend::cpu::usable_threads(requested);
+    if let Some(n) = note {
+        eprintln!("{n}");
+    }
+    t
 }
 
 impl BackendKind {
@@ -84,6 +99,7 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
     match cmd {
         EngineCmd::Inspect { weights } => inspect(&weights),
         EngineCmd::InitRandom { preset, seed, out, f16 } => {
+            check_output(&out, &[]).context("--out")?;
             let cfg = ModelConfig::preset(&preset)?;
             let params = random_params(&cfg, seed);
             model_file(&cfg, &params, f16)?.write(&out)?;
@@ -91,6 +107,7 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             Ok(())
         }
         EngineCmd::Forward { weights, inputs, out, engine } => {
+            check_output(&out, &[("weights file", &weights), ("inputs file", &inputs)]).context("--out")?;
             let w = LoadedWeights::load(&weights)?;
             let mut be = engine.open(&w)?;
             let written = forward(be.as_mut(), &TensorFile::read(&inputs)?)?;

@@ -6,6 +6,8 @@ use anyhow::{bail, Context};
 use hilewm::data::{self, CollectOptions};
 use hilewm::env::pusht::expert::{expert_episode, offset_stats, ExpertConfig};
 use hilewm::env::pusht::{PushT, Renderer, State};
+use hilewm::outfile::check_output;
+use image::ImageEncoder;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 #[derive(clap::Subcommand)]
@@ -96,14 +98,27 @@ fn read_actions(path: &Path) -> anyhow::Result<Vec<[f32; 2]>> {
     Ok(vals.chunks_exact(2).map(|a| [a[0], a[1]]).collect())
 }
 
+/// Refuses an output whose extension is not `ext` (the one format the writer produces),
+/// before anything is computed or written.
+fn require_extension(out: &Path, ext: &str, what: &str) -> anyhow::Result<()> {
+    if !out.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
+        bail!("--out {}: {what} writes {} only; give a .{ext} file name", out.display(), ext.to_uppercase());
+    }
+    Ok(())
+}
+
 fn save_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> anyhow::Result<()> {
-    image::save_buffer(path, rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-        .with_context(|| format!("writing {}", path.display()))
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .with_context(|| format!("encoding {}", path.display()))?;
+    Ok(data::write_atomic(path, &bytes)?)
 }
 
 pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
     match cmd {
         EnvCmd::Sim { state, actions, out, frames } => {
+            check_output(&out, &[("actions file", &actions)]).context("--out")?;
             let s0 = parse_state(&state)?;
             let acts = read_actions(&actions)?;
             let mut env = PushT::new();
@@ -123,10 +138,15 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             println!("{} states -> {}", states.len(), out.display());
         }
         EnvCmd::Render { state, size, out } => {
+            require_extension(&out, "png", "render")?;
+            check_output(&out, &[]).context("--out")?;
             let s = parse_state(&state)?;
             save_png(&out, &Renderer::new(size)?.render(&s), size, size)?;
         }
         EnvCmd::Collect { episodes, seed, image_size, shard_episodes, out } => {
+            if out.extension().is_some_and(|e| e == "safetensors") {
+                check_output(&out, &[]).context("--out")?;
+            }
             // ~151 rows per episode on average (docs/pusht.md).
             let per_episode = image_size.map_or(0, |p| 151 * p * p * 3);
             let shard_episodes = shard_episodes.unwrap_or_else(|| (512usize << 20).checked_div(per_episode).unwrap_or(200).clamp(1, 200));
@@ -138,6 +158,8 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             );
         }
         EnvCmd::Replay { dataset, episode, size, out } => {
+            require_extension(&out, "gif", "replay")?;
+            check_output(&out, &[("dataset", &dataset)]).context("--out")?;
             let ds = data::read_dataset(&dataset)?;
             if episode >= ds.episodes() {
                 bail!("{}: episode {episode} out of range (the dataset has {})", dataset.display(), ds.episodes());
@@ -145,14 +167,18 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             let (off, len) = (ds.ep_offset[episode], ds.ep_len[episode]);
             let states: Vec<State> = (off..off + len).map(|r| ds.state(r)).collect();
             let frames = Renderer::new(size)?.render_batch(&states);
-            let file = std::fs::File::create(&out).with_context(|| format!("creating {}", out.display()))?;
-            let mut enc = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
-            enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
-            for f in frames.chunks_exact(size * size * 3) {
-                let rgba: Vec<u8> = f.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
-                let img = image::RgbaImage::from_raw(size as u32, size as u32, rgba).context("frame buffer")?;
-                enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1)))?;
+            // Encoded in memory (the trailer is written when the encoder drops), then written whole.
+            let mut bytes = Vec::new();
+            {
+                let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 10);
+                enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
+                for f in frames.chunks_exact(size * size * 3) {
+                    let rgba: Vec<u8> = f.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+                    let img = image::RgbaImage::from_raw(size as u32, size as u32, rgba).context("frame buffer")?;
+                    enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1)))?;
+                }
             }
+            data::write_atomic(&out, &bytes)?;
             println!("episode {episode}: {len} frames -> {}", out.display());
         }
         EnvCmd::ExpertStats { episodes, seed, offsets } => {

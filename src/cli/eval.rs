@@ -2,13 +2,14 @@
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use super::engine::EngineArgs;
-use super::data::{weights_for, DataArgs};
+use super::data::{weights_for, DataArgs, RunInputs};
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell, run_cell_on_simulator};
+use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
+use hilewm::outfile::WriterLock;
 use hilewm::eval::{mean_std, CellConfig, Variant};
 use hilewm::weights::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -47,7 +48,8 @@ pub enum EvalCmd {
         sets: Vec<String>,
         #[command(flatten)]
         engine: EngineArgs,
-        /// Append one JSON line per cell (config, records, summary) to this file.
+        /// Results file (JSON lines: a header, then one record per seed), created or resumed:
+        /// seeds already in it are not run again.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Print the resolved config and exit.
@@ -84,38 +86,80 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
     cfg.validate()?;
     let seeds = if seeds.is_empty() { vec![cfg.seed] } else { seeds };
+    hilewm::eval::sweep::check_seeds(&seeds).context("--seeds")?;
     if dry_run {
         println!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let ds = data.load()?;
-    let mut be = if simulator {
-        None
-    } else {
-        let weights = weights_for(weights, variant)?;
-        let w = LoadedWeights::load(&weights)?;
-        let be = engine.open(&w)?;
-        for &s in &seeds {
-            check_cell(&CellConfig { seed: s, ..cfg.clone() }, be.as_ref(), &ds)?;
+    let weights = if simulator { None } else { Some(weights_for(weights, variant)?) };
+    let (dataset, bank) = data.paths()?;
+    let inputs = RunInputs { weights: weights.clone(), flat_weights: None, dataset, bank, others: config.iter().map(|c| ("config file", c.clone())).collect() };
+    // The --out file is a results file of a one-row grid (one cell per seed): the same header,
+    // lock, identity and resume as a sweep's.
+    let cells: Vec<GridCell> = seeds
+        .iter()
+        .map(|&s| {
+            let c = CellConfig { seed: s, ..cfg.clone() };
+            GridCell { key: cell_key(&c), preset: preset.clone(), config: c }
+        })
+        .collect();
+    let grid = Grid { name: format!("eval-{}-{preset}", variant.name()), cells };
+    let results = match &out {
+        Some(path) => {
+            inputs.check_output(path).context("--out")?;
+            let lock = WriterLock::acquire(path)?;
+            let resume = sweep::inspect(path, &grid)?;
+            Some((path, lock, resume))
         }
-        Some(be)
+        None => None,
     };
+    let ds = data.load()?;
+    let mut be = match &weights {
+        None => None,
+        Some(weights) => {
+            let w = LoadedWeights::load(weights)?;
+            let be = engine.open(&w)?;
+            for c in &grid.cells {
+                check_cell(&c.config, be.as_ref(), &ds)?;
+            }
+            Some(be)
+        }
+    };
+    let mut appender = None;
+    if let Some((path, _, resume)) = &results {
+        let identity = inputs.identity(&be.as_ref().map_or_else(|| "simulator".to_string(), |b| b.describe().backend))?;
+        sweep::check_identity(path, resume, &identity)?;
+        appender = Some(Appender::open(path, &Header::of_run(&grid, identity), resume)?);
+    }
     let mut rates = Vec::new();
-    for &s in &seeds {
-        let c = CellConfig { seed: s, ..cfg.clone() };
-        let bar = ProgressBar::new(c.budget() as u64);
-        bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
-        bar.set_prefix(format!("{} {} seed {s}", variant.name(), preset));
-        let n = c.episodes;
-        let mut tick = |step: usize, _budget: usize, k: usize| {
-            bar.set_position(step as u64);
-            bar.set_message(format!("success {k}/{n}"));
+    for cell in &grid.cells {
+        let (c, s) = (&cell.config, cell.config.seed);
+        let done = results.as_ref().and_then(|(_, _, r)| r.records.iter().find(|r| r.key == cell.key));
+        let r = match done {
+            Some(rec) => {
+                println!("seed {s}: already in {} (delete the file or give another --out to run it again)", out.as_ref().map_or(String::new(), |p| p.display().to_string()));
+                rec.result.clone()
+            }
+            None => {
+                let bar = ProgressBar::new(c.budget() as u64);
+                bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
+                bar.set_prefix(format!("{} {} seed {s}", variant.name(), preset));
+                let n = c.episodes;
+                let mut tick = |step: usize, _budget: usize, k: usize| {
+                    bar.set_position(step as u64);
+                    bar.set_message(format!("success {k}/{n}"));
+                };
+                let r = match be.as_mut() {
+                    Some(be) => run_cell(c, be.as_mut(), &ds, &mut tick)?,
+                    None => run_cell_on_simulator(c, &ds, &mut tick)?,
+                };
+                bar.finish_and_clear();
+                if let Some(a) = appender.as_mut() {
+                    a.append(&SweepRecord { key: cell.key.clone(), preset: preset.clone(), result: r.clone() })?;
+                }
+                r
+            }
         };
-        let r = match be.as_mut() {
-            Some(be) => run_cell(&c, be.as_mut(), &ds, &mut tick)?,
-            None => run_cell_on_simulator(&c, &ds, &mut tick)?,
-        };
-        bar.finish_and_clear();
         let sm = &r.summary;
         println!(
             "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
@@ -131,10 +175,6 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
             sm.low_rollout_steps + sm.high_rollout_steps
         );
         rates.push(sm.success_rate);
-        if let Some(path) = &out {
-            let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("opening {}", path.display()))?;
-            writeln!(f, "{}", serde_json::to_string(&r)?)?;
-        }
     }
     let (m, sd) = mean_std(&rates);
     let paper = p.paper(variant).map(|v| format!(" (paper {v:.1})")).unwrap_or_default();

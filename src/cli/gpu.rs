@@ -103,7 +103,7 @@ fn parity(preset: &str, envs: usize, samples: usize, horizon: usize, hh: usize, 
     let cfg = ModelConfig::preset(preset)?;
     let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg.clone(), dtypes: Default::default() };
     let mut gpu = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
-    let mut cpu = CpuBackend::new(&w, threads)?;
+    let mut cpu = CpuBackend::new(&w, super::engine::cpu_threads(threads))?;
     println!("gpu: {}\ncpu: {}", gpu.describe().device, cpu.describe().device);
     let d = cfg.latent_dim();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);

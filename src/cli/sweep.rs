@@ -2,13 +2,14 @@
 use super::engine::EngineArgs;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use super::data::{shipped_models, DataArgs};
+use super::data::{shipped_models, DataArgs, RunInputs};
 use hilewm::data::read_dataset;
 use hilewm::eval::diagnose::{self, ForecastSpec};
 use hilewm::eval::report::{self, Merged};
-use hilewm::eval::sweep::{self, Appender, GridOptions, Models, BUILTIN_GRIDS};
+use hilewm::eval::sweep::{self, Appender, GridOptions, Header, Models, BUILTIN_GRIDS};
 use hilewm::eval::inflight::Watch;
 use hilewm::eval::slurm::ShardPlan;
+use hilewm::outfile::WriterLock;
 use hilewm::eval::{presets, video, CellConfig, Variant};
 use hilewm::weights::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -142,37 +143,42 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 Some(p) => ShardPlan::read(p)?.cells(&g, si, sn, p)?,
                 None => g.shard(si, sn)?,
             };
-            let resume = match &out {
-                Some(p) => sweep::inspect(p, &g)?,
-                None if dry_run => Default::default(),
-                None => bail!("--out RESULTS.jsonl is required (the file the sweep appends to and resumes from)"),
-            };
-            let todo = sweep::pending(&cells, &resume);
-            println!(
-                "grid {} (hash {}): {} cells; shard {si}/{sn}: {} cells, {} done, {} to run",
-                g.name,
-                g.hash(),
-                g.cells.len(),
-                cells.len(),
-                cells.len() - todo.len(),
-                todo.len()
-            );
-            if resume.partial_tail > 0 {
-                println!("the results file ends in a partial line ({} bytes, a killed run): it is cut off and its cell reruns", resume.partial_tail);
-            }
             if dry_run {
+                let resume = match &out {
+                    Some(p) => sweep::inspect(p, &g)?,
+                    None => Default::default(),
+                };
+                let todo = sweep::pending(&cells, &resume);
+                print_plan(&g, (si, sn), cells.len(), todo.len());
+                if resume.partial_tail > 0 {
+                    println!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", resume.partial_tail);
+                }
                 for c in &cells {
                     let state = if resume.done.contains(&c.key) { "done" } else { "todo" };
                     println!("{state} {} {} {}", c.key, c.preset, report::describe(&c.config));
                 }
                 return Ok(());
             }
-            let out = out.expect("checked above");
+            let out = out.context("--out RESULTS.jsonl is required (the file the sweep appends to and resumes from)")?;
+            let (weights, flat_weights) = shipped_models(weights, flat_weights);
+            let (dataset, bank) = data.paths()?;
+            let grid_file = Path::new(&grid).is_file().then(|| ("grid file", PathBuf::from(&grid)));
+            let inputs = RunInputs { weights, flat_weights, dataset, bank, others: grid_file.into_iter().collect() };
+            inputs.check_output(&out).context("--out")?;
+            // One writer per results file: held until this run ends.
+            let _lock = WriterLock::acquire(&out)?;
+            let resume = sweep::inspect(&out, &g)?;
+            let todo = sweep::pending(&cells, &resume);
+            print_plan(&g, (si, sn), cells.len(), todo.len());
+            if resume.partial_tail > 0 {
+                sweep::cut_tail(&out, &resume)?;
+                println!("cut a partial last line ({} bytes, a killed run's) off {}: its cell reruns", resume.partial_tail, out.display());
+            }
             if todo.is_empty() {
                 println!("nothing to run: every cell of this shard is in {}", out.display());
                 return Ok(());
             }
-            let (weights, flat_weights) = shipped_models(weights, flat_weights);
+            let (weights, flat_weights) = (inputs.weights.clone(), inputs.flat_weights.clone());
             let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
             let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
             let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
@@ -180,8 +186,10 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
                 bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
             }
             let ds = data.load()?;
+            let identity = inputs.identity(&models.backend_kind())?;
+            sweep::check_identity(&out, &resume, &identity)?;
             sweep::check_all(&todo, &mut models, &ds)?;
-            let mut app = Appender::open(&out, &g, &resume)?;
+            let mut app = Appender::open(&out, &Header::of_run(&g, identity), &resume)?;
             let n = todo.len();
             let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
             let bar = ProgressBar::new(0);
@@ -235,6 +243,16 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             // Video requests are resolved before anything is written.
             let picks = video.iter().map(|v| resolve_video(&m, v)).collect::<Result<Vec<_>>>()?;
             std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+            // No output may replace a results file being reported (or a model or dataset read).
+            let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
+            inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
+            let mut gifs = Vec::new();
+            for (i, eps) in &picks {
+                gifs.extend(eps.iter().map(|e| format!("{}-ep{e}.gif", m.records[*i].key)));
+            }
+            for name in ["report.md", "report.csv", "cells.csv", "success_vs_offset.svg"].into_iter().chain(gifs.iter().map(String::as_str)) {
+                hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
+            }
             let rows = report::rows(&m.records);
             let title = match m.grids.as_slice() {
                 [h] => format!("PushT success rate vs goal offset ({})", h.grid),
@@ -242,8 +260,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             };
             let md = report::markdown(&m, &rows);
             let write = |name: &str, text: &str| -> Result<()> {
-                let p = out_dir.join(name);
-                std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+                Ok(hilewm::outfile::write_atomic(&out_dir.join(name), text.as_bytes())?)
             };
             write("report.md", &md)?;
             write("report.csv", &report::csv(&rows))?;
@@ -297,11 +314,17 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             Ok(())
         }
         SweepCmd::Diagnose { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out } => {
+            if pairs == 0 {
+                bail!("--pairs must be >= 1 (trajectory pairs the errors are averaged over)");
+            }
             let v = Variant::parse(&variant)?;
             if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
                 bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
             }
             // The offset's own preset when the paper has one, else d = 50's budgets.
+            if let Some(p) = &out {
+                hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset)]).context("--out")?;
+            }
             let name = preset.unwrap_or_else(|| if presets::find(&format!("pusht-d{d}")).is_ok() { format!("pusht-d{d}") } else { "pusht-d50".into() });
             let mut cell = presets::find(&name)?.cell(v)?;
             if let Some(h) = cell.high.as_mut() {
@@ -315,11 +338,16 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
             print!("{}", diagnose::markdown(&f));
             if let Some(p) = out {
-                std::fs::write(&p, serde_json::to_string_pretty(&f)? + "\n").with_context(|| format!("writing {}", p.display()))?;
+                hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&f)? + "\n").as_bytes())?;
             }
             Ok(())
         }
     }
+}
+
+/// The grid, shard and how many of its cells are left.
+fn print_plan(g: &sweep::Grid, (si, sn): (usize, usize), cells: usize, todo: usize) {
+    println!("grid {} (hash {}): {} cells; shard {si}/{sn}: {cells} cells, {} done, {todo} to run", g.name, g.hash(), g.cells.len(), cells - todo);
 }
 
 fn open_models(engine: EngineArgs, main: Option<&Path>, flat: Option<&Path>) -> Result<Models> {

@@ -129,14 +129,25 @@ fn bar(opts: &CollectOptions, len: usize) -> indicatif::ProgressBar {
 pub fn collect(out: &Path, opts: &CollectOptions) -> Result<CollectReport> {
     let p = params(opts)?;
     if out.extension().is_some_and(|e| e == "safetensors") {
+        // Only a dataset is ever replaced (never, say, a model file of the same extension).
+        if out.is_file() {
+            read_dataset_file(out).map_err(|e| Error::input(format!("{} exists and is not a readable hilewm dataset ({e}): refusing to replace it", out.display())))?;
+        }
         let b = bar(opts, opts.episodes);
         let ds = make_episodes(opts, 0..opts.episodes, &b)?;
         b.finish_and_clear();
         write_dataset(out, &ds, &meta(&p, 0))?;
         return Ok(CollectReport { episodes: ds.episodes(), rows: ds.rows(), shards_written: 1, shards_reused: 0, action_stats: ds.action_stats()? });
     }
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let pfile = out.join("collect.json");
+    // A folder of something else is never filled with shards.
+    if out.is_dir() && !pfile.exists() && std::fs::read_dir(out).map_err(|e| Error::io(out, e))?.next().is_some() {
+        return Err(Error::input(format!("{} is a folder that holds files but no collect.json (not a collection): give a new or empty folder", out.display())));
+    }
+    if out.exists() && !out.is_dir() {
+        return Err(Error::input(format!("{} exists and is not a folder (a single-file dataset needs a .safetensors name)", out.display())));
+    }
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let ptext = serde_json::to_string_pretty(&p).map_err(|e| Error::config(e.to_string()))?;
     match std::fs::read_to_string(&pfile) {
         Ok(old) => {

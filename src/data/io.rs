@@ -1,7 +1,6 @@
 //! Dataset files: safetensors with a checksum per tensor in the metadata, written atomically
 //! (temp file in the same folder, fsync, rename), validated on read.
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
@@ -28,21 +27,7 @@ pub fn checksum(bytes: &[u8]) -> u64 {
     h
 }
 
-/// Writes `bytes` to `path` so that readers see either the old file or the complete new one.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let name = path.file_name().ok_or_else(|| Error::input(format!("output path {} has no file name", path.display())))?;
-    let tmp = path.with_file_name(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
-    let run = || -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    };
-    run().map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::io(path, e)
-    })
-}
+pub use crate::outfile::write_atomic;
 
 fn i64_bytes(v: &[usize]) -> Vec<u8> {
     v.iter().flat_map(|x| (*x as i64).to_le_bytes()).collect()

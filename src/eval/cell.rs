@@ -166,6 +166,18 @@ impl CellConfig {
     /// Applies a TOML table of overrides (any subset of the fields, nested tables merge).
     pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self> {
         let mut base = toml::Table::try_from(self).map_err(|e| Error::config(format!("cannot serialize the cell config: {e}")))?;
+        if let (None, Some(toml::Value::Table(t))) = (base.get("high"), overrides.get("high")) {
+            // Merged into nothing, a partial [high] would fail as "missing field `kind`".
+            if !t.contains_key("solver") || !t.contains_key("horizon") {
+                let mut keys = Vec::new();
+                leaf_paths("high", t, &mut keys);
+                return Err(Error::config(format!(
+                    "the {} variant has no [high] config, so {} cannot be set (high.* overrides apply to hierarchical variants)",
+                    self.variant.name(),
+                    keys.join(", ")
+                )));
+            }
+        }
         merge(&mut base, overrides);
         let c: CellConfig = base.try_into().map_err(|e: toml::de::Error| Error::config(format!("overrides: {}", e.message())))?;
         Ok(c)
@@ -190,6 +202,16 @@ impl CellConfig {
             t.insert(last.to_string(), value);
         }
         Ok(out)
+    }
+}
+
+/// `prefix.key.subkey` of every non-table value of `t`.
+fn leaf_paths(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
+    for (k, v) in t {
+        match v {
+            toml::Value::Table(sub) => leaf_paths(&format!("{prefix}.{k}"), sub, out),
+            _ => out.push(format!("{prefix}.{k}")),
+        }
     }
 }
 

@@ -57,6 +57,9 @@ fn mse(pred: &[f32], truth: &[f32]) -> f64 {
 /// Runs the diagnostic on `pairs` trajectories of `ds`.
 pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<Forecast> {
     spec.high.validate("high-level planner")?;
+    if spec.pairs == 0 {
+        return Err(Error::config("the diagnostic needs at least 1 trajectory pair (pairs = 0)"));
+    }
     let cfg = wm.config().clone();
     let high = cfg.high.as_ref().ok_or_else(|| Error::input("the forecast diagnostic needs high-level weights (p_hi and g): load a Hi-LeWM file"))?;
     let (h_h, d, fs) = (spec.high.horizon, spec.offset, cfg.frameskip);
@@ -73,6 +76,8 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
             return Err(Error::config(format!("empirical chunk_len {} must equal the stage's {tokens} blocks (d / h_h / frameskip)", e.chunk_len)));
         }
     }
+    let need = super::memory::high_need(&spec.high, spec.pairs, wm);
+    super::memory::check_needs("the diagnostic", &[need], super::memory::available_bytes())?;
     let eps = sample_eval_episodes(ds, d, spec.pairs, spec.seed, false)?;
     let n = eps.len();
     let stats = action_stats(wm, ds)?;

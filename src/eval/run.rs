@@ -67,7 +67,9 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Res
             }
         }
     }
-    sample_eval_episodes(ds, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)
+    let eps = sample_eval_episodes(ds, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)?;
+    super::memory::check_cell(cfg, wm)?;
+    Ok(eps)
 }
 
 pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {

@@ -7,6 +7,7 @@
 //! a rerun skips every cell whose key is already recorded. Shards (`--shard i/n`) take every
 //! n-th cell of the grid, each into its own file; `hilewm report` merges the files.
 use super::cell::{CellConfig, Variant};
+use super::identity::Identity;
 use super::presets::{self, best_flat, Preset, FLAT_ROWS, HIER_ROWS};
 use super::run::{check_cell, run_cell, CellResult, EvalData};
 use crate::backend::WorldModel;
@@ -20,7 +21,8 @@ use std::path::{Path, PathBuf};
 /// The paper's evaluation seeds.
 pub const PAPER_SEEDS: [u64; 3] = [42, 123, 321];
 pub const RESULTS_FORMAT: &str = "hilewm-sweep-results";
-pub const RESULTS_VERSION: u32 = 1;
+/// Version 2 added the producer's identity to the header; version 1 files are still read.
+pub const RESULTS_VERSION: u32 = 2;
 
 /// Built-in grids, with what they hold.
 pub const BUILTIN_GRIDS: &[(&str, &str)] = &[
@@ -92,10 +94,11 @@ impl Grid {
         if seeds.is_empty() {
             return Err(Error::config(format!("grid '{name}' has no seeds")));
         }
+        check_seeds(&seeds)?;
         let mut cells = Vec::new();
         let mut seen = HashSet::new();
         for (preset, base) in bases {
-            let mut c = base.with_overrides(&opts.overrides)?;
+            let mut c = base.with_overrides(&opts.overrides).map_err(|e| Error::config(format!("grid '{name}', preset '{preset}' ({}): {e}", base.variant.name())))?;
             if let Some(n) = opts.episodes {
                 c.episodes = n;
             }
@@ -127,6 +130,15 @@ impl Grid {
             return Err(Error::config(format!("shard {index}/{count}: need 0 <= i < n (shards are numbered from 0)")));
         }
         Ok(self.cells.iter().enumerate().filter(|(i, _)| i % count == index).map(|(_, c)| c.clone()).collect())
+    }
+}
+
+/// Seeds must differ: a repeated seed would run (and count) the same cell twice.
+pub fn check_seeds(seeds: &[u64]) -> Result<()> {
+    let mut seen = HashSet::new();
+    match seeds.iter().find(|s| !seen.insert(**s)) {
+        Some(s) => Err(Error::config(format!("seed {s} is listed twice (seeds {seeds:?}); each seed is one run of a cell"))),
+        None => Ok(()),
     }
 }
 
@@ -301,11 +313,20 @@ pub struct Header {
     pub grid_hash: String,
     /// Cells in the whole grid (all shards).
     pub cells: usize,
+    /// What produced the records (absent in version 1 files).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub identity: Option<Identity>,
 }
 
 impl Header {
+    /// The header of `grid`'s results, without an identity.
     pub fn of(grid: &Grid) -> Self {
-        Header { format: RESULTS_FORMAT.into(), version: RESULTS_VERSION, grid: grid.name.clone(), grid_hash: grid.hash(), cells: grid.cells.len() }
+        Header { format: RESULTS_FORMAT.into(), version: RESULTS_VERSION, grid: grid.name.clone(), grid_hash: grid.hash(), cells: grid.cells.len(), identity: None }
+    }
+
+    /// The header a run of `grid` by `identity` writes.
+    pub fn of_run(grid: &Grid, identity: Identity) -> Self {
+        Header { identity: Some(identity), ..Self::of(grid) }
     }
 }
 
@@ -321,7 +342,7 @@ pub struct SweepRecord {
 #[derive(Clone, Debug)]
 pub struct ResultsFile {
     pub path: PathBuf,
-    /// None for a plain `hilewm eval --out` file (records without a sweep header).
+    /// None only for a file cut short inside its header line (a run killed creating it).
     pub header: Option<Header>,
     pub records: Vec<SweepRecord>,
     /// Bytes of complete lines (where an append continues).
@@ -334,9 +355,10 @@ fn format_err(path: &Path, detail: String) -> Error {
     Error::Format { path: path.display().to_string(), detail }
 }
 
-/// Reads a results file. Every line but the last must parse; a last line that is cut short
-/// (no newline, or not valid JSON) is reported in `partial_tail` and left out.
-/// Lines written by `hilewm eval --out` (a bare cell result) are accepted as records.
+/// Reads a results file. The first line must be a results header (any other file is refused,
+/// so nothing else is ever taken for results or appended to); every line but the last must
+/// parse; a last line that is cut short (no newline, or not valid JSON) is reported in
+/// `partial_tail` and left out.
 pub fn read_results(path: &Path) -> Result<ResultsFile> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let mut header = None;
@@ -360,20 +382,20 @@ pub fn read_results(path: &Path) -> Result<ResultsFile> {
             }
             return Err(format_err(path, format!("line {line_no} is not a JSON record (only the last line may be cut short)")));
         };
+        if header.is_none() && v.get("format").is_none() {
+            return Err(format_err(path, format!("not a hilewm results file: line {line_no} is not a '{RESULTS_FORMAT}' header; give a results file (or a new file name)")));
+        }
         if v.get("format").is_some() {
             if line_no != 1 {
                 return Err(format_err(path, format!("line {line_no}: a header after the first line (two results files concatenated?)")));
             }
             let h: Header = serde_json::from_value(v).map_err(|e| format_err(path, format!("header: {e}")))?;
-            if h.format != RESULTS_FORMAT || h.version != RESULTS_VERSION {
+            if h.format != RESULTS_FORMAT || !(1..=RESULTS_VERSION).contains(&h.version) {
                 return Err(format_err(path, format!("header says format '{}' version {}, expected '{RESULTS_FORMAT}' version {RESULTS_VERSION}", h.format, h.version)));
             }
             header = Some(h);
-        } else if v.get("key").is_some() {
-            records.push(serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no}: {e}")))?);
         } else {
-            let result: CellResult = serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no}: neither a sweep record nor a cell result: {e}")))?;
-            records.push(SweepRecord { key: cell_key(&result.config), preset: String::new(), result });
+            records.push(serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no} is not a results record: {e}")))?);
         }
         pos = end.expect("complete line") + 1;
     }
@@ -384,6 +406,10 @@ pub fn read_results(path: &Path) -> Result<ResultsFile> {
 #[derive(Clone, Debug, Default)]
 pub struct Resume {
     pub exists: bool,
+    /// The file's header (None for a new file).
+    pub header: Option<Header>,
+    /// Records already there, in file order.
+    pub records: Vec<SweepRecord>,
     /// Keys already recorded.
     pub done: HashSet<String>,
     pub valid_len: u64,
@@ -399,11 +425,11 @@ pub fn inspect(path: &Path, grid: &Grid) -> Result<Resume> {
     let want = Header::of(grid);
     let h = match f.header {
         Some(h) => h,
-        None if f.records.is_empty() && f.valid_len == 0 => {
+        None if is_header_prefix(path)? => {
             // Only a partial header line: a run killed while creating the file.
             return Ok(Resume { exists: true, partial_tail: f.partial_tail, ..Default::default() });
         }
-        None => return Err(format_err(path, "not a sweep results file (no header line); give the sweep a new --out file".into())),
+        None => return Err(format_err(path, format!("not a hilewm results file (it does not start with a '{RESULTS_FORMAT}' header): refusing to write to it; give a new --out file"))),
     };
     if h.grid != want.grid || h.grid_hash != want.grid_hash {
         return Err(format_err(
@@ -419,7 +445,45 @@ pub fn inspect(path: &Path, grid: &Grid) -> Result<Resume> {
     if let Some(r) = f.records.iter().find(|r| !keys.contains(r.key.as_str())) {
         return Err(format_err(path, format!("record '{}' is not a cell of grid '{}'", r.key, grid.name)));
     }
-    Ok(Resume { exists: true, done: f.records.into_iter().map(|r| r.key).collect(), valid_len: f.valid_len, partial_tail: f.partial_tail })
+    Ok(Resume { exists: true, done: f.records.iter().map(|r| r.key.clone()).collect(), records: f.records, header: Some(h), valid_len: f.valid_len, partial_tail: f.partial_tail })
+}
+
+/// Whether a file holding one unfinished line is the start of a results header (headers are
+/// written with `format` first), not some other file.
+fn is_header_prefix(path: &Path) -> Result<bool> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let start = format!("{{\"format\":\"{RESULTS_FORMAT}\"");
+    let n = bytes.len().min(start.len());
+    Ok(bytes[..n] == start.as_bytes()[..n] && !bytes.contains(&b'\n'))
+}
+
+/// Refuses to add `identity`'s records to a file another identity produced, naming both.
+pub fn check_identity(path: &Path, resume: &Resume, identity: &Identity) -> Result<()> {
+    let Some(h) = &resume.header else { return Ok(()) };
+    let detail = match &h.identity {
+        Some(had) if had == identity => return Ok(()),
+        Some(had) => format!(
+            "its records were produced by another model, data, build or backend ({}): file {}, this run {}",
+            had.differences(identity).join("; "),
+            serde_json::to_string(had).expect("identities serialize"),
+            serde_json::to_string(identity).expect("identities serialize")
+        ),
+        None => format!(
+            "it records no identity (a version 1 file), so its records cannot be shown to come from this run's {}",
+            serde_json::to_string(identity).expect("identities serialize")
+        ),
+    };
+    Err(format_err(path, format!("cannot resume: {detail}; use another --out file")))
+}
+
+/// Cuts a partial last line (a killed run's) off the file, so it is never read again.
+pub fn cut_tail(path: &Path, resume: &Resume) -> Result<()> {
+    if resume.partial_tail == 0 {
+        return Ok(());
+    }
+    let f = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| Error::io(path, e))?;
+    f.set_len(resume.valid_len).map_err(|e| Error::io(path, e))?;
+    file_sync(&f, path)
 }
 
 /// Appends records to a results file, one fsync'd line each.
@@ -430,8 +494,9 @@ pub struct Appender {
 
 impl Appender {
     /// Opens `path` for appending after `resume` (from [`inspect`]): cuts a partial last line
-    /// off, and writes the header to a new file.
-    pub fn open(path: &Path, grid: &Grid, resume: &Resume) -> Result<Self> {
+    /// off, and writes `header` to a new file. The caller holds the file's
+    /// [`WriterLock`](crate::outfile::WriterLock).
+    pub fn open(path: &Path, header: &Header, resume: &Resume) -> Result<Self> {
         let io = |e| Error::io(path, e);
         let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path).map_err(io)?;
         let fresh = resume.valid_len == 0;
@@ -439,7 +504,7 @@ impl Appender {
         file.seek(SeekFrom::End(0)).map_err(io)?;
         let mut a = Appender { file, path: path.into() };
         if fresh {
-            let h = serde_json::to_string(&Header::of(grid)).expect("header serializes");
+            let h = serde_json::to_string(header).expect("header serializes");
             a.line(&h)?;
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 // Makes the new file's directory entry durable too.
@@ -479,6 +544,11 @@ pub struct Models {
 }
 
 impl Models {
+    /// "cpu" or "gpu": the backend the models run on.
+    pub fn backend_kind(&self) -> String {
+        self.main.as_ref().or(self.flat.as_ref()).map_or_else(|| "none".into(), |m| m.describe().backend)
+    }
+
     pub fn for_variant(&mut self, v: Variant) -> Result<&mut (dyn WorldModel + 'static)> {
         let m = if v == Variant::Flat && self.flat.is_some() { &mut self.flat } else { &mut self.main };
         match m {

@@ -78,9 +78,10 @@ pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
     let r = Renderer::new(size)?;
     let goal = r.render(&trace.goal);
     let (w, h, border) = (2 * size + 3 * 4, size + 2 * 4, 4usize);
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+    // Encoded in memory (the trailer is written when the encoder drops), then written whole.
+    let mut bytes = Vec::new();
     let gif_err = |e: image::ImageError| Error::Format { path: path.display().to_string(), detail: format!("GIF encoding: {e}") };
-    let mut enc = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
+    let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 10);
     enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(gif_err)?;
     for (t, s) in trace.states.iter().enumerate() {
         let done = trace.first_success_step.is_some_and(|f| t >= f);
@@ -97,5 +98,6 @@ pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
         }
         enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1))).map_err(gif_err)?;
     }
-    Ok(())
+    drop(enc);
+    crate::outfile::write_atomic(path, &bytes)
 }

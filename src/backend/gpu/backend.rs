@@ -6,7 +6,7 @@ use super::encoders::{self, EncoderArena};
 use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
 use super::weights::{GEncoder, GModel};
 use super::GpuContext;
-use crate::backend::{check_cands, check_chunks, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::weights::LoadedWeights;
 use crate::{Error, Result};
@@ -158,9 +158,7 @@ impl GpuBackend {
         check_cands(cfg, ctx_l, cands, shape, high)?;
         let d = cfg.latent_dim();
         if let Some(g) = goal {
-            if g.rows != shape.envs || g.dim != d {
-                return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, d], got: vec![g.rows, g.dim] });
-            }
+            check_goal(cfg, g, shape)?;
         }
         let (pred, head, cond, cond_hidden, stage) = match (&self.model.high, high) {
             (Some(hl), true) => (&hl.predictor, &hl.pred_proj, Conditioner::Macro(&hl.macro_to_condition), (1, 1), "high"),
@@ -273,7 +271,7 @@ impl WorldModel for GpuBackend {
     }
 
     fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        self.rollout(false, ctx, Some(goal), cands, shape, Output::Costs)
+        check_costs(self.rollout(false, ctx, Some(goal), cands, shape, Output::Costs)?, shape, "low-level")
     }
 
     fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
@@ -283,13 +281,29 @@ impl WorldModel for GpuBackend {
     }
 
     fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        self.rollout(true, ctx, Some(goal), cands, shape, Output::Costs)
+        check_costs(self.rollout(true, ctx, Some(goal), cands, shape, Output::Costs)?, shape, "high-level")
     }
 
     fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
         let d = ctx.dim;
         let data = self.rollout(true, ctx, None, macros, shape, Output::Waypoints)?;
         Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
+    }
+
+    /// Host: the output and its staging copy (rounded up to a power of two). Device: one
+    /// chunk's arena (bounded by the activation budget) plus the whole call's inputs and output.
+    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
+        let out = 4 * crate::backend::rollout_output_floats(&self.model.config, shape);
+        let rows = shape.envs * shape.cands;
+        let (pred, head, cond_hidden) = match (&self.model.high, high) {
+            (Some(hl), true) => (&hl.predictor, &hl.pred_proj, (1, 1)),
+            _ => (&self.model.predictor, &self.model.pred_proj, (self.model.embedder[0].dout, self.model.embedder[1].dout)),
+        };
+        let sizes = rollout::row_sizes(pred, head, cond_hidden, shape.horizon.min(1 << 20));
+        let per_row: u128 = sizes.per_buffer.iter().map(|&f| 4 * f as u128).sum();
+        let chunk = self.chunk_rows(&sizes.per_buffer, rows, "candidate").unwrap_or(rows) as u128;
+        let inputs = 4 * (rows as u128 * shape.horizon as u128 * shape.dim as u128 + 2 * (shape.envs * self.model.config.latent_dim()) as u128);
+        CallBytes { host: 3 * out, device: chunk * per_row + inputs + 2 * out }
     }
 
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {

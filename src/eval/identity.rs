@@ -1,0 +1,93 @@
+//! What produced a results file: the model files, the episode and bank data, the binary, the
+//! precision and the backend. A results file records it in its header; a resumed run must
+//! match it, so one file never mixes records of different models, data or builds.
+use crate::data::checksum;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The arithmetic every backend computes in today (a precision option will fill this slot).
+pub const PRECISION: &str = "f32";
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Identity {
+    /// Fingerprint of the model file of the hierarchical (and, without a flat model, every) cell.
+    pub weights: Option<String>,
+    /// Fingerprint of the flat cells' own model file, when there is one.
+    pub flat_weights: Option<String>,
+    /// Fingerprint of the trajectories the episodes come from.
+    pub dataset: String,
+    /// Fingerprint of the trajectories the macro bank is built from, when not the dataset.
+    pub bank: Option<String>,
+    /// `hilewm VERSION`.
+    pub binary: String,
+    pub precision: String,
+    /// "cpu" or "gpu".
+    pub backend: String,
+}
+
+impl Identity {
+    /// Differences from `other`, as "field: this vs other".
+    pub fn differences(&self, other: &Identity) -> Vec<String> {
+        let a = serde_json::to_value(self).expect("identities serialize");
+        let b = serde_json::to_value(other).expect("identities serialize");
+        let (a, b) = (a.as_object().expect("an object"), b.as_object().expect("an object"));
+        a.iter()
+            .filter(|(k, v)| b.get(*k) != Some(*v))
+            .map(|(k, v)| format!("{k}: {} vs {}", show(v), b.get(k).map_or("absent".to_string(), show)))
+            .collect()
+    }
+}
+
+fn show(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Null => "none".into(),
+        serde_json::Value::String(s) => s.clone(),
+        o => o.to_string(),
+    }
+}
+
+/// The binary's name and version.
+pub fn binary() -> String {
+    format!("hilewm {}", env!("CARGO_PKG_VERSION"))
+}
+
+/// A file's content fingerprint: FNV-1a of its bytes, with its length. A folder (a collected
+/// dataset) is fingerprinted by every file in it, by name, in name order.
+pub fn fingerprint(path: &Path) -> Result<String> {
+    if path.is_dir() {
+        let mut names: Vec<_> = std::fs::read_dir(path).map_err(|e| Error::io(path, e))?.filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+        names.sort();
+        let mut all = String::new();
+        for n in names.iter().filter(|n| !n.to_string_lossy().starts_with('.')) {
+            let p = path.join(n);
+            if p.is_file() {
+                all.push_str(&format!("{}={}\n", n.to_string_lossy(), fingerprint(&p)?));
+            }
+        }
+        return Ok(format!("dir-{:016x}", checksum(all.as_bytes())));
+    }
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    Ok(format!("{:016x}-{}", checksum(&bytes), bytes.len()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fingerprints_follow_content_and_differences_name_fields() {
+        let d = std::env::temp_dir().join(format!("hilewm-identity-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let (a, b) = (d.join("a"), d.join("b"));
+        std::fs::write(&a, b"same").unwrap();
+        std::fs::write(&b, b"same").unwrap();
+        assert_eq!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
+        std::fs::write(&b, b"other").unwrap();
+        assert_ne!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
+        let id = Identity { weights: Some("w1".into()), flat_weights: None, dataset: "d".into(), bank: None, binary: binary(), precision: PRECISION.into(), backend: "cpu".into() };
+        let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
+        assert!(id.differences(&id).is_empty());
+        assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);
+    }
+}

@@ -1,0 +1,160 @@
+//! Memory a cell needs, estimated from its config and the backend before anything is
+//! allocated, and checked against what the machine has: a budget it cannot hold is an error
+//! naming the fields that size it, not an allocation abort or an OOM kill minutes later.
+//!
+//! The estimate adds, per planner level, the CEM's host buffers (candidates, residuals for
+//! empirical CEM, costs), the backend's own buffers for one cost call of that shape
+//! ([`WorldModel::call_bytes`]) and, for Hi-LeWM-C, the macro bank; then the observation
+//! frames and latents of the episode batch. Every episode of a cell runs in one batch, so
+//! `episodes` multiplies everything. Levels run one after another, but the CPU backend keeps
+//! its per-thread buffers at their largest size, so the levels are summed.
+use super::cell::CellConfig;
+use crate::backend::{CandShape, WorldModel};
+use crate::model::config::ModelConfig;
+use crate::plan::config::{HighConfig, HighSolver};
+use crate::{Error, Result};
+
+/// One part of a cell's memory: what sizes it (config fields with their values) and its bytes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Need {
+    pub what: String,
+    pub bytes: u128,
+}
+
+/// `n` bytes as "1.5 GiB" / "12.0 MiB".
+pub fn human(n: u128) -> String {
+    let units = ["bytes", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"];
+    let mut v = n as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u + 1 < units.len() {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 {
+        format!("{n} bytes")
+    } else {
+        format!("{v:.1} {}", units[u])
+    }
+}
+
+fn mul(xs: &[usize]) -> u128 {
+    xs.iter().fold(1u128, |a, &x| a.saturating_mul(x as u128))
+}
+
+/// The low level's memory: CEM candidates and costs, and one backend cost call.
+pub fn low_need(cfg: &CellConfig, wm: &dyn WorldModel) -> Need {
+    let e = cfg.episodes;
+    let (n, h, a) = (cfg.low.cem.samples, cfg.low.horizon, wm.config().block_dim());
+    let cem = 4 * (mul(&[e, n, h, a]) + mul(&[e, n]) + 3 * mul(&[e, h, a]));
+    let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim: a }, false).host;
+    Need { what: format!("low level (low.cem.samples = {n}, low.horizon = {h}, episodes = {e})"), bytes: cem.saturating_add(call) }
+}
+
+/// The high level's memory for `envs` planned together: candidates (and residuals for
+/// empirical CEM), costs, one backend cost call, and the macro bank with its action chunks.
+pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
+    let mc: &ModelConfig = wm.config();
+    let dl = mc.high.as_ref().map_or(0, |h| h.macro_encoder.latent_dim);
+    let h = high.horizon;
+    let (n, bank, field) = match &high.solver {
+        HighSolver::Gaussian(c) => (c.samples, 0, "high.solver.samples"),
+        HighSolver::Empirical(c) => {
+            let span = mul(&[h, c.chunk_len, mc.frameskip, mc.action_dim]);
+            (c.samples, 4 * (mul(&[c.bank_size, h, dl]).saturating_add((c.bank_size as u128).saturating_mul(span))), "high.solver.samples")
+        }
+    };
+    let copies = if matches!(high.solver, HighSolver::Empirical(_)) { 2 } else { 1 };
+    let cem = 4 * (copies * mul(&[envs, n, h, dl]) + mul(&[envs, n]) + 3 * mul(&[envs, h, dl]));
+    let call = wm.call_bytes(CandShape { envs, cands: n, horizon: h, dim: dl }, true).host;
+    let bank_note = match &high.solver {
+        HighSolver::Empirical(c) => format!(", high.solver.bank_size = {}, high.solver.chunk_len = {}", c.bank_size, c.chunk_len),
+        HighSolver::Gaussian(_) => String::new(),
+    };
+    Need { what: format!("high level ({field} = {n}, high.horizon = {h}{bank_note}, episodes = {envs})"), bytes: cem.saturating_add(call).saturating_add(bank) }
+}
+
+/// Every part of a cell's memory.
+pub fn cell_needs(cfg: &CellConfig, wm: &dyn WorldModel) -> Vec<Need> {
+    let mc = wm.config();
+    let e = cfg.episodes;
+    let mut needs = vec![low_need(cfg, wm)];
+    if let (Some(h), true) = (&cfg.high, cfg.variant != super::Variant::Oracle) {
+        needs.push(high_need(h, e, wm));
+    }
+    // Observations (u8 frames), goal, observation and target latents, stage targets.
+    let s = mc.encoder.image_size;
+    let frames = mul(&[e, s, s, 3]);
+    let latents = 4 * mul(&[e, mc.latent_dim(), 3 + cfg.stages()]);
+    needs.push(Need { what: format!("observations (episodes = {e}, image size {s})"), bytes: frames.saturating_add(latents) });
+    needs
+}
+
+/// Bytes this process can still take: the kernel's MemAvailable, lowered to the cgroup's
+/// remaining limit where one is set. None where neither can be read (not Linux).
+pub fn available_bytes() -> Option<u128> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+        t.lines().find_map(|l| l.strip_prefix("MemAvailable:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u128>().ok()).map(|kb| kb * 1024)
+    });
+    let read = |p: &str| std::fs::read_to_string(p).ok().and_then(|t| t.trim().parse::<u128>().ok());
+    let cgroup = match (read("/sys/fs/cgroup/memory.max"), read("/sys/fs/cgroup/memory.current")) {
+        (Some(max), Some(cur)) => Some(max.saturating_sub(cur)),
+        _ => None,
+    };
+    match (meminfo, cgroup) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Refuses `needs` when their sum exceeds `available` (no check when unknown), naming every
+/// part, largest first.
+pub fn check_needs(what: &str, needs: &[Need], available: Option<u128>) -> Result<()> {
+    let total = needs.iter().fold(0u128, |a, n| a.saturating_add(n.bytes));
+    let Some(avail) = available else { return Ok(()) };
+    if total <= avail {
+        return Ok(());
+    }
+    let mut parts: Vec<&Need> = needs.iter().collect();
+    parts.sort_by(|a, b| b.bytes.cmp(&a.bytes));
+    let list: Vec<String> = parts.iter().map(|n| format!("{} {}", n.what, human(n.bytes))).collect();
+    Err(Error::config(format!(
+        "{what} would need about {} of memory ({total} bytes), and {} are available: {}; lower the largest",
+        human(total),
+        human(avail),
+        list.join("; ")
+    )))
+}
+
+/// Checks a cell's memory against the machine before it runs.
+pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel) -> Result<()> {
+    check_needs("this cell", &cell_needs(cfg, wm), available_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_budget_over_the_limit_names_its_fields_largest_first() {
+        let needs = vec![Need { what: "low level (low.cem.samples = 9)".into(), bytes: 3 << 30 }, Need { what: "observations".into(), bytes: 5 << 20 }];
+        check_needs("cell", &needs, Some(4 << 30)).unwrap();
+        check_needs("cell", &needs, None).unwrap();
+        let e = check_needs("cell", &needs, Some(1 << 30)).unwrap_err().to_string();
+        assert!(e.contains("about 3.0 GiB") && e.contains("1.0 GiB are available"), "{e}");
+        assert!(e.find("low.cem.samples = 9 ").unwrap() < e.find("observations").unwrap(), "{e}");
+    }
+
+    #[test]
+    fn sizes_read_as_people_write_them() {
+        assert_eq!(human(512), "512 bytes");
+        assert_eq!(human(3 << 20), "3.0 MiB");
+        assert_eq!(human(u128::MAX), format!("{:.1} EiB", u128::MAX as f64 / (1u128 << 60) as f64));
+    }
+
+    #[test]
+    fn this_machine_reports_its_memory() {
+        if cfg!(target_os = "linux") {
+            assert!(available_bytes().is_some_and(|b| b > 0));
+        }
+    }
+}

@@ -1,0 +1,294 @@
+//! Every file the program writes goes through here, so three guarantees hold everywhere:
+//! - an output is checked before any work starts: its folder exists and takes files, and it
+//!   is none of the run's inputs (`eval --out` given the weights file is refused, not appended to);
+//! - a single-file output appears complete or not at all: it is written to a temporary beside
+//!   it (`.NAME.partial`), fsync'd and renamed over the target; a failed or refused write
+//!   removes the temporary, and the temporary of a killed run is reused by the next writer;
+//! - a file that must have one writer at a time (a results file) is held by an advisory lock
+//!   (`flock` on `.NAME.lock`, released by the kernel when the holder dies, so it never goes
+//!   stale); a second writer is told the holder's pid and stops.
+use crate::{Error, Result};
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// `.NAME.SUFFIX` beside `path`.
+fn sibling(path: &Path, suffix: &str) -> Result<PathBuf> {
+    let name = path.file_name().ok_or_else(|| Error::input(format!("output path {} has no file name", path.display())))?;
+    Ok(path.with_file_name(format!(".{}.{suffix}", name.to_string_lossy())))
+}
+
+/// Whether two paths name the same existing file (or folder).
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        #[cfg(unix)]
+        (Ok(x), Ok(y)) => {
+            use std::os::unix::fs::MetadataExt;
+            x.dev() == y.dev() && x.ino() == y.ino()
+        }
+        #[cfg(not(unix))]
+        (Ok(_), Ok(_)) => matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y),
+        _ => false,
+    }
+}
+
+/// The folder an output goes into ("." for a bare file name).
+fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Checks `folder` exists and takes new files (a probe file is created and removed: permission
+/// bits do not tell, e.g. for root or a read-only mount).
+pub fn check_folder(folder: &Path) -> Result<()> {
+    let meta = std::fs::metadata(folder).map_err(|e| Error::input(format!("output folder {} cannot be used: {e}", folder.display())))?;
+    if !meta.is_dir() {
+        return Err(Error::input(format!("output folder {} is not a folder", folder.display())));
+    }
+    let probe = folder.join(format!(".hilewm-probe-{}", std::process::id()));
+    OpenOptions::new().write(true).create_new(true).open(&probe).map_err(|e| Error::input(format!("output folder {} does not take new files: {e}", folder.display())))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// An output is none of the run's inputs (`(what, path)`, e.g. `("weights file", p)`) and does
+/// not lie inside an input folder.
+pub fn check_not_input(out: &Path, inputs: &[(&str, &Path)]) -> Result<()> {
+    for (what, inp) in inputs {
+        if same_file(out, inp) {
+            return Err(Error::input(format!("output {} is the {what} {} this run reads: refusing to write over an input", out.display(), inp.display())));
+        }
+        if inp.is_dir() {
+            if let (Ok(dir), Ok(parent)) = (inp.canonicalize(), folder_of(out).canonicalize()) {
+                if parent.starts_with(&dir) {
+                    return Err(Error::input(format!("output {} lies inside the {what} {} this run reads: write it elsewhere", out.display(), inp.display())));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks a single-file output before any work: not a folder, its folder takes files, and it
+/// is none of `inputs`.
+pub fn check_output(out: &Path, inputs: &[(&str, &Path)]) -> Result<()> {
+    if out.is_dir() {
+        return Err(Error::input(format!("output {} is a folder; give a file name", out.display())));
+    }
+    sibling(out, "partial")?;
+    check_folder(folder_of(out))?;
+    check_not_input(out, inputs)
+}
+
+/// Opens (creating) `path` and takes its exclusive advisory lock without waiting. `Ok(None)`
+/// when another process holds it. After locking, the path is checked to still name the locked
+/// file: a holder that renamed or removed it (an [`AtomicFile`] commit) leaves an orphan lock,
+/// and the open is retried.
+fn open_locked(path: &Path) -> Result<Option<File>> {
+    let io = |e| Error::io(path, e);
+    loop {
+        let f = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(io)?;
+        match f.try_lock() {
+            Ok(()) => {}
+            Err(TryLockError::WouldBlock) => return Ok(None),
+            Err(TryLockError::Error(e)) => return Err(io(e)),
+        }
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            let held = f.metadata().map_err(io)?;
+            match std::fs::metadata(path) {
+                Ok(now) if now.dev() == held.dev() && now.ino() == held.ino() => return Ok(Some(f)),
+                _ => continue,
+            }
+        }
+        #[cfg(not(unix))]
+        return Ok(Some(f));
+    }
+}
+
+/// A single-file output being written. Bytes go to `.NAME.partial` beside the target;
+/// [`commit`](Self::commit) fsyncs and renames it over the target. Dropped without a commit
+/// (an error on the way), the temporary is removed, so a failed write leaves nothing behind.
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::io::BufWriter<File>>,
+}
+
+impl AtomicFile {
+    /// Starts writing `path`. The temporary is locked while it is written: a second writer of
+    /// the same output is refused; a temporary left by a killed run is unlocked and reused.
+    pub fn create(path: &Path) -> Result<Self> {
+        let tmp = sibling(path, "partial")?;
+        let f = open_locked(&tmp)?.ok_or_else(|| Error::input(format!("{} is being written by another process (its temporary {} is locked)", path.display(), tmp.display())))?;
+        f.set_len(0).map_err(|e| Error::io(&tmp, e))?;
+        Ok(AtomicFile { path: path.into(), tmp, file: Some(std::io::BufWriter::new(f)) })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Makes the written bytes the target file, durably.
+    pub fn commit(mut self) -> Result<()> {
+        let w = self.file.take().expect("not committed yet");
+        let tmp = self.tmp.clone();
+        let f = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
+        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
+        if let Err(e) = std::fs::rename(&tmp, &self.path) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(Error::io(&self.path, e));
+        }
+        // The new directory entry, durable too (best effort: not every filesystem allows it).
+        if let Ok(d) = File::open(folder_of(&self.path)) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.file.as_mut().expect("not committed yet").write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.as_mut().expect("not committed yet").flush()
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            // Still locked here, so no other writer has reused it.
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Writes `bytes` to `path` so that readers see either the old file or the complete new one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    f.commit()
+}
+
+/// The advisory lock of one writer on `path` (a results file): `.NAME.lock` beside it, holding
+/// the holder's pid. Released when dropped or when the process dies.
+pub struct WriterLock {
+    path: PathBuf,
+    lock: PathBuf,
+    _file: File,
+}
+
+impl WriterLock {
+    /// Takes the lock of `path`, or says which process holds it.
+    pub fn acquire(path: &Path) -> Result<Self> {
+        let lock = sibling(path, "lock")?;
+        let Some(mut f) = open_locked(&lock)? else {
+            let mut holder = String::new();
+            let _ = File::open(&lock).and_then(|mut f| f.read_to_string(&mut holder));
+            let holder = holder.trim();
+            let who = if holder.is_empty() { "another process".to_string() } else { format!("process {holder}") };
+            return Err(Error::input(format!("{} is in use: {who} holds its lock {} (one writer at a time; wait for it or use another output)", path.display(), lock.display())));
+        };
+        let io = |e| Error::io(&lock, e);
+        f.set_len(0).map_err(io)?;
+        f.rewind().map_err(io)?;
+        writeln!(f, "{}", std::process::id()).map_err(io)?;
+        Ok(WriterLock { path: path.into(), lock, _file: f })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for WriterLock {
+    fn drop(&mut self) {
+        // Removed while still held; a process that opened it meanwhile sees the path gone
+        // after locking and opens afresh (see `open_locked`).
+        let _ = std::fs::remove_file(&self.lock);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("hilewm-outfile-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn names(d: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn a_dropped_write_leaves_no_file_and_a_commit_replaces_the_target() {
+        let d = dir("atomic");
+        let p = d.join("out.bin");
+        std::fs::write(&p, b"old").unwrap();
+        {
+            let mut f = AtomicFile::create(&p).unwrap();
+            f.write_all(b"half").unwrap();
+        }
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert_eq!(names(&d), vec!["out.bin"]);
+        write_atomic(&p, b"new").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        assert_eq!(names(&d), vec!["out.bin"]);
+    }
+
+    #[test]
+    fn a_killed_runs_temporary_is_reused_and_a_live_one_refused() {
+        let d = dir("stale");
+        let p = d.join("out.bin");
+        std::fs::write(d.join(".out.bin.partial"), b"stale bytes of a killed run").unwrap();
+        write_atomic(&p, b"x").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"x");
+        assert_eq!(names(&d), vec!["out.bin"]);
+        let _busy = AtomicFile::create(&p).unwrap();
+        let e = AtomicFile::create(&p).err().unwrap().to_string();
+        assert!(e.contains("being written by another process"), "{e}");
+    }
+
+    #[test]
+    fn a_second_writer_lock_names_the_holder() {
+        let d = dir("lock");
+        let p = d.join("results.jsonl");
+        let held = WriterLock::acquire(&p).unwrap();
+        let e = WriterLock::acquire(&p).err().unwrap().to_string();
+        assert!(e.contains(&format!("process {}", std::process::id())), "{e}");
+        drop(held);
+        assert_eq!(names(&d), Vec::<String>::new());
+        let _again = WriterLock::acquire(&p).unwrap();
+    }
+
+    #[test]
+    fn outputs_that_are_inputs_or_in_missing_folders_are_refused() {
+        let d = dir("check");
+        let w = d.join("model.safetensors");
+        std::fs::write(&w, b"weights").unwrap();
+        let e = check_output(&w, &[("weights file", &w)]).unwrap_err().to_string();
+        assert!(e.contains("is the weights file") && e.contains("refusing"), "{e}");
+        // The same file under another spelling.
+        let other = d.join(".").join("model.safetensors");
+        assert!(check_output(&other, &[("weights file", &w)]).is_err());
+        let e = check_output(&d.join("no-such-folder").join("r.jsonl"), &[]).unwrap_err().to_string();
+        assert!(e.contains("no-such-folder") && e.contains("cannot be used"), "{e}");
+        let e = check_output(&d, &[]).unwrap_err().to_string();
+        assert!(e.contains("is a folder"), "{e}");
+        let e = check_output(&d.join("inside.jsonl"), &[("dataset", &d)]).unwrap_err().to_string();
+        assert!(e.contains("inside the dataset"), "{e}");
+        check_output(&d.join("fresh.jsonl"), &[("weights file", &w)]).unwrap();
+        assert_eq!(names(&d), vec!["model.safetensors"]);
+    }
+}

@@ -48,7 +48,7 @@ pub fn check_folder(folder: &Path) -> Result<()> {
         return Err(Error::input(format!("output folder {} is not a folder", folder.display())));
     }
     let probe = folder.join(format!(".hilewm-probe-{}", std::process::id()));
-    OpenOptions::new().write(true).create_new(true).open(&probe).map_err(|e| Error::input(format!("output folder {} does not take new files: {e}", folder.display())))?;
+    OpenOptions::new().write(true).create(true).truncate(true).open(&probe).map_err(|e| Error::input(format!("output folder {} does not take new files: {e}", folder.display())))?;
     let _ = std::fs::remove_file(&probe);
     Ok(())
 }

@@ -212,10 +212,16 @@ fn non_finite_latents_and_costs_are_errors() {
     let hs = CandShape { envs: 1, cands: 2, horizon: 1, dim: h };
     let e = be.high_costs(&ok, &nan, &vec![0.1; hs.len()], hs).unwrap_err().to_string();
     assert!(e.contains("goal latent"), "{e}");
-    // Finite but absurd actions overflow inside the rollout: the cost is refused, not ranked.
-    let e = be.low_costs(&ok, &ok, &vec![3e38; shape.len()], shape).unwrap_err().to_string();
-    assert!(e.contains("low-level cost of env 0 candidate 0") && e.contains("diverged"), "{e}");
     be.low_costs(&ok, &ok, &cands, shape).unwrap();
+    // A model whose outputs overflow f32: its costs are refused, not ranked.
+    let cfg = ModelConfig::tiny();
+    let mut params = random_params(&cfg, 0);
+    for t in params.values_mut() {
+        t.data.iter_mut().for_each(|v| *v *= 1e25);
+    }
+    let mut huge = CpuBackend::new(&LoadedWeights { params, config: cfg, dtypes: Default::default() }, 1).unwrap();
+    let e = huge.low_costs(&ok, &ok, &cands, shape).unwrap_err().to_string();
+    assert!(e.contains("low-level cost of env 0 candidate 0") && e.contains("diverged"), "{e}");
 }
 
 // 5. Results files cannot mix.

@@ -54,8 +54,9 @@ fn every_variant_runs_on_the_gpu_backend() {
         }
         let (ok, text) = hilewm(&args);
         assert!(ok, "{variant} {preset}: {text}");
-        let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().next().unwrap()).unwrap();
-        let recs = line["records"].as_array().unwrap();
+        // Line 1 is the results header; line 2 the seed's record.
+        let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().nth(1).unwrap()).unwrap();
+        let recs = line["result"]["records"].as_array().unwrap();
         assert_eq!(recs.len(), 2, "{variant}");
         for r in recs {
             assert!(r["final_pos_error"].as_f64().unwrap().is_finite(), "{variant}");

@@ -282,7 +282,7 @@ fn a_garbage_tail_is_cut_even_when_nothing_is_left_to_run() {
     dirty.extend_from_slice(b"{\"key\": \"garb");
     std::fs::write(&out, &dirty).unwrap();
     let (ok, t) = sweep(&out, &s.model, &[]);
-    assert!(ok && t.contains("cut a partial last line") && t.contains("nothing to run"), "{t}");
+    assert!(ok && t.contains("cut off a partial line") && t.contains("nothing to run"), "{t}");
     assert_eq!(std::fs::read(&out).unwrap(), clean);
 }
 
@@ -305,6 +305,6 @@ fn small_errors_name_their_cause() {
     f.insert("pixels", Entry::from_u8(vec![2, 8, 8, 3], vec![0; 2 * 8 * 8 * 3]));
     f.write(&inputs).unwrap();
     let (ok, t) = hilewm(&["forward", "--weights", &s.model, "--inputs", inputs.to_str().unwrap(), "--out", fresh("o.safetensors").to_str().unwrap()]);
-    let s_img = ModelConfig::tiny().encoder.image_size;
+    let s_img = ModelConfig::tiny().encoder.image_size();
     assert!(!ok && t.contains(&format!("expected shape [2, {s_img}, {s_img}, 3], got [2, 8, 8, 3]")), "{t}");
 }

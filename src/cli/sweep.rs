@@ -172,7 +172,7 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
             print_plan(&g, (si, sn), cells.len(), todo.len());
             if resume.partial_tail > 0 {
                 sweep::cut_tail(&out, &resume)?;
-                println!("cut a partial last line ({} bytes, a killed run's) off {}: its cell reruns", resume.partial_tail, out.display());
+                println!("cut off a partial line ({} bytes, the last a killed run wrote) from {}: its cell reruns", resume.partial_tail, out.display());
             }
             if todo.is_empty() {
                 println!("nothing to run: every cell of this shard is in {}", out.display());

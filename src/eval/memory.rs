@@ -82,7 +82,7 @@ pub fn cell_needs(cfg: &CellConfig, wm: &dyn WorldModel) -> Vec<Need> {
         needs.push(high_need(h, e, wm));
     }
     // Observations (u8 frames), goal, observation and target latents, stage targets.
-    let s = mc.encoder.image_size;
+    let s = mc.encoder.image_size();
     let frames = mul(&[e, s, s, 3]);
     let latents = 4 * mul(&[e, mc.latent_dim(), 3 + cfg.stages()]);
     needs.push(Need { what: format!("observations (episodes = {e}, image size {s})"), bytes: frames.saturating_add(latents) });
@@ -141,7 +141,7 @@ mod tests {
         check_needs("cell", &needs, None).unwrap();
         let e = check_needs("cell", &needs, Some(1 << 30)).unwrap_err().to_string();
         assert!(e.contains("about 3.0 GiB") && e.contains("1.0 GiB are available"), "{e}");
-        assert!(e.find("low.cem.samples = 9 ").unwrap() < e.find("observations").unwrap(), "{e}");
+        assert!(e.find("low.cem.samples = 9)").unwrap() < e.find("observations").unwrap(), "{e}");
     }
 
     #[test]

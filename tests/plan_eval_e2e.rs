@@ -146,7 +146,9 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
         args.extend_from_slice(extra);
         let (ok, text) = hilewm(&args);
         assert!(ok, "{variant} {preset} {w}: {text}");
-        let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().next().unwrap()).unwrap();
+        // Line 1 is the results header; line 2 the seed's record.
+        let rec: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().nth(1).unwrap()).unwrap();
+        let line = &rec["result"];
         let recs = line["records"].as_array().unwrap();
         assert_eq!(recs.len(), 2);
         for r in recs {

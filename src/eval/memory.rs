@@ -44,10 +44,16 @@ fn mul(xs: &[usize]) -> u128 {
 /// The low level's memory: CEM candidates and costs, and one backend cost call.
 pub fn low_need(cfg: &CellConfig, wm: &dyn WorldModel) -> Need {
     let e = cfg.episodes;
-    let (n, h, a) = (cfg.low.cem.samples, cfg.low.horizon, wm.config().block_dim());
+    use crate::plan::config::LowSolver;
+    let (n, field) = match cfg.low.solver {
+        LowSolver::Cem => (cfg.low.cem.samples, "low.cem.samples"),
+        LowSolver::Icem => (cfg.low.icem.clone().unwrap_or_default().samples, "low.icem.samples"),
+        LowSolver::Mppi => (cfg.low.mppi.clone().unwrap_or_default().samples, "low.mppi.samples"),
+    };
+    let (h, a) = (cfg.low.horizon, wm.config().block_dim());
     let cem = 4 * (mul(&[e, n, h, a]) + mul(&[e, n]) + 3 * mul(&[e, h, a]));
     let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim: a }, false).host;
-    Need { what: format!("low level (low.cem.samples = {n}, low.horizon = {h}, episodes = {e})"), bytes: cem.saturating_add(call) }
+    Need { what: format!("low level ({field} = {n}, low.horizon = {h}, episodes = {e})"), bytes: cem.saturating_add(call) }
 }
 
 /// The high level's memory for `envs` planned together: candidates (and residuals for
@@ -58,6 +64,8 @@ pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
     let h = high.horizon;
     let (n, bank, field) = match &high.solver {
         HighSolver::Gaussian(c) => (c.samples, 0, "high.solver.samples"),
+        HighSolver::Icem(c) => (c.samples, 0, "high.solver.samples"),
+        HighSolver::Mppi(c) => (c.samples, 0, "high.solver.samples"),
         HighSolver::Empirical(c) => {
             let span = mul(&[h, c.chunk_len, mc.frameskip, mc.action_dim]);
             (c.samples, 4 * (mul(&[c.bank_size, h, dl]).saturating_add((c.bank_size as u128).saturating_mul(span))), "high.solver.samples")
@@ -68,7 +76,7 @@ pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
     let call = wm.call_bytes(CandShape { envs, cands: n, horizon: h, dim: dl }, true).host;
     let bank_note = match &high.solver {
         HighSolver::Empirical(c) => format!(", high.solver.bank_size = {}, high.solver.chunk_len = {}", c.bank_size, c.chunk_len),
-        HighSolver::Gaussian(_) => String::new(),
+        _ => String::new(),
     };
     Need { what: format!("high level ({field} = {n}, high.horizon = {h}{bank_note}, episodes = {envs})"), bytes: cem.saturating_add(call).saturating_add(bank) }
 }

@@ -35,7 +35,7 @@ from hilewm_train.export import load_model, save_model  # noqa: E402
 from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
-from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
                                    recalibrate_bn, select_device, truncate_log, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
@@ -299,12 +299,7 @@ def main(argv=None):
         if step % a.ckpt_every == 0 or step == stop:
             save_ckpt()
     if step >= a.steps:
-        if a.hilewm:
-            errs = check_with_hilewm(run / "hilewm.safetensors", a.hilewm)
-            log.write(step=step, event="hilewm_forward_check", **errs)
-            if not errs["ok"]:
-                raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
-        log.write(step=step, event="done", wall_s=round(wall, 1))
+        finish_run(log, step, wall, run / "hilewm.safetensors", a.hilewm)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from hilewm_train.losses import lewm_loss, sigreg  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
-from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, check_with_hilewm,  # noqa: E402
+from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
                                    recalibrate_lewm, select_device, truncate_log, warmup_cosine)
 
 FRAMES = 4
@@ -250,13 +250,7 @@ def main(argv=None):
         if step % a.ckpt_every == 0 or step == stop:
             save_ckpt()
     if step >= a.steps:
-        final = run / "lewm.safetensors"
-        if a.hilewm:
-            errs = check_with_hilewm(final, a.hilewm)
-            log.write(step=step, event="hilewm_forward_check", **errs)
-            if not errs["ok"]:
-                raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
-        log.write(step=step, event="done", wall_s=round(wall, 1))
+        finish_run(log, step, wall, run / "lewm.safetensors", a.hilewm)
 
 
 if __name__ == "__main__":

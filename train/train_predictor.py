@@ -34,7 +34,7 @@ from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
 from hilewm_train.export import load_model, save_model  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save,  # noqa: E402
-                                   check_with_hilewm, recalibrate_bn, resume_args, select_device,
+                                   finish_run, recalibrate_bn, resume_args, select_device,
                                    truncate_log, warmup_cosine)
 
 FRAMES = 4
@@ -265,12 +265,7 @@ def main(argv=None):
             atomic_torch_save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                                "step": step, "args": vars(a), "wall_s": wall, "config": cfg.to_json()}, ckpt_path)
     if step >= a.steps:
-        if a.hilewm:
-            errs = check_with_hilewm(run / "lewm.safetensors", a.hilewm)
-            log.write(step=step, event="hilewm_forward_check", **errs)
-            if not errs["ok"]:
-                raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
-        log.write(step=step, event="done", wall_s=round(wall, 1))
+        finish_run(log, step, wall, run / "lewm.safetensors", a.hilewm)
 
 
 if __name__ == "__main__":

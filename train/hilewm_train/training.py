@@ -113,6 +113,17 @@ def check_with_hilewm(path, hilewm: str, seed: int = 0, tol: float = 1e-4) -> di
     return errs
 
 
+def finish_run(log, step: int, wall: float, export, hilewm) -> None:
+    """The end of a finished schedule: the `hilewm forward` check of the final export (when a
+    binary is given; a disagreement stops with an error), then the `done` record."""
+    if hilewm:
+        errs = check_with_hilewm(export, hilewm)
+        log.write(step=step, event="hilewm_forward_check", **errs)
+        if not errs["ok"]:
+            raise SystemExit(f"hilewm forward disagrees with PyTorch: {errs}")
+    log.write(step=step, event="done", wall_s=round(wall, 1))
+
+
 def _bn_layers(module):
     return [m for m in module.modules() if isinstance(m, torch.nn.BatchNorm1d)]
 

@@ -1,6 +1,6 @@
 //! hilewm: batched CEM planning with LeWM / Hi-LeWM latent world models.
 //! Layers (bottom to top, each imports only those below): tensor/weights -> model -> backend
-//! -> plan; env and data stand beside them; eval on top. See DESIGN.md.
+//! -> plan; env and data stand beside them; eval on top. See docs/architecture.md.
 pub mod error;
 pub mod tensor;
 pub mod weights;

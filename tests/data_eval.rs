@@ -1,4 +1,4 @@
-//! Evaluation-episode sampling (spec/pusht.md section 7) and episode-bounded queries.
+//! Evaluation-episode sampling (docs/pusht.md section 7) and episode-bounded queries.
 use hilewm::data::{sample_eval_episodes, Dataset};
 use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
 

@@ -1,4 +1,4 @@
-//! Gaussian CEM semantics on analytic costs (spec/planning.md section 2).
+//! Gaussian CEM semantics on analytic costs (docs/planning.md section 2).
 use hilewm::backend::CandShape;
 use hilewm::plan::cem::{gaussian, refit, shift_plan, PlanShape};
 use hilewm::plan::config::{CemConfig, HighConfig, LowConfig};

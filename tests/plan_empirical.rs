@@ -1,4 +1,4 @@
-//! Empirical-macro CEM and its bank (spec/planning.md section 5).
+//! Empirical-macro CEM and its bank (docs/planning.md section 5).
 #[path = "plan_stub/mod.rs"]
 mod stub;
 

@@ -1,4 +1,4 @@
-//! Replanning schedules of every policy (spec/planning.md sections 3, 4, 6, 8), pinned with a
+//! Replanning schedules of every policy (docs/planning.md sections 3, 4, 6, 8), pinned with a
 //! stub WorldModel that logs every call.
 #[path = "plan_stub/mod.rs"]
 mod stub;

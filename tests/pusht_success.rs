@@ -1,4 +1,4 @@
-//! The goal-conditioned success test of spec/pusht.md section 4, on hand-made cases.
+//! The goal-conditioned success test of docs/pusht.md section 4, on hand-made cases.
 use hilewm::env::pusht::{is_success, State};
 use std::f64::consts::{PI, TAU};
 

@@ -4,7 +4,7 @@ Makes a seeded random model of a preset (default the published Hi-LeWM) and inpu
 output of the `hilewm forward` contract, runs
 `BINARY forward --weights W --inputs IN --out OUT [--backend B]`, and compares each output with
 PyTorch in float64 (the truth) and float32 (what the reference code computes), as
-max|a-b|/max|b|. Exits 1 when an output is missing or over `--tol` (spec: 1e-4 in fp32).
+max|a-b|/max|b|. Exits 1 when an output is missing or over `--tol` (1e-4, the fp32 parity tolerance).
 
     /work/venv/bin/python train/check_parity.py --hilewm target/release/hilewm [--backend cpu]
         [--preset hilewm-pusht|lewm-pusht|tiny] [--dtype f32|f16|bf16] [--vit-names 4|5]

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Train the Hi-LeWM high level on a frozen LeWM (spec/training.md section 2).
+"""Train the Hi-LeWM high level on a frozen LeWM (docs/training.md section 2).
 
 18-frame clips at frameskip 5 (history 3 + span 15), actions as 18 tokens of 10. Waypoints
 `random_sorted` (N = 5, first at index 2, span 4..15) or `fixed_stride` (N = 4, every 5 tokens).

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Train LeWM end to end from pixels on a `hilewm collect` dataset (spec/training.md section 1).
+"""Train LeWM end to end from pixels on a `hilewm collect` dataset (docs/training.md section 1).
 
 4-frame clips at frameskip 5, teacher-forced next-latent MSE + 0.09 SIGReg, AdamW (lr 5e-5,
 wd 1e-3), grad clip 1.0, 1 % linear warmup then cosine, predictor dropout 0.1, BatchNorm in

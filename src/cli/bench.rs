@@ -31,7 +31,7 @@ pub struct BenchArgs {
     horizon: usize,
     #[arg(long, default_value_t = 32)]
     images: usize,
-    /// Switch off the exact savings of spec/models.md 1.5 (for comparison).
+    /// Switch off the exact savings of docs/models.md 1.5 (for comparison).
     #[arg(long)]
     no_savings: bool,
     /// Only the flat (and high-level) solves: no GEMM ceiling, encoder or predictor figures

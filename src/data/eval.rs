@@ -1,4 +1,4 @@
-//! The evaluation protocol's (start, goal) sampling (spec/pusht.md section 7).
+//! The evaluation protocol's (start, goal) sampling (docs/pusht.md section 7).
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

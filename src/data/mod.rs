@@ -1,5 +1,5 @@
 //! Datasets of PushT episodes, action statistics and the evaluation protocol's episode sampling
-//! (spec/pusht.md sections 6-7). Knows nothing of models; uses `env::pusht` for states,
+//! (docs/pusht.md sections 6-7). Knows nothing of models; uses `env::pusht` for states,
 //! the scripted expert (collection) and the renderer.
 //!
 //! Row layout: an episode of `L` rows holds states `s_0..s_{L-1}` and the actions taken from

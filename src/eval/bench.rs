@@ -1,4 +1,4 @@
-//! `hilewm bench`: throughput of a `WorldModel` on the figures of spec/performance.md
+//! `hilewm bench`: throughput of a `WorldModel` on the figures of BENCHMARKS.md
 //! (encoder images/s, predictor token-passes/s and effective GFLOP/s, flat solves) and the
 //! CPU GEMM ceiling at predictor shapes. FLOPs count the work actually done (after the exact
 //! savings), so GFLOP/s is comparable with a GEMM's.
@@ -241,7 +241,7 @@ pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> R
 mod tests {
     #[test]
     fn token_pass_counts_match_the_spec() {
-        // spec/performance.md: H = 5, window 3 -> 12 passes, 9 with reuse.
+        // BENCHMARKS.md: H = 5, window 3 -> 12 passes, 9 with reuse.
         assert_eq!(super::token_passes(5, 3, false), 12);
         assert_eq!(super::token_passes(5, 3, true), 9);
     }

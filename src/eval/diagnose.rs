@@ -1,4 +1,4 @@
-//! The high-level forecast diagnostic (paper section 3.2, spec/planning.md section 8): how far
+//! The high-level forecast diagnostic (paper section 3.2, docs/planning.md section 8): how far
 //! the high-level predictor's stage predictions land from the true future latents of dataset
 //! trajectories, under three rollouts:
 //! - teacher-forced: stage k predicted from the true latent of stage k - 1 and the true macro;

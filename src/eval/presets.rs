@@ -1,4 +1,4 @@
-//! The paper's planning configurations as named presets (spec/planning.md sections 3, 4, 7).
+//! The paper's planning configurations as named presets (docs/planning.md sections 3, 4, 7).
 //!
 //! Names: `pusht-d{d}` (the best online row for d), `pusht-d{d}-staged` (the staged row),
 //! every sweep row as `pusht-d{d}-hh{h_h}-hr{h_replan}-hl{h_l}-rl{r_l}[-staged]`, and every
@@ -76,7 +76,7 @@ pub const FLAT_ROWS: &[FlatRow] = &[
 /// Oracle-subgoal acting at d = 50 (section 8).
 pub const ORACLE_PAPER_D50: f64 = 73.3;
 
-/// The paper's empirical-bank settings (spec/planning.md section 5).
+/// The paper's empirical-bank settings (docs/planning.md section 5).
 pub const PAPER_BANK_SIZE: usize = 65_536;
 pub const PAPER_LAMBDA_RES: f32 = 0.2;
 

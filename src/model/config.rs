@@ -1,4 +1,4 @@
-//! Model configs. The on-disk form is the upstream hydra model tree as JSON (spec/models.md
+//! Model configs. The on-disk form is the upstream hydra model tree as JSON (docs/models.md
 //! section 3), stored in a safetensors file's `__metadata__["config"]` or in a `config.json`
 //! beside it. hilewm adds optional top-level keys: `frameskip`, `action_dim`, `action_stats`
 //! ({"mean": [..], "std": [..]}), and explicit ViT sizes (`hidden_size`, `num_hidden_layers`,

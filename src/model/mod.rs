@@ -1,4 +1,4 @@
-//! Model configs, parameters and the CPU reference math (the numerical truth, spec/models.md).
+//! Model configs, parameters and the CPU reference math (the numerical truth, docs/models.md).
 //! `Model` holds every module of a LeWM or Hi-LeWM file, built once from validated weights
 //! (BatchNorm folded). Its methods work on one block of inputs, single-threaded; the CPU
 //! backend parallelises over blocks.

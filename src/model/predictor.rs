@@ -1,4 +1,4 @@
-//! `ARPredictor` (AdaLN-zero transformer) and its autoregressive rollout (spec/models.md 1.4,
+//! `ARPredictor` (AdaLN-zero transformer) and its autoregressive rollout (docs/models.md 1.4,
 //! 1.5, 2.2). The rollout works on a block of candidates at once, single-threaded; callers
 //! parallelise over blocks.
 use super::config::PredictorConfig;
@@ -6,7 +6,7 @@ use super::ops::{attention, gelu_in_place, prefetch, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
 
-/// The exact savings of spec/models.md 1.5. Each can be switched off to show it changes no
+/// The exact savings of docs/models.md 1.5. Each can be switched off to show it changes no
 /// number (tests compare all-on with all-off).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Savings {

@@ -1,4 +1,4 @@
-//! Gaussian CEM batched over envs (spec/planning.md section 2). Candidates are drawn on the
+//! Gaussian CEM batched over envs (docs/planning.md section 2). Candidates are drawn on the
 //! host from per-env seeded streams, so every backend sees the same candidates, and all envs
 //! share one cost call per iteration.
 use super::config::CemConfig;

@@ -14,7 +14,7 @@ fn one_usize() -> usize {
     1
 }
 
-/// One Gaussian CEM solve (spec/planning.md section 2).
+/// One Gaussian CEM solve (docs/planning.md section 2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CemConfig {
@@ -364,7 +364,7 @@ impl SolverConfig {
     }
 }
 
-/// How empirical-macro CEM draws anchors from the bank (spec/planning.md section 5).
+/// How empirical-macro CEM draws anchors from the bank (docs/planning.md section 5).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum BankSampling {
@@ -449,7 +449,7 @@ impl HighSolver {
     }
 }
 
-/// The high level of Hi-LeWM (spec/planning.md sections 4 to 6).
+/// The high level of Hi-LeWM (docs/planning.md sections 4 to 6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HighConfig {

@@ -1,4 +1,4 @@
-//! Empirical-macro CEM (Hi-LeWM-C, spec/planning.md section 5): a bank of macro sequences
+//! Empirical-macro CEM (Hi-LeWM-C, docs/planning.md section 5): a bank of macro sequences
 //! encoded by g from real training spans, and a CEM that only learns a residual around anchors
 //! redrawn from the bank every iteration.
 use super::cem::{check_costs, check_shape, elite_stats, elites, PlanShape, Solution};

@@ -1,6 +1,6 @@
 """Model configs in the JSON form the Rust side reads (src/model/config.rs).
 
-The on-disk form is the upstream hydra model tree as JSON (spec/models.md section 3) plus
+The on-disk form is the upstream hydra model tree as JSON (docs/models.md section 3) plus
 hilewm's optional top-level keys `frameskip`, `action_dim`, `action_stats` and explicit ViT
 sizes that override the `size` preset. `from_json` accepts what the Rust loader accepts and
 `to_json` writes what the Rust `to_json` writes, so a file made here loads there unchanged.

@@ -1,4 +1,4 @@
-"""Training objectives of spec/training.md (for the training scripts of issue 6).
+"""Training objectives of docs/training.md (for the training scripts of issue 6).
 
 LeWM: teacher-forced next-latent MSE + lambda * SIGReg over the encoder latents.
 Hi-LeWM high level: waypoints along an 18-frame clip, macro-actions from the action tokens

@@ -1,5 +1,5 @@
 """LeWM and Hi-LeWM (`HiJEPA`) with the upstream top-level attribute names, and the planning
-rollouts of spec/models.md 1.5 and 2.2."""
+rollouts of docs/models.md 1.5 and 2.2."""
 from __future__ import annotations
 
 import torch
@@ -40,7 +40,7 @@ class _WorldModel(nn.Module):
         """emb, act_emb [B,T,D] -> next-latent predictions [B,T,D] (causal)."""
         return self.low_pred_proj_module(self.low_predictor_module(emb, act_emb))
 
-    # ----- planning rollout (spec 1.5) -----
+    # ----- planning rollout (docs/models.md 1.5) -----
 
     def low_rollout(self, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """context [E,D], actions [E,N,h,A] normalized blocks -> z_h^ [E,N,D].
@@ -114,7 +114,7 @@ class HiJEPA(_WorldModel):
         return self.high_pred_proj(self.high_predictor(emb, self.macro_to_condition(macros)))
 
     def high_rollout(self, context: torch.Tensor, macros: torch.Tensor) -> torch.Tensor:
-        """context [E,D], macros [E,N,h,d_l] -> every waypoint z_1^..z_h^ [E,N,h,D] (spec 2.2)."""
+        """context [E,D], macros [E,N,h,d_l] -> every waypoint z_1^..z_h^ [E,N,h,D] (docs/models.md 2.2)."""
         e, n, h, dl = macros.shape
         if context.shape[0] != e:
             raise ValueError(f"context has {context.shape[0]} envs, macros {e}")

@@ -3,7 +3,7 @@
 Encoder: the Hugging Face `ViTModel` layout (transformers 4.x names), written in plain torch.
 Predictor, projector and action embedder: the LeWM modules (`module.py` of le-wm /
 `stable_worldmodel.wm.lewm`). Macro-action encoder: Hi-LeWM's latent action encoder.
-The numerical contract is spec/models.md; comments point at its sections.
+The numerical contract is docs/models.md; comments point at its sections.
 """
 from __future__ import annotations
 
@@ -170,7 +170,7 @@ def build_encoder(c: "VitConfig | CnnConfig") -> nn.Module:
 
 
 def preprocess_pixels(pixels: torch.Tensor, dtype=torch.float32) -> torch.Tensor:
-    """uint8 [B,H,W,3] -> ImageNet-normalized [B,3,H,W] (spec 1.1)."""
+    """uint8 [B,H,W,3] -> ImageNet-normalized [B,3,H,W] (docs/models.md 1.1)."""
     if pixels.dtype != torch.uint8 or pixels.ndim != 4 or pixels.shape[-1] != 3:
         raise ValueError(f"pixels must be uint8 [B,H,W,3], got {pixels.dtype} {list(pixels.shape)}")
     x = pixels.to(dtype) / 255.0

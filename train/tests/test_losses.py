@@ -1,4 +1,4 @@
-"""Training objectives of spec/training.md on the tiny model."""
+"""Training objectives of docs/training.md on the tiny model."""
 import torch
 
 import hilewm_train as h

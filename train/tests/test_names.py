@@ -51,5 +51,5 @@ def test_published_hilewm_high_level_count():
 
 
 def test_published_lewm_tensor_count():
-    # spec/models.md: 303 tensors (state_dict incl. BatchNorm buffers and counters).
+    # docs/models.md: 303 tensors (state_dict incl. BatchNorm buffers and counters).
     assert len(h.build(h.lewm_pusht()).state_dict()) == 303

@@ -1,4 +1,4 @@
-"""Planning rollouts follow spec/models.md 1.5 and 2.2 window by window."""
+"""Planning rollouts follow docs/models.md 1.5 and 2.2 window by window."""
 import pytest
 import torch
 

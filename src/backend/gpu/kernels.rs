@@ -443,7 +443,7 @@ pub struct PatchParams {
     pub inv_std: [f32; 4],
 }
 
-/// ImageNet normalisation constants (spec/models.md 1.1).
+/// ImageNet normalisation constants (docs/models.md 1.1).
 pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 

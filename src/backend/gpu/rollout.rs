@@ -1,5 +1,5 @@
 //! Predictor rollouts as programs: conditions and AdaLN modulations once per (candidate,
-//! step), then H autoregressive steps with the exact savings of spec/models.md 1.5 (keys and
+//! step), then H autoregressive steps with the exact savings of docs/models.md 1.5 (keys and
 //! values reused while the window fills; last block's tail and the head on the last token
 //! only). A batch larger than the arena is split into chunks, all recorded into one program.
 use super::kernels::*;

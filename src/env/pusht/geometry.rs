@@ -1,4 +1,4 @@
-//! Constants and shapes of PushT, in world pixels (spec/pusht.md sections 1-2).
+//! Constants and shapes of PushT, in world pixels (docs/pusht.md sections 1-2).
 //! Screen coordinates: y points down, a positive angle turns clockwise on screen, and a local
 //! vertex maps to the world as `pos + R(theta) * local`.
 use glam::DVec2;
@@ -35,7 +35,7 @@ pub const BLOCK_PARTS: [[[f64; 2]; 4]; 2] = [
 /// Pose of the fixed goal T drawn in every frame.
 pub const GOAL_POSE: [f64; 3] = [256.0, 256.0, std::f64::consts::FRAC_PI_4];
 
-/// Success thresholds (spec section 4).
+/// Success thresholds (docs/pusht.md, success).
 pub const SUCCESS_POS_PX: f64 = 20.0;
 pub const SUCCESS_ANGLE_RAD: f64 = std::f64::consts::PI / 9.0;
 

@@ -1,4 +1,4 @@
-//! PushT on rapier2d, faithful to stable-worldmodel's `swm/PushT-v1` (spec/pusht.md).
+//! PushT on rapier2d, faithful to stable-worldmodel's `swm/PushT-v1` (docs/pusht.md).
 //!
 //! - [`PushT`]: one environment. `new()`, `reset(seed) -> State`, `set_state(&State)`
 //!   (the reference's order plus its extra substep), `state()`, `step([f32; 2]) -> State`.

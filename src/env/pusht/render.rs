@@ -1,4 +1,4 @@
-//! The PushT observation renderer (spec section 5): a 512x512 scene rasterised without
+//! The PushT observation renderer (docs/pusht.md, rendering): a 512x512 scene rasterised without
 //! anti-aliasing (pixel i covers [i, i+1) and is filled when its centre is inside a shape, as
 //! pygame fills hard-edged), then a bilinear resize with half-pixel centres (cv2.INTER_LINEAR).
 //!

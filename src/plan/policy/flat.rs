@@ -1,4 +1,4 @@
-//! Flat LeWM (spec/planning.md section 3): CEM over h blocks toward the goal, execute r blocks
+//! Flat LeWM (docs/planning.md section 3): CEM over h blocks toward the goal, execute r blocks
 //! (r * frameskip env steps), replan.
 use super::{check_goals, need_obs, Clock, Episodes, LowLevel, PlanCounts, Policy};
 use crate::backend::{Latents, WorldModel};

@@ -1,4 +1,4 @@
-//! Hi-LeWM with online high-level replanning (spec/planning.md section 4).
+//! Hi-LeWM with online high-level replanning (docs/planning.md section 4).
 //!
 //! The high level replans every `replan_every` env steps toward the goal and hands the low level
 //! only z_1^, the p_hi rollout of its first macro. The low level replans toward the current

@@ -1,4 +1,4 @@
-//! Staged execution (spec/planning.md section 6) and oracle-subgoal acting (section 8).
+//! Staged execution (docs/planning.md section 6) and oracle-subgoal acting (section 8).
 //!
 //! Targets are fixed for the whole episode: either planned once at step 0 by the high level
 //! (z_1^..z_{h_h}^ of one p_hi rollout) or supplied with the episodes (the oracle: encoded

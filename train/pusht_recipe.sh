@@ -7,7 +7,8 @@
 #   DEVICE=cuda THREADS=8 bash train/pusht_recipe.sh target/release/hilewm /tmp/pusht weights/pusht
 #
 # Stages: collect the frames -> the state-grounded conv encoder (train_encoder.py) -> the LeWM
-# predictor on its frozen latents (train_predictor.py) -> the Hi-LeWM high level on the frozen
+# predictor on its frozen latents (train_predictor.py, teacher forced, then on the planner's own
+# 5-block rollout) -> the Hi-LeWM high level on the frozen
 # LeWM (train_high.py) -> the f16 files in OUT_DIR (lewm.safetensors, and hilewm.safetensors
 # holding the high level only, completed by lewm.safetensors), each checked with `hilewm forward`.
 set -euo pipefail
@@ -19,6 +20,7 @@ THREADS=${THREADS:-2}
 ENC_THREADS=${ENC_THREADS:-1}   # the conv encoder's small convolutions ran faster on 1 thread than 2 here
 ENC_STEPS=${ENC_STEPS:-2500}
 PRED_STEPS=${PRED_STEPS:-3000}
+ROLL_STEPS=${ROLL_STEPS:-3000}
 HIGH_STEPS=${HIGH_STEPS:-400}
 HIGH_DEPTH=${HIGH_DEPTH:-6}
 PY=${PYTHON:-python3}
@@ -51,10 +53,19 @@ run_stage "$WORK/predictor" "$WORK/predictor/done" train_predictor.py \
     --eval-every 250 --eval-clips 512 --ckpt-every 50 --export-every 250 --log-every 25 \
     --device "$DEVICE" --threads "$THREADS" --seed 0 --hilewm "$BIN"
 grep -q '"event": "done"' "$WORK/predictor/log.jsonl" && touch "$WORK/predictor/done"
-"$PY" "$HERE/ship_weights.py" --src "$WORK/predictor/lewm.safetensors" --out "$OUT/lewm.safetensors" \
+# the rollout stage reuses the teacher-forced stage's latent cache (same encoder, same data)
+mkdir -p "$WORK/rollout"
+[ -f "$WORK/rollout/latents.npy" ] || ln -f "$WORK/predictor/latents.npy" "$WORK/predictor/latents.json" "$WORK/rollout/"
+run_stage "$WORK/rollout" "$WORK/rollout/done" train_predictor.py \
+    --encoder "$WORK/encoder/encoder.pt" --init-from "$WORK/predictor/lewm.safetensors" --data "$WORK/data" \
+    --rollout 5 --steps "$ROLL_STEPS" --batch 64 --lr 1e-4 --warmup 0.03 \
+    --eval-every 250 --eval-clips 512 --ckpt-every 50 --export-every 250 --log-every 25 \
+    --device "$DEVICE" --threads "$THREADS" --seed 0 --hilewm "$BIN"
+grep -q '"event": "done"' "$WORK/rollout/log.jsonl" && touch "$WORK/rollout/done"
+"$PY" "$HERE/ship_weights.py" --src "$WORK/rollout/lewm.safetensors" --out "$OUT/lewm.safetensors" \
     --hilewm "$BIN" --data "$WORK/data" --threads "$THREADS"
 run_stage "$WORK/high" "$WORK/high/done" train_high.py \
-    --lewm "$WORK/predictor/lewm.safetensors" --data "$WORK/data" --waypoints random_sorted \
+    --lewm "$WORK/rollout/lewm.safetensors" --data "$WORK/data" --waypoints random_sorted \
     --steps "$HIGH_STEPS" --batch 128 --lr 3e-4 --warmup 0.02 --high-depth "$HIGH_DEPTH" --phases 0 \
     --eval-every 100 --eval-clips 512 --ckpt-every 25 --export-every 100 --device "$DEVICE" \
     --threads "$THREADS" --seed 0 --hilewm "$BIN"

@@ -7,6 +7,13 @@ predictor and pred_proj then train with LeWM's teacher-forced objective on 4-fra
 frameskip 5: MSE(pred(z_0..2, a_0..2), z_1..3). No SIGReg: the latent is fixed. Each step costs
 the predictor alone (no image passes), as DINO-WM trains on frozen features.
 
+`--rollout H` trains on what planning asks instead: from one true latent z_0, the planner's own
+autoregressive rollout over H action blocks (the window of the last num_frames latents, positions
+restarting at 0, exactly `low_rollout`), MSE of every predicted z_1^..z_H^ against the true ones,
+in eval mode (no dropout, BatchNorm on the running statistics of the --init-from model).
+Teacher forcing never shows the predictor its own errors, and flat planning scores the H-th
+predicted latent of a one-frame context; this objective costs ~4x a teacher-forced step at H = 5.
+
     python train/train_predictor.py --encoder RUN1/encoder.pt --data DATA --run RUN2 --steps 6000
     python train/train_predictor.py --run RUN2 --resume          # continue
 Outputs in RUN2: latents.npy (+ latents.json: which encoder made it), ckpt.pt (atomic),
@@ -57,6 +64,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wd", type=float, default=1e-3)
     p.add_argument("--warmup", type=float, default=0.02)
     p.add_argument("--clip", type=float, default=1.0)
+    p.add_argument("--rollout", type=int, default=0, metavar="H",
+                   help="train on the planner's H-block autoregressive rollout from one latent (0: teacher forcing)")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast for the predictor (CPU AMX / CUDA)")
     p.add_argument("--encode-batch", type=int, default=512)
     add_run_args(p)
@@ -105,25 +114,55 @@ def clip_latents(z, batch, device):
     return torch.from_numpy(np.asarray(z[batch["rows"].ravel()]).reshape(*batch["rows"].shape, -1)).to(device)
 
 
-def predict_loss(model, z, actions, autocast):
+def predict_loss(model, z, actions, autocast, rollout: int = 0):
+    """Teacher-forced next-latent MSE on the first FRAMES frames, or (rollout H > 0) the mean
+    MSE of the planner's H-block rollout from z_0 against z_1..z_H."""
+    if rollout == 0:
+        with autocast():
+            pred = model.predict(z[:, :FRAMES - 1], model.action_encoder(actions[:, :FRAMES])[:, :FRAMES - 1])
+        return F.mse_loss(pred.float(), z[:, 1:FRAMES])
     with autocast():
-        pred = model.predict(z[:, :-1], model.action_encoder(actions)[:, :-1])
-    return F.mse_loss(pred.float(), z[:, 1:])
+        return F.mse_loss(rollout_latents(model, z[:, 0], actions[:, :rollout]).float(), z[:, 1:rollout + 1])
+
+
+def rollout_latents(model, z0, actions):
+    """z0 [B,D], actions [B,H,A] -> every predicted latent z_1^..z_H^ [B,H,D], as low_rollout
+    computes its last one."""
+    act = model.action_encoder(actions)
+    w = model.low_predictor_module.config.num_frames
+    zs = [z0]
+    for t in range(actions.shape[1]):
+        s = max(0, t + 1 - w)
+        out = model.low_predictor_module(torch.stack(zs[s:t + 1], 1), act[:, s:t + 1])[:, -1]
+        zs.append(model.low_pred_proj_module(out))
+    return torch.stack(zs[1:], 1)
 
 
 @torch.no_grad()
-def heldout_error(model, z, sampler, idx, device, batch=256) -> dict:
+def heldout_error(model, z, sampler, idx, device, rollout: int = 0, batch=256) -> dict:
+    """Held-out teacher-forced MSE against "no change" (z_t for z_t+1), and with a rollout the
+    H-th rolled-out latent's MSE against "no change" (z_0 for z_H): the error planning sees."""
     was = model.training
     model.eval()
-    pred = copy_ = 0.0
+    acc = {"val_pred": 0.0, "val_copy": 0.0, "val_roll": 0.0, "val_roll_copy": 0.0}
     for i in range(0, len(idx), batch):
         b = sampler.batch(idx[i:i + batch], pixels=False)
         zc = clip_latents(z, b, device)
+        act = torch.from_numpy(b["actions"]).to(device)
         w = len(idx[i:i + batch]) / len(idx)
-        pred += predict_loss(model, zc, torch.from_numpy(b["actions"]).to(device), contextlib.nullcontext).item() * w
-        copy_ += F.mse_loss(zc[:, :-1], zc[:, 1:]).item() * w
+        acc["val_pred"] += predict_loss(model, zc, act, contextlib.nullcontext).item() * w
+        acc["val_copy"] += F.mse_loss(zc[:, :FRAMES - 1], zc[:, 1:FRAMES]).item() * w
+        if rollout:
+            last = rollout_latents(model, zc[:, 0], act[:, :rollout])[:, -1]
+            acc["val_roll"] += F.mse_loss(last, zc[:, rollout]).item() * w
+            acc["val_roll_copy"] += F.mse_loss(zc[:, 0], zc[:, rollout]).item() * w
     model.train(was)
-    return {"val_pred": pred, "val_copy": copy_, "val_pred_over_copy": pred / max(copy_, 1e-12)}
+    out = {"val_pred": acc["val_pred"], "val_copy": acc["val_copy"],
+           "val_pred_over_copy": acc["val_pred"] / max(acc["val_copy"], 1e-12)}
+    if rollout:
+        out.update(val_roll=acc["val_roll"], val_roll_copy=acc["val_roll_copy"],
+                   val_roll_over_copy=acc["val_roll"] / max(acc["val_roll_copy"], 1e-12))
+    return out
 
 
 def load_encoder_run(path: Path, device):
@@ -183,9 +222,12 @@ def main(argv=None):
     cfg = model.config
     if data.image_size != cfg.encoder.image_size:
         raise SystemExit(f"dataset frames are {data.image_size} px, the encoder wants {cfg.encoder.image_size}")
+    if a.rollout < 0:
+        raise SystemExit(f"--rollout must be >= 0, got {a.rollout}")
     stats = (cfg.action_stats.mean, cfg.action_stats.std)
-    train_s = ClipSampler(data, train_eps, FRAMES, cfg.frameskip, *stats)
-    held_s = ClipSampler(data, held_eps, FRAMES, cfg.frameskip, *stats)
+    frames = max(FRAMES, a.rollout + 1)
+    train_s = ClipSampler(data, train_eps, frames, cfg.frameskip, *stats)
+    held_s = ClipSampler(data, held_eps, frames, cfg.frameskip, *stats)
     eval_idx = np.sort(np.random.default_rng(a.seed + 99).choice(len(held_s), min(a.eval_clips, len(held_s)), replace=False))
     if state is None:
         log.write(step=0, event="start", encoder=str(enc_path), init_from=a.init_from, train_clips=len(train_s), heldout_clips=len(held_s),
@@ -209,20 +251,27 @@ def main(argv=None):
         step, wall = state["step"], state["wall_s"]
         truncate_log(run / "log.jsonl", step)
         log.write(step=step, event="resume", wall_s=wall)
+    # A rollout run trains the deployed computation itself: eval mode (no dropout, pred_proj's
+    # BatchNorm on its running statistics). In train mode each rollout step's BatchNorm would
+    # normalize one window position's tokens by their own batch statistics, which raised the
+    # 5-block loss of a trained predictor from 0.014 to 0.27.
     for m in trained:
-        m.train()
+        m.train(not a.rollout)
     autocast = ((lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext)
 
     def deployed():
-        """A copy with pred_proj's BatchNorm statistics recomputed from the current weights."""
+        """A copy with pred_proj's BatchNorm statistics recomputed from the current weights (a
+        rollout run keeps the statistics it trains with)."""
         m = copy.deepcopy(model)
+        if a.rollout:
+            return m
         rng = np.random.default_rng(a.seed + 555)
         batches = [train_s.batch(rng.integers(0, len(train_s), 64), pixels=False) for _ in range(16)]
 
         def pred():
             for b in batches:
-                zc = clip_latents(z, b, device)
-                m.predict(zc[:, :-1], m.action_encoder(torch.from_numpy(b["actions"]).to(device))[:, :-1])
+                predict_loss(m, clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device),
+                             contextlib.nullcontext, a.rollout)
 
         recalibrate_bn(m, [(m.pred_proj, pred)])
         return m
@@ -239,7 +288,8 @@ def main(argv=None):
         rng = np.random.default_rng(step_seed(a.seed, step))
         b = train_s.batch(rng.integers(0, len(train_s), a.batch), pixels=False)
         torch.manual_seed(step_seed(a.seed, step))
-        loss = predict_loss(model, clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device), autocast)
+        loss = predict_loss(model, clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device), autocast,
+                            a.rollout)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
@@ -257,7 +307,7 @@ def main(argv=None):
         if do_eval or do_export:
             m = deployed()
             if do_eval:
-                log.write(step=step, event="eval", wall_s=round(wall, 1), **heldout_error(m, z, held_s, eval_idx, device))
+                log.write(step=step, event="eval", wall_s=round(wall, 1), **heldout_error(m, z, held_s, eval_idx, device, a.rollout))
             if do_export:
                 export(m)
             t_last = time.time()

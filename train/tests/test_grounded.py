@@ -136,3 +136,34 @@ def test_predictor_stage_continues_from_an_exported_lewm(dataset, tmp_path):
     with pytest.raises(SystemExit, match="another encoder"):
         run_predictor(dataset, None, tmp_path / "p3", 1,
                       extra=["--encoder", str(tmp_path / "enc" / "encoder.pt"), "--init-from", str(ck)])
+
+
+def test_rollout_objective_is_the_planners_rollout(dataset, tmp_path):
+    """--rollout H trains on exactly what low_rollout computes (eval mode, the same windows),
+    resumes identically, and logs the H-th step's error against "no change"."""
+    run_encoder(dataset, tmp_path / "enc", 2)
+    enc_pt = tmp_path / "enc" / "encoder.pt"
+    run_predictor(dataset, enc_pt, tmp_path / "tf", 2)
+    init = ["--init-from", str(tmp_path / "tf" / "lewm.safetensors"), "--rollout", "4"]
+    whole = run_predictor(dataset, enc_pt, tmp_path / "r1", 4, extra=init)
+    run_predictor(dataset, enc_pt, tmp_path / "r2", 4, now=2, extra=init)
+    resumed = run_predictor(dataset, enc_pt, tmp_path / "r2", 4, resume=True)
+    assert_same_state(whole["model"], resumed["model"])
+    log = (tmp_path / "r1" / "log.jsonl").read_text()
+    assert '"val_roll_over_copy"' in log
+    # the objective's last predicted latent is low_rollout's, to float rounding
+    m = load_model(tmp_path / "r1" / "lewm.safetensors").eval()
+    g = torch.Generator().manual_seed(0)
+    z0 = torch.randn(3, m.config.latent_dim, generator=g)
+    act = torch.randn(3, 4, m.config.action_dim * m.config.frameskip, generator=g)
+    with torch.no_grad():
+        mine = train_predictor.rollout_latents(m, z0, act)
+        want = m.low_rollout(z0, act[:, None])[:, 0]
+    assert mine.shape == (3, 4, m.config.latent_dim)
+    torch.testing.assert_close(mine[:, -1], want, rtol=0, atol=1e-6)
+    # a rollout run keeps the BatchNorm statistics it trains with (nothing recalibrates them)
+    tf = load_model(tmp_path / "tf" / "lewm.safetensors")
+    for k in ("pred_proj.net.1.running_mean", "pred_proj.net.1.running_var"):
+        assert torch.equal(m.state_dict()[k], tf.state_dict()[k]), k
+    with pytest.raises(SystemExit, match="--rollout must be >= 0"):
+        run_predictor(dataset, enc_pt, tmp_path / "r3", 1, extra=["--rollout", "-1"])

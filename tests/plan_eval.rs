@@ -5,7 +5,7 @@ mod stub;
 
 use hilewm::backend::Frames;
 use hilewm::eval::presets::{find, names, FLAT_ROWS, HIER_ROWS};
-use hilewm::eval::{mean_std, run_batch, summarize, BatchTiming, CellConfig, EnvBatch, EpisodeRecord, GoalStatus, Variant};
+use hilewm::eval::{mean_std, run_batch, run_batch_with, summarize, BatchTiming, CellConfig, EnvBatch, EpisodeRecord, GoalStatus, RunOptions, Variant};
 use hilewm::model::config::ActionStats;
 use hilewm::plan::config::{CemConfig, HighSolver, LowConfig};
 use hilewm::plan::policy::{Episodes, Flat, LowLevel};
@@ -101,6 +101,57 @@ impl EnvBatch for Line {
     fn status(&self) -> Vec<GoalStatus> {
         self.pos.iter().zip(&self.goal).map(|(p, g)| GoalStatus { success: p >= g, pos_error: (g - p).abs() as f64, angle_error: 0.0 }).collect()
     }
+}
+
+/// Retiring solved episodes changes no outcome and no other episode's plans, only the work:
+/// a solved env's candidates stop reaching the model and its final status is kept at success.
+#[test]
+fn retiring_solved_episodes_keeps_outcomes_and_saves_their_planning() {
+    let run = |retire: bool| {
+        let mut wm = Stub::new();
+        wm.low_optimum = 0.0;
+        let stats = ActionStats { mean: vec![1.0, 0.0], std: vec![0.01, 1.0] };
+        let low = LowLevel::new(&wm, LowConfig::new(2, 2, CemConfig::new(64, 6, 8)), stats, 1).unwrap();
+        let mut policy = Flat::new(low);
+        let mut env = Line { pos: vec![0.0; 3], goal: vec![2.5, 6.5, 100.0], observed: 0 };
+        let ep = Episodes::new(wm.latents(3, 0.0), vec![0, 1, 2]).unwrap();
+        let opts = RunOptions { retire_solved: retire, ..Default::default() };
+        let (res, t) = run_batch_with(&mut wm, &mut policy, &mut env, &ep, 20, opts, &mut |_, _| {}).unwrap();
+        (res, t, wm.take())
+    };
+    let (all, t_all, log_all) = run(false);
+    let (ret, t_ret, log_ret) = run(true);
+    let firsts = |r: &[hilewm::eval::EnvOutcome]| r.iter().map(|o| o.first_success_step).collect::<Vec<_>>();
+    assert_eq!(firsts(&all), vec![Some(3), Some(7), None]);
+    assert_eq!(firsts(&ret), firsts(&all));
+    // Solved envs keep their status at success (pos 3 against goal 2.5, pos 7 against 6.5);
+    // without retirement they walk on to pos 20.
+    assert!((ret[0].last.pos_error - 0.5).abs() < 0.05 && (all[0].last.pos_error - 17.5).abs() < 0.5, "{ret:?} {all:?}");
+    assert!((ret[1].last.pos_error - 0.5).abs() < 0.05);
+    assert_eq!(ret[2].last, all[2].last, "the unsolved env is untouched");
+    // The first solve (step 0) scores all 3 envs in both runs; the second (step 10) only env 2,
+    // with the very candidates it gets when nothing is retired.
+    let lows = |log: Vec<stub::Call>| {
+        log.into_iter()
+            .filter_map(|c| match c {
+                stub::Call::Low { first, shape, .. } => Some((shape.envs, first)),
+                _ => None,
+            })
+            .collect::<Vec<_>>()
+    };
+    let (l_all, l_ret) = (lows(log_all), lows(log_ret));
+    assert_eq!(l_all.len(), 12);
+    assert_eq!(l_ret.len(), 12);
+    for (i, ((n_all, f_all), (n_ret, f_ret))) in l_all.iter().zip(&l_ret).enumerate() {
+        assert_eq!(*n_all, 3);
+        if i < 6 {
+            assert_eq!((n_ret, f_ret), (n_all, f_all));
+        } else {
+            assert_eq!((*n_ret, &f_ret[0]), (1, &f_all[2]), "call {i}");
+        }
+    }
+    assert_eq!(t_all.counts.low_rollout_steps, 2 * 6 * 64 * 2);
+    assert_eq!(t_ret.counts.low_rollout_steps, (6 * 64 * 2 * 3 + 6 * 64 * 2 + 1) / 3);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 //! lockstep through one backend, one record per episode and a summary.
 use crate::backend::{Frames, Latents, WorldModel};
 use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
+use super::retire::Retiring;
 use crate::plan::policy::{Episodes, PlanCounts, Policy};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -86,6 +87,12 @@ pub struct CellConfig {
     /// of a learned model. Not serialized when false, so model cells keep their hashes.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub simulator: bool,
+    /// Stop planning an episode once it has passed the success test (its outcome is decided):
+    /// the same successes and first-success steps for less model work; the final errors of a
+    /// success are then those at its first success. Off by default (the reference plans every
+    /// episode for its whole budget); not serialized when off, so cells keep their hashes.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub retire_solved: bool,
 }
 
 impl CellConfig {
@@ -103,6 +110,7 @@ impl CellConfig {
             staged: false,
             stage_duration: None,
             simulator: false,
+            retire_solved: false,
         }
     }
 
@@ -289,9 +297,10 @@ pub struct BatchTiming {
 }
 
 /// How the policy's observations become latents.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Observe {
     /// Render the envs and encode the frames with the model (every learned model).
+    #[default]
     Frames,
     /// The envs' true states are the latents (the simulator model).
     States,
@@ -308,33 +317,44 @@ pub fn run_batch(
     budget: usize,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Vec<EnvOutcome>, BatchTiming)> {
-    run_batch_observing(wm, policy, env, episodes, budget, Observe::Frames, progress)
+    run_batch_with(wm, policy, env, episodes, budget, RunOptions::default(), progress)
 }
 
-/// `run_batch` with the observations made as `observe` says.
-pub fn run_batch_observing(
+/// How a batch is run beyond its policy and budget.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunOptions {
+    pub observe: Observe,
+    /// Stop planning an env once it has succeeded (`CellConfig::retire_solved`): its outcome
+    /// is kept as it was at its first success.
+    pub retire_solved: bool,
+}
+
+/// `run_batch` with the observations and retirement as `opts` says.
+pub fn run_batch_with(
     wm: &mut dyn WorldModel,
     policy: &mut dyn Policy,
     env: &mut dyn EnvBatch,
     episodes: &Episodes,
     budget: usize,
-    observe: Observe,
+    opts: RunOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<(Vec<EnvOutcome>, BatchTiming)> {
     let e = env.envs();
     if e != episodes.envs() {
         return Err(Error::input(format!("{e} envs for {} episodes", episodes.envs())));
     }
+    let mut wm = Retiring::new(wm, e);
     let wall = Instant::now();
     let mut t = BatchTiming { steps: budget, ..Default::default() };
     let t0 = Instant::now();
-    policy.reset(wm, episodes)?;
+    policy.reset(&mut wm, episodes)?;
     t.plan_seconds += t0.elapsed().as_secs_f64();
     let mut first: Vec<Option<usize>> = vec![None; e];
+    let mut settled: Vec<Option<GoalStatus>> = vec![None; e];
     for step in 0..budget {
         let obs: Option<Latents> = if policy.needs_observation(step) {
             let t0 = Instant::now();
-            let z = match observe {
+            let z = match opts.observe {
                 Observe::Frames => wm.encode(&env.observe()?)?,
                 Observe::States => env.observe_states()?,
             };
@@ -344,21 +364,36 @@ pub fn run_batch_observing(
             None
         };
         let t0 = Instant::now();
-        let actions = policy.act(wm, step, obs.as_ref())?;
+        let actions = policy.act(&mut wm, step, obs.as_ref())?;
         t.plan_seconds += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
         env.step(&actions)?;
-        for (f, s) in first.iter_mut().zip(env.status()) {
-            if s.success && f.is_none() {
-                *f = Some(step + 1);
+        for (i, s) in env.status().into_iter().enumerate() {
+            if s.success && first[i].is_none() {
+                first[i] = Some(step + 1);
+                if opts.retire_solved {
+                    settled[i] = Some(s);
+                    wm.retire(i);
+                }
             }
         }
         t.env_seconds += t0.elapsed().as_secs_f64();
         progress(step + 1, first.iter().filter(|f| f.is_some()).count());
     }
     t.counts = policy.counts();
+    if opts.retire_solved {
+        // The work done, as a mean per episode (the policy counts every env's candidates).
+        let mean = |total: u64| (total + e as u64 / 2) / e as u64;
+        t.counts.low_rollout_steps = mean(wm.low_scored);
+        t.counts.high_rollout_steps = mean(wm.high_scored);
+    }
     t.wall_seconds = wall.elapsed().as_secs_f64();
-    let out = first.into_iter().zip(env.status()).map(|(f, s)| EnvOutcome { first_success_step: f, last: s }).collect();
+    let out = first
+        .into_iter()
+        .zip(settled)
+        .zip(env.status())
+        .map(|((f, kept), s)| EnvOutcome { first_success_step: f, last: kept.unwrap_or(s) })
+        .collect();
     Ok((out, t))
 }
 

@@ -10,6 +10,7 @@ pub mod memory;
 pub mod presets;
 pub mod pusht;
 pub mod report;
+pub mod retire;
 pub mod run;
 pub mod shipped;
 pub mod simulator;
@@ -17,4 +18,4 @@ pub mod slurm;
 pub mod sweep;
 pub mod video;
 
-pub use cell::{mean_std, run_batch, run_batch_observing, summarize, Observe, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};
+pub use cell::{mean_std, run_batch, run_batch_with, summarize, Observe, RunOptions, BatchTiming, CellConfig, EnvBatch, EnvOutcome, EpisodeRecord, GoalStatus, Summary, Variant};

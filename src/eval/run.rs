@@ -1,6 +1,6 @@
 //! Runs one cell on PushT: sample the episodes, encode goals (and oracle waypoints), build the
 //! bank and the policy, run the batch, and collect records.
-use super::cell::{run_batch_observing, summarize, CellConfig, EpisodeRecord, Observe, Summary, Variant};
+use super::cell::{run_batch_with, summarize, CellConfig, EpisodeRecord, Observe, RunOptions, Summary, Variant};
 use super::pusht::{DatasetActions, PushtBatch};
 use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
@@ -186,7 +186,8 @@ fn execute(
     let mut env = PushtBatch::new(eps, wm.config().encoder.image_size())?;
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();
-    let (res, timing) = run_batch_observing(wm, pol.as_mut(), &mut env, episodes, budget, observe, &mut |s, k| progress(s, budget, k))?;
+    let opts = RunOptions { observe, retire_solved: cfg.retire_solved };
+    let (res, timing) = run_batch_with(wm, pol.as_mut(), &mut env, episodes, budget, opts, &mut |s, k| progress(s, budget, k))?;
     let share = (timing.plan_seconds + timing.encode_seconds) / eps.len() as f64;
     let records: Vec<EpisodeRecord> = res
         .into_iter()

@@ -1,0 +1,102 @@
+//! Retiring solved episodes: once an episode has passed the success test its outcome is
+//! decided (success counts at any step), so the rest of the batch need not pay for planning
+//! it. `Retiring` wraps the batch's world model and scores only the candidates of the envs
+//! still running; a retired env's candidates get cost 0 without reaching the model. The
+//! solvers still draw and refit every env's candidates from its own random stream, so an
+//! active env sees exactly the candidates and costs it would see with no env retired: the
+//! successes and first-success steps do not change (tests check it).
+use crate::backend::{BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::model::config::ModelConfig;
+use crate::Result;
+
+pub struct Retiring<'a> {
+    inner: &'a mut dyn WorldModel,
+    active: Vec<bool>,
+    /// Candidate steps (candidates x horizon) scored for the active envs, summed over envs:
+    /// the work actually done, per level.
+    pub low_scored: u64,
+    pub high_scored: u64,
+}
+
+impl<'a> Retiring<'a> {
+    pub fn new(inner: &'a mut dyn WorldModel, envs: usize) -> Self {
+        Retiring { inner, active: vec![true; envs], low_scored: 0, high_scored: 0 }
+    }
+
+    /// No more model calls for env `e`'s candidates.
+    pub fn retire(&mut self, e: usize) {
+        self.active[e] = false;
+    }
+
+    /// Scores the active envs' rows of `cands` `[E, N, h, dim]` with `call` on the gathered
+    /// sub-batch; retired envs' costs are 0.
+    fn costs(
+        &mut self,
+        ctx: &Latents,
+        goal: &Latents,
+        cands: &[f32],
+        shape: CandShape,
+        high: bool,
+    ) -> Result<Vec<f32>> {
+        let keep: Vec<usize> = (0..shape.envs).filter(|&e| self.active.get(e).copied().unwrap_or(true)).collect();
+        let work = (keep.len() * shape.cands * shape.horizon) as u64;
+        if high {
+            self.high_scored += work;
+        } else {
+            self.low_scored += work;
+        }
+        let call = |wm: &mut dyn WorldModel, c: &Latents, g: &Latents, x: &[f32], s: CandShape| {
+            if high {
+                wm.high_costs(c, g, x, s)
+            } else {
+                wm.low_costs(c, g, x, s)
+            }
+        };
+        if keep.len() == shape.envs || ctx.rows != shape.envs || goal.rows != shape.envs {
+            // Nothing retired, or a malformed call the model itself should reject.
+            return call(self.inner, ctx, goal, cands, shape);
+        }
+        let mut out = vec![0.0f32; shape.envs * shape.cands];
+        if keep.is_empty() {
+            return Ok(out);
+        }
+        let per = shape.cands * shape.horizon * shape.dim;
+        let rows = |l: &Latents| Latents { rows: keep.len(), dim: l.dim, data: keep.iter().flat_map(|&e| l.data[e * l.dim..(e + 1) * l.dim].iter().copied()).collect() };
+        let sub_cands: Vec<f32> = keep.iter().flat_map(|&e| cands[e * per..(e + 1) * per].iter().copied()).collect();
+        let costs = call(self.inner, &rows(ctx), &rows(goal), &sub_cands, CandShape { envs: keep.len(), ..shape })?;
+        for (k, &e) in keep.iter().enumerate() {
+            out[e * shape.cands..(e + 1) * shape.cands].copy_from_slice(&costs[k * shape.cands..(k + 1) * shape.cands]);
+        }
+        Ok(out)
+    }
+}
+
+impl WorldModel for Retiring<'_> {
+    fn describe(&self) -> BackendInfo {
+        self.inner.describe()
+    }
+    fn config(&self) -> &ModelConfig {
+        self.inner.config()
+    }
+    fn encode(&mut self, frames: &Frames) -> Result<Latents> {
+        self.inner.encode(frames)
+    }
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.costs(ctx, goal, cands, shape, false)
+    }
+    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
+        self.inner.low_rollout(ctx, actions, shape)
+    }
+    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.costs(ctx, goal, cands, shape, true)
+    }
+    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
+        self.inner.high_rollout(ctx, macros, shape)
+    }
+    fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
+        self.inner.encode_macros(chunks, lens, shape)
+    }
+    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
+        self.inner.call_bytes(shape, high)
+    }
+}

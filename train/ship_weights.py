@@ -23,7 +23,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from hilewm_train.export import load_model, save_model  # noqa: E402
+from hilewm_train.export import load_model, model_files, save_model  # noqa: E402
 from hilewm_train.training import atomic_export, check_with_hilewm  # noqa: E402
 
 
@@ -34,6 +34,7 @@ def main(argv=None):
     p.add_argument("--dtype", default="f16", choices=["f32", "f16", "bf16"])
     p.add_argument("--low-level", metavar="LEWM_FILE",
                    help="write a Hi-LeWM model's high level only, on this LeWM file as its low level")
+    p.add_argument("--max-file-mib", type=float, help="no file over this size: the rest goes into shards beside it")
     p.add_argument("--hilewm", help="hilewm binary for the forward check")
     p.add_argument("--data", help="dataset with frames: also run the pose probe on the shipped file")
     p.add_argument("--heldout-episodes", type=int, default=200)
@@ -44,8 +45,14 @@ def main(argv=None):
     from safetensors import safe_open
     with safe_open(a.src, framework="pt") as f:
         meta = {k: v for k, v in (f.metadata() or {}).items() if k != "config"}
-    atomic_export(lambda t: save_model(model, t, a.dtype, extra_metadata=meta, low_level=a.low_level), Path(a.out))
-    rec = {"out": a.out, "bytes": Path(a.out).stat().st_size, "dtype": a.dtype}
+    for k in ("shard_files", "shard_of", "low_level_file", "low_level_sha256"):
+        meta.pop(k, None)
+    if a.max_file_mib:
+        save_model(model, a.out, a.dtype, extra_metadata=meta, low_level=a.low_level,
+                   max_file_bytes=int(a.max_file_mib * 2**20))
+    else:
+        atomic_export(lambda t: save_model(model, t, a.dtype, extra_metadata=meta, low_level=a.low_level), Path(a.out))
+    rec = {"out": a.out, "files": {str(f): f.stat().st_size for f in model_files(a.out)}, "dtype": a.dtype}
     if a.low_level:
         rec["low_level"] = {"file": a.low_level, "bytes": Path(a.low_level).stat().st_size}
     if a.hilewm:

@@ -7,6 +7,11 @@ names (as released) or 5.x names; loading accepts both, as the Rust loader does.
 A Hi-LeWM file is whole, or split: it holds the high level only, and its metadata names the LeWM
 file that is its low level (`low_level_file`, relative to its own folder) with that file's
 sha256 (`low_level_sha256`), so a shipped LeWM and the Hi-LeWM on it store the low level once.
+
+A file may also be sharded (`save_model(max_file_bytes=...)`, for repositories that cap file
+sizes): the main file holds some tensors and the config, and its metadata `shard_files` lists
+the other files (relative to its folder) with their sha256; each shard names its main file in
+`shard_of`. Loading the main file loads them all; a shard alone is refused.
 """
 from __future__ import annotations
 
@@ -103,13 +108,20 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def save_model(model, path, dtype="f32", vit_names=4, counters=True, extra_metadata=None, low_level=None) -> None:
+SHARD_FILES = "shard_files"
+SHARD_OF = "shard_of"
+
+
+def save_model(model, path, dtype="f32", vit_names=4, counters=True, extra_metadata=None, low_level=None,
+               max_file_bytes=None) -> None:
     """Writes `model` with its config. `low_level`: a LeWM file that holds this Hi-LeWM model's
     low level (checked: its config and every tensor, as stored); then only the high level is
-    written, naming that file (relative to `path`'s folder) and its sha256."""
+    written, naming that file (relative to `path`'s folder) and its sha256. `max_file_bytes`:
+    no file over that size; tensors that do not fit the main file go, in order, into shards
+    `NAME.shard-K.safetensors` beside it."""
     meta = {"config": model.config.to_json_string()}
     meta.update(extra_metadata or {})
-    for k in (LOW_LEVEL_FILE, LOW_LEVEL_SHA256):
+    for k in (LOW_LEVEL_FILE, LOW_LEVEL_SHA256, SHARD_FILES, SHARD_OF):
         meta.pop(k, None)
     tensors = export_tensors(model, dtype, vit_names, counters)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -119,7 +131,49 @@ def save_model(model, path, dtype="f32", vit_names=4, counters=True, extra_metad
         rel = os.path.relpath(Path(low_level).resolve(), Path(path).resolve().parent)
         meta[LOW_LEVEL_FILE] = Path(rel).as_posix()
         meta[LOW_LEVEL_SHA256] = file_sha256(low_level)
-    save_file(tensors, str(path), metadata=meta)
+    if max_file_bytes is None:
+        save_file(tensors, str(path), metadata=meta)
+    else:
+        _save_sharded(tensors, Path(path), meta, max_file_bytes)
+
+
+# room for each file's JSON header (names, shapes, offsets, metadata)
+_HEADER_ROOM = 1 << 16
+
+
+def _save_sharded(tensors, path: Path, meta: dict, max_file_bytes: int) -> None:
+    """Each file is written to a temporary name and renamed, the shards before the main file
+    that records their digests (a crash in between leaves a main file whose shard digests do
+    not match, which loading reports)."""
+    groups, size = [[]], 0
+    for k, v in tensors.items():
+        n = v.numel() * v.element_size()
+        if n + _HEADER_ROOM > max_file_bytes:
+            raise ValueError(f"tensor {k} ({n} bytes) alone exceeds max_file_bytes {max_file_bytes}")
+        if groups[-1] and size + n + _HEADER_ROOM > max_file_bytes:
+            groups.append([])
+            size = 0
+        groups[-1].append(k)
+        size += n
+
+    def write(target: Path, keys, metadata):
+        tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+        save_file(OrderedDict((k, tensors[k]) for k in keys), str(tmp), metadata=metadata)
+        os.replace(tmp, target)
+
+    shards = []
+    for i, keys in enumerate(groups[1:], 1):
+        shard = path.with_name(f"{path.stem}.shard-{i}{path.suffix}")
+        write(shard, keys, {SHARD_OF: path.name})
+        shards.append({"file": shard.name, "sha256": file_sha256(shard)})
+    write(path, groups[0], dict(meta, **{SHARD_FILES: json.dumps(shards)}) if shards else meta)
+
+
+def model_files(path) -> list[Path]:
+    """Every file a model file is made of: itself and its shards (not a split file's low level)."""
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata() or {}
+    return [Path(path)] + [Path(path).parent / s["file"] for s in json.loads(meta.get(SHARD_FILES, "[]"))]
 
 
 def _check_holds_low_level(model, low_level) -> None:
@@ -153,9 +207,32 @@ def _check_low_config(low_cfg: ModelConfig, config: ModelConfig, low_path, of) -
 
 
 def _read_tensors(path):
-    """(metadata, tensors under canonical names) of a safetensors file."""
+    """(metadata, tensors under canonical names) of a model file, with its shards' tensors."""
     with safe_open(str(path), framework="pt") as f:
-        return (f.metadata() or {}), {canonical_key(k): f.get_tensor(k) for k in f.keys()}
+        meta, tensors = (f.metadata() or {}), {canonical_key(k): f.get_tensor(k) for k in f.keys()}
+    if SHARD_OF in meta:
+        raise ValueError(f"{path}: is a shard of {meta[SHARD_OF]}; load that file")
+    try:
+        shards = json.loads(meta.get(SHARD_FILES, "[]"))
+        names = [(s["file"], s["sha256"]) for s in shards]
+    except (ValueError, TypeError, KeyError):
+        raise ValueError(f"{path}: '{SHARD_FILES}' is not a list of {{file, sha256}}") from None
+    for name, want in names:
+        shard = Path(path).parent / name
+        if not shard.is_file():
+            raise ValueError(f"{path}: its shard {shard} does not exist")
+        got = file_sha256(shard)
+        if got != want.lower():
+            raise ValueError(f"{path}: its shard {shard} has sha256 {got}, not the recorded {want}")
+        with safe_open(str(shard), framework="pt") as f:
+            if (f.metadata() or {}).get(SHARD_OF) != Path(path).name:
+                raise ValueError(f"{shard}: is not a shard of {path} (its '{SHARD_OF}' differs)")
+            for k in f.keys():
+                c = canonical_key(k)
+                if c in tensors:
+                    raise ValueError(f"{path}: tensor {c} is in more than one of its files (again in {shard})")
+                tensors[c] = f.get_tensor(k)
+    return meta, tensors
 
 
 def read_config(path) -> ModelConfig:

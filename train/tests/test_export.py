@@ -193,3 +193,40 @@ def test_split_pair_reports_tensors_in_the_wrong_file(tiny_model, tmp_path):
         h.load_model(out)
     assert "unexpected encoder.layernorm.bias in" in str(e.value)
     assert "missing macro_to_condition.bias" in str(e.value)
+
+
+# ----- sharded files: no file over a size limit -----
+
+def test_sharded_file_loads_as_the_whole_file_and_checks_its_shards(tiny_model, tmp_path):
+    from hilewm_train.export import SHARD_FILES, SHARD_OF, model_files
+
+    whole = tmp_path / "whole.safetensors"
+    h.save_model(tiny_model, whole)
+    limit = whole.stat().st_size // 3 + (1 << 16)
+    p = tmp_path / "m.safetensors"
+    h.save_model(tiny_model, p, max_file_bytes=limit)
+    files = model_files(p)
+    assert len(files) >= 3 and files[1].name == "m.shard-1.safetensors"
+    assert all(f.stat().st_size <= limit for f in files)
+    assert_same_model(h.load_model(whole), h.load_model(p))
+    # a split Hi-LeWM file on a sharded LeWM
+    low, out = tmp_path / "lewm.safetensors", tmp_path / "hilewm.safetensors"
+    h.save_model(_lewm_of(tiny_model), low, max_file_bytes=limit)
+    h.save_model(tiny_model, out, low_level=low)
+    assert_same_model(h.load_model(whole), h.load_model(out))
+    # a shard alone, a changed shard, a missing shard
+    with pytest.raises(ValueError, match="is a shard of m.safetensors"):
+        h.load_model(files[1], config=tiny_model.config)
+    t = load_file(str(files[1]))
+    k = next(iter(t))
+    t[k] = t[k] + 1
+    save_file(t, str(files[1]), metadata={SHARD_OF: "m.safetensors"})
+    with pytest.raises(ValueError, match="m.shard-1.safetensors has sha256 .* not the recorded"):
+        h.load_model(p)
+    files[1].unlink()
+    with pytest.raises(ValueError, match="m.shard-1.safetensors does not exist"):
+        h.load_model(p)
+    with safe_open(str(p), framework="pt") as f:
+        assert SHARD_FILES in f.metadata()
+    with pytest.raises(ValueError, match="alone exceeds max_file_bytes"):
+        h.save_model(tiny_model, tmp_path / "x.safetensors", max_file_bytes=1 << 16)

@@ -8,7 +8,7 @@ struct Params {
     tk: u32, ld: u32, q_col: u32, k_col: u32,
     v_col: u32, q_rows: u32, q_off: u32, kv_rows: u32,
     kv_off: u32, flags: u32, scale: f32, ldo: u32,   // flags: bit0 causal, bit1 key lengths
-    lens_off: u32, _p0: u32, _p1: u32, _p2: u32,
+    lens_off: u32, o_skip: u32, _p1: u32, _p2: u32,   // o_skip: output rows per sequence left to another op
 }
 
 @group(0) @binding(0) var<uniform> P: Params;
@@ -47,7 +47,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         for (var d = 0u; d < P.dh; d++) { acc[d] = acc[d] * corr + p * QKV[kb + P.v_col + d]; }
         mx = m2;
     }
-    let ob = (s * P.tq + i) * P.ldo + h * P.dh;
+    let ob = (s * (P.tq + P.o_skip) + P.o_skip + i) * P.ldo + h * P.dh;
     let inv = select(0.0, 1.0 / l, l > 0.0);
     for (var d = 0u; d < P.dh; d++) { O[ob + d] = acc[d] * inv; }
 }

@@ -5,6 +5,7 @@ mod gpu_support;
 use gpu_support::*;
 use hilewm::backend::gpu::kernels::*;
 use hilewm::backend::gpu::program::ProgramBuilder;
+use hilewm::model::constants::{IMAGENET_MEAN, IMAGENET_STD};
 
 const TOL: f64 = 1e-4;
 

@@ -5,7 +5,8 @@
 use crate::backend::{CandShape, Frames, Latents, WorldModel};
 use crate::model::config::{ModelConfig, PredictorConfig};
 use crate::model::ops::Linear;
-use crate::model::predictor::{computed_tokens, Savings};
+use crate::model::predictor::Savings;
+use crate::model::schedule::Schedule;
 use crate::plan::cem::{gaussian, PlanShape};
 use crate::plan::config::CemConfig;
 use crate::plan::rng::{streams, Purpose};
@@ -30,11 +31,11 @@ fn fig(name: &str, value: f64, unit: &str, note: String) -> Figure {
 /// Token passes of one low-level rollout of `h` blocks through a window of `f` frames, with
 /// (`reuse`) or without the reuse of earlier tokens while the window fills.
 pub fn token_passes(h: usize, f: usize, reuse: bool) -> usize {
-    (0..h).map(|t| computed_tokens(t, f, reuse).1).sum()
+    Schedule::new(h, f, 1, Savings { reuse_kv: reuse, ..Savings::NONE }).token_passes()
 }
 
 /// FLOPs the CPU backend executes for one low-level rollout of `h` blocks: the GEMMs of
-/// every token pass (keys / values in every block, queries where `Savings::needs_query`;
+/// every token pass (keys / values in every block, queries where `BlockStep::needs_query`;
 /// attention output and MLP for every computed token, only the last in the last block with
 /// the tail saving), adaLN once per action token (or per pass without that saving), the
 /// embedder and the head once per step. Attention scores, norms and activations are not
@@ -60,17 +61,17 @@ fn predictor_flops(p: &PredictorConfig, head_hidden: usize, h: usize, sv: Saving
     let (d, inner, m) = (p.dim as f64, p.inner() as f64, p.mlp_dim as f64);
     let q = 2.0 * d * inner;
     let rest = 2.0 * (inner * d + 2.0 * d * m);
+    let sched = Schedule::new(h, p.num_frames, p.depth, sv);
     let mut blocks = 0.0;
-    for t in 0..h {
-        let (p0, nn) = computed_tokens(t, p.num_frames, sv.reuse_kv);
+    for step in sched.steps() {
+        let nn = step.count;
         for j in 0..p.depth {
-            let tail = sv.last_token_tail && j + 1 == p.depth;
-            let queries = (0..nn).filter(|&k| sv.needs_query(p0 + k, k, nn, tail)).count();
-            let outs = if tail { 1 } else { nn };
-            blocks += nn as f64 * 2.0 * q + queries as f64 * q + outs as f64 * rest;
+            let bs = sched.block(&step, j);
+            let queries = (step.first..step.window()).filter(|&pos| bs.needs_query(pos)).count();
+            blocks += nn as f64 * 2.0 * q + queries as f64 * q + bs.queries as f64 * rest;
         }
     }
-    let passes = token_passes(h, p.num_frames, sv.reuse_kv) as f64;
+    let passes = sched.token_passes() as f64;
     let h = h as f64;
     let ada = 2.0 * d * 6.0 * d;
     let ada = if sv.cache_modulation { h * p.depth as f64 * ada } else { passes * p.depth as f64 * ada };

@@ -6,7 +6,7 @@
 use super::config::CnnConfig;
 use super::ops::{gelu_in_place, Linear};
 use super::params::Params;
-use super::vit::{MEAN, STD};
+use super::constants::normalize_pixel;
 
 #[derive(Clone, Debug)]
 pub struct Cnn {
@@ -65,7 +65,7 @@ impl Cnn {
     pub fn forward(&self, imgs: &[u8], n: usize) -> Vec<f32> {
         let s = self.cfg.image_size;
         // ImageNet-normalised NHWC input; the convs' zero padding lies outside it.
-        let mut x: Vec<f32> = imgs[..n * s * s * 3].iter().enumerate().map(|(i, &v)| (v as f32 / 255.0 - MEAN[i % 3]) / STD[i % 3]).collect();
+        let mut x: Vec<f32> = imgs[..n * s * s * 3].iter().enumerate().map(|(i, &v)| normalize_pixel(v, i % 3)).collect();
         let mut side = s;
         for (i, conv) in self.convs.iter().enumerate() {
             let (ci, k) = (self.cfg.in_channels(i), self.cfg.kernels[i]);

@@ -1,27 +1,28 @@
 //! Macro-action encoder g (`latent_action_encoder`): input projection, CLS, learned positions,
 //! post-norm `nn.TransformerEncoderLayer`s with a key padding mask, output projection of CLS.
 use super::config::MacroEncoderConfig;
+use super::constants::MACRO_LN_EPS;
 use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
 
 #[derive(Clone, Debug)]
-struct Layer {
-    in_proj: Linear,
-    out_proj: Linear,
-    fc1: Linear,
-    fc2: Linear,
-    norm1: LayerNorm,
-    norm2: LayerNorm,
+pub struct MacroLayer {
+    pub in_proj: Linear,
+    pub out_proj: Linear,
+    pub fc1: Linear,
+    pub fc2: Linear,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
 }
 
 #[derive(Clone, Debug)]
 pub struct MacroEncoder {
     pub cfg: MacroEncoderConfig,
-    input: Linear,
-    cls: Vec<f32>,
-    pos: Vec<f32>,
-    layers: Vec<Layer>,
-    output: Linear,
+    pub input: Linear,
+    pub cls: Vec<f32>,
+    pub pos: Vec<f32>,
+    pub layers: Vec<MacroLayer>,
+    pub output: Linear,
 }
 
 impl MacroEncoder {
@@ -30,13 +31,13 @@ impl MacroEncoder {
             .map(|i| {
                 let l = p.sub(&format!("encoder.layers.{i}"));
                 let sa = l.sub("self_attn");
-                Layer {
+                MacroLayer {
                     in_proj: Linear::new(sa.t("in_proj_weight"), Some(sa.t("in_proj_bias"))),
                     out_proj: sa.linear("out_proj"),
                     fc1: l.linear("linear1"),
                     fc2: l.linear("linear2"),
-                    norm1: l.layernorm("norm1", 1e-5),
-                    norm2: l.layernorm("norm2", 1e-5),
+                    norm1: l.layernorm("norm1", MACRO_LN_EPS),
+                    norm2: l.layernorm("norm2", MACRO_LN_EPS),
                 }
             })
             .collect();

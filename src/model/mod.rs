@@ -6,6 +6,7 @@
 mod simd;
 pub mod cnn;
 pub mod config;
+pub mod constants;
 pub mod embedder;
 pub mod gemm;
 pub mod init;
@@ -15,6 +16,7 @@ pub mod ops;
 pub mod params;
 pub mod predictor;
 pub mod proj;
+pub mod schedule;
 pub mod vit;
 
 use crate::weights::LoadedWeights;

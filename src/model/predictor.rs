@@ -2,44 +2,12 @@
 //! 1.5, 2.2). The rollout works on a block of candidates at once, single-threaded; callers
 //! parallelise over blocks.
 use super::config::PredictorConfig;
+use super::constants::{MODULATION_LN_EPS, PREDICTOR_LN_EPS};
 use super::ops::{attention, gelu_in_place, prefetch, silu, LayerNorm, Linear};
 use super::params::Params;
 use super::proj::ProjMlp;
-
-/// The exact savings of docs/models.md 1.5. Each can be switched off to show it changes no
-/// number (tests compare all-on with all-off).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Savings {
-    /// While the window fills, reuse earlier tokens' keys/values instead of recomputing them.
-    pub reuse_kv: bool,
-    /// Only the last token goes through the last block's attention output, MLP and the head.
-    pub last_token_tail: bool,
-    /// adaLN modulations once per (candidate, action token), not once per window.
-    pub cache_modulation: bool,
-    /// A window's first token attends to itself alone (softmax weight exactly 1): its
-    /// attention output is its value row, and it needs no query.
-    pub first_token_value: bool,
-}
-
-impl Savings {
-    pub const ALL: Savings = Savings { reuse_kv: true, last_token_tail: true, cache_modulation: true, first_token_value: true };
-    pub const NONE: Savings = Savings { reuse_kv: false, last_token_tail: false, cache_modulation: false, first_token_value: false };
-
-    /// Whether computed token `k` of `nn` (window position `pos`) needs its query: not the
-    /// window's first token under `first_token_value`, and in the last block (`tail`) only the
-    /// last token queries.
-    pub fn needs_query(&self, pos: usize, k: usize, nn: usize, tail: bool) -> bool {
-        let own_value = self.first_token_value && pos == 0;
-        let not_queried = tail && k + 1 < nn;
-        !(own_value || not_queried)
-    }
-}
-
-impl Default for Savings {
-    fn default() -> Self {
-        Savings::ALL
-    }
-}
+use super::schedule::Schedule;
+pub use super::schedule::Savings;
 
 #[derive(Clone, Debug)]
 pub struct Block {
@@ -59,7 +27,7 @@ pub struct Predictor {
     pub pos: Vec<f32>,
     pub blocks: Vec<Block>,
     pub norm: LayerNorm,
-    /// The affine-free LayerNorm (eps 1e-6) under every modulation.
+    /// The affine-free LayerNorm (`MODULATION_LN_EPS`) under every modulation.
     pub ln0: LayerNorm,
 }
 
@@ -70,10 +38,10 @@ impl Predictor {
                 let b = p.sub(&format!("transformer.layers.{j}"));
                 Block {
                     ada: b.linear("adaLN_modulation.1"),
-                    attn_norm: b.layernorm("attn.norm", 1e-5),
+                    attn_norm: b.layernorm("attn.norm", PREDICTOR_LN_EPS),
                     qkv: b.linear("attn.to_qkv"),
                     out: b.linear("attn.to_out.0"),
-                    mlp_norm: b.layernorm("mlp.net.0", 1e-5),
+                    mlp_norm: b.layernorm("mlp.net.0", PREDICTOR_LN_EPS),
                     fc1: b.linear("mlp.net.1"),
                     fc2: b.linear("mlp.net.4"),
                 }
@@ -83,8 +51,8 @@ impl Predictor {
             cfg: cfg.clone(),
             pos: p.t("pos_embedding").data.clone(),
             blocks,
-            norm: p.layernorm("transformer.norm", 1e-5),
-            ln0: LayerNorm::plain(cfg.dim, 1e-6),
+            norm: p.layernorm("transformer.norm", PREDICTOR_LN_EPS),
+            ln0: LayerNorm::plain(cfg.dim, MODULATION_LN_EPS),
         }
     }
 
@@ -134,12 +102,12 @@ impl Predictor {
             grow(mtmp, b * f * d6);
         }
         let mut out = vec![0.0f32; b * h * d];
-        for t in 0..h {
-            let s = (t + 1).saturating_sub(f);
-            let (p0, nn) = computed_tokens(t, f, sv.reuse_kv);
+        let sched = Schedule::of(&self.cfg, h, sv);
+        for step in sched.steps() {
+            let (t, p0, nn) = (step.t, step.first, step.count);
             let rows = b * nn;
-            // Computed row r = i*nn + k is latent a = s + p0 + k of candidate i.
-            let latent = move |r: usize| (r / nn) * h + s + p0 + r % nn;
+            // Computed row r = i*nn + k is latent step.latent(k) of candidate i.
+            let latent = move |r: usize| (r / nn) * h + step.latent(r % nn);
             for r in 0..rows {
                 let a = latent(r);
                 let src = &lat[(a + r / nn) * d..(a + r / nn + 1) * d];
@@ -164,7 +132,8 @@ impl Predictor {
                     blk.ada.forward(&cbuf[..rows * d], rows, &mut mtmp[..rows * d6]);
                     (&mtmp[..], &|r| r)
                 };
-                let tail = sv.last_token_tail && j + 1 == depth;
+                let bs = sched.block(&step, j);
+                let tail = bs.tail;
                 // --- attention ---
                 modulate(&self.ln0, &ws.x[..rows * d], mbuf, mrow, 0, 1, d, &mut ws.h[..rows * d]);
                 blk.attn_norm.in_place(&mut ws.h[..rows * d]);
@@ -172,13 +141,12 @@ impl Predictor {
                 // one strided GEMM per k (the rows that need no query skip its columns).
                 let c = &mut cache[j];
                 for k in 0..nn {
-                    let col0 = if sv.needs_query(p0 + k, k, nn, tail) { 0 } else { inner };
+                    let col0 = if bs.needs_query(p0 + k) { 0 } else { inner };
                     blk.qkv.forward_cols(&ws.h[k * d..rows * d], b, nn * d, &mut c[(p0 + k) * q3..], f * q3, col0);
                 }
-                let nq = if tail { 1 } else { nn };
-                let qpos = p0 + nn - nq; // window position of the first query
-                // That query's output is its own value row when it sits at position 0.
-                let own = usize::from(sv.first_token_value && qpos == 0);
+                let (nq, qpos) = (bs.queries, bs.query_first);
+                // The first query's output is its own value row when the schedule says so.
+                let own = usize::from(bs.own_value);
                 let c = &*c;
                 ws.att[..b * nq * inner].chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
                     // The qkv rows of a block's candidates outgrow L2 and are read in short
@@ -245,15 +213,6 @@ pub struct Scratch {
     cbuf: Vec<f32>,
     mtmp: Vec<f32>,
     silu: Vec<f32>,
-}
-
-/// The tokens rollout step `t` computes through a window of `f` frames, as (window position
-/// of the first, count): only the newest while the window fills and `reuse_kv` holds (its
-/// predecessors are cached and unchanged), else the whole window (positions restart at 0).
-pub fn computed_tokens(t: usize, f: usize, reuse_kv: bool) -> (usize, usize) {
-    let wlen = (t + 1).min(f);
-    let p0 = if reuse_kv && t < f { t } else { 0 };
-    (p0, wlen - p0)
 }
 
 /// Grows `v` to at least `n` floats (never shrinks: the next call is likely the same size).

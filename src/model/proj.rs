@@ -1,10 +1,9 @@
 //! Projector / pred_proj: Linear -> BatchNorm1d (eval) -> GELU -> Linear, with the BatchNorm
 //! folded into the first Linear at load (`W' = s W`, `b' = s (b - mean) + beta`,
 //! `s = gamma / sqrt(var + eps)`).
+use super::constants::BN_EPS;
 use super::ops::{gelu_in_place, Linear};
 use super::params::Params;
-
-pub const BN_EPS: f32 = 1e-5;
 
 #[derive(Clone, Debug)]
 pub struct ProjMlp {

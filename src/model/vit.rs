@@ -1,34 +1,32 @@
 //! ViT encoder in the Hugging Face `ViTModel` layout (pre-norm, LayerNorm eps 1e-12, no
 //! pooler); the embedding is the CLS token of the final LayerNorm.
 use super::config::VitConfig;
+use super::constants::{normalize_pixel, VIT_LN_EPS as EPS};
 use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
 use crate::tensor::Tensor;
 
-pub(super) const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-pub(super) const STD: [f32; 3] = [0.229, 0.224, 0.225];
-const EPS: f32 = 1e-12;
-
 #[derive(Clone, Debug)]
-struct Layer {
-    ln1: LayerNorm,
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    o: Linear,
-    ln2: LayerNorm,
-    fc1: Linear,
-    fc2: Linear,
+pub struct VitLayer {
+    pub ln1: LayerNorm,
+    pub q: Linear,
+    pub k: Linear,
+    pub v: Linear,
+    pub o: Linear,
+    pub ln2: LayerNorm,
+    pub fc1: Linear,
+    pub fc2: Linear,
 }
 
 #[derive(Clone, Debug)]
 pub struct Vit {
     pub cfg: VitConfig,
-    patch: Linear,
-    cls: Vec<f32>,
-    pos: Vec<f32>,
-    layers: Vec<Layer>,
-    norm: LayerNorm,
+    /// The patch conv as a Linear over (channel, row, column) patches.
+    pub patch: Linear,
+    pub cls: Vec<f32>,
+    pub pos: Vec<f32>,
+    pub layers: Vec<VitLayer>,
+    pub norm: LayerNorm,
 }
 
 impl Vit {
@@ -41,7 +39,7 @@ impl Vit {
         let layers = (0..cfg.layers)
             .map(|i| {
                 let l = p.sub(&format!("encoder.layer.{i}"));
-                Layer {
+                VitLayer {
                     ln1: l.layernorm("layernorm_before", EPS),
                     q: l.linear("attention.attention.query"),
                     k: l.linear("attention.attention.key"),
@@ -74,8 +72,7 @@ impl Vit {
                 for c in 0..3 {
                     for ky in 0..p {
                         for kx in 0..p {
-                            let v = img[((gy * p + ky) * s + gx * p + kx) * 3 + c] as f32 / 255.0;
-                            row[(c * p + ky) * p + kx] = (v - MEAN[c]) / STD[c];
+                            row[(c * p + ky) * p + kx] = normalize_pixel(img[((gy * p + ky) * s + gx * p + kx) * 3 + c], c);
                         }
                     }
                 }

@@ -5,9 +5,11 @@
 use super::encoders::{self, EncoderArena};
 use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
 use super::weights::{GEncoder, GModel};
+use super::program::Program;
 use super::GpuContext;
 use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
+use crate::model::schedule::{Savings, Schedule};
 use crate::weights::LoadedWeights;
 use crate::{Error, Result};
 use std::collections::HashMap;
@@ -60,6 +62,7 @@ impl Grow {
     }
 }
 
+/// A rollout program's shape class.
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 struct Key {
     out: Output,
@@ -68,37 +71,74 @@ struct Key {
     h: usize,
 }
 
-#[derive(Default)]
-struct Level {
-    arena: Option<RolloutArena>,
-    cands: Grow,
-    ctx: Grow,
-    goal: Grow,
-    /// Costs `[R]`, bound by the cost kernel.
-    costs: Grow,
-    /// Finals / waypoints: only a copy destination, so it may exceed the binding limit.
-    out: Grow,
-    programs: HashMap<Key, super::program::Program>,
+/// One kind of call's device state: its chunk arena, its grow-only input / output buffers
+/// (slots), and the programs recorded against them, keyed by shape class. A program's bind
+/// groups name these buffers, so replacing any of them drops every program.
+struct CallCache<A, K> {
+    arena: Option<A>,
+    slots: Vec<Grow>,
+    programs: HashMap<K, Program>,
 }
 
-#[derive(Default)]
-struct EncLevel {
-    arena: Option<EncoderArena>,
-    input: Grow,
-    keys: Grow,
-    out: Grow,
-    /// Keyed by (count, max_len).
-    programs: HashMap<(usize, usize), super::program::Program>,
+impl<A, K> Default for CallCache<A, K> {
+    fn default() -> Self {
+        CallCache { arena: None, slots: Vec::new(), programs: HashMap::new() }
+    }
 }
+
+impl<A, K: Eq + std::hash::Hash> CallCache<A, K> {
+    /// Keeps the arena when it `fits`, else frees it (first: device memory may be tight) and
+    /// builds a new one.
+    fn arena(&mut self, fits: impl FnOnce(&A) -> bool, make: impl FnOnce() -> A) {
+        if !self.arena.as_ref().is_some_and(fits) {
+            self.programs.clear();
+            self.arena = None;
+            self.arena = Some(make());
+        }
+    }
+
+    /// Buffer `slot` of at least `bytes`.
+    fn buffer(&mut self, ctx: &GpuContext, slot: usize, label: &str, bytes: u64) -> wgpu::Buffer {
+        if self.slots.len() <= slot {
+            self.slots.resize_with(slot + 1, Grow::default);
+        }
+        let (b, grew) = self.slots[slot].get(ctx, label, bytes);
+        if grew {
+            self.programs.clear();
+        }
+        b
+    }
+
+    /// The program of `key`, recorded by `build` on first use.
+    fn program(&mut self, key: K, what: &str, build: impl FnOnce(&A) -> Program) -> Result<&Program> {
+        let arena = self.arena.as_ref().ok_or_else(|| Error::Gpu(format!("{what} arena missing")))?;
+        Ok(self.programs.entry(key).or_insert_with(|| build(arena)))
+    }
+}
+
+/// Slots of a rollout cache.
+const CANDS: usize = 0;
+const CONTEXT: usize = 1;
+const GOALS: usize = 2;
+/// Costs `[R]`, bound by the cost kernel.
+const COSTS: usize = 3;
+/// Finals / waypoints: only a copy destination, so it may exceed the binding limit.
+const OUTPUTS: usize = 4;
+/// Slots of an encoder cache.
+const INPUT: usize = 0;
+const KEYS: usize = 1;
+const LATENTS: usize = 2;
 
 pub struct GpuBackend {
     ctx: Arc<GpuContext>,
     model: GModel,
     opts: GpuOptions,
-    low: Level,
-    high: Level,
-    vit: EncLevel,
-    mac: EncLevel,
+    low: CallCache<RolloutArena, Key>,
+    high: CallCache<RolloutArena, Key>,
+    /// Keyed by image count.
+    vit: CallCache<EncoderArena, usize>,
+    /// Keyed by (count, max_len).
+    mac: CallCache<EncoderArena, (usize, usize)>,
 }
 
 impl GpuBackend {
@@ -112,7 +152,7 @@ impl GpuBackend {
         weights.config.validate()?;
         let model = GModel::upload(&ctx, &weights.config, &weights.params);
         ctx.dev.take_errors()?;
-        Ok(GpuBackend { ctx, model, opts, low: Level::default(), high: Level::default(), vit: EncLevel::default(), mac: EncLevel::default() })
+        Ok(GpuBackend { ctx, model, opts, low: CallCache::default(), high: CallCache::default(), vit: CallCache::default(), mac: CallCache::default() })
     }
 
     pub fn context(&self) -> &Arc<GpuContext> {
@@ -187,33 +227,25 @@ impl GpuBackend {
         let sizes = rollout::row_sizes(pred, head, cond_hidden, h);
         let want_b = self.chunk_rows(&sizes.per_buffer, rows, "candidate")?;
         let lv = if high { &mut self.high } else { &mut self.low };
-        // Reuse the arena when it holds this call's chunk; else grow it (dropping programs).
-        let fits = lv.arena.as_ref().is_some_and(|a| a.cap_h >= h && a.cap_b >= want_b);
-        if !fits {
-            lv.programs.clear();
-            let cap_h = lv.arena.as_ref().map_or(h, |a| a.cap_h.max(h));
-            lv.arena = None;
-            lv.arena = Some(RolloutArena::new(&self.ctx, pred, head, cond_hidden, want_b, cap_h));
-        }
         let c = &self.ctx;
-        let (cb, g1) = lv.cands.get(c, "candidates", cand_bytes);
-        let (xb, g2) = lv.ctx.get(c, "context", (ctx_l.data.len() * 4) as u64);
-        let (gb, g3) = lv.goal.get(c, "goals", (shape.envs * d * 4) as u64);
-        let (ob, g4) = if out == Output::Costs { lv.costs.get(c, "costs", out_bytes) } else { lv.out.get(c, "outputs", out_bytes) };
-        if g1 || g2 || g3 || g4 {
-            lv.programs.clear();
-        }
+        // Reuse the arena when it holds this call's chunk; else grow it.
+        let cap_h = lv.arena.as_ref().map_or(h, |a| a.cap_h.max(h));
+        lv.arena(|a| a.cap_h >= h && a.cap_b >= want_b, || RolloutArena::new(c, pred, head, cond_hidden, want_b, cap_h));
+        let cb = lv.buffer(c, CANDS, "candidates", cand_bytes);
+        let xb = lv.buffer(c, CONTEXT, "context", (ctx_l.data.len() * 4) as u64);
+        let gb = lv.buffer(c, GOALS, "goals", (shape.envs * d * 4) as u64);
+        let ob = if out == Output::Costs { lv.buffer(c, COSTS, "costs", out_bytes) } else { lv.buffer(c, OUTPUTS, "outputs", out_bytes) };
         c.write(&cb, 0, bytemuck::cast_slice(cands));
         c.write(&xb, 0, bytemuck::cast_slice(&ctx_l.data));
         if let Some(g) = goal {
             c.write(&gb, 0, bytemuck::cast_slice(&g.data));
         }
         let key = Key { out, envs: shape.envs, per_env: shape.cands, h };
-        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("rollout arena missing".into()))?;
-        let prog = lv.programs.entry(key).or_insert_with(|| {
+        let sched = Schedule::of(&pred.cfg, h, Savings::ALL);
+        let prog = lv.program(key, "rollout", |arena| {
             let io = RolloutIo { cands: &cb, ctx: &xb, goal: &gb, out: &ob };
-            rollout::build(c, pred, head, &cond, arena, &io, shape.envs, shape.cands, h, shape.dim, out, stage)
-        });
+            rollout::build(c, pred, head, &cond, arena, &io, shape.envs, shape.cands, &sched, shape.dim, out, stage)
+        })?;
         c.run(&[prog], Some((&ob, out_bytes)))
     }
 
@@ -250,22 +282,15 @@ impl WorldModel for GpuBackend {
         let px_bytes = frames.data.len() as u64;
         self.check_binding("frames", px_bytes)?;
         let lv = &mut self.vit;
-        if lv.arena.as_ref().is_none_or(|a| a.cap < b) {
-            lv.programs.clear();
-            lv.arena = Some(EncoderArena::new(&self.ctx, &rows, b));
-        }
         let c = &self.ctx;
-        let (pb, g1) = lv.input.get(c, "pixels", px_bytes);
-        let (ob, g2) = lv.out.get(c, "latents", (frames.count * d * 4) as u64);
-        if g1 || g2 {
-            lv.programs.clear();
-        }
+        lv.arena(|a| a.cap >= b, || EncoderArena::new(c, &rows, b));
+        let pb = lv.buffer(c, INPUT, "pixels", px_bytes);
+        let ob = lv.buffer(c, LATENTS, "latents", (frames.count * d * 4) as u64);
         c.write(&pb, 0, &frames.data);
-        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("encoder arena missing".into()))?;
-        let prog = lv.programs.entry((frames.count, 0)).or_insert_with(|| match enc {
+        let prog = lv.program(frames.count, "encoder", |arena| match enc {
             GEncoder::Vit(v) => encoders::build_vit(c, v, proj, arena, &pb, &ob, frames.count),
             GEncoder::Cnn(v) => encoders::build_cnn(c, v, proj, arena, &pb, &ob, frames.count),
-        });
+        })?;
         let data = c.run(&[prog], Some((&ob, (frames.count * d * 4) as u64)))?;
         Latents::new(frames.count, d, data)
     }
@@ -315,22 +340,15 @@ impl WorldModel for GpuBackend {
         let b = self.chunk_rows(&rows, shape.batch, "action chunk")?;
         self.check_binding("action chunks", (chunks.len() * 4) as u64)?;
         let lv = &mut self.mac;
-        if lv.arena.as_ref().is_none_or(|a| a.cap < b) {
-            lv.programs.clear();
-            lv.arena = Some(EncoderArena::new(&self.ctx, &rows, b));
-        }
         let c = &self.ctx;
+        lv.arena(|a| a.cap >= b, || EncoderArena::new(c, &rows, b));
         let keys: Vec<u32> = lens.iter().map(|l| l + 1).collect();
-        let (ib, g1) = lv.input.get(c, "chunks", (chunks.len() * 4) as u64);
-        let (kb, g2) = lv.keys.get(c, "chunk keys", (keys.len() * 4) as u64);
-        let (ob, g3) = lv.out.get(c, "macro latents", (shape.batch * dl * 4) as u64);
-        if g1 || g2 || g3 {
-            lv.programs.clear();
-        }
+        let ib = lv.buffer(c, INPUT, "chunks", (chunks.len() * 4) as u64);
+        let kb = lv.buffer(c, KEYS, "chunk keys", (keys.len() * 4) as u64);
+        let ob = lv.buffer(c, LATENTS, "macro latents", (shape.batch * dl * 4) as u64);
         c.write(&ib, 0, bytemuck::cast_slice(chunks));
         c.write(&kb, 0, bytemuck::cast_slice(&keys));
-        let arena = lv.arena.as_ref().ok_or_else(|| Error::Gpu("macro encoder arena missing".into()))?;
-        let prog = lv.programs.entry((shape.batch, shape.max_len)).or_insert_with(|| encoders::build_macro(c, g, arena, &ib, &kb, &ob, shape.batch, shape.max_len));
+        let prog = lv.program((shape.batch, shape.max_len), "macro encoder", |arena| encoders::build_macro(c, g, arena, &ib, &kb, &ob, shape.batch, shape.max_len))?;
         c.run(&[prog], Some((&ob, (shape.batch * dl * 4) as u64)))
     }
 }

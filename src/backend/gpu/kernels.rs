@@ -1,5 +1,6 @@
 //! The WGSL kernel families, their parameter blocks (mirrors of the WGSL `Params` structs) and
 //! the pipeline cache: each (kernel, variant) pipeline is compiled once per device.
+use crate::model::constants::imagenet_mean_inv_std;
 use bytemuck::{Pod, Zeroable};
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -311,7 +312,11 @@ pub struct AttnParams {
     pub ldo: u32,
     /// Index of sequence 0 in the key-length buffer.
     pub lens_off: u32,
-    pub _p: [u32; 3],
+    /// Output rows per sequence before the first query's, left to another op (a query whose
+    /// output is its own value row): query i of sequence s lands in row
+    /// `s * (tq + o_skip) + o_skip + i`.
+    pub o_skip: u32,
+    pub _p: [u32; 2],
 }
 
 impl AttnParams {
@@ -336,7 +341,8 @@ impl AttnParams {
             scale: 1.0 / (dh as f32).sqrt(),
             ldo: inner as u32,
             lens_off: 0,
-            _p: [0; 3],
+            o_skip: 0,
+            _p: [0; 2],
         }
     }
     pub fn causal(mut self) -> Self {
@@ -443,14 +449,9 @@ pub struct PatchParams {
     pub inv_std: [f32; 4],
 }
 
-/// ImageNet normalisation constants (docs/models.md 1.1).
-pub const IMAGENET_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
-
 impl PatchParams {
     pub fn new(images: usize, height: usize, width: usize, patch: usize) -> Self {
-        let m = IMAGENET_MEAN;
-        let s = IMAGENET_STD;
+        let (mean, inv_std) = imagenet_mean_inv_std();
         PatchParams {
             images: images as u32,
             height: height as u32,
@@ -459,8 +460,8 @@ impl PatchParams {
             grid: (height / patch.max(1)) as u32,
             first: 0,
             _p: [0; 2],
-            mean: [m[0], m[1], m[2], 0.0],
-            inv_std: [1.0 / s[0], 1.0 / s[1], 1.0 / s[2], 0.0],
+            mean,
+            inv_std,
         }
     }
     pub fn groups(&self) -> [u32; 3] {
@@ -493,7 +494,7 @@ pub struct ConvColsParams {
 impl ConvColsParams {
     /// A layer over f32 channels-last maps `[images, side, side, ch]`.
     pub fn new(images: usize, side: usize, ch: usize, k: usize) -> Self {
-        let p = PatchParams::new(1, 1, 1, 1);
+        let (mean, inv_std) = imagenet_mean_inv_std();
         ConvColsParams {
             images: images as u32,
             side: side as u32,
@@ -503,8 +504,8 @@ impl ConvColsParams {
             first: 0,
             flags: 0,
             _p: 0,
-            mean: p.mean,
-            inv_std: p.inv_std,
+            mean,
+            inv_std,
         }
     }
     /// The first layer: the input is the u8 frames from image `first` on.

@@ -1,11 +1,13 @@
 //! Predictor rollouts as programs: conditions and AdaLN modulations once per (candidate,
-//! step), then H autoregressive steps with the exact savings of docs/models.md 1.5 (keys and
-//! values reused while the window fills; last block's tail and the head on the last token
-//! only). A batch larger than the arena is split into chunks, all recorded into one program.
+//! step), then the steps of the rollout schedule (`model::schedule`: which tokens each step
+//! computes, which need queries, which take their own value row). A batch larger than the
+//! arena is split into chunks, all recorded into one program.
 use super::kernels::*;
 use super::program::{Program, ProgramBuilder};
 use super::weights::{GLinear, GPredictor, GProj};
 use super::GpuContext;
+use crate::model::constants::MODULATION_LN_EPS;
+use crate::model::schedule::Schedule;
 
 /// How conditions are made from candidate rows.
 pub enum Conditioner<'a> {
@@ -34,16 +36,16 @@ pub struct RolloutArena {
     e2: wgpu::Buffer,
     conds: wgpu::Buffer,
     sc: wgpu::Buffer,
-    mods: Vec<wgpu::Buffer>,
     lat: wgpu::Buffer,
     x: wgpu::Buffer,
     hb: wgpu::Buffer,
-    cache: Vec<wgpu::Buffer>,
     att: wgpu::Buffer,
     mh: wgpu::Buffer,
     hl: wgpu::Buffer,
     ph: wgpu::Buffer,
     outc: wgpu::Buffer,
+    mods: Vec<wgpu::Buffer>,
+    cache: Vec<wgpu::Buffer>,
 }
 
 /// Floats per candidate of each arena buffer (the binding limit applies to the largest).
@@ -51,51 +53,57 @@ pub struct RowSizes {
     pub per_buffer: Vec<usize>,
 }
 
-pub fn row_sizes(p: &GPredictor, head: &GProj, cond_hidden: (usize, usize), h: usize) -> RowSizes {
+/// The arena's buffers as (label, floats per candidate), in the order of `RolloutArena`'s
+/// fields: the one list that both sizes chunks and allocates them.
+fn layout(p: &GPredictor, head: &GProj, cond_hidden: (usize, usize), h: usize) -> Vec<(&'static str, usize)> {
     let c = &p.cfg;
     let (d, f, inner) = (c.dim, c.num_frames, c.inner());
     let mut v = vec![
-        h * cond_hidden.0,
-        h * cond_hidden.1,
-        h * d,
-        h * d,
-        (h + 1) * d,
-        f * d,
-        f * d,
-        f * inner,
-        f * c.mlp_dim,
-        d,
-        head.fc1.dout,
-        h * d,
+        ("cond hidden 1", h * cond_hidden.0),
+        ("cond hidden 2", h * cond_hidden.1),
+        ("conditions", h * d),
+        ("silu conditions", h * d),
+        ("latents", (h + 1) * d),
+        ("residual", f * d),
+        ("normed", f * d),
+        ("attention", f * inner),
+        ("mlp hidden", f * c.mlp_dim),
+        ("final norm", d),
+        ("head hidden", head.fc1.dout),
+        ("chunk out", h * d),
     ];
-    v.extend(std::iter::repeat_n(h * 6 * d, c.depth));
-    v.extend(std::iter::repeat_n(f * 3 * inner, c.depth));
-    RowSizes { per_buffer: v }
+    v.extend(std::iter::repeat_n(("modulations", h * 6 * d), c.depth));
+    v.extend(std::iter::repeat_n(("qkv cache", f * 3 * inner), c.depth));
+    v
+}
+
+pub fn row_sizes(p: &GPredictor, head: &GProj, cond_hidden: (usize, usize), h: usize) -> RowSizes {
+    RowSizes { per_buffer: layout(p, head, cond_hidden, h).into_iter().map(|(_, floats)| floats).collect() }
 }
 
 impl RolloutArena {
     pub fn new(ctx: &GpuContext, p: &GPredictor, head: &GProj, cond_hidden: (usize, usize), cap_b: usize, cap_h: usize) -> Self {
-        let c = &p.cfg;
-        let (d, f, inner) = (c.dim, c.num_frames, c.inner());
-        let (b, h) = (cap_b, cap_h);
-        let buf = |label: &str, floats: usize| ctx.buffer(label, (floats * 4) as u64);
+        let depth = p.cfg.depth;
+        let mut bufs = layout(p, head, cond_hidden, cap_h).into_iter().map(|(label, floats)| ctx.buffer(label, (floats * cap_b * 4) as u64));
+        let mut next = || bufs.next().expect("the layout lists every arena buffer");
+        // Fields are initialised in the order written, which is the layout's order.
         RolloutArena {
             cap_b,
             cap_h,
-            e1: buf("cond hidden 1", b * h * cond_hidden.0),
-            e2: buf("cond hidden 2", b * h * cond_hidden.1),
-            conds: buf("conditions", b * h * d),
-            sc: buf("silu conditions", b * h * d),
-            mods: (0..c.depth).map(|_| buf("modulations", b * h * 6 * d)).collect(),
-            lat: buf("latents", b * (h + 1) * d),
-            x: buf("residual", b * f * d),
-            hb: buf("normed", b * f * d),
-            cache: (0..c.depth).map(|_| buf("qkv cache", b * f * 3 * inner)).collect(),
-            att: buf("attention", b * f * inner),
-            mh: buf("mlp hidden", b * f * c.mlp_dim),
-            hl: buf("final norm", b * d),
-            ph: buf("head hidden", b * head.fc1.dout),
-            outc: buf("chunk out", b * h * d),
+            e1: next(),
+            e2: next(),
+            conds: next(),
+            sc: next(),
+            lat: next(),
+            x: next(),
+            hb: next(),
+            att: next(),
+            mh: next(),
+            hl: next(),
+            ph: next(),
+            outc: next(),
+            mods: (0..depth).map(|_| next()).collect(),
+            cache: (0..depth).map(|_| next()).collect(),
         }
     }
 }
@@ -123,7 +131,8 @@ fn gp(l: &GLinear, rows: usize) -> GemmParams {
 }
 
 /// Records the rollout of candidates `[envs * per_env, h, width]` in chunks of `arena.cap_b`
-/// rows (the arena is sized by the caller for this call's chunk).
+/// rows (the arena is sized by the caller for this call's chunk), walking `sched` step by
+/// step and block by block as the CPU reference does.
 #[allow(clippy::too_many_arguments)]
 pub fn build(
     ctx: &GpuContext,
@@ -134,13 +143,17 @@ pub fn build(
     io: &RolloutIo,
     envs: usize,
     per_env: usize,
-    h: usize,
+    sched: &Schedule,
     width: usize,
     output: Output,
     stage: &str,
 ) -> Program {
     let c = &p.cfg;
-    let (d, f, depth) = (c.dim, c.num_frames, c.depth);
+    let (d, f, inner, h) = (c.dim, c.num_frames, c.inner(), sched.horizon);
+    debug_assert_eq!((sched.frames, sched.depth), (f, c.depth), "a schedule of this predictor");
+    // Modulations are always made once per (candidate, condition) here: the same numbers as
+    // once per window, without keeping a per-window copy.
+    debug_assert!(sched.savings.cache_modulation);
     let total = envs * per_env;
     let mut pb = ProgramBuilder::new(ctx);
     let a = arena;
@@ -174,14 +187,14 @@ pub fn build(
         zp.omap = RowMap::affine(h + 1, 0);
         pb.rows(zp, io.ctx, None, &a.lat);
 
-        for t in 0..h {
+        for step in sched.steps() {
+            let t = step.t;
             pb.stage(format!("{stage}.step{t}"));
-            let s = (t + 1).saturating_sub(f);
-            // While the window fills only the newest token is new; its predecessors' keys and
-            // values sit in the cache at their positions. Once it slides, all are recomputed.
-            let (p0, nn) = if s == 0 { (t, 1) } else { (0, f) };
+            // Computed tokens of this step (the cache holds the other positions' keys and
+            // values, written by earlier steps at their window positions).
+            let (p0, nn) = (step.first, step.count);
             let rows = b * nn;
-            let a0 = s + p0; // latent/action index of the first computed token
+            let a0 = step.latent(0); // latent/condition index of the first computed token
             let mut wp = RowsParams::new(rows, d).add_b(RowMap::grouped(nn, 0, p0), d);
             wp.amap = RowMap::grouped(nn, h + 1, a0);
             pb.rows(wp, &a.lat, Some(&p.pos), &a.x);
@@ -189,20 +202,33 @@ pub fn build(
             let last_mod = RowMap::affine(h, a0 + nn - 1);
             let last_x = RowMap::affine(nn, nn - 1);
             for (j, blk) in p.blocks.iter().enumerate() {
-                let tail = j + 1 == depth;
+                let bs = sched.block(&step, j);
                 // attention
-                let np = NormParams::new(rows, d, 1e-6).modulate(6 * d, 0, d, all_mods).then_affine(blk.attn_norm.eps);
+                let np = NormParams::new(rows, d, MODULATION_LN_EPS).modulate(6 * d, 0, d, all_mods).then_affine(blk.attn_norm.eps);
                 pb.norm(np, &a.x, None, Some(&a.mods[j]), Some(&blk.attn_norm.gb), &a.hb);
                 let mut qp = gp(&blk.qkv, rows);
                 qp.omap = RowMap::grouped(nn, f, p0);
                 gemm(&mut pb, &blk.qkv, qp, Act::None, Residual::None, &a.hb, None, &a.cache[j]);
-                let nq = if tail { 1 } else { nn };
-                let mut ap = AttnParams::packed(b, f, c.heads, c.dim_head).causal();
-                ap.tq = nq as u32;
-                ap.q_off = (p0 + nn - nq) as u32;
-                ap.tk = (p0 + nn) as u32;
-                pb.attention(ap, &a.cache[j], None, &a.att);
-                let (qrows, xmap, mmap) = if tail { (b, last_x, last_mod) } else { (rows, RowMap::IDENTITY, all_mods) };
+                let nq = bs.queries;
+                if bs.own_value {
+                    // Its own value row: cache columns [2 inner, 3 inner) of position 0.
+                    let mut vp = RowsParams::new(b, inner);
+                    vp.lda = (3 * inner) as u32;
+                    vp.a_col = (2 * inner) as u32;
+                    vp.amap = RowMap::affine(f, 0);
+                    vp.omap = RowMap::affine(nq, 0);
+                    pb.rows(vp, &a.cache[j], None, &a.att);
+                }
+                if bs.attended() > 0 {
+                    let own = usize::from(bs.own_value);
+                    let mut ap = AttnParams::packed(b, f, c.heads, c.dim_head).causal();
+                    ap.tq = bs.attended() as u32;
+                    ap.q_off = (bs.query_first + own) as u32;
+                    ap.o_skip = own as u32;
+                    ap.tk = step.window() as u32;
+                    pb.attention(ap, &a.cache[j], None, &a.att);
+                }
+                let (qrows, xmap, mmap) = if bs.tail { (b, last_x, last_mod) } else { (rows, RowMap::IDENTITY, all_mods) };
                 let mut op = gp(&blk.out, qrows);
                 op.omap = xmap;
                 op.gmap = mmap;
@@ -210,7 +236,7 @@ pub fn build(
                 op.g_col = (2 * d) as u32;
                 gemm(&mut pb, &blk.out, op, Act::None, Residual::Gated, &a.att, Some(&a.mods[j]), &a.x);
                 // MLP (on the last token only in the last block)
-                let mut np = NormParams::new(qrows, d, 1e-6).modulate(6 * d, 3 * d, 4 * d, mmap).then_affine(blk.mlp_norm.eps);
+                let mut np = NormParams::new(qrows, d, MODULATION_LN_EPS).modulate(6 * d, 3 * d, 4 * d, mmap).then_affine(blk.mlp_norm.eps);
                 np.xmap = xmap;
                 pb.norm(np, &a.x, None, Some(&a.mods[j]), Some(&blk.mlp_norm.gb), &a.hb);
                 gemm(&mut pb, &blk.fc1, gp(&blk.fc1, qrows), Act::Gelu, Residual::None, &a.hb, None, &a.mh);

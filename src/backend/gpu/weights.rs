@@ -4,10 +4,12 @@ use super::GpuContext;
 use crate::model::cnn::Cnn;
 use crate::model::config::{CnnConfig, EncoderConfig, MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
 use crate::model::embedder::Embedder;
+use crate::model::macro_encoder::MacroEncoder;
 use crate::model::ops::{LayerNorm, Linear};
 use crate::model::params::Params;
 use crate::model::predictor::Predictor;
 use crate::model::proj::ProjMlp;
+use crate::model::vit::Vit;
 use crate::tensor::Tensor;
 use std::collections::HashMap;
 
@@ -153,9 +155,7 @@ pub struct GModel {
     pub bytes: u64,
 }
 
-const VIT_EPS: f32 = 1e-12;
-
-fn stack(ls: &[Linear]) -> Linear {
+fn stack(ls: &[&Linear]) -> Linear {
     let mut w = Vec::new();
     let mut b = Vec::new();
     for l in ls {
@@ -166,46 +166,23 @@ fn stack(ls: &[Linear]) -> Linear {
 }
 
 impl GModel {
-    /// Uploads every tensor of a validated weight set (canonical names).
+    /// Uploads every module of a validated weight set (canonical names), as the CPU
+    /// reference loads it: names, epsilons and foldings come from `model`.
     pub fn upload(ctx: &GpuContext, config: &ModelConfig, params: &HashMap<String, Tensor>) -> Self {
         let root = Params::new(params, "");
         let encoder = match &config.encoder {
-            EncoderConfig::Vit(c) => GEncoder::Vit(upload_vit(ctx, &root, c)),
+            EncoderConfig::Vit(c) => GEncoder::Vit(upload_vit(ctx, &Vit::load(&root.sub("encoder"), c))),
             EncoderConfig::Cnn(c) => {
                 let cnn = Cnn::load(&root.sub("encoder"), c);
                 GEncoder::Cnn(GCnn { cfg: c.clone(), convs: cnn.convs.iter().map(|l| GLinear::up(ctx, l)).collect(), fc: GLinear::up(ctx, &cnn.fc) })
             }
         };
         let emb = Embedder::load(&root.sub("action_encoder"));
-        let high = config.high.as_ref().map(|h| {
-            let g = root.sub("latent_action_encoder");
-            let layers = (0..h.macro_encoder.num_layers)
-                .map(|i| {
-                    let l = g.sub(&format!("encoder.layers.{i}"));
-                    let sa = l.sub("self_attn");
-                    GMacroLayer {
-                        in_proj: GLinear::up(ctx, &Linear::new(sa.t("in_proj_weight"), Some(sa.t("in_proj_bias")))),
-                        out_proj: GLinear::up(ctx, &sa.linear("out_proj")),
-                        fc1: GLinear::up(ctx, &l.linear("linear1")),
-                        fc2: GLinear::up(ctx, &l.linear("linear2")),
-                        norm1: GNorm::up(ctx, &l.layernorm("norm1", 1e-5)),
-                        norm2: GNorm::up(ctx, &l.layernorm("norm2", 1e-5)),
-                    }
-                })
-                .collect();
-            GHigh {
-                predictor: GPredictor::up(ctx, &Predictor::load(&root.sub("high_predictor"), &h.predictor)),
-                pred_proj: GProj::up(ctx, &ProjMlp::load(&root.sub("high_pred_proj"))),
-                macro_encoder: GMacro {
-                    cfg: h.macro_encoder.clone(),
-                    input: GLinear::up(ctx, &g.linear("input_proj")),
-                    cls: ctx.upload("cls", &g.t("cls_token").data),
-                    pos: ctx.upload("pos", &g.t("pos_embedding").data),
-                    layers,
-                    output: GLinear::up(ctx, &g.linear("output_proj")),
-                },
-                macro_to_condition: GLinear::up(ctx, &root.linear("macro_to_condition")),
-            }
+        let high = config.high.as_ref().map(|h| GHigh {
+            predictor: GPredictor::up(ctx, &Predictor::load(&root.sub("high_predictor"), &h.predictor)),
+            pred_proj: GProj::up(ctx, &ProjMlp::load(&root.sub("high_pred_proj"))),
+            macro_encoder: upload_macro(ctx, &MacroEncoder::load(&root.sub("latent_action_encoder"), &h.macro_encoder)),
+            macro_to_condition: GLinear::up(ctx, &root.linear("macro_to_condition")),
         });
         GModel {
             config: config.clone(),
@@ -221,31 +198,41 @@ impl GModel {
 }
 
 /// The ViT with query, key and value stacked into one GEMM per layer.
-fn upload_vit(ctx: &GpuContext, root: &Params, c: &VitConfig) -> GVit {
-    let enc = root.sub("encoder");
-    let e = enc.sub("embeddings");
-    let pw = e.t("patch_embeddings.projection.weight");
-    let patch = Linear::new(&Tensor { shape: vec![pw.shape[0], pw.data.len() / pw.shape[0].max(1)], data: pw.data.clone() }, Some(e.t("patch_embeddings.projection.bias")));
-    let layers = (0..c.layers)
-        .map(|i| {
-            let l = enc.sub(&format!("encoder.layer.{i}"));
-            let qkv = stack(&[l.linear("attention.attention.query"), l.linear("attention.attention.key"), l.linear("attention.attention.value")]);
-            GVitLayer {
-                ln1: GNorm::up(ctx, &l.layernorm("layernorm_before", VIT_EPS)),
-                qkv: GLinear::up(ctx, &qkv),
-                o: GLinear::up(ctx, &l.linear("attention.output.dense")),
-                ln2: GNorm::up(ctx, &l.layernorm("layernorm_after", VIT_EPS)),
-                fc1: GLinear::up(ctx, &l.linear("intermediate.dense")),
-                fc2: GLinear::up(ctx, &l.linear("output.dense")),
-            }
+fn upload_vit(ctx: &GpuContext, v: &Vit) -> GVit {
+    let layers = v
+        .layers
+        .iter()
+        .map(|l| GVitLayer {
+            ln1: GNorm::up(ctx, &l.ln1),
+            qkv: GLinear::up(ctx, &stack(&[&l.q, &l.k, &l.v])),
+            o: GLinear::up(ctx, &l.o),
+            ln2: GNorm::up(ctx, &l.ln2),
+            fc1: GLinear::up(ctx, &l.fc1),
+            fc2: GLinear::up(ctx, &l.fc2),
         })
         .collect();
-    GVit {
-        cfg: c.clone(),
-        patch: GLinear::up(ctx, &patch),
-        cls: ctx.upload("cls", &e.t("cls_token").data),
-        pos: ctx.upload("pos", &e.t("position_embeddings").data),
+    GVit { cfg: v.cfg.clone(), patch: GLinear::up(ctx, &v.patch), cls: ctx.upload("cls", &v.cls), pos: ctx.upload("pos", &v.pos), layers, norm: GNorm::up(ctx, &v.norm) }
+}
+
+fn upload_macro(ctx: &GpuContext, g: &MacroEncoder) -> GMacro {
+    let layers = g
+        .layers
+        .iter()
+        .map(|l| GMacroLayer {
+            in_proj: GLinear::up(ctx, &l.in_proj),
+            out_proj: GLinear::up(ctx, &l.out_proj),
+            fc1: GLinear::up(ctx, &l.fc1),
+            fc2: GLinear::up(ctx, &l.fc2),
+            norm1: GNorm::up(ctx, &l.norm1),
+            norm2: GNorm::up(ctx, &l.norm2),
+        })
+        .collect();
+    GMacro {
+        cfg: g.cfg.clone(),
+        input: GLinear::up(ctx, &g.input),
+        cls: ctx.upload("cls", &g.cls),
+        pos: ctx.upload("pos", &g.pos),
         layers,
-        norm: GNorm::up(ctx, &enc.layernorm("layernorm", VIT_EPS)),
+        output: GLinear::up(ctx, &g.output),
     }
 }

@@ -7,6 +7,10 @@
 //! metadata names the LeWM file that is its low level (`low_level_file`, relative to its own
 //! folder) and that file's sha256 (`low_level_sha256`), so a shipped LeWM and the Hi-LeWM built
 //! on it store the low level once.
+//!
+//! Any model file may also be sharded, for repositories that cap file sizes: its metadata
+//! `shard_files` lists further files beside it (JSON `[{"file", "sha256"}]`) whose tensors it
+//! is made of too; each shard names its main file in `shard_of` and is refused on its own.
 use crate::model::config::{Layout, ModelConfig};
 use crate::model::names::{canonical_key, expected_tensors, ParamSpec};
 use crate::tensor::Tensor;
@@ -147,6 +151,62 @@ impl TensorFile {
     }
 }
 
+/// Metadata key of a sharded model file: its other files, `[{"file": NAME, "sha256": HEX}]`.
+pub const SHARD_FILES: &str = "shard_files";
+/// Metadata key of a shard: the file name of the main file it belongs to.
+pub const SHARD_OF: &str = "shard_of";
+
+#[derive(serde::Deserialize)]
+struct ShardRef {
+    file: String,
+    sha256: String,
+}
+
+impl TensorFile {
+    /// A model file read from `bytes` (from `path`) with the tensors of its shards merged in,
+    /// each shard checked against its recorded sha256; and the shards' paths.
+    pub fn parse_model(path: &Path, bytes: &[u8]) -> Result<(Self, Vec<PathBuf>)> {
+        let mut file = Self::parse(path, bytes)?;
+        if let Some(main) = file.metadata.get(SHARD_OF) {
+            return Err(format_error(path, format!("is a shard of {main}; load that file")));
+        }
+        let Some(list) = file.metadata.get(SHARD_FILES) else {
+            return Ok((file, vec![]));
+        };
+        let refs: Vec<ShardRef> = serde_json::from_str(list)
+            .map_err(|e| format_error(path, format!("'{SHARD_FILES}' is not a list of {{file, sha256}}: {e}")))?;
+        let own_name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let mut shards = Vec::with_capacity(refs.len());
+        for r in refs {
+            let sp = path.parent().unwrap_or(Path::new("")).join(&r.file);
+            let sb = std::fs::read(&sp).map_err(|e| format_error(path, format!("its shard {} cannot be read: {e}", sp.display())))?;
+            let got = sha256_hex(&sb);
+            if !got.eq_ignore_ascii_case(&r.sha256) {
+                return Err(format_error(path, format!("its shard {} has sha256 {got}, not the recorded {}: the shard was changed or replaced", sp.display(), r.sha256)));
+            }
+            let shard = Self::parse(&sp, &sb)?;
+            if shard.metadata.get(SHARD_OF) != Some(&own_name) {
+                return Err(format_error(&sp, format!("is not a shard of {} (its '{SHARD_OF}' differs)", path.display())));
+            }
+            for (k, v) in shard.tensors {
+                if file.tensors.contains_key(&k) {
+                    return Err(format_error(path, format!("tensor {k} is in more than one of its files (again in {})", sp.display())));
+                }
+                file.tensors.insert(k, v);
+            }
+            shards.push(sp);
+        }
+        Ok((file, shards))
+    }
+
+    /// `parse_model` of the file at `path`.
+    pub fn read_model(path: impl AsRef<Path>) -> Result<(Self, Vec<PathBuf>)> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::parse_model(path, &bytes)
+    }
+}
+
 pub use crate::outfile::write_atomic;
 
 /// Model weights as loaded: the config and every expected tensor as f32 (canonical names).
@@ -251,6 +311,7 @@ pub struct LowLevel {
     pub path: PathBuf,
     pub sha256: String,
     pub file: TensorFile,
+    pub shards: Vec<PathBuf>,
 }
 
 /// A model file as read from disk, before its tensors are validated: the config, the file and,
@@ -260,6 +321,8 @@ pub struct ModelSource {
     pub path: PathBuf,
     pub config: ModelConfig,
     pub file: TensorFile,
+    /// The shards the file's tensors come from besides itself.
+    pub shards: Vec<PathBuf>,
     pub low_level: Option<LowLevel>,
 }
 
@@ -268,7 +331,7 @@ impl ModelSource {
     /// recorded sha256 and a config equal to the Hi-LeWM config's low level.
     pub fn read(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
-        let file = TensorFile::read(path)?;
+        let (file, shards) = TensorFile::read_model(path)?;
         let config = config_of(&file, path)?;
         let low_level = match file.metadata.get(LOW_LEVEL_FILE) {
             Some(name) => Some(read_low_level(path, &file, &config, name)?),
@@ -277,13 +340,18 @@ impl ModelSource {
             }
             None => None,
         };
-        Ok(ModelSource { path: path.to_path_buf(), config, file, low_level })
+        Ok(ModelSource { path: path.to_path_buf(), config, file, shards, low_level })
     }
 
-    /// Every file the model is made of: the file itself, then the LeWM file it names, if any
-    /// (what a record of which weights were used has to cover).
+    /// Every file the model is made of: the file itself and its shards, then the LeWM file it
+    /// names and its shards, if any (what a record of which weights were used has to cover).
     pub fn files(&self) -> Vec<&Path> {
-        std::iter::once(self.path.as_path()).chain(self.low_level.as_ref().map(|l| l.path.as_path())).collect()
+        let mut v: Vec<&Path> = std::iter::once(self.path.as_path()).chain(self.shards.iter().map(|p| p.as_path())).collect();
+        if let Some(l) = &self.low_level {
+            v.push(l.path.as_path());
+            v.extend(l.shards.iter().map(|p| p.as_path()));
+        }
+        v
     }
 
     /// Checks every tensor against the config (a split file: its high level here, its low level
@@ -359,7 +427,7 @@ fn read_low_level(path: &Path, file: &TensorFile, config: &ModelConfig, name: &s
             ),
         ));
     }
-    let low = TensorFile::parse(&low_path, &bytes)?;
+    let (low, low_shards) = TensorFile::parse_model(&low_path, &bytes)?;
     if low.metadata.contains_key(LOW_LEVEL_FILE) {
         return Err(format_error(&low_path, format!("is the low level of {} but names a low-level file itself", path.display())));
     }
@@ -376,7 +444,7 @@ fn read_low_level(path: &Path, file: &TensorFile, config: &ModelConfig, name: &s
             differing_keys(&low_cfg.to_json(), &expected.to_json())
         )));
     }
-    Ok(LowLevel { path: low_path, sha256: got, file: low })
+    Ok(LowLevel { path: low_path, sha256: got, file: low, shards: low_shards })
 }
 
 /// The top-level config keys whose values differ, e.g. "history_size, predictor".

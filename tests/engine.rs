@@ -452,3 +452,57 @@ fn split_hilewm_reports_every_tensor_problem_by_file() {
         assert!(e.contains(needle), "'{needle}' not in:\n{e}");
     }
 }
+
+/// The tiny fixture cut into `dir/m.safetensors` and shards `m.shard-1/2.safetensors` (every
+/// third tensor in each), as `train/ship_weights.py --max-file-mib` writes it.
+fn sharded_fixture(dir: &str) -> std::path::PathBuf {
+    let whole = TensorFile::read(fixture("model.safetensors")).unwrap();
+    let main = tmp(&format!("{dir}/m.safetensors"));
+    std::fs::create_dir_all(main.parent().unwrap()).unwrap();
+    let mut parts = [TensorFile::new(), TensorFile::new(), TensorFile::new()];
+    for (i, (k, e)) in whole.tensors.iter().enumerate() {
+        parts[i % 3].insert(k.clone(), e.clone());
+    }
+    let mut list = vec![];
+    for (i, part) in parts.iter_mut().enumerate().skip(1) {
+        part.metadata.insert("shard_of".into(), "m.safetensors".into());
+        let p = main.with_file_name(format!("m.shard-{i}.safetensors"));
+        part.write(&p).unwrap();
+        list.push(serde_json::json!({"file": format!("m.shard-{i}.safetensors"), "sha256": sha256_hex(&std::fs::read(&p).unwrap())}));
+    }
+    parts[0].metadata = whole.metadata.clone();
+    parts[0].metadata.insert("shard_files".into(), serde_json::Value::Array(list).to_string());
+    parts[0].write(&main).unwrap();
+    main
+}
+
+#[test]
+fn sharded_file_loads_like_the_whole_file_and_checks_its_shards() {
+    let main = sharded_fixture("sharded");
+    let (a, b) = (LoadedWeights::load(fixture("model.safetensors")).unwrap(), LoadedWeights::load(&main).unwrap());
+    assert_eq!(a.config, b.config);
+    assert_eq!(a.params.len(), b.params.len());
+    for (k, t) in &a.params {
+        assert_eq!(&t.data, &b.params[k].data, "{k}");
+    }
+    let src = ModelSource::read(&main).unwrap();
+    assert_eq!(src.files().len(), 3);
+    let o = hilewm_cli(&["inspect".as_ref(), main.as_os_str()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && text.contains("m.shard-2.safetensors") && text.contains("validation: ok"), "{text}");
+    // A shard alone, a changed shard, a missing shard.
+    let shard = main.with_file_name("m.shard-1.safetensors");
+    let e = load_err(&shard);
+    assert!(e.contains("is a shard of m.safetensors"), "{e}");
+    let mut f = TensorFile::read(&shard).unwrap();
+    let k = f.tensors.keys().next().unwrap().clone();
+    let mut changed = f.tensors[&k].clone();
+    changed.bytes[0] ^= 1;
+    f.insert(k, changed);
+    f.write(&shard).unwrap();
+    let e = load_err(&main);
+    assert!(e.contains("m.shard-1.safetensors has sha256") && e.contains("not the recorded"), "{e}");
+    std::fs::remove_file(&shard).unwrap();
+    let e = load_err(&main);
+    assert!(e.contains("m.shard-1.safetensors cannot be read"), "{e}");
+}

@@ -122,6 +122,9 @@ fn inspect(path: &PathBuf) -> Result<()> {
     let src = ModelSource::read(path)?;
     let cfg = src.config.clone();
     println!("file: {}", path.display());
+    for shard in &src.shards {
+        println!("shard: {} (sha256 as recorded)", shard.display());
+    }
     if let Some(low) = &src.low_level {
         println!("low level: {} (sha256 {}, as recorded)", low.path.display(), low.sha256);
     }

@@ -6,7 +6,7 @@ use hilewm::backend::{CandShape, Frames, Latents, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::ops::Linear;
-use hilewm::weights::{model_file, LoadedWeights};
+use hilewm::model::load::{model_file, LoadedWeights};
 use std::hint::black_box;
 
 fn backend() -> CpuBackend {

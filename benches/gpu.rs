@@ -9,7 +9,7 @@ use hilewm::backend::gpu::{GpuBackend, GpuContext, GpuOptions};
 use hilewm::backend::{CandShape, Latents, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
-use hilewm::weights::LoadedWeights;
+use hilewm::model::load::LoadedWeights;
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {

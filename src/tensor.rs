@@ -19,9 +19,6 @@ impl Tensor {
         let n = shape.iter().product();
         Tensor { shape, data: vec![0.0; n] }
     }
-    pub fn numel(&self) -> usize {
-        self.data.len()
-    }
     /// Fails naming `what` unless the shape is exactly `expected`.
     pub fn expect_shape(&self, what: &str, expected: &[usize]) -> Result<()> {
         if self.shape != expected {

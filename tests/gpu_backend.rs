@@ -9,7 +9,7 @@ use hilewm::backend::gpu::{GpuBackend, GpuOptions};
 use hilewm::backend::{CandShape, ChunkShape, Frames, Latents, WorldModel};
 use hilewm::model::config::{CnnConfig, EncoderConfig, ModelConfig, VitConfig};
 use hilewm::model::init::random_params;
-use hilewm::weights::LoadedWeights;
+use hilewm::model::load::LoadedWeights;
 use rand::Rng;
 
 const TOL: f64 = 1e-4;

@@ -6,7 +6,7 @@ mod gpu_support;
 
 use hilewm::model::config::{Layout, ModelConfig};
 use hilewm::model::init::random_params;
-use hilewm::weights::model_file;
+use hilewm::model::load::model_file;
 use std::process::Command;
 
 fn hilewm(args: &[&str]) -> (bool, String) {

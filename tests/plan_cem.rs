@@ -218,7 +218,8 @@ use hilewm::plan::config::{BankSampling, EmpiricalConfig, IcemConfig, LowSolver,
 use hilewm::plan::empirical::{empirical, MacroBank};
 use hilewm::plan::icem::ColoredNoise;
 use hilewm::plan::mppi::mppi_weights;
-use hilewm::plan::solver::{build, Bounds};
+use hilewm::plan::select::build;
+use hilewm::plan::solver::Bounds;
 use std::sync::Arc;
 
 fn icem(samples: usize, iterations: usize, topk: usize) -> IcemConfig {

@@ -8,7 +8,7 @@ use hilewm::plan::config::{BankSampling, CemConfig, EmpiricalConfig, HighConfig,
 use hilewm::plan::empirical::{build_bank, BankSpec, EpisodeActions};
 use hilewm::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
 use hilewm::plan::rng::{stream, Purpose};
-use hilewm::weights::{model_file, LoadedWeights};
+use hilewm::model::load::{model_file, LoadedWeights};
 use std::sync::Arc;
 
 fn backend() -> CpuBackend {

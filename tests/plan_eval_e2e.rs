@@ -2,7 +2,7 @@
 //! on a small scripted-expert dataset; the records are checked, and bad input fails before work.
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
-use hilewm::weights::model_file;
+use hilewm::model::load::model_file;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

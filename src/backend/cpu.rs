@@ -5,7 +5,7 @@ use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandSh
 use crate::model::config::ModelConfig;
 use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
-use crate::weights::LoadedWeights;
+use crate::model::load::LoadedWeights;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -3,7 +3,7 @@
 use super::cpu::CpuBackend;
 use super::gpu::{GpuBackend, GpuOptions};
 use super::WorldModel;
-use crate::weights::LoadedWeights;
+use crate::model::load::LoadedWeights;
 use crate::Result;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

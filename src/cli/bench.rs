@@ -8,7 +8,7 @@ use hilewm::eval::bench::{self, BenchOptions, Figure};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::predictor::Savings;
-use hilewm::weights::{model_file, LoadedWeights};
+use hilewm::model::load::{model_file, LoadedWeights};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -136,7 +136,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     }
     if let Some(p) = &a.out {
         let json = serde_json::json!({"backend": info.backend, "device": info.device, "preset": a.preset, "figures": figs});
-        hilewm::weights::write_atomic(p, serde_json::to_string_pretty(&json)?.as_bytes())?;
+        hilewm::outfile::write_atomic(p, serde_json::to_string_pretty(&json)?.as_bytes())?;
         println!("wrote {}", p.display());
     }
     Ok(())

@@ -4,7 +4,7 @@ use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use hilewm::data::read_dataset;
 use hilewm::eval::run::EvalData;
-use hilewm::eval::shipped;
+use super::shipped;
 use hilewm::eval::Variant;
 use hilewm::eval::identity::{binary, fingerprint, Identity, PRECISION};
 use std::path::{Path, PathBuf};

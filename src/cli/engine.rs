@@ -6,7 +6,8 @@ use hilewm::backend::forward::forward;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
-use hilewm::weights::{model_file, LoadedWeights, ModelSource, TensorFile};
+use hilewm::weights::TensorFile;
+use hilewm::model::load::{model_file, LoadedWeights, ModelSource};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 

@@ -8,7 +8,7 @@ use hilewm::eval::run::{check_cell, run_cell, run_cell_on_simulator};
 use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{mean_std, CellConfig, Variant};
-use hilewm::weights::LoadedWeights;
+use hilewm::model::load::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 

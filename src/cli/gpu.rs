@@ -9,7 +9,7 @@ use hilewm::eval::bench::Figure;
 use hilewm::backend::{CandShape, Frames, Latents, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
-use hilewm::weights::LoadedWeights;
+use hilewm::model::load::LoadedWeights;
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 
@@ -29,61 +29,63 @@ pub enum GpuCmd {
         adapter: Option<String>,
     },
     /// Per-kernel GPU times of one batched call, summed per stage; writes a Chrome trace.
-    Profile {
-        /// Random model of this preset (ignored with --weights).
-        #[arg(long, default_value = "tiny")]
-        preset: String,
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        #[arg(long, value_enum, default_value = "low")]
-        level: Level,
-        #[arg(long, default_value_t = 1)]
-        envs: usize,
-        /// Candidates per env (images for --level encode).
-        #[arg(long, default_value_t = 64)]
-        samples: usize,
-        #[arg(long, default_value_t = 5)]
-        horizon: usize,
-        #[arg(long)]
-        adapter: Option<String>,
-        /// Chrome trace JSON (open in Perfetto or chrome://tracing).
-        #[arg(long, default_value = "gpu-profile.json")]
-        trace: PathBuf,
-    },
+    Profile(ProfileArgs),
     /// Every WorldModel call on the GPU vs the CPU backend, on a random model and inputs;
     /// fails when a relative error exceeds --tol.
-    Parity {
-        #[arg(long, default_value = "hilewm-pusht")]
-        preset: String,
-        #[arg(long, default_value_t = 2)]
-        envs: usize,
-        #[arg(long, default_value_t = 64)]
-        samples: usize,
-        #[arg(long, default_value_t = 5)]
-        horizon: usize,
-        #[arg(long, default_value_t = 3)]
-        high_horizon: usize,
-        #[arg(long, default_value_t = 2)]
-        images: usize,
-        #[arg(long, default_value_t = 1e-4)]
-        tol: f64,
-        #[arg(long)]
-        adapter: Option<String>,
-        /// CPU threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-    },
+    Parity(ParityArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ProfileArgs {
+    /// Random model of this preset (ignored with --weights).
+    #[arg(long, default_value = "tiny")]
+    preset: String,
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "low")]
+    level: Level,
+    #[arg(long, default_value_t = 1)]
+    envs: usize,
+    /// Candidates per env (images for --level encode).
+    #[arg(long, default_value_t = 64)]
+    samples: usize,
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    #[arg(long)]
+    adapter: Option<String>,
+    /// Chrome trace JSON (open in Perfetto or chrome://tracing).
+    #[arg(long, default_value = "gpu-profile.json")]
+    trace: PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct ParityArgs {
+    #[arg(long, default_value = "hilewm-pusht")]
+    preset: String,
+    #[arg(long, default_value_t = 2)]
+    envs: usize,
+    #[arg(long, default_value_t = 64)]
+    samples: usize,
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    #[arg(long, default_value_t = 3)]
+    high_horizon: usize,
+    #[arg(long, default_value_t = 2)]
+    images: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    tol: f64,
+    #[arg(long)]
+    adapter: Option<String>,
+    /// CPU threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
 }
 
 pub fn run(cmd: GpuCmd) -> Result<()> {
     match cmd {
         GpuCmd::Info { adapter } => info(adapter),
-        GpuCmd::Profile { preset, weights, level, envs, samples, horizon, adapter, trace } => {
-            profile(&preset, weights, level, envs, samples, horizon, adapter, &trace)
-        }
-        GpuCmd::Parity { preset, envs, samples, horizon, high_horizon, images, tol, adapter, threads } => {
-            parity(&preset, envs, samples, horizon, high_horizon, images, tol, adapter, threads)
-        }
+        GpuCmd::Profile(a) => profile(a),
+        GpuCmd::Parity(a) => parity(a),
     }
 }
 
@@ -93,14 +95,14 @@ fn rel_err(g: &[f32], c: &[f32]) -> f64 {
     g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs() / (b.abs() as f64).max(0.01 * scale)).fold(0.0, f64::max)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn parity(preset: &str, envs: usize, samples: usize, horizon: usize, hh: usize, images: usize, tol: f64, adapter: Option<String>, threads: usize) -> Result<()> {
+fn parity(a: ParityArgs) -> Result<()> {
+    let ParityArgs { preset, envs, samples, horizon, high_horizon: hh, images, tol, adapter, threads } = a;
     use hilewm::backend::cpu::CpuBackend;
     use hilewm::backend::ChunkShape;
     if envs == 0 || samples == 0 || horizon == 0 || hh == 0 || images == 0 {
         bail!("--envs, --samples, --horizon, --high-horizon and --images must be > 0");
     }
-    let cfg = ModelConfig::preset(preset)?;
+    let cfg = ModelConfig::preset(&preset)?;
     let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg.clone(), dtypes: Default::default() };
     let mut gpu = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
     let mut cpu = CpuBackend::new(&w, super::engine::cpu_threads(threads))?;
@@ -180,15 +182,15 @@ fn info(adapter: Option<String>) -> Result<()> {
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, samples: usize, horizon: usize, adapter: Option<String>, trace: &std::path::Path) -> Result<()> {
+fn profile(a: ProfileArgs) -> Result<()> {
+    let ProfileArgs { preset, weights, level, envs, samples, horizon, adapter, trace } = a;
     if envs == 0 || samples == 0 || horizon == 0 {
         bail!("--envs, --samples and --horizon must be > 0");
     }
     let w = match weights {
         Some(p) => LoadedWeights::load(p)?,
         None => {
-            let cfg = ModelConfig::preset(preset)?;
+            let cfg = ModelConfig::preset(&preset)?;
             let params = random_params(&cfg, 0);
             LoadedWeights { config: cfg, params, dtypes: Default::default() }
         }
@@ -232,7 +234,7 @@ fn profile(preset: &str, weights: Option<PathBuf>, level: Level, envs: usize, sa
     call(&mut be)?;
     let ctx_ = be.context().clone();
     let table = ctx_.with_profiler(|p| {
-        p.write_chrome_trace(trace)?;
+        p.write_chrome_trace(&trace)?;
         Ok::<_, hilewm::Error>(p.table())
     });
     match table {

@@ -6,5 +6,6 @@ pub mod engine;
 pub mod env;
 pub mod eval;
 pub mod gpu;
+pub mod shipped;
 pub mod slurm;
 pub mod sweep;

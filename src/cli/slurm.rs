@@ -2,7 +2,7 @@
 //! `hilewm sweep-status` (where such a run stands, from its directory alone).
 use super::data::shipped_models;
 use super::engine::BackendKind;
-use super::sweep::SweepCmd;
+use super::sweep::{SweepArgs, SweepCmd};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use hilewm::eval::cost::cell_flops;
@@ -10,7 +10,8 @@ use hilewm::eval::slurm::{self, JobOptions, ShardPlan, PLAN_FILE, SCRIPT_FILE};
 use hilewm::eval::sweep::{self, GridOptions};
 use hilewm::eval::{CellConfig, Variant};
 use hilewm::model::config::ModelConfig;
-use hilewm::weights::{config_of, TensorFile};
+use hilewm::weights::TensorFile;
+use hilewm::model::load::config_of;
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand)]
@@ -97,7 +98,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
         SlurmCmd::Slurm { grid, out, shards, partition, time, cpus, gpus, mem, backend, requeue, warn_seconds, sbatch_options, job_name, hilewm, submit, mut sweep_args } => {
             let line: Vec<String> = ["sweep".to_string(), grid.clone()].into_iter().chain(sweep_args.iter().cloned()).collect();
             let parsed = SweepLine::try_parse_from(&line).map_err(|e| anyhow::anyhow!("the sweep arguments after `--`: {}", e.render()))?;
-            let SweepCmd::Sweep { weights, flat_weights, out: o, shard, plan, episodes, seeds, sets, dry_run, list, .. } = parsed.cmd else {
+            let SweepCmd::Sweep(SweepArgs { weights, flat_weights, out: o, shard, plan, episodes, seeds, sets, dry_run, list, .. }) = parsed.cmd else {
                 unreachable!("parsed as the sweep subcommand")
             };
             if o.is_some() || shard.is_some() || plan.is_some() || dry_run || list {
@@ -169,7 +170,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             let task_args: Vec<String> = std::iter::once(grid_arg).chain(sweep_args).collect();
             let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job);
             let script_path = dir.join(SCRIPT_FILE);
-            hilewm::weights::write_atomic(&script_path, script.as_bytes())?;
+            hilewm::outfile::write_atomic(&script_path, script.as_bytes())?;
             let total: f64 = plan.shards.iter().map(|s| s.flops).sum();
             let most = plan.shards.iter().map(|s| s.flops).fold(0.0, f64::max);
             let rr = (0..shards).map(|i| g.shard(i, shards).map(|cs| cs.iter().map(|c| flops[g.cells.iter().position(|x| x.key == c.key).expect("own cell")]).sum::<f64>())).collect::<hilewm::Result<Vec<f64>>>()?;

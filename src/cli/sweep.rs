@@ -1,7 +1,7 @@
 //! `hilewm sweep`, `hilewm report` and `hilewm diagnose`.
 use super::engine::EngineArgs;
 use anyhow::{bail, Context, Result};
-use clap::Subcommand;
+use clap::{Args, Subcommand};
 use super::data::{shipped_models, DataArgs, RunInputs};
 use hilewm::data::read_dataset;
 use hilewm::eval::diagnose::{self, ForecastSpec};
@@ -11,7 +11,7 @@ use hilewm::eval::inflight::Watch;
 use hilewm::eval::slurm::ShardPlan;
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{presets, video, CellConfig, Variant};
-use hilewm::weights::LoadedWeights;
+use hilewm::model::load::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -19,330 +19,333 @@ use std::path::{Path, PathBuf};
 pub enum SweepCmd {
     /// Run a grid of cells (a built-in grid or a TOML file), appending one result line per
     /// finished cell to --out; a rerun skips finished cells.
-    Sweep {
-        /// Built-in grid name (`--list`) or a TOML grid file.
-        #[arg(default_value = "pusht-paper")]
-        grid: String,
-        /// Model file for the hierarchical and oracle cells (and flat ones without
-        /// --flat-weights). Default: the shipped Hi-LeWM, when there is one.
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        /// Model file for the flat cells (a LeWM file). Default: the shipped LeWM, when
-        /// there is one.
-        #[arg(long)]
-        flat_weights: Option<PathBuf>,
-        #[command(flatten)]
-        data: DataArgs,
-        /// Results file (JSON lines), created or resumed.
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th, or the
-        /// cells --plan gives shard i.
-        #[arg(long)]
-        shard: Option<String>,
-        /// A shard plan (plan.json of `hilewm slurm`): shards balanced by estimated FLOPs.
-        #[arg(long)]
-        plan: Option<PathBuf>,
-        /// Episodes per cell for every cell (makes a different grid).
-        #[arg(long)]
-        episodes: Option<usize>,
-        /// Seeds for every cell (comma-separated; makes a different grid).
-        #[arg(long, value_delimiter = ',')]
-        seeds: Vec<u64>,
-        /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
-        #[arg(long = "set")]
-        sets: Vec<String>,
-        #[command(flatten)]
-        engine: EngineArgs,
-        /// List the cells (with their state in --out) and exit.
-        #[arg(long)]
-        dry_run: bool,
-        /// List the built-in grids and exit.
-        #[arg(long)]
-        list: bool,
-    },
+    Sweep(SweepArgs),
     /// Merge results files (shards) into the paper-style table (markdown, CSV), per-cell CSV
     /// and an SVG of success against offset; optionally GIFs of chosen episodes.
-    Report {
-        /// Results files of `hilewm sweep` (or `hilewm eval --out`).
-        #[arg(required = true)]
-        results: Vec<PathBuf>,
-        #[arg(long, default_value = "report")]
-        out_dir: PathBuf,
-        /// Episode GIFs: CELL:EPISODES, CELL a cell key (or a unique part of one, see
-        /// cells.csv) or PRESET/VARIANT/SEED, EPISODES comma-separated positions, e.g.
-        /// pusht-d50-staged/hilewm-c/42:0,3.
-        #[arg(long)]
-        video: Vec<String>,
-        /// Model files and data for --video (the episodes are re-run; defaults as for sweep).
-        #[arg(long)]
-        weights: Option<PathBuf>,
-        #[arg(long)]
-        flat_weights: Option<PathBuf>,
-        #[command(flatten)]
-        data: DataArgs,
-        /// Pixels per side of each GIF panel.
-        #[arg(long, default_value_t = 192)]
-        video_size: usize,
-        #[command(flatten)]
-        engine: EngineArgs,
-    },
+    Report(ReportArgs),
     /// The high-level forecast diagnostic on dataset trajectories: per-dimension MSE of the
     /// stage predictions, teacher-forced, open-loop with true macros, open-loop with CEM macros.
-    Diagnose {
-        /// A Hi-LeWM model file.
-        #[arg(long)]
-        weights: PathBuf,
-        #[arg(long)]
-        dataset: PathBuf,
-        /// Offset d (env steps) of the final state.
-        #[arg(long, default_value_t = 50)]
-        d: usize,
-        /// Stages h_h (each d / h_h env steps).
-        #[arg(long = "h_h", alias = "h-h", default_value_t = 2)]
-        h_h: usize,
-        /// Trajectory pairs.
-        #[arg(long, default_value_t = 50)]
-        pairs: usize,
-        #[arg(long, default_value_t = 42)]
-        seed: u64,
-        /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM).
-        #[arg(long, default_value = "hilewm")]
-        variant: String,
-        /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h);
-        /// pusht-d{d} by default (pusht-d50 for offsets the paper has no preset for).
-        #[arg(long)]
-        preset: Option<String>,
-        /// Override a cell field, e.g. --set high.solver.samples=64 (repeatable).
-        #[arg(long = "set")]
-        sets: Vec<String>,
-        #[command(flatten)]
-        engine: EngineArgs,
-        /// Write the numbers as JSON.
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Diagnose(DiagnoseArgs),
+}
+
+#[derive(Args)]
+pub struct SweepArgs {
+    /// Built-in grid name (`--list`) or a TOML grid file.
+    #[arg(default_value = "pusht-paper")]
+    pub grid: String,
+    /// Model file for the hierarchical and oracle cells (and flat ones without
+    /// --flat-weights). Default: the shipped Hi-LeWM, when there is one.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Model file for the flat cells (a LeWM file). Default: the shipped LeWM, when
+    /// there is one.
+    #[arg(long)]
+    pub flat_weights: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// Results file (JSON lines), created or resumed.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th, or the
+    /// cells --plan gives shard i.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// A shard plan (plan.json of `hilewm slurm`): shards balanced by estimated FLOPs.
+    #[arg(long)]
+    pub plan: Option<PathBuf>,
+    /// Episodes per cell for every cell (makes a different grid).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    /// Seeds for every cell (comma-separated; makes a different grid).
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+    /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// List the cells (with their state in --out) and exit.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// List the built-in grids and exit.
+    #[arg(long)]
+    pub list: bool,
+}
+
+#[derive(Args)]
+pub struct ReportArgs {
+    /// Results files of `hilewm sweep` (or `hilewm eval --out`).
+    #[arg(required = true)]
+    pub results: Vec<PathBuf>,
+    #[arg(long, default_value = "report")]
+    pub out_dir: PathBuf,
+    /// Episode GIFs: CELL:EPISODES, CELL a cell key (or a unique part of one, see
+    /// cells.csv) or PRESET/VARIANT/SEED, EPISODES comma-separated positions, e.g.
+    /// pusht-d50-staged/hilewm-c/42:0,3.
+    #[arg(long)]
+    pub video: Vec<String>,
+    /// Model files and data for --video (the episodes are re-run; defaults as for sweep).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    #[arg(long)]
+    pub flat_weights: Option<PathBuf>,
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// Pixels per side of each GIF panel.
+    #[arg(long, default_value_t = 192)]
+    pub video_size: usize,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+}
+
+#[derive(Args)]
+pub struct DiagnoseArgs {
+    /// A Hi-LeWM model file.
+    #[arg(long)]
+    pub weights: PathBuf,
+    #[arg(long)]
+    pub dataset: PathBuf,
+    /// Offset d (env steps) of the final state.
+    #[arg(long, default_value_t = 50)]
+    pub d: usize,
+    /// Stages h_h (each d / h_h env steps).
+    #[arg(long = "h_h", alias = "h-h", default_value_t = 2)]
+    pub h_h: usize,
+    /// Trajectory pairs.
+    #[arg(long, default_value_t = 50)]
+    pub pairs: usize,
+    #[arg(long, default_value_t = 42)]
+    pub seed: u64,
+    /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM).
+    #[arg(long, default_value = "hilewm")]
+    pub variant: String,
+    /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h);
+    /// pusht-d{d} by default (pusht-d50 for offsets the paper has no preset for).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Override a cell field, e.g. --set high.solver.samples=64 (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// Write the numbers as JSON.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 pub fn run(cmd: SweepCmd) -> Result<()> {
     match cmd {
-        SweepCmd::Sweep { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, engine, dry_run, list } => {
-            if list {
-                for (n, what) in BUILTIN_GRIDS {
-                    println!("{n}: {what}");
-                }
-                return Ok(());
+        SweepCmd::Sweep(a) => sweep_cmd(a),
+        SweepCmd::Report(a) => report_cmd(a),
+        SweepCmd::Diagnose(a) => diagnose_cmd(a),
+    }
+}
+
+/// `hilewm sweep`: the shard's pending cells, each appended to --out as it finishes.
+fn sweep_cmd(a: SweepArgs) -> Result<()> {
+    let SweepArgs { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, engine, dry_run, list } = a;
+    if list {
+        for (n, what) in BUILTIN_GRIDS {
+            println!("{n}: {what}");
+        }
+        return Ok(());
+    }
+    let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides: CellConfig::parse_sets(&sets)? };
+    let g = sweep::load(&grid, &opts)?;
+    let (si, sn) = match &shard {
+        Some(s) => sweep::parse_shard(s)?,
+        None => (0, 1),
+    };
+    let cells = match &plan {
+        Some(p) => ShardPlan::read(p)?.cells(&g, si, sn, p)?,
+        None => g.shard(si, sn)?,
+    };
+    if dry_run {
+        let resume = match &out {
+            Some(p) => sweep::inspect(p, &g)?,
+            None => Default::default(),
+        };
+        let todo = sweep::pending(&cells, &resume);
+        print_plan(&g, (si, sn), cells.len(), todo.len());
+        if resume.partial_tail > 0 {
+            println!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", resume.partial_tail);
+        }
+        for c in &cells {
+            let state = if resume.done.contains(&c.key) { "done" } else { "todo" };
+            println!("{state} {} {} {}", c.key, c.preset, report::describe(&c.config));
+        }
+        return Ok(());
+    }
+    let out = out.context("--out RESULTS.jsonl is required (the file the sweep appends to and resumes from)")?;
+    let (weights, flat_weights) = shipped_models(weights, flat_weights);
+    let (dataset, bank) = data.paths()?;
+    let grid_file = Path::new(&grid).is_file().then(|| ("grid file", PathBuf::from(&grid)));
+    let inputs = RunInputs { weights, flat_weights, dataset, bank, others: grid_file.into_iter().collect() };
+    inputs.check_output(&out).context("--out")?;
+    // One writer per results file: held until this run ends.
+    let _lock = WriterLock::acquire(&out)?;
+    let resume = sweep::inspect(&out, &g)?;
+    let todo = sweep::pending(&cells, &resume);
+    print_plan(&g, (si, sn), cells.len(), todo.len());
+    if resume.partial_tail > 0 {
+        sweep::cut_tail(&out, &resume)?;
+        println!("cut off a partial line ({} bytes, the last a killed run wrote) from {}: its cell reruns", resume.partial_tail, out.display());
+    }
+    if todo.is_empty() {
+        println!("nothing to run: every cell of this shard is in {}", out.display());
+        return Ok(());
+    }
+    let (weights, flat_weights) = (inputs.weights.clone(), inputs.flat_weights.clone());
+    let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
+    let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
+    let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+    if need_main && models.main.is_none() {
+        bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
+    }
+    let ds = data.load()?;
+    let identity = inputs.identity(&models.backend_kind())?;
+    sweep::check_identity(&out, &resume, &identity)?;
+    sweep::check_all(&todo, &mut models, &ds)?;
+    let mut app = Appender::open(&out, &Header::of_run(&g, identity), &resume)?;
+    let n = todo.len();
+    let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
+    let bar = ProgressBar::new(0);
+    bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
+    let t0 = std::time::Instant::now();
+    sweep::run_cells(
+        &todo,
+        &mut models,
+        &ds,
+        &mut app,
+        &mut |i, step, budget, k| {
+            watch.step(&todo[i].key, step, budget);
+            if step == 1 {
+                bar.reset();
+                bar.set_length(budget as u64);
+                bar.set_prefix(format!("[{}/{n}] {}", i + 1, todo[i].key));
             }
-            let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides: CellConfig::parse_sets(&sets)? };
-            let g = sweep::load(&grid, &opts)?;
-            let (si, sn) = match &shard {
-                Some(s) => sweep::parse_shard(s)?,
-                None => (0, 1),
-            };
-            let cells = match &plan {
-                Some(p) => ShardPlan::read(p)?.cells(&g, si, sn, p)?,
-                None => g.shard(si, sn)?,
-            };
-            if dry_run {
-                let resume = match &out {
-                    Some(p) => sweep::inspect(p, &g)?,
-                    None => Default::default(),
+            bar.set_position(step as u64);
+            bar.set_message(format!("success {k}/{}", todo[i].config.episodes));
+        },
+        &mut |i, rec| {
+            watch.finished();
+            let sm = &rec.result.summary;
+            let line = format!(
+                "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
+                i + 1,
+                rec.key,
+                rec.preset,
+                sm.success_rate,
+                sm.successes,
+                sm.episodes,
+                sm.wall_seconds_per_step,
+                sm.wall_seconds,
+                t0.elapsed().as_secs_f64()
+            );
+            bar.suspend(|| println!("{line}"));
+        },
+    )?;
+    bar.finish_and_clear();
+    println!("{n} cells appended to {}", out.display());
+    Ok(())
+}
+
+/// `hilewm report`: the report files of merged results files, and GIFs of chosen episodes.
+fn report_cmd(a: ReportArgs) -> Result<()> {
+    let ReportArgs { results, out_dir, video, weights, flat_weights, data, video_size, engine } = a;
+    let (weights, flat_weights) = shipped_models(weights, flat_weights);
+    let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
+    report::check_one_grid(&files)?;
+    let m = report::merge(&files);
+    if m.records.is_empty() {
+        bail!("no finished cells in {}", results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    }
+    // Video requests are resolved before anything is written.
+    let picks = video.iter().map(|v| resolve_video(&m, v)).collect::<Result<Vec<_>>>()?;
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    // No output may replace a results file being reported (or a model or dataset read).
+    let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
+    inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
+    let mut gifs = Vec::new();
+    for (i, eps) in &picks {
+        gifs.extend(eps.iter().map(|e| format!("{}-ep{e}.gif", m.records[*i].key)));
+    }
+    let report_files = report::report_files(&m);
+    for name in report_files.iter().map(|f| f.name).chain(gifs.iter().map(String::as_str)) {
+        hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
+    }
+    for f in &report_files {
+        hilewm::outfile::write_atomic(&out_dir.join(f.name), f.text.as_bytes())?;
+    }
+    // The table, then the ceiling table when there is one.
+    for f in report_files.iter().filter(|f| f.name.ends_with(".md")) {
+        println!("{}", f.text);
+    }
+    println!("wrote {} to {}", report_files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), out_dir.display());
+    if !picks.is_empty() {
+        let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
+        let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
+        if need_main && weights.is_none() {
+            bail!("--video needs --weights (the model the cell ran with)");
+        }
+        let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+        let ds = data.load()?;
+        for (i, eps) in picks {
+            let rec = &m.records[i];
+            let wm = models.for_variant(rec.result.config.variant)?;
+            let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
+            for t in traces {
+                let p = out_dir.join(format!("{}-ep{}.gif", rec.key, t.episode));
+                video::write_gif(&p, &t, video_size)?;
+                let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
+                let same = match was {
+                    Some((f, e)) if f == t.first_success_step && (e - t.final_pos_error).abs() <= 1e-6 * e.abs().max(1.0) => "as recorded".to_string(),
+                    Some((f, e)) => format!("recorded: first success {f:?}, final pos error {e:.3}; the re-run differs"),
+                    None => "no record".to_string(),
                 };
-                let todo = sweep::pending(&cells, &resume);
-                print_plan(&g, (si, sn), cells.len(), todo.len());
-                if resume.partial_tail > 0 {
-                    println!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", resume.partial_tail);
-                }
-                for c in &cells {
-                    let state = if resume.done.contains(&c.key) { "done" } else { "todo" };
-                    println!("{state} {} {} {}", c.key, c.preset, report::describe(&c.config));
-                }
-                return Ok(());
+                println!(
+                    "{}: first success {:?}, final pos error {:.3} ({same}), {} frames",
+                    p.display(),
+                    t.first_success_step,
+                    t.final_pos_error,
+                    t.states.len()
+                );
             }
-            let out = out.context("--out RESULTS.jsonl is required (the file the sweep appends to and resumes from)")?;
-            let (weights, flat_weights) = shipped_models(weights, flat_weights);
-            let (dataset, bank) = data.paths()?;
-            let grid_file = Path::new(&grid).is_file().then(|| ("grid file", PathBuf::from(&grid)));
-            let inputs = RunInputs { weights, flat_weights, dataset, bank, others: grid_file.into_iter().collect() };
-            inputs.check_output(&out).context("--out")?;
-            // One writer per results file: held until this run ends.
-            let _lock = WriterLock::acquire(&out)?;
-            let resume = sweep::inspect(&out, &g)?;
-            let todo = sweep::pending(&cells, &resume);
-            print_plan(&g, (si, sn), cells.len(), todo.len());
-            if resume.partial_tail > 0 {
-                sweep::cut_tail(&out, &resume)?;
-                println!("cut off a partial line ({} bytes, the last a killed run wrote) from {}: its cell reruns", resume.partial_tail, out.display());
-            }
-            if todo.is_empty() {
-                println!("nothing to run: every cell of this shard is in {}", out.display());
-                return Ok(());
-            }
-            let (weights, flat_weights) = (inputs.weights.clone(), inputs.flat_weights.clone());
-            let need_main = todo.iter().any(|c| c.config.variant != Variant::Flat || flat_weights.is_none());
-            let need_flat = flat_weights.is_some() && todo.iter().any(|c| c.config.variant == Variant::Flat);
-            let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
-            if need_main && models.main.is_none() {
-                bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
-            }
-            let ds = data.load()?;
-            let identity = inputs.identity(&models.backend_kind())?;
-            sweep::check_identity(&out, &resume, &identity)?;
-            sweep::check_all(&todo, &mut models, &ds)?;
-            let mut app = Appender::open(&out, &Header::of_run(&g, identity), &resume)?;
-            let n = todo.len();
-            let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
-            let bar = ProgressBar::new(0);
-            bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
-            let t0 = std::time::Instant::now();
-            sweep::run_cells(
-                &todo,
-                &mut models,
-                &ds,
-                &mut app,
-                &mut |i, step, budget, k| {
-                    watch.step(&todo[i].key, step, budget);
-                    if step == 1 {
-                        bar.reset();
-                        bar.set_length(budget as u64);
-                        bar.set_prefix(format!("[{}/{n}] {}", i + 1, todo[i].key));
-                    }
-                    bar.set_position(step as u64);
-                    bar.set_message(format!("success {k}/{}", todo[i].config.episodes));
-                },
-                &mut |i, rec| {
-                    watch.finished();
-                    let sm = &rec.result.summary;
-                    let line = format!(
-                        "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
-                        i + 1,
-                        rec.key,
-                        rec.preset,
-                        sm.success_rate,
-                        sm.successes,
-                        sm.episodes,
-                        sm.wall_seconds_per_step,
-                        sm.wall_seconds,
-                        t0.elapsed().as_secs_f64()
-                    );
-                    bar.suspend(|| println!("{line}"));
-                },
-            )?;
-            bar.finish_and_clear();
-            println!("{n} cells appended to {}", out.display());
-            Ok(())
-        }
-        SweepCmd::Report { results, out_dir, video, weights, flat_weights, data, video_size, engine } => {
-            let (weights, flat_weights) = shipped_models(weights, flat_weights);
-            let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
-            report::check_one_grid(&files)?;
-            let m = report::merge(&files);
-            if m.records.is_empty() {
-                bail!("no finished cells in {}", results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
-            }
-            // Video requests are resolved before anything is written.
-            let picks = video.iter().map(|v| resolve_video(&m, v)).collect::<Result<Vec<_>>>()?;
-            std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-            // No output may replace a results file being reported (or a model or dataset read).
-            let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
-            inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
-            let mut gifs = Vec::new();
-            for (i, eps) in &picks {
-                gifs.extend(eps.iter().map(|e| format!("{}-ep{e}.gif", m.records[*i].key)));
-            }
-            for name in ["report.md", "report.csv", "cells.csv", "success_vs_offset.svg"].into_iter().chain(gifs.iter().map(String::as_str)) {
-                hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
-            }
-            let rows = report::rows(&m.records);
-            let title = match m.grids.as_slice() {
-                [h] => format!("PushT success rate vs goal offset ({})", h.grid),
-                _ => "PushT success rate vs goal offset".to_string(),
-            };
-            let md = report::markdown(&m, &rows);
-            let write = |name: &str, text: &str| -> Result<()> {
-                Ok(hilewm::outfile::write_atomic(&out_dir.join(name), text.as_bytes())?)
-            };
-            write("report.md", &md)?;
-            write("report.csv", &report::csv(&rows))?;
-            write("cells.csv", &report::cells_csv(&m.records))?;
-            write("success_vs_offset.svg", &report::svg(&rows, &title))?;
-            print!("{md}");
-            println!("\nwrote report.md, report.csv, cells.csv, success_vs_offset.svg to {}", out_dir.display());
-            let points = hilewm::eval::compute::points(&m.records);
-            if !points.is_empty() {
-                write("success_vs_compute.csv", &hilewm::eval::compute::csv(&points))?;
-                write("success_vs_compute.svg", &hilewm::eval::compute::svg(&points, "PushT success rate vs planning compute"))?;
-                let mut also = "success_vs_compute.csv, success_vs_compute.svg".to_string();
-                if let Some(t) = hilewm::eval::compute::ceiling_markdown(&points) {
-                    write("ceiling.md", &t)?;
-                    print!("\n{t}");
-                    also.push_str(", ceiling.md");
-                }
-                println!("wrote {also} to {}", out_dir.display());
-            }
-            if !picks.is_empty() {
-                let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
-                let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
-                if need_main && weights.is_none() {
-                    bail!("--video needs --weights (the model the cell ran with)");
-                }
-                let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
-                let ds = data.load()?;
-                for (i, eps) in picks {
-                    let rec = &m.records[i];
-                    let wm = models.for_variant(rec.result.config.variant)?;
-                    let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
-                    for t in traces {
-                        let p = out_dir.join(format!("{}-ep{}.gif", rec.key, t.episode));
-                        video::write_gif(&p, &t, video_size)?;
-                        let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
-                        let same = match was {
-                            Some((f, e)) if f == t.first_success_step && (e - t.final_pos_error).abs() <= 1e-6 * e.abs().max(1.0) => "as recorded".to_string(),
-                            Some((f, e)) => format!("recorded: first success {f:?}, final pos error {e:.3}; the re-run differs"),
-                            None => "no record".to_string(),
-                        };
-                        println!(
-                            "{}: first success {:?}, final pos error {:.3} ({same}), {} frames",
-                            p.display(),
-                            t.first_success_step,
-                            t.final_pos_error,
-                            t.states.len()
-                        );
-                    }
-                }
-            }
-            Ok(())
-        }
-        SweepCmd::Diagnose { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out } => {
-            if pairs == 0 {
-                bail!("--pairs must be >= 1 (trajectory pairs the errors are averaged over)");
-            }
-            let v = Variant::parse(&variant)?;
-            if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
-                bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
-            }
-            // The offset's own preset when the paper has one, else d = 50's budgets.
-            if let Some(p) = &out {
-                hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset)]).context("--out")?;
-            }
-            let name = preset.unwrap_or_else(|| if presets::find(&format!("pusht-d{d}")).is_ok() { format!("pusht-d{d}") } else { "pusht-d50".into() });
-            let mut cell = presets::find(&name)?.cell(v)?;
-            if let Some(h) = cell.high.as_mut() {
-                h.horizon = h_h;
-            }
-            cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
-            let high = cell.high.context("the preset has no high-level config")?;
-            let w = LoadedWeights::load(&weights)?;
-            let mut be = engine.open(&w)?;
-            let ds = read_dataset(&dataset)?;
-            let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
-            print!("{}", diagnose::markdown(&f));
-            if let Some(p) = out {
-                hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&f)? + "\n").as_bytes())?;
-            }
-            Ok(())
         }
     }
+    Ok(())
+}
+
+/// `hilewm diagnose`: the high-level forecast errors on dataset trajectories.
+fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
+    let DiagnoseArgs { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out } = a;
+    if pairs == 0 {
+        bail!("--pairs must be >= 1 (trajectory pairs the errors are averaged over)");
+    }
+    let v = Variant::parse(&variant)?;
+    if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
+        bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
+    }
+    // The offset's own preset when the paper has one, else d = 50's budgets.
+    if let Some(p) = &out {
+        hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset)]).context("--out")?;
+    }
+    let name = preset.unwrap_or_else(|| if presets::find(&format!("pusht-d{d}")).is_ok() { format!("pusht-d{d}") } else { "pusht-d50".into() });
+    let mut cell = presets::find(&name)?.cell(v)?;
+    if let Some(h) = cell.high.as_mut() {
+        h.horizon = h_h;
+    }
+    cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
+    let high = cell.high.context("the preset has no high-level config")?;
+    let w = LoadedWeights::load(&weights)?;
+    let mut be = engine.open(&w)?;
+    let ds = read_dataset(&dataset)?;
+    let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
+    print!("{}", diagnose::markdown(&f));
+    if let Some(p) = out {
+        hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&f)? + "\n").as_bytes())?;
+    }
+    Ok(())
 }
 
 /// The grid, shard and how many of its cells are left.

@@ -166,7 +166,7 @@ pub fn parse_dataset(path: &Path, bytes: &[u8]) -> Result<(Dataset, HashMap<Stri
 /// `index.json` lists the shards; an unfinished collection is refused).
 pub fn read_dataset(path: &Path) -> Result<Dataset> {
     if path.is_dir() {
-        let index = super::collect::read_index(path)?;
+        let index = super::index::read_index(path)?;
         let mut ds = Dataset::default();
         for shard in &index.shards {
             let (part, _) = read_dataset_file(&path.join(shard))?;

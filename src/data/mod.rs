@@ -14,9 +14,11 @@
 mod collect;
 mod dataset;
 mod eval;
+mod index;
 mod io;
 
-pub use collect::{collect, episode_seed, read_index, CollectOptions, CollectReport, Index};
+pub use collect::{collect, episode_seed, CollectOptions, CollectReport};
+pub use index::{read_index, CollectParams, Index};
 pub use dataset::{ActionStats, Dataset, Frames};
 pub use eval::{eval_frames, sample_eval_episodes, EvalEpisode};
 pub use io::{checksum, read_dataset, read_dataset_file, write_atomic, write_dataset};

@@ -6,7 +6,7 @@
 //! flight is abandoned: the process exits at once, writing nothing for it (it reruns on
 //! resume), unless its record is being appended right then, in which case it exits as soon as
 //! the record is on disk. Finished cells are never lost and never written twice.
-use crate::weights::write_atomic;
+use crate::outfile::write_atomic;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use signal_hook::consts::{SIGINT, SIGTERM};

@@ -1,7 +1,6 @@
 //! Evaluation cells, sweeps, reports and benchmarks.
 pub mod bench;
 pub mod cell;
-pub mod compute;
 pub mod cost;
 pub mod diagnose;
 pub mod identity;
@@ -12,7 +11,6 @@ pub mod pusht;
 pub mod report;
 pub mod retire;
 pub mod run;
-pub mod shipped;
 pub mod simulator;
 pub mod slurm;
 pub mod sweep;

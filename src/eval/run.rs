@@ -145,8 +145,8 @@ pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, prog
         return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
     }
     let eps = check_cell(cfg, wm, data)?;
-    let (pol, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
-    execute(cfg, wm, pol, &episodes, &eps, Observe::Frames, setup, progress)
+    let (policy, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
+    execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup }, progress)
 }
 
 /// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
@@ -168,30 +168,31 @@ pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut d
     let ids = (0..eps.len() as u64).collect();
     let episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
     let pol = policy(cfg, &sim, stats, None)?;
-    execute(cfg, &mut sim, pol, &episodes, &eps, Observe::States, setup, progress)
+    execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup }, progress)
+}
+
+/// A cell ready to run: its policy, episodes and goals, how the policy observes, and when its
+/// setup began (the setup time is part of the record).
+struct Prepared {
+    policy: Box<dyn Policy>,
+    episodes: Episodes,
+    eps: Vec<EvalEpisode>,
+    observe: Observe,
+    setup: std::time::Instant,
 }
 
 /// Runs a prepared cell and collects its records.
-#[allow(clippy::too_many_arguments)] // the pieces of one prepared cell
-fn execute(
-    cfg: &CellConfig,
-    wm: &mut dyn WorldModel,
-    mut pol: Box<dyn Policy>,
-    episodes: &Episodes,
-    eps: &[EvalEpisode],
-    observe: Observe,
-    setup: std::time::Instant,
-    progress: &mut dyn FnMut(usize, usize, usize),
-) -> Result<CellResult> {
-    let mut env = PushtBatch::new(eps, wm.config().encoder.image_size())?;
+fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    let Prepared { mut policy, episodes, eps, observe, setup } = p;
+    let mut env = PushtBatch::new(&eps, wm.config().encoder.image_size())?;
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();
     let opts = RunOptions { observe, retire_solved: cfg.retire_solved };
-    let (res, timing) = run_batch_with(wm, pol.as_mut(), &mut env, episodes, budget, opts, &mut |s, k| progress(s, budget, k))?;
+    let (res, timing) = run_batch_with(wm, policy.as_mut(), &mut env, &episodes, budget, opts, &mut |s, k| progress(s, budget, k))?;
     let share = (timing.plan_seconds + timing.encode_seconds) / eps.len() as f64;
     let records: Vec<EpisodeRecord> = res
         .into_iter()
-        .zip(eps)
+        .zip(&eps)
         .enumerate()
         .map(|(i, (o, ep))| EpisodeRecord {
             episode: i,

@@ -38,11 +38,6 @@ pub fn latent(s: &Snapshot) -> [f32; SIM_LATENT_DIM] {
     z
 }
 
-/// The latent of a state with nothing carried (a goal, a dataset state).
-pub fn state_latent(s: &State) -> [f32; SIM_LATENT_DIM] {
-    latent(&Snapshot { state: *s, carried: [0.0; 3] })
-}
-
 /// Latents `[n, SIM_LATENT_DIM]` of many snapshots.
 pub fn latents(snaps: impl IntoIterator<Item = Snapshot>) -> Result<Latents> {
     let data: Vec<f32> = snaps.into_iter().flat_map(|s| latent(&s)).collect();

@@ -7,7 +7,7 @@
 //! the marker of each shard's cell in flight (`shard-{i}.jsonl.inflight`) and `logs/`.
 use super::inflight::{read_marker, writer_alive, InFlight};
 use super::sweep::{read_results, Grid, GridCell};
-use crate::weights::write_atomic;
+use crate::outfile::write_atomic;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};

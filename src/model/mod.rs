@@ -10,6 +10,7 @@ pub mod constants;
 pub mod embedder;
 pub mod gemm;
 pub mod init;
+pub mod load;
 pub mod macro_encoder;
 pub mod names;
 pub mod ops;
@@ -19,7 +20,7 @@ pub mod proj;
 pub mod schedule;
 pub mod vit;
 
-use crate::weights::LoadedWeights;
+use load::LoadedWeights;
 use cnn::Cnn;
 use config::{EncoderConfig, ModelConfig};
 use embedder::Embedder;

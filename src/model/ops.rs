@@ -132,10 +132,6 @@ impl Linear {
             1,
         );
     }
-
-    pub fn flops_per_row(&self) -> f64 {
-        2.0 * (self.din * self.dout) as f64
-    }
 }
 
 #[derive(Clone, Copy)]

@@ -193,14 +193,6 @@ impl Predictor {
         }
         out
     }
-
-    /// Multiply-adds of one token through all blocks (qkv, out, MLP, adaLN), for FLOP counts.
-    pub fn macs_per_token(&self) -> f64 {
-        let d = self.cfg.dim as f64;
-        let inner = self.cfg.inner() as f64;
-        let m = self.cfg.mlp_dim as f64;
-        self.blocks.len() as f64 * (d * 3.0 * inner + inner * d + 2.0 * d * m + d * 6.0 * d)
-    }
 }
 
 /// Buffers of rollouts, kept between calls by the caller (one per concurrent rollout).

@@ -344,7 +344,7 @@ impl MppiConfig {
     }
 }
 
-/// One solver and its parameters: what `solver::build` turns into a `Solver`.
+/// One solver and its parameters: what `select::build` turns into a `Solver`.
 #[derive(Clone, Debug, PartialEq)]
 pub enum SolverConfig {
     Gaussian(CemConfig),

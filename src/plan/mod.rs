@@ -18,6 +18,7 @@ pub mod icem;
 pub mod mppi;
 pub mod policy;
 pub mod rng;
+pub mod select;
 pub mod solver;
 
 pub use cem::{gaussian, refit, shift_plan, Elites, PlanShape, Solution};

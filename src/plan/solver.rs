@@ -7,15 +7,11 @@
 //! A solve starts cold unless the caller said, with `shift(executed)`, how many steps of the
 //! last plan were executed: the next solve then warm-starts from that plan shifted by as many
 //! steps (and, for iCEM, from its kept elites shifted the same way). `forget` drops it.
-use super::cem::{gaussian, PlanShape, Solution};
-use super::config::{CemConfig, EmpiricalConfig, SolverConfig};
-use super::empirical::{empirical, MacroBank};
-use super::icem::Icem;
-use super::mppi::Mppi;
+//! `select::build` makes the solver a config names.
+use super::cem::{PlanShape, Solution};
 use crate::backend::CandShape;
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
 
 /// Candidates `[E, N, horizon, dim]` to costs `[E, N]`.
 pub type CostFn<'a> = dyn FnMut(&[f32], CandShape) -> Result<Vec<f32>> + 'a;
@@ -62,20 +58,6 @@ pub trait Solver {
     fn forget(&mut self);
 }
 
-/// The solver of `cfg`; `bank` is required by empirical-macro CEM.
-pub fn build(cfg: &SolverConfig, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn Solver>> {
-    cfg.validate("solver")?;
-    Ok(match cfg {
-        SolverConfig::Gaussian(c) => Box::new(GaussianCem::new(c.clone())),
-        SolverConfig::Empirical(c) => {
-            let bank = bank.ok_or_else(|| Error::input("empirical-macro CEM needs a macro bank (build one from the training actions)"))?;
-            Box::new(EmpiricalCem { cfg: c.clone(), bank, shape: None })
-        }
-        SolverConfig::Icem(c) => Box::new(Icem::new(c.clone())),
-        SolverConfig::Mppi(c) => Box::new(Mppi::new(c.clone())),
-    })
-}
-
 /// The bounds a clipping solver keeps: checked against the step width, dropped when `clip`
 /// is off.
 pub(crate) fn clip_bounds(shape: PlanShape, bounds: Option<Bounds>, clip: bool, what: &str) -> Result<Option<Bounds>> {
@@ -89,70 +71,4 @@ pub(crate) fn clip_bounds(shape: PlanShape, bounds: Option<Bounds>, clip: bool, 
 
 pub(crate) fn configured(shape: Option<PlanShape>, what: &str) -> Result<PlanShape> {
     shape.ok_or_else(|| Error::input(format!("{what} solver used before configure")))
-}
-
-/// Gaussian CEM ([`gaussian`]) behind the trait: the warm start is the last plan (mean, or
-/// best with `return_best`) shifted and zero-padded.
-pub struct GaussianCem {
-    cfg: CemConfig,
-    shape: Option<PlanShape>,
-    last: Option<Vec<f32>>,
-    warm: Option<Vec<f32>>,
-}
-
-impl GaussianCem {
-    pub fn new(cfg: CemConfig) -> Self {
-        GaussianCem { cfg, shape: None, last: None, warm: None }
-    }
-}
-
-impl Solver for GaussianCem {
-    fn name(&self) -> &'static str {
-        "cem"
-    }
-    fn configure(&mut self, shape: PlanShape, _bounds: Option<Bounds>) -> Result<()> {
-        self.shape = Some(shape);
-        self.forget();
-        Ok(())
-    }
-    fn solve(&mut self, rngs: &mut [ChaCha8Rng], cost: &mut CostFn<'_>) -> Result<Solution> {
-        let shape = configured(self.shape, "CEM")?;
-        let init = self.warm.take();
-        let sol = gaussian(&self.cfg, shape, init.as_deref(), rngs, |c, s| cost(c, s))?;
-        self.last = Some(sol.plan.clone());
-        Ok(sol)
-    }
-    fn shift(&mut self, executed: usize) {
-        if let (Some(last), Some(shape)) = (&self.last, self.shape) {
-            self.warm = Some(super::cem::shift_plan(last, shape, executed));
-        }
-    }
-    fn forget(&mut self) {
-        self.last = None;
-        self.warm = None;
-    }
-}
-
-/// Empirical-macro CEM ([`empirical`]) behind the trait. It has no warm start: every solve
-/// redraws its anchors from the bank.
-pub struct EmpiricalCem {
-    cfg: EmpiricalConfig,
-    bank: Arc<MacroBank>,
-    shape: Option<PlanShape>,
-}
-
-impl Solver for EmpiricalCem {
-    fn name(&self) -> &'static str {
-        "empirical"
-    }
-    fn configure(&mut self, shape: PlanShape, _bounds: Option<Bounds>) -> Result<()> {
-        self.shape = Some(shape);
-        Ok(())
-    }
-    fn solve(&mut self, rngs: &mut [ChaCha8Rng], cost: &mut CostFn<'_>) -> Result<Solution> {
-        let shape = configured(self.shape, "empirical CEM")?;
-        empirical(&self.cfg, &self.bank, shape, rngs, |c, s| cost(c, s))
-    }
-    fn shift(&mut self, _executed: usize) {}
-    fn forget(&mut self) {}
 }

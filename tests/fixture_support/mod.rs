@@ -3,7 +3,8 @@
 //! float64 PyTorch one: max |a-b| / max |b| per output <= 1e-4.
 use hilewm::backend::forward::forward;
 use hilewm::backend::WorldModel;
-use hilewm::weights::{LoadedWeights, TensorFile};
+use hilewm::weights::TensorFile;
+use hilewm::model::load::LoadedWeights;
 use std::path::{Path, PathBuf};
 
 pub const TOL: f32 = 1e-4;

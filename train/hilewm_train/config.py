@@ -1,4 +1,4 @@
-"""Model configs in the JSON form the Rust side reads (src/model/config.rs).
+"""Model configs in the JSON form the Rust side reads (src/model/config/).
 
 The on-disk form is the upstream hydra model tree as JSON (docs/models.md section 3) plus
 hilewm's optional top-level keys `frameskip`, `action_dim`, `action_stats` and explicit ViT

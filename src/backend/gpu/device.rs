@@ -201,6 +201,30 @@ impl GpuDevice {
     }
 }
 
+/// Maps the first `bytes` of a MAP_READ buffer, hands them to `f`, unmaps.
+pub(crate) fn map_read<T>(dev: &GpuDevice, buf: &wgpu::Buffer, bytes: u64, f: impl FnOnce(&[u8]) -> T) -> Result<T> {
+    let slot: Arc<Mutex<Option<std::result::Result<(), wgpu::BufferAsyncError>>>> = Arc::default();
+    let s2 = slot.clone();
+    buf.slice(..bytes).map_async(wgpu::MapMode::Read, move |r| {
+        if let Ok(mut g) = s2.lock() {
+            *g = Some(r);
+        }
+    });
+    dev.wait()?;
+    let status = slot.lock().map_err(|_| Error::Gpu("readback lock poisoned by an earlier panic".into()))?.take();
+    match status {
+        Some(Ok(())) => {}
+        Some(Err(e)) => return Err(Error::Gpu(format!("readback failed: {e}"))),
+        None => return Err(Error::Gpu("readback did not complete".into())),
+    }
+    let out = {
+        let view = buf.slice(..bytes).get_mapped_range().map_err(|e| Error::Gpu(format!("readback map: {e}")))?;
+        f(&view)
+    };
+    buf.unmap();
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

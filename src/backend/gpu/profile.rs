@@ -78,7 +78,7 @@ impl Profiler {
         }
         let read = self.read.as_ref().ok_or_else(|| Error::Gpu("profiler has no read buffer".into()))?;
         let bytes = (2 * n * 8) as u64;
-        let ticks: Vec<u64> = super::map_read(dev, read, bytes, |b| bytemuck::cast_slice::<u8, u64>(b).to_vec())?;
+        let ticks: Vec<u64> = super::device::map_read(dev, read, bytes, |b| bytemuck::cast_slice::<u8, u64>(b).to_vec())?;
         let origin = *self.origin.get_or_insert(ticks[0]);
         for (i, (kernel, stage)) in self.pending.drain(..).enumerate() {
             let (a, b) = (ticks[2 * i], ticks[2 * i + 1]);

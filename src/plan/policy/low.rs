@@ -6,7 +6,8 @@ use crate::model::config::ActionStats;
 use crate::plan::cem::PlanShape;
 use crate::plan::config::LowConfig;
 use crate::plan::rng::{streams, Purpose};
-use crate::plan::solver::{build, Bounds, Solver};
+use crate::plan::select::build;
+use crate::plan::solver::{Bounds, Solver};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 

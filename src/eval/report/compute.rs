@@ -6,10 +6,10 @@
 //! Compute is counted in rollout steps (candidates x horizon, see `Summary::low_rollout_steps`),
 //! which is what a learned model spends its FLOPs on: multiply by the predictor's FLOPs per
 //! step for a trained model. For the simulator one block step is `frameskip` env steps.
-use super::cell::{CellConfig, Variant};
-use super::presets::best_flat;
-use super::report::wilson;
-use super::sweep::{row_hash, SweepRecord};
+use super::stats::wilson;
+use crate::eval::cell::{CellConfig, Variant};
+use crate::eval::presets::best_flat;
+use crate::eval::sweep::{row_hash, SweepRecord};
 use crate::plan::config::LowSolver;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

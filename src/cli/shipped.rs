@@ -1,7 +1,7 @@
 //! The files `weights/pusht/` ships (models and trajectories), found from the working
 //! directory or, failing that, from the source tree the binary was built in, so that
 //! `hilewm eval` with no file flags runs on them.
-use crate::{Error, Result};
+use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};
 
 pub const DIR: &str = "weights/pusht";
@@ -34,12 +34,8 @@ pub fn existing(name: &str) -> Option<PathBuf> {
 /// A shipped file that must exist, or an error naming it and what to do instead.
 pub fn require(name: &str, flag: &str) -> Result<PathBuf> {
     let p = path(name);
-    if p.exists() {
-        Ok(p)
-    } else {
-        Err(Error::input(format!(
-            "no {flag} given and the shipped {} does not exist: pass {flag}, or make the file with the recipe in {DIR}/README.md",
-            p.display()
-        )))
+    if !p.exists() {
+        bail!("no {flag} given and the shipped {} does not exist: pass {flag}, or make the file with the recipe in {DIR}/README.md", p.display());
     }
+    Ok(p)
 }

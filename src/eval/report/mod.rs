@@ -1,0 +1,21 @@
+//! Reports of sweep results: merged shards, the paper-style table (markdown and CSV) with the
+//! paper's own numbers beside ours, per-cell CSV, and an SVG of success against offset.
+//!
+//! One table row = one configuration (every field but the seed); its success is the mean and
+//! sample std over seeds of the per-seed success rates, as the paper reports. The 95 %
+//! interval is Student's t over the seeds, or Wilson's score interval on the episodes when
+//! there is only one seed.
+pub mod compute;
+mod files;
+mod merge;
+mod stats;
+mod rows;
+mod table;
+mod svg;
+
+pub use files::{report_files, ReportFile};
+pub use merge::{check_one_grid, merge, Merged};
+pub use stats::{interval, t975, wilson};
+pub use rows::{best, changes, describe, method, rows, Row};
+pub use table::{cells_csv, csv, markdown};
+pub use svg::{svg};

@@ -1,0 +1,157 @@
+//! Table rows: one row per configuration (every field but the seed); its success is the mean
+//! and sample std over seeds of the per-seed success rates, as the paper reports.
+use super::stats::interval;
+use crate::eval::cell::{mean_std, CellConfig, Variant};
+use crate::eval::sweep::{preset_of, row_hash, SweepRecord};
+use std::collections::{BTreeMap, HashMap};
+
+/// The method a config belongs to: its name and its place in tables and plots.
+pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
+    match (cfg.variant, cfg.staged) {
+        _ if cfg.simulator => ("Simulator (ceiling)", 6),
+        (Variant::Flat, _) => ("LeWM", 0),
+        (Variant::Hilewm, false) => ("Hi-LeWM", 1),
+        (Variant::HilewmC, false) => ("Hi-LeWM-C", 2),
+        (Variant::Hilewm, true) => ("Hi-LeWM staged", 3),
+        (Variant::HilewmC, true) => ("Hi-LeWM-C staged", 4),
+        (Variant::Oracle, _) => ("Oracle subgoals", 5),
+    }
+}
+
+/// The planner shape of a config in the paper's column terms.
+pub fn describe(cfg: &CellConfig) -> String {
+    match (&cfg.high, cfg.variant) {
+        (None, _) => format!("h={} r={}", cfg.low.horizon, cfg.low.receding),
+        (Some(h), Variant::Oracle) => format!("h_h={} h_l={} r_l={}", h.horizon, cfg.low.horizon, cfg.low.receding),
+        (Some(h), _) => format!("h_h={} h_replan={} h_l={} r_l={}", h.horizon, h.replan_every, cfg.low.horizon, cfg.low.receding),
+    }
+}
+
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.to_string().trim_matches('"').to_string());
+        }
+    }
+}
+
+/// Fields (dotted, `key=value`) where `cfg` differs from its preset, seed and episodes aside.
+pub fn changes(cfg: &CellConfig, preset: &str) -> Option<String> {
+    let base = preset_of(preset)?.cell(cfg.variant).ok()?;
+    let norm = |c: &CellConfig| {
+        let mut m = BTreeMap::new();
+        flatten("", &serde_json::to_value(CellConfig { seed: 0, episodes: 0, ..c.clone() }).expect("configs serialize"), &mut m);
+        m
+    };
+    let (a, b) = (norm(cfg), norm(&base));
+    let mut diffs = Vec::new();
+    for (k, v) in &a {
+        if b.get(k) != Some(v) {
+            diffs.push(format!("{k}={v}"));
+        }
+    }
+    for k in b.keys().filter(|k| !a.contains_key(*k)) {
+        diffs.push(format!("{k}=(none)"));
+    }
+    Some(diffs.join(" "))
+}
+
+/// One configuration over its seeds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    pub d: usize,
+    pub method: String,
+    pub rank: usize,
+    pub variant: Variant,
+    pub staged: bool,
+    pub preset: String,
+    pub config: String,
+    /// Fields changed from the preset ("" when none; "?" when the preset is unknown).
+    pub changes: String,
+    pub seeds: Vec<u64>,
+    pub episodes_per_seed: usize,
+    /// Per-seed success %, in seed order.
+    pub rates: Vec<f64>,
+    pub mean: f64,
+    pub std: f64,
+    pub ci: (f64, f64),
+    pub ci_kind: &'static str,
+    pub successes: usize,
+    pub episodes: usize,
+    /// The paper's PushT success % for the preset with this variant.
+    pub paper: Option<f64>,
+    pub wall_seconds_per_step: f64,
+    pub keys: Vec<String>,
+}
+
+/// Groups records into rows (configuration without the seed), sorted by offset, method, the
+/// preset's place in the paper's tables, then config.
+pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
+    let mut groups: BTreeMap<(String, u64), Vec<&SweepRecord>> = BTreeMap::new();
+    for r in records {
+        groups.entry((r.preset.clone(), row_hash(&r.result.config))).or_default().push(r);
+    }
+    let order: HashMap<String, usize> = crate::eval::presets::names().into_iter().enumerate().map(|(i, n)| (n, i)).collect();
+    let mut out: Vec<(usize, Row)> = groups
+        .into_values()
+        .map(|mut g| {
+            g.sort_by_key(|r| r.result.config.seed);
+            let cfg = &g[0].result.config;
+            let (name, rank) = method(cfg);
+            let rates: Vec<f64> = g.iter().map(|r| r.result.summary.success_rate).collect();
+            let (mean, std) = mean_std(&rates);
+            let successes = g.iter().map(|r| r.result.summary.successes).sum();
+            let episodes = g.iter().map(|r| r.result.summary.episodes).sum();
+            let (ci, ci_kind) = interval(&rates, successes, episodes);
+            let preset = g[0].preset.clone();
+            let paper = preset_of(&preset).and_then(|p| p.paper(cfg.variant));
+            let row = Row {
+                d: cfg.offset,
+                method: name.to_string(),
+                rank,
+                variant: cfg.variant,
+                staged: cfg.staged,
+                changes: changes(cfg, &preset).unwrap_or_else(|| "?".into()),
+                preset,
+                config: describe(cfg),
+                seeds: g.iter().map(|r| r.result.config.seed).collect(),
+                episodes_per_seed: cfg.episodes,
+                mean,
+                std,
+                ci,
+                ci_kind,
+                successes,
+                episodes,
+                paper,
+                wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / g.len() as f64,
+                keys: g.iter().map(|r| r.key.clone()).collect(),
+                rates,
+            };
+            (order.get(&row.preset).copied().unwrap_or(usize::MAX), row)
+        })
+        .collect();
+    out.sort_by(|(oa, a), (ob, b)| (a.d, a.rank, oa, &a.config, &a.changes).cmp(&(b.d, b.rank, ob, &b.config, &b.changes)));
+    out.into_iter().map(|(_, r)| r).collect()
+}
+
+/// Per method and offset, the row with the highest mean (ties: the first in table order),
+/// and the best paper number among that method's rows at that offset.
+pub fn best(rows: &[Row]) -> BTreeMap<(usize, usize), (&Row, Option<f64>)> {
+    let mut out: BTreeMap<(usize, usize), (&Row, Option<f64>)> = BTreeMap::new();
+    for r in rows {
+        let e = out.entry((r.rank, r.d)).or_insert((r, r.paper));
+        if r.mean > e.0.mean {
+            e.0 = r;
+        }
+        e.1 = match (e.1, r.paper) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        };
+    }
+    out
+}

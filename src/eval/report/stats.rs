@@ -1,0 +1,47 @@
+//! Intervals of a success rate: Student's t over the seeds, or Wilson's score interval on the
+//! episodes when there is only one seed.
+use crate::eval::cell::mean_std;
+
+/// Wilson's 95 % score interval of k successes in n trials, in percent.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 100.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (nf, p) = (n as f64, k as f64 / n as f64);
+    let denom = 1.0 + z * z / nf;
+    let center = (p + z * z / (2.0 * nf)) / denom;
+    let half = z / denom * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt();
+    (100.0 * (center - half).max(0.0), 100.0 * (center + half).min(1.0))
+}
+
+/// The two-sided 95 % quantile of Student's t with `df` degrees of freedom.
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069,
+        2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+    ];
+    if df == 0 {
+        return f64::INFINITY;
+    }
+    if df <= 30 {
+        return T[df - 1];
+    }
+    // Cornish-Fisher expansion around the normal quantile; < 1e-3 off beyond 30 df.
+    let (z, n) = (1.959_963_984_540_054_f64, df as f64);
+    z + (z.powi(3) + z) / (4.0 * n) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * n * n)
+}
+
+/// The 95 % interval of a row: t over per-seed rates (>= 2 seeds), else Wilson; percent.
+/// Seeds that all agree give t a zero width, so then Wilson on the pooled episodes is used.
+pub fn interval(rates: &[f64], successes: usize, episodes: usize) -> ((f64, f64), &'static str) {
+    if rates.len() < 2 {
+        return (wilson(successes, episodes), "wilson");
+    }
+    let (m, s) = mean_std(rates);
+    if s == 0.0 {
+        return (wilson(successes, episodes), "wilson-pooled");
+    }
+    let half = t975(rates.len() - 1) * s / (rates.len() as f64).sqrt();
+    (((m - half).max(0.0), (m + half).min(100.0)), "t")
+}

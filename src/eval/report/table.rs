@@ -1,0 +1,146 @@
+//! The paper-style table (markdown and CSV, the paper's own numbers beside ours) and the per-cell CSV.
+use super::merge::Merged;
+use super::rows::{best, describe, method, Row};
+use crate::eval::sweep::SweepRecord;
+use std::fmt::Write as _;
+
+fn pct(v: f64) -> String {
+    format!("{v:.1}")
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(pct).unwrap_or_else(|| "-".into())
+}
+
+/// The markdown report: provenance, the full table, the best-per-method table, notes.
+pub fn markdown(m: &Merged, rows: &[Row]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# PushT sweep report\n");
+    for h in &m.grids {
+        let _ = writeln!(s, "Grid `{}` (hash {}, {} cells).", h.grid, h.grid_hash, h.cells);
+    }
+    let eps: usize = rows.iter().map(|r| r.episodes).sum();
+    let _ = writeln!(s, "{} cells, {} configurations, {eps} episodes.\n", m.records.len(), rows.len());
+    let _ = writeln!(
+        s,
+        "Success % = mean +- sample std over seeds of each seed's success rate; 95 % CI = Student's t over seeds (Wilson's score interval on the episodes for one seed, or on the pooled episodes when all seeds agree). \
+         Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each); `changes` lists fields that differ from the preset.\n"
+    );
+    let _ = writeln!(s, "## Every configuration\n");
+    let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % | 95 % CI | paper % |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} +- {} | [{}, {}] ({}) | {} |",
+            r.d,
+            r.method,
+            r.config,
+            if r.preset.is_empty() { "-" } else { &r.preset },
+            if r.changes.is_empty() { "-" } else { &r.changes },
+            r.seeds.len(),
+            r.episodes_per_seed,
+            pct(r.mean),
+            pct(r.std),
+            pct(r.ci.0),
+            pct(r.ci.1),
+            r.ci_kind,
+            opt(r.paper)
+        );
+    }
+    let b = best(rows);
+    let ds: Vec<usize> = {
+        let mut v: Vec<usize> = rows.iter().map(|r| r.d).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let _ = writeln!(s, "\n## Best configuration per method and offset (ours / paper)\n");
+    let _ = writeln!(s, "| method | {} |", ds.iter().map(|d| format!("d = {d}")).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(ds.len()));
+    let mut ranks: Vec<(usize, &str)> = rows.iter().map(|r| (r.rank, r.method.as_str())).collect();
+    ranks.sort_unstable();
+    ranks.dedup();
+    for (rank, name) in ranks {
+        let cells: Vec<String> = ds
+            .iter()
+            .map(|d| match b.get(&(rank, *d)) {
+                Some((r, p)) => format!("{} +- {} / {} ({})", pct(r.mean), pct(r.std), opt(*p), r.config),
+                None => "-".into(),
+            })
+            .collect();
+        let _ = writeln!(s, "| {name} | {} |", cells.join(" | "));
+    }
+    if !m.notes.is_empty() {
+        let _ = writeln!(s, "\n## Notes\n");
+        for n in &m.notes {
+            let _ = writeln!(s, "- {n}");
+        }
+    }
+    s
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// The table as CSV, one line per configuration.
+pub fn csv(rows: &[Row]) -> String {
+    let mut s = String::from("d,method,variant,staged,preset,config,changes,seeds,n_seeds,episodes_per_seed,success_mean,success_std,ci_low,ci_high,ci_kind,successes,episodes,paper,wall_s_per_step\n");
+    for r in rows {
+        let seeds: Vec<String> = r.seeds.iter().map(u64::to_string).collect();
+        let fields = [
+            r.d.to_string(),
+            r.method.clone(),
+            r.variant.name().to_string(),
+            r.staged.to_string(),
+            r.preset.clone(),
+            r.config.clone(),
+            r.changes.clone(),
+            seeds.join(" "),
+            r.seeds.len().to_string(),
+            r.episodes_per_seed.to_string(),
+            format!("{:.4}", r.mean),
+            format!("{:.4}", r.std),
+            format!("{:.4}", r.ci.0),
+            format!("{:.4}", r.ci.1),
+            r.ci_kind.to_string(),
+            r.successes.to_string(),
+            r.episodes.to_string(),
+            r.paper.map(|p| format!("{p:.1}")).unwrap_or_default(),
+            format!("{:.6}", r.wall_seconds_per_step),
+        ];
+        let _ = writeln!(s, "{}", fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));
+    }
+    s
+}
+
+/// One line per cell (per seed): the keys `report --video` selects by.
+pub fn cells_csv(records: &[SweepRecord]) -> String {
+    let mut s = String::from("key,preset,method,config,d,seed,episodes,successes,success_rate,mean_first_success_step,mean_final_pos_error,wall_s_per_step\n");
+    let mut recs: Vec<&SweepRecord> = records.iter().collect();
+    recs.sort_by(|a, b| (a.result.config.offset, method(&a.result.config).1, &a.key).cmp(&(b.result.config.offset, method(&b.result.config).1, &b.key)));
+    for r in recs {
+        let (c, sm) = (&r.result.config, &r.result.summary);
+        let fields = [
+            r.key.clone(),
+            r.preset.clone(),
+            method(c).0.to_string(),
+            describe(c),
+            c.offset.to_string(),
+            c.seed.to_string(),
+            sm.episodes.to_string(),
+            sm.successes.to_string(),
+            format!("{:.4}", sm.success_rate),
+            sm.mean_first_success_step.map(|v| format!("{v:.2}")).unwrap_or_default(),
+            format!("{:.4}", sm.mean_final_pos_error),
+            format!("{:.6}", sm.wall_seconds_per_step),
+        ];
+        let _ = writeln!(s, "{}", fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));
+    }
+    s
+}

@@ -1,0 +1,84 @@
+//! The checks a config passes before any tensor is read: every size fits the others.
+use super::{EncoderConfig, ModelConfig};
+use crate::{Error, Result};
+
+impl ModelConfig {
+    /// Checks the sizes fit together; every problem is reported at once.
+    pub fn validate(&self) -> Result<()> {
+        let mut p = Vec::new();
+        let d = self.latent_dim();
+        match &self.encoder {
+            EncoderConfig::Vit(e) => {
+                if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {
+                    p.push(format!("encoder image_size {} is not a multiple of patch_size {}", e.image_size, e.patch_size));
+                }
+                if e.heads == 0 || !e.hidden.is_multiple_of(e.heads) {
+                    p.push(format!("encoder hidden {} is not divisible by its {} heads", e.hidden, e.heads));
+                }
+            }
+            EncoderConfig::Cnn(e) => {
+                let n = e.channels.len();
+                if n == 0 || e.kernels.len() != n {
+                    p.push(format!("encoder: {n} channels and {} kernel_sizes; give one of each per conv layer", e.kernels.len()));
+                } else if n >= usize::BITS as usize || e.image_size == 0 || !e.image_size.is_multiple_of(1 << n) {
+                    p.push(format!("encoder image_size {} is not a multiple of 2^{n} ({n} stride-2 convs)", e.image_size));
+                }
+                if e.kernels.iter().any(|k| k % 2 == 0) || e.channels.contains(&0) || e.hidden == 0 {
+                    p.push("encoder kernel_sizes must be odd, channels and hidden_size > 0".into());
+                }
+            }
+        }
+        if self.projector.input != self.encoder.hidden() {
+            p.push(format!("projector input_dim {} != encoder hidden {}", self.projector.input, self.encoder.hidden()));
+        }
+        let pr = &self.predictor;
+        if pr.dim != d {
+            p.push(format!("predictor width {} != latent dim {}", pr.dim, d));
+        }
+        if self.pred_proj.input != d || self.pred_proj.output != d {
+            p.push(format!("pred_proj must map {d} -> {d}, got {} -> {}", self.pred_proj.input, self.pred_proj.output));
+        }
+        if self.action_encoder.emb_dim != d {
+            p.push(format!("action_encoder emb_dim {} != latent dim {}", self.action_encoder.emb_dim, d));
+        }
+        if self.frameskip == 0 || self.action_dim * self.frameskip != self.action_encoder.input_dim {
+            p.push(format!(
+                "action_encoder input_dim {} != frameskip {} x action_dim {}",
+                self.action_encoder.input_dim, self.frameskip, self.action_dim
+            ));
+        }
+        if let Some(s) = &self.action_stats {
+            if s.mean.len() != self.action_dim || s.std.len() != self.action_dim {
+                p.push(format!("action_stats must have {} means and stds", self.action_dim));
+            }
+            if s.std.iter().any(|v| *v <= 0.0 || !v.is_finite()) || s.mean.iter().any(|v| !v.is_finite()) {
+                p.push("action_stats std must be finite and > 0, mean finite".into());
+            }
+        }
+        for (name, c) in std::iter::once(("predictor", pr)).chain(self.high.as_ref().map(|h| ("high_predictor", &h.predictor))) {
+            if c.num_frames == 0 || c.depth == 0 || c.heads == 0 || c.dim_head == 0 {
+                p.push(format!("{name}: num_frames, depth, heads and dim_head must be > 0"));
+            }
+        }
+        if let Some(h) = &self.high {
+            if h.predictor.dim != d {
+                p.push(format!("high_predictor width {} != latent dim {d}", h.predictor.dim));
+            }
+            let m = &h.macro_encoder;
+            if m.input_dim != self.block_dim() {
+                p.push(format!("latent_action_encoder input_dim {} != action block width {}", m.input_dim, self.block_dim()));
+            }
+            if m.num_heads == 0 || m.model_dim % m.num_heads != 0 {
+                p.push(format!("latent_action_encoder model_dim {} not divisible by {} heads", m.model_dim, m.num_heads));
+            }
+            if h.pred_proj.input != d || h.pred_proj.output != d {
+                p.push("high_pred_proj must map D -> D".into());
+            }
+        }
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::config(p.join("; ")))
+        }
+    }
+}

@@ -20,9 +20,9 @@ THREADS=${THREADS:-2}
 ENC_THREADS=${ENC_THREADS:-1}   # the conv encoder's small convolutions ran faster on 1 thread than 2 here
 ENC_STEPS=${ENC_STEPS:-2500}
 PRED_STEPS=${PRED_STEPS:-3000}
-ROLL_STEPS=${ROLL_STEPS:-3000}
-HIGH_STEPS=${HIGH_STEPS:-400}
-HIGH_DEPTH=${HIGH_DEPTH:-6}
+ROLL_STEPS=${ROLL_STEPS:-2000}
+HIGH_STEPS=${HIGH_STEPS:-250}
+HIGH_DEPTH=${HIGH_DEPTH:-3}   # 6 (published) does not fit weights/'s 50 MiB beside the LeWM in f16
 PY=${PYTHON:-python3}
 HERE=$(cd "$(dirname "$0")" && pwd)
 [ -x "$BIN" ] || { echo "pusht_recipe.sh: $BIN is not an executable hilewm binary" >&2; exit 2; }
@@ -62,7 +62,7 @@ run_stage "$WORK/rollout" "$WORK/rollout/done" train_predictor.py \
     --eval-every 250 --eval-clips 512 --ckpt-every 50 --export-every 250 --log-every 25 \
     --device "$DEVICE" --threads "$THREADS" --seed 0 --hilewm "$BIN"
 grep -q '"event": "done"' "$WORK/rollout/log.jsonl" && touch "$WORK/rollout/done"
-"$PY" "$HERE/ship_weights.py" --src "$WORK/rollout/lewm.safetensors" --out "$OUT/lewm.safetensors" \
+"$PY" "$HERE/ship_weights.py" --src "$WORK/rollout/lewm.safetensors" --out "$OUT/lewm.safetensors" --max-file-mib 19 \
     --hilewm "$BIN" --data "$WORK/data" --threads "$THREADS"
 run_stage "$WORK/high" "$WORK/high/done" train_high.py \
     --lewm "$WORK/rollout/lewm.safetensors" --data "$WORK/data" --waypoints random_sorted \

@@ -1,8 +1,8 @@
 //! The GPU backend against the PyTorch twin's committed fixtures (tests/fixtures, float64
 //! PyTorch outputs of random models, the same files tests/parity.rs checks the CPU with):
 //! every output within relative error 1e-4 (max |a-b| / max |b| per output).
-mod fixture_support;
-mod gpu_support;
+use crate::fixture_support;
+use crate::gpu_support;
 use gpu_support::gpu;
 use hilewm::backend::gpu::{GpuBackend, GpuOptions};
 

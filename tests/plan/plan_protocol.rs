@@ -1,7 +1,6 @@
 //! The evaluation protocol through `run_cell` with a stub WorldModel and the real PushT env:
 //! starts, goals, budgets, paired episodes across variants, oracle waypoints.
-#[path = "plan_stub/mod.rs"]
-mod stub;
+use crate::stub;
 
 use hilewm::data::{sample_eval_episodes, Dataset};
 use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};

@@ -2,7 +2,7 @@
 //! tile (36, 50, 70, 12-wide heads): every `WorldModel` call, E > 1, horizons past the window
 //! (sliding), chunked batches with a partial last chunk, program reuse, and bad calls.
 //! Tolerance: relative error <= 1e-4 (floor: 1% of the output's max magnitude).
-mod gpu_support;
+use crate::gpu_support;
 use gpu_support::*;
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::backend::gpu::{GpuBackend, GpuOptions};

@@ -1,7 +1,7 @@
 //! `hilewm sweep`, `report --video` and `diagnose` on the GPU backend (lavapipe in CI): they
 //! run unchanged, and the forecast errors that involve no search match the CPU backend's.
 //! Skipped loudly without an adapter (a failure under HILEWM_REQUIRE_GPU=1).
-mod gpu_support;
+use crate::gpu_support;
 
 use std::process::Command;
 

@@ -1,5 +1,5 @@
 //! Renderer: colours at known points of the 512 scene, resized frames, golden PNGs.
-//! Re-bless the goldens with `HILEWM_BLESS=1 cargo test --test pusht_render` after an
+//! Re-bless the goldens with `HILEWM_BLESS=1 cargo test --test env pusht_render` after an
 //! intended change, and look at them.
 use hilewm::env::pusht::render::*;
 use hilewm::env::pusht::{render_scene, Renderer, State};

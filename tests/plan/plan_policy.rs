@@ -1,7 +1,6 @@
 //! Replanning schedules of every policy (docs/planning.md sections 3, 4, 6, 8), pinned with a
 //! stub WorldModel that logs every call.
-#[path = "plan_stub/mod.rs"]
-mod stub;
+use crate::stub;
 
 use hilewm::backend::Latents;
 use hilewm::model::config::ActionStats;

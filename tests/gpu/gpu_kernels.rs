@@ -1,7 +1,7 @@
 //! Each WGSL kernel against a plain f64 CPU loop on seeded random inputs, with sizes that are
 //! not multiples of the tiles (GEMM 64x64x16, norm 64 threads, 256-wide element grids).
 //! Tolerance: relative error <= 1e-4 everywhere (floor: 1% of the output's max magnitude).
-mod gpu_support;
+use crate::gpu_support;
 use gpu_support::*;
 use hilewm::backend::gpu::kernels::*;
 use hilewm::backend::gpu::program::ProgramBuilder;

@@ -1,7 +1,6 @@
 //! The evaluation cell: presets, config overrides and validation, and the lockstep runner with
 //! a stub env and stub WorldModel.
-#[path = "plan_stub/mod.rs"]
-mod stub;
+use crate::stub;
 
 use hilewm::backend::Frames;
 use hilewm::eval::presets::{find, names, FLAT_ROWS, HIER_ROWS};

@@ -2,7 +2,7 @@
 //! for every variant (and the iCEM and MPPI low levels) with `--backend gpu`; the records must
 //! be complete and valid. Skipped
 //! loudly without an adapter (a failure under HILEWM_REQUIRE_GPU=1).
-mod gpu_support;
+use crate::gpu_support;
 
 use hilewm::model::config::{Layout, ModelConfig};
 use hilewm::model::init::random_params;

@@ -1,6 +1,5 @@
 //! Empirical-macro CEM and its bank (docs/planning.md section 5).
-#[path = "plan_stub/mod.rs"]
-mod stub;
+use crate::stub;
 
 use hilewm::backend::CandShape;
 use hilewm::model::config::ActionStats;

@@ -2,7 +2,7 @@
 //! train/make_fixtures.py hold a random model, inputs and float64 PyTorch outputs. The CPU
 //! backend must match every output: relative error <= 1e-4 (max |a-b| / max |b| per output,
 //! the measure the fixtures record for float32 PyTorch: <= 1.1e-6).
-mod fixture_support;
+use crate::fixture_support;
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::model::predictor::Savings;
 

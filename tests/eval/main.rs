@@ -1,0 +1,5 @@
+//! Sweeps, results files, reports and the reliability guarantees.
+//! One test binary per area (each file below was its own binary): one build and link.
+mod eval_sweep;
+mod eval_sweep_report;
+mod reliability;

@@ -3,9 +3,9 @@
 //! `samples - 1` perturbations `mean + var_scale * noise_decay^i * N(0, 1)`, clipped to the
 //! bounds; the new mean is the average of the `topk` lowest-cost candidates weighted by
 //! exp(-(c - c_min) / lambda), with the costs first rescaled to [0, 1] when `normalize`.
-use super::cem::{check_costs, check_shape, elites, keep_best, shift_plan, PlanShape, Solution};
+use super::cem::{check_costs, check_shape, elites, keep_best, PlanShape, Solution};
 use super::config::MppiConfig;
-use super::solver::{clip_bounds, configured, Bounds, CostFn, Solver};
+use super::solver::{clip_bounds, configured, Bounds, CostFn, Solver, WarmStart};
 use crate::Result;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -16,13 +16,12 @@ pub struct Mppi {
     cfg: MppiConfig,
     shape: Option<PlanShape>,
     bounds: Option<Bounds>,
-    last: Option<Vec<f32>>,
-    warm: Option<Vec<f32>>,
+    warm: WarmStart,
 }
 
 impl Mppi {
     pub fn new(cfg: MppiConfig) -> Self {
-        Mppi { cfg, shape: None, bounds: None, last: None, warm: None }
+        Mppi { cfg, shape: None, bounds: None, warm: WarmStart::default() }
     }
 }
 
@@ -89,18 +88,15 @@ impl Solver for Mppi {
             }
         }
         let plan = if cfg.return_best { best } else { mean.clone() };
-        self.last = Some(mean);
+        self.warm.record(mean);
         Ok(Solution { shape, plan, best_cost })
     }
 
     fn shift(&mut self, executed: usize) {
-        if let (Some(last), Some(shape)) = (&self.last, self.shape) {
-            self.warm = Some(shift_plan(last, shape, executed));
-        }
+        self.warm.shift(self.shape, executed);
     }
 
     fn forget(&mut self) {
-        self.last = None;
-        self.warm = None;
+        self.warm.forget();
     }
 }

@@ -1,11 +1,11 @@
 //! The solver a config names, and the two CEM solvers (Gaussian, empirical-macro) behind the
 //! `Solver` trait (iCEM and MPPI implement it in their own files).
-use super::cem::{gaussian, shift_plan, PlanShape, Solution};
+use super::cem::{gaussian, PlanShape, Solution};
 use super::config::{CemConfig, EmpiricalConfig, SolverConfig};
 use super::empirical::{empirical, MacroBank};
 use super::icem::Icem;
 use super::mppi::Mppi;
-use super::solver::{configured, Bounds, CostFn, Solver};
+use super::solver::{configured, Bounds, CostFn, Solver, WarmStart};
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
@@ -29,13 +29,12 @@ pub fn build(cfg: &SolverConfig, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn
 pub struct GaussianCem {
     cfg: CemConfig,
     shape: Option<PlanShape>,
-    last: Option<Vec<f32>>,
-    warm: Option<Vec<f32>>,
+    warm: WarmStart,
 }
 
 impl GaussianCem {
     pub fn new(cfg: CemConfig) -> Self {
-        GaussianCem { cfg, shape: None, last: None, warm: None }
+        GaussianCem { cfg, shape: None, warm: WarmStart::default() }
     }
 }
 
@@ -52,17 +51,14 @@ impl Solver for GaussianCem {
         let shape = configured(self.shape, "CEM")?;
         let init = self.warm.take();
         let sol = gaussian(&self.cfg, shape, init.as_deref(), rngs, |c, s| cost(c, s))?;
-        self.last = Some(sol.plan.clone());
+        self.warm.record(sol.plan.clone());
         Ok(sol)
     }
     fn shift(&mut self, executed: usize) {
-        if let (Some(last), Some(shape)) = (&self.last, self.shape) {
-            self.warm = Some(shift_plan(last, shape, executed));
-        }
+        self.warm.shift(self.shape, executed);
     }
     fn forget(&mut self) {
-        self.last = None;
-        self.warm = None;
+        self.warm.forget();
     }
 }
 

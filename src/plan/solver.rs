@@ -8,7 +8,7 @@
 //! last plan were executed: the next solve then warm-starts from that plan shifted by as many
 //! steps (and, for iCEM, from its kept elites shifted the same way). `forget` drops it.
 //! `select::build` makes the solver a config names.
-use super::cem::{PlanShape, Solution};
+use super::cem::{shift_plan, PlanShape, Solution};
 use crate::backend::CandShape;
 use crate::{Error, Result};
 use rand_chacha::ChaCha8Rng;
@@ -71,4 +71,31 @@ pub(crate) fn clip_bounds(shape: PlanShape, bounds: Option<Bounds>, clip: bool, 
 
 pub(crate) fn configured(shape: Option<PlanShape>, what: &str) -> Result<PlanShape> {
     shape.ok_or_else(|| Error::input(format!("{what} solver used before configure")))
+}
+
+/// The plain warm start of the solvers that keep one mean plan (Gaussian CEM, MPPI): the last
+/// plan, and after `shift` that plan shifted by the executed steps for the next solve.
+#[derive(Clone, Debug, Default)]
+pub struct WarmStart {
+    last: Option<Vec<f32>>,
+    warm: Option<Vec<f32>>,
+}
+
+impl WarmStart {
+    /// The plan the next `shift` starts from.
+    pub fn record(&mut self, plan: Vec<f32>) {
+        self.last = Some(plan);
+    }
+    /// The shifted plan for this solve, if a shift came since the last solve.
+    pub fn take(&mut self) -> Option<Vec<f32>> {
+        self.warm.take()
+    }
+    pub fn shift(&mut self, shape: Option<PlanShape>, executed: usize) {
+        if let (Some(last), Some(shape)) = (&self.last, shape) {
+            self.warm = Some(shift_plan(last, shape, executed));
+        }
+    }
+    pub fn forget(&mut self) {
+        *self = Self::default();
+    }
 }

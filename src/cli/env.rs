@@ -47,6 +47,10 @@ pub enum EnvCmd {
         /// Episodes per shard (default 200, fewer with large frames: shards stay near 512 MB).
         #[arg(long)]
         shard_episodes: Option<usize>,
+        /// The expert's knobs as JSON (any subset of the fields of docs/pusht.md's scripted
+        /// expert, e.g. `{"explore": 0.5}`); omitted fields and no file mean the defaults.
+        #[arg(long)]
+        expert: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
     },
@@ -69,7 +73,17 @@ pub enum EnvCmd {
         seed: u64,
         #[arg(long, value_delimiter = ',', default_value = "25,50,75")]
         offsets: Vec<usize>,
+        /// As `collect --expert`.
+        #[arg(long)]
+        expert: Option<PathBuf>,
     },
+}
+
+/// The expert's knobs from `--expert FILE` (JSON; omitted fields are the defaults).
+fn expert_config(path: Option<&std::path::Path>) -> anyhow::Result<ExpertConfig> {
+    let Some(path) = path else { return Ok(ExpertConfig::default()) };
+    let text = std::fs::read_to_string(path).with_context(|| format!("--expert {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("--expert {}: not a scripted-expert config", path.display()))
 }
 
 fn parse_state(s: &str) -> anyhow::Result<State> {
@@ -143,14 +157,15 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             let s = parse_state(&state)?;
             save_png(&out, &Renderer::new(size)?.render(&s), size, size)?;
         }
-        EnvCmd::Collect { episodes, seed, image_size, shard_episodes, out } => {
+        EnvCmd::Collect { episodes, seed, image_size, shard_episodes, expert, out } => {
             if out.extension().is_some_and(|e| e == "safetensors") {
                 check_output(&out, &[]).context("--out")?;
             }
             // ~151 rows per episode on average (docs/pusht.md).
             let per_episode = image_size.map_or(0, |p| 151 * p * p * 3);
             let shard_episodes = shard_episodes.unwrap_or_else(|| (512usize << 20).checked_div(per_episode).unwrap_or(200).clamp(1, 200));
-            let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert: ExpertConfig::default(), progress: true };
+            let expert = expert_config(expert.as_deref())?;
+            let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert, progress: true };
             let r = data::collect(&out, &opts)?;
             println!(
                 "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean {:?} std {:?}",
@@ -181,8 +196,8 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             data::write_atomic(&out, &bytes)?;
             println!("episode {episode}: {len} frames -> {}", out.display());
         }
-        EnvCmd::ExpertStats { episodes, seed, offsets } => {
-            let cfg = ExpertConfig::default();
+        EnvCmd::ExpertStats { episodes, seed, offsets, expert } => {
+            let cfg = expert_config(expert.as_deref())?;
             let eps: Vec<_> = {
                 use rayon::prelude::*;
                 (0..episodes)

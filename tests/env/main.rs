@@ -6,3 +6,4 @@ mod pusht_render;
 mod pusht_success;
 mod data_eval;
 mod data_io;
+mod expert;

@@ -73,3 +73,25 @@ fn collect_then_replay_and_expert_stats() {
         std::fs::remove_file(p).unwrap();
     }
 }
+
+#[test]
+fn collect_takes_the_expert_from_json_and_names_a_bad_file() {
+    let cfg = tmp("expert.json");
+    let ds = tmp("explore.safetensors");
+    std::fs::write(&cfg, r#"{"explore": 1.0, "min_steps": 30, "max_steps": 40}"#).unwrap();
+    let o = hilewm(&["collect", "--episodes", "2", "--seed", "3", "--expert", cfg.to_str().unwrap(), "--out", ds.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let d = hilewm::data::read_dataset(&ds).unwrap();
+    assert!(d.ep_len.iter().all(|l| (31..=41).contains(l)), "{:?}", d.ep_len);
+    for (text, want) in [(r#"{"explore": 1.0, "speed": 2}"#, "unknown field `speed`"), (r#"{"explore": 2.0}"#, "explore must be a probability")] {
+        std::fs::write(&cfg, text).unwrap();
+        let o = hilewm(&["expert-stats", "--episodes", "2", "--expert", cfg.to_str().unwrap()]);
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(want), "{text}: {e}");
+    }
+    let o = hilewm(&["expert-stats", "--episodes", "2", "--expert", "/nonexistent/expert.json"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--expert /nonexistent/expert.json"));
+    for p in [cfg, ds] {
+        std::fs::remove_file(p).unwrap();
+    }
+}

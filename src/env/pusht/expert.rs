@@ -5,24 +5,32 @@
 //! push line, walk there (straight when the way is clear, otherwise around the block on a
 //! circle, never through it), push along the line for a while, then plan again. Actions get
 //! Gaussian noise. Everything is drawn from one seeded ChaCha8 stream.
+//!
+//! Optionally (`explore > 0`) a push is replaced, with that probability, by an exploration
+//! segment at the contact point: a random drift plus per-step jitter, the kind of action
+//! sequence a sampling planner proposes, so a world model trained on the data has seen how the
+//! block answers actions the expert never takes. With `explore = 0` no random number is drawn
+//! for it and the episodes are exactly those of the plain expert.
 use glam::DVec2;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, Normal, StandardNormal};
 
 use super::geometry::*;
 use super::physics::PushT;
 use super::state::State;
 
-/// Knobs of the scripted expert; `Default` is what `hilewm collect` uses.
+/// Knobs of the scripted expert; `Default` is what `hilewm collect` uses. Missing fields of a
+/// stored config (older datasets) read as their defaults.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ExpertConfig {
     /// Env steps per episode, drawn uniformly in [min_steps, max_steps].
     pub min_steps: usize,
     pub max_steps: usize,
     /// Std of the Gaussian noise added to each action component.
     pub noise_std: f64,
-    /// Largest action norm while walking to the contact point (0.5 is ~25 px per step).
+    /// Largest action norm while walking to the contact point (0.2 is ~10 px per step).
     pub approach_speed: f64,
     /// How far ahead of the agent the PD target sits while pushing (px; speed ~ lead / 2 per step).
     pub push_lead_px: [f64; 2],
@@ -30,6 +38,10 @@ pub struct ExpertConfig {
     pub push_steps: [usize; 2],
     /// Largest lateral offset of the push line from the centre of mass (px).
     pub max_lateral_px: f64,
+    /// Probability that a push is replaced by an exploration segment (see the module docs).
+    pub explore: f64,
+    /// Steps of one exploration segment, drawn uniformly.
+    pub explore_steps: [usize; 2],
 }
 
 impl Default for ExpertConfig {
@@ -38,10 +50,12 @@ impl Default for ExpertConfig {
             min_steps: 50,
             max_steps: 250,
             noise_std: 0.05,
-            approach_speed: 0.5,
-            push_lead_px: [20.0, 45.0],
+            approach_speed: 0.2,
+            push_lead_px: [8.0, 18.0],
             push_steps: [8, 30],
             max_lateral_px: 30.0,
+            explore: 0.0,
+            explore_steps: [5, 25],
         }
     }
 }
@@ -72,6 +86,23 @@ struct Plan {
 enum Phase {
     Approach { plan: Plan, steps: usize },
     Push { plan: Plan, steps: usize, lost: usize },
+    /// `left` more steps of `drift` plus Gaussian jitter of std `jitter` (action units).
+    Explore { left: usize, drift: DVec2, jitter: f64 },
+}
+
+/// Largest drift norm of an exploration segment, in units of the approach speed.
+const EXPLORE_MAX_DRIFT: f64 = 2.0;
+/// Range of the per-step jitter std of an exploration segment, in units of the approach speed.
+const EXPLORE_JITTER: [f64; 2] = [0.25, 1.0];
+
+/// An exploration segment starting where a push along `dir` would: the drift turns up to 90
+/// degrees off the push line, so the agent meets the block off-centre, glances off it, or pulls
+/// away.
+fn explore_phase(rng: &mut ChaCha8Rng, cfg: &ExpertConfig, dir: DVec2) -> Phase {
+    let turn = rng.random_range(-std::f64::consts::FRAC_PI_2..=std::f64::consts::FRAC_PI_2);
+    let drift = DVec2::from_angle(turn).rotate(dir) * rng.random_range(0.0..=EXPLORE_MAX_DRIFT) * cfg.approach_speed;
+    let jitter = rng.random_range(EXPLORE_JITTER[0]..=EXPLORE_JITTER[1]) * cfg.approach_speed;
+    Phase::Explore { left: rng.random_range(cfg.explore_steps[0]..=cfg.explore_steps[1]), drift, jitter }
 }
 
 fn block_pose(s: &State) -> (DVec2, f64) {
@@ -175,6 +206,15 @@ pub fn expert_episode(seed: u64, cfg: &ExpertConfig) -> crate::Result<Episode> {
     if !(cfg.noise_std >= 0.0 && cfg.approach_speed > 0.0) {
         return Err(crate::Error::config("expert noise_std must be >= 0 and approach_speed > 0".to_string()));
     }
+    if !(0.0..=1.0).contains(&cfg.explore) {
+        return Err(crate::Error::config(format!("expert explore must be a probability in [0, 1], got {}", cfg.explore)));
+    }
+    if cfg.explore_steps[0] == 0 || cfg.explore_steps[0] > cfg.explore_steps[1] {
+        return Err(crate::Error::config(format!(
+            "expert explore_steps range [{}, {}] is empty or zero",
+            cfg.explore_steps[0], cfg.explore_steps[1]
+        )));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, cfg.noise_std).map_err(|e| crate::Error::config(format!("expert noise: {e}")))?;
     let steps = rng.random_range(cfg.min_steps..=cfg.max_steps);
@@ -195,8 +235,14 @@ pub fn expert_episode(seed: u64, cfg: &ExpertConfig) -> crate::Result<Episode> {
                     Some(target) if *steps <= 40 => {
                         if (target - agent).length() < 6.0 {
                             let p = *plan;
-                            phase = Phase::Push { plan: p, steps: 0, lost: 0 };
-                            toward(agent, agent + p.dir * p.lead, 1.0)
+                            // No draw at all when exploring is off: the plain expert's stream.
+                            if cfg.explore > 0.0 && rng.random_bool(cfg.explore) {
+                                phase = explore_phase(&mut rng, cfg, p.dir);
+                                DVec2::ZERO
+                            } else {
+                                phase = Phase::Push { plan: p, steps: 0, lost: 0 };
+                                toward(agent, agent + p.dir * p.lead, 1.0)
+                            }
                         } else {
                             toward(agent, waypoint(agent, target, &s), cfg.approach_speed)
                         }
@@ -223,6 +269,15 @@ pub fn expert_episode(seed: u64, cfg: &ExpertConfig) -> crate::Result<Episode> {
                 } else {
                     toward(agent, agent + pl.dir * pl.lead, 1.0)
                 }
+            }
+            Phase::Explore { left, drift, jitter } => {
+                let a = *drift + DVec2::new(rng.sample::<f64, _>(StandardNormal), rng.sample::<f64, _>(StandardNormal)) * *jitter;
+                *left -= 1;
+                if *left == 0 {
+                    let (p, _) = new_plan(&mut rng, cfg, &s);
+                    phase = Phase::Approach { plan: p, steps: 0 };
+                }
+                a
             }
         };
         let noisy = [(a.x + noise.sample(&mut rng)) as f32, (a.y + noise.sample(&mut rng)) as f32];

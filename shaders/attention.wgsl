@@ -3,6 +3,9 @@
 // ([q | k | v], as to_qkv / in_proj produce). Keys of sequence s are rows
 // s*kv_rows + kv_off + j; query i is row s*q_rows + q_off + i. Causal: key j is visible to
 // query i iff j <= q_off + i. Key padding: only the first LENS[lens_off + s] keys are visible.
+// KV, the element type of the packed rows, is substituted at pipeline creation: f16 in the
+// f16 program (q, k, v stored by the qkv GEMM as f16), read into f32 arithmetic: dot
+// products, softmax and the weighted sum of values all accumulate in f32.
 struct Params {
     seqs: u32, heads: u32, dh: u32, tq: u32,
     tk: u32, ld: u32, q_col: u32, k_col: u32,
@@ -11,8 +14,10 @@ struct Params {
     lens_off: u32, o_skip: u32, _p1: u32, _p2: u32,   // o_skip: output rows per sequence left to another op
 }
 
+alias KV = f32;
+
 @group(0) @binding(0) var<uniform> P: Params;
-@group(0) @binding(1) var<storage, read> QKV: array<f32>;
+@group(0) @binding(1) var<storage, read> QKV: array<KV>;
 @group(0) @binding(2) var<storage, read> LENS: array<u32>;
 @group(0) @binding(3) var<storage, read_write> O: array<f32>;
 
@@ -38,13 +43,13 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     for (var j = 0u; j < nk; j++) {
         let kb = (s * P.kv_rows + P.kv_off + j) * P.ld + h * P.dh;
         var dot = 0.0;
-        for (var d = 0u; d < P.dh; d++) { dot += QKV[qb + d] * QKV[kb + P.k_col + d]; }
+        for (var d = 0u; d < P.dh; d++) { dot += f32(QKV[qb + d]) * f32(QKV[kb + P.k_col + d]); }
         let sc = dot * P.scale;
         let m2 = max(mx, sc);
         let corr = exp(mx - m2);
         let p = exp(sc - m2);
         l = l * corr + p;
-        for (var d = 0u; d < P.dh; d++) { acc[d] = acc[d] * corr + p * QKV[kb + P.v_col + d]; }
+        for (var d = 0u; d < P.dh; d++) { acc[d] = acc[d] * corr + p * f32(QKV[kb + P.v_col + d]); }
         mx = m2;
     }
     let ob = (s * (P.tq + P.o_skip) + P.o_skip + i) * P.ldo + h * P.dh;

@@ -4,6 +4,11 @@
 // compiled from this one source (TM, BK substituted): 4x4 per thread with BK 16 (64x64
 // tiles: small or narrow problems), and 8x8 with BK 8 (128x128 tiles: twice the FMAs per
 // workgroup-memory load, for large problems). Any M, N, K (edges zero-filled / masked).
+// Element types (aliases substituted at pipeline creation, `kernels.rs`): WT is the type of
+// the weights and of the staged x / W tiles, OT of the output. The f32 program has both f32;
+// the f16 one stores W as f16, rounds x to f16 as it is staged, and multiplies the f16
+// operands into f32 accumulators (their products are exact in f32); bias, activation and
+// residual stay f32, and OT is f16 only where the output is an attention input (q, k, v).
 struct Params {
     m: u32, n: u32, k: u32, flags: u32,     // flags: bit0 bias, bits1-2 act, bits3-4 residual (1 add, 2 gated)
     ldx: u32, ldw: u32, ldo: u32, ldg: u32, // row strides in elements
@@ -11,12 +16,15 @@ struct Params {
     xmap: Map, omap: Map, gmap: Map,
 }
 
+alias WT = f32;
+alias OT = f32;
+
 @group(0) @binding(0) var<uniform> P: Params;
 @group(0) @binding(1) var<storage, read> X: array<f32>;
-@group(0) @binding(2) var<storage, read> W: array<f32>;
+@group(0) @binding(2) var<storage, read> W: array<WT>;
 @group(0) @binding(3) var<storage, read> B: array<f32>;
 @group(0) @binding(4) var<storage, read> G: array<f32>;
-@group(0) @binding(5) var<storage, read_write> O: array<f32>;
+@group(0) @binding(5) var<storage, read_write> O: array<OT>;
 
 const TM: u32 = 4u;
 const BK: u32 = 16u;
@@ -26,8 +34,8 @@ const LPR: u32 = BK / 4u;      // loader threads per tile row (each loads 4 cons
 
 // [BK][BM/4]: a vec4 holds 4 consecutive rows (columns), so one load feeds 4 of a
 // thread's rows. A thread's row blocks are 16 vec4 apart (fewer bank conflicts).
-var<workgroup> As: array<vec4<f32>, BK * BM / 4u>;
-var<workgroup> Bs: array<vec4<f32>, BK * BM / 4u>;
+var<workgroup> As: array<vec4<WT>, BK * BM / 4u>;
+var<workgroup> Bs: array<vec4<WT>, BK * BM / 4u>;
 
 @compute @workgroup_size(16, 16)
 fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
@@ -50,18 +58,18 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
 
     var acc: array<vec4<f32>, TM * V>;
     for (var i = 0u; i < TM * V; i++) { acc[i] = vec4<f32>(0.0); }
-    var a: array<vec4<f32>, V>;
-    var b: array<vec4<f32>, V>;
+    var a: array<vec4<WT>, V>;
+    var b: array<vec4<WT>, V>;
 
     for (var k0 = 0u; k0 < P.k; k0 += BK) {
         for (var j = 0u; j < 4u; j++) {
             let kk = k0 + lk + j;
             var av = 0.0;
-            var bv = 0.0;
+            var bv: WT = 0.0;
             if a_ok && kk < P.k { av = X[abase + kk]; }
             if b_ok && kk < P.k { bv = W[bbase + kk]; }
             let s = (lk + j) * (BM / 4u) + lr / 4u;
-            As[s][lr % 4u] = av;
+            As[s][lr % 4u] = WT(av);
             Bs[s][lr % 4u] = bv;
         }
         workgroupBarrier();
@@ -73,7 +81,7 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             for (var v = 0u; v < V; v++) {
                 for (var r = 0u; r < 4u; r++) {
                     for (var u = 0u; u < V; u++) {
-                        acc[(v * 4u + r) * V + u] += a[v][r] * b[u];
+                        acc[(v * 4u + r) * V + u] += f32(a[v][r]) * vec4<f32>(b[u]);
                     }
                 }
             }
@@ -99,9 +107,9 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
                     if has_bias { y += B[c]; }
                     y = activate(y, act);
                     let o = obase + c;
-                    if res == 1u { y = O[o] + y; }
-                    if res == 2u { y = O[o] + G[gbase + c] * y; }
-                    O[o] = y;
+                    if res == 1u { y = f32(O[o]) + y; }
+                    if res == 2u { y = f32(O[o]) + G[gbase + c] * y; }
+                    O[o] = OT(y);
                 }
             }
         }

@@ -2,9 +2,13 @@
 //! tested against each other. All calls are batched over envs (E) and candidates (N);
 //! buffers are row-major f32.
 pub mod cpu;
+pub mod cpu_precision;
 pub mod forward;
 pub mod gpu;
+pub mod precision;
 pub mod select;
+
+pub use precision::Precision;
 
 use crate::model::config::ModelConfig;
 use crate::{Error, Result};
@@ -93,6 +97,10 @@ pub struct BackendInfo {
 pub trait WorldModel {
     fn describe(&self) -> BackendInfo;
     fn config(&self) -> &ModelConfig;
+    /// The precision its GEMMs and attention run in (f32 unless the backend says otherwise).
+    fn precision(&self) -> Precision {
+        Precision::F32
+    }
     /// `[B,H,W,3]` u8 -> `[B,D]` latents (encoder + projector).
     fn encode(&mut self, frames: &Frames) -> Result<Latents>;
     /// Terminal low-level costs `[E,N]` of normalized action-block candidates `[E,N,h,A]`

@@ -1,6 +1,7 @@
 //! Choosing a backend from `--backend cpu|gpu|auto`: `auto` takes the GPU when an adapter
 //! opens and otherwise falls back to the CPU backend, saying why.
 use super::cpu::CpuBackend;
+use super::cpu_precision::{self, Bf16Support};
 use super::gpu::{GpuBackend, GpuOptions};
 use super::WorldModel;
 use crate::model::load::LoadedWeights;
@@ -19,17 +20,42 @@ pub struct Opened {
     pub note: Option<String>,
 }
 
-/// `threads` is the CPU backend's thread count (0 = all cores).
+/// `threads` is the CPU backend's thread count (0 = all cores); `gpu.precision` is the
+/// precision either backend must run (the CPU backend refuses all but f32).
 pub fn open(choice: Choice, weights: &LoadedWeights, threads: usize, gpu: GpuOptions) -> Result<Opened> {
+    let cpu = |threads| -> Result<CpuBackend> {
+        cpu_precision::check(gpu.precision, Bf16Support::detect())?;
+        CpuBackend::new(weights, threads)
+    };
     match choice {
-        Choice::Cpu => Ok(Opened { backend: Box::new(CpuBackend::new(weights, threads)?), note: None }),
-        Choice::Gpu => Ok(Opened { backend: Box::new(GpuBackend::new(weights, gpu)?), note: None }),
-        Choice::Auto => match GpuBackend::new(weights, gpu) {
+        Choice::Cpu => Ok(Opened { backend: Box::new(cpu(threads)?), note: None }),
+        Choice::Gpu => Ok(Opened { backend: Box::new(GpuBackend::new(weights, gpu.clone())?), note: None }),
+        Choice::Auto => match GpuBackend::new(weights, gpu.clone()) {
             Ok(g) => Ok(Opened { backend: Box::new(g), note: None }),
-            Err(e) => Ok(Opened {
-                backend: Box::new(CpuBackend::new(weights, threads)?),
-                note: Some(format!("--backend auto: no usable GPU ({e}); using the CPU backend")),
-            }),
+            Err(e) => {
+                let c = cpu(threads).map_err(|c| crate::Error::input(format!("--backend auto: no usable GPU ({e}), and {c}")))?;
+                Ok(Opened { backend: Box::new(c), note: Some(format!("--backend auto: no usable GPU ({e}); using the CPU backend")) })
+            }
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::backend::Precision;
+    use crate::model::config::ModelConfig;
+    use crate::model::init::random_params;
+
+    #[test]
+    fn the_cpu_backend_refuses_reduced_precisions_with_the_reason() {
+        let cfg = ModelConfig::tiny();
+        let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg, dtypes: Default::default() };
+        let at = |precision| open(Choice::Cpu, &w, 1, GpuOptions { precision, ..Default::default() });
+        assert_eq!(at(Precision::F32).unwrap().backend.precision(), Precision::F32);
+        let e = at(Precision::Bf16).err().expect("bf16 is refused").to_string();
+        assert!(e.contains("bf16 path is not built yet") && e.contains(&Bf16Support::detect().describe()), "{e}");
+        let e = at(Precision::F16).err().expect("f16 is refused").to_string();
+        assert!(e.contains("f32 only") && e.contains("--backend gpu"), "{e}");
     }
 }

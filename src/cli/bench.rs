@@ -80,6 +80,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     };
     let mut be: Box<dyn WorldModel> = match a.engine.backend {
         BackendKind::Cpu => {
+            hilewm::backend::cpu_precision::check(a.engine.precision, hilewm::backend::cpu_precision::Bf16Support::detect())?;
             let mut c = CpuBackend::new(&w, threads)?;
             c.block = a.cpu_block;
             if a.no_savings {
@@ -91,7 +92,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         _ => a.engine.open(&w)?,
     };
     let info = be.describe();
-    println!("backend: {} ({})", info.backend, info.device);
+    println!("backend: {} ({}), precision {}", info.backend, info.device, be.precision());
     let opts = BenchOptions {
         images: a.images,
         samples: a.samples,
@@ -110,7 +111,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut figs = if a.solves_only {
         Vec::new()
     } else if info.backend == "gpu" {
-        super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops)?
+        super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops, a.engine.precision)?
     } else {
         bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?
     };
@@ -135,7 +136,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         println!("predictor at {:.0} % of the GEMM ceiling", 100.0 * p / c);
     }
     if let Some(p) = &a.out {
-        let json = serde_json::json!({"backend": info.backend, "device": info.device, "preset": a.preset, "figures": figs});
+        let json = serde_json::json!({"backend": info.backend, "device": info.device, "precision": be.precision(), "preset": a.preset, "figures": figs});
         hilewm::outfile::write_atomic(p, serde_json::to_string_pretty(&json)?.as_bytes())?;
         println!("wrote {}", p.display());
     }

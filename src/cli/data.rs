@@ -6,7 +6,8 @@ use hilewm::data::read_dataset;
 use hilewm::eval::run::EvalData;
 use super::shipped;
 use hilewm::eval::Variant;
-use hilewm::eval::identity::{binary, fingerprint, Identity, PRECISION};
+use hilewm::backend::Precision;
+use hilewm::eval::identity::{binary, fingerprint, Identity};
 use std::path::{Path, PathBuf};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -95,8 +96,8 @@ impl RunInputs {
         Ok(hilewm::outfile::check_output(out, &self.list())?)
     }
 
-    /// The identity of a run on these inputs with a backend of kind `backend`.
-    pub fn identity(&self, backend: &str) -> Result<Identity> {
+    /// The identity of a run on these inputs with a backend of kind `backend` at `precision`.
+    pub fn identity(&self, backend: &str, precision: Precision) -> Result<Identity> {
         let fp = |p: &Option<PathBuf>| p.as_deref().map(fingerprint).transpose();
         Ok(Identity {
             weights: fp(&self.weights)?,
@@ -104,7 +105,7 @@ impl RunInputs {
             dataset: fingerprint(&self.dataset)?,
             bank: fp(&self.bank)?,
             binary: binary(),
-            precision: PRECISION.into(),
+            precision: precision.name().into(),
             backend: backend.into(),
         })
     }

@@ -3,6 +3,7 @@ use anyhow::{bail, Context, Result};
 use hilewm::outfile::check_output;
 use clap::{Args, Subcommand, ValueEnum};
 use hilewm::backend::forward::forward;
+use hilewm::backend::Precision;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
@@ -20,7 +21,7 @@ pub enum BackendKind {
     Auto,
 }
 
-/// `--backend` and `--threads`, shared by every command that runs a model.
+/// `--backend`, `--threads` and `--precision`, shared by every command that runs a model.
 #[derive(Args, Clone, Copy, Debug)]
 pub struct EngineArgs {
     #[arg(long, value_enum, default_value = "cpu")]
@@ -28,11 +29,20 @@ pub struct EngineArgs {
     /// CPU threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// f32, bf16 or f16 GEMM and attention operands (f32 accumulation either way). f16 runs on
+    /// the GPU backend where the adapter has shader-f16; the CPU backend runs f32 only.
+    #[arg(long, default_value = "f32", value_parser = parse_precision)]
+    pub precision: Precision,
+}
+
+/// `--precision` values.
+pub fn parse_precision(s: &str) -> std::result::Result<Precision, String> {
+    Precision::parse(s).map_err(|e| e.to_string())
 }
 
 impl EngineArgs {
     pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
-        self.backend.open(w, self.threads())
+        self.backend.open(w, self.threads(), self.precision)
     }
 
     /// `--threads` made usable (0 = all cores; more than the cores is capped, saying so).
@@ -51,15 +61,15 @@ pub fn cpu_threads(requested: usize) -> usize {
 }
 
 impl BackendKind {
-    /// Opens the backend; `auto`'s fallback note is printed.
-    pub fn open(self, w: &LoadedWeights, threads: usize) -> Result<Box<dyn hilewm::backend::WorldModel>> {
+    /// Opens the backend at `precision`; `auto`'s fallback note is printed.
+    pub fn open(self, w: &LoadedWeights, threads: usize, precision: Precision) -> Result<Box<dyn hilewm::backend::WorldModel>> {
         use hilewm::backend::select::{open, Choice};
         let c = match self {
             BackendKind::Cpu => Choice::Cpu,
             BackendKind::Gpu => Choice::Gpu,
             BackendKind::Auto => Choice::Auto,
         };
-        let o = open(c, w, threads, Default::default())?;
+        let o = open(c, w, threads, hilewm::backend::gpu::GpuOptions { precision, ..Default::default() })?;
         if let Some(n) = o.note {
             eprintln!("{n}");
         }

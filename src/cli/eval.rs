@@ -84,6 +84,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     if staged {
         cfg.staged = true;
     }
+    // A reduced --precision is recorded in the cell (f32 leaves it as the config says).
+    if engine.precision != hilewm::backend::Precision::F32 {
+        cfg.precision = engine.precision;
+    }
     cfg.validate()?;
     let seeds = if seeds.is_empty() { vec![cfg.seed] } else { seeds };
     hilewm::eval::sweep::check_seeds(&seeds).context("--seeds")?;
@@ -127,7 +131,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     };
     let mut appender = None;
     if let Some((path, _, resume)) = &results {
-        let identity = inputs.identity(&be.as_ref().map_or_else(|| "simulator".to_string(), |b| b.describe().backend))?;
+        let (kind, precision) = be.as_ref().map_or_else(|| ("simulator".to_string(), hilewm::backend::Precision::F32), |b| (b.describe().backend, b.precision()));
+        let identity = inputs.identity(&kind, precision)?;
         sweep::check_identity(path, resume, &identity)?;
         appender = Some(Appender::open(path, &Header::of_run(&grid, identity), resume)?);
     }

@@ -6,7 +6,7 @@ use hilewm::backend::gpu::device::{choose, forced_adapter};
 use hilewm::backend::gpu::bench::{gemm_gflops, known_fp32_peak_tflops};
 use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuContext, GpuOptions};
 use hilewm::eval::bench::Figure;
-use hilewm::backend::{CandShape, Frames, Latents, WorldModel};
+use hilewm::backend::{CandShape, Frames, Latents, Precision, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::load::LoadedWeights;
@@ -53,6 +53,9 @@ pub struct ProfileArgs {
     horizon: usize,
     #[arg(long)]
     adapter: Option<String>,
+    /// f32 or f16 GEMM and attention operands (f16 needs shader-f16).
+    #[arg(long, default_value = "f32", value_parser = super::engine::parse_precision)]
+    precision: Precision,
     /// Chrome trace JSON (open in Perfetto or chrome://tracing).
     #[arg(long, default_value = "gpu-profile.json")]
     trace: PathBuf,
@@ -72,10 +75,15 @@ pub struct ParityArgs {
     high_horizon: usize,
     #[arg(long, default_value_t = 2)]
     images: usize,
-    #[arg(long, default_value_t = 1e-4)]
-    tol: f64,
+    /// Largest relative error allowed (default 1e-4 in f32, 2e-2 in f16).
+    #[arg(long)]
+    tol: Option<f64>,
     #[arg(long)]
     adapter: Option<String>,
+    /// The GPU's precision. Below f32 it is also compared with the GPU in f32, and both
+    /// comparisons use max |a - b| / max |b| per tensor (the f16 accuracy contract).
+    #[arg(long, default_value = "f32", value_parser = super::engine::parse_precision)]
+    precision: Precision,
     /// CPU threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -95,67 +103,90 @@ fn rel_err(g: &[f32], c: &[f32]) -> f64 {
     g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs() / (b.abs() as f64).max(0.01 * scale)).fold(0.0, f64::max)
 }
 
+/// max |g - c| / max |c|: one number per tensor, the reduced-precision contract's measure.
+fn tensor_rel_err(g: &[f32], c: &[f32]) -> f64 {
+    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
+    g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs()).fold(0.0, f64::max) / scale
+}
+
+/// One `WorldModel` call of the parity run, on any backend.
+type Call<'a> = Box<dyn Fn(&mut dyn WorldModel) -> hilewm::Result<Vec<f32>> + 'a>;
+
 fn parity(a: ParityArgs) -> Result<()> {
-    let ParityArgs { preset, envs, samples, horizon, high_horizon: hh, images, tol, adapter, threads } = a;
+    let ParityArgs { preset, envs, samples, horizon, high_horizon: hh, images, tol, adapter, precision, threads } = a;
     use hilewm::backend::cpu::CpuBackend;
     use hilewm::backend::ChunkShape;
     if envs == 0 || samples == 0 || horizon == 0 || hh == 0 || images == 0 {
         bail!("--envs, --samples, --horizon, --high-horizon and --images must be > 0");
     }
+    let reduced = precision != Precision::F32;
+    let tol = tol.unwrap_or(if reduced { 2e-2 } else { 1e-4 });
     let cfg = ModelConfig::preset(&preset)?;
     let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg.clone(), dtypes: Default::default() };
-    let mut gpu = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
+    let ctx = GpuContext::open(adapter.as_deref())?;
+    let mut gpu = GpuBackend::with_context(ctx.clone(), &w, GpuOptions { adapter: adapter.clone(), precision, ..Default::default() })?;
+    let mut gpu32 = if reduced { Some(GpuBackend::with_context(ctx, &w, GpuOptions { adapter, ..Default::default() })?) } else { None };
     let mut cpu = CpuBackend::new(&w, super::engine::cpu_threads(threads))?;
-    println!("gpu: {}\ncpu: {}", gpu.describe().device, cpu.describe().device);
+    println!("gpu: {} ({precision})\ncpu: {}", gpu.describe().device, cpu.describe().device);
     let d = cfg.latent_dim();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut r = |n: usize, s: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-s..s)).collect() };
-    let ctx = Latents::new(envs, d, r(envs * d, 1.0))?;
+    let ctx_l = Latents::new(envs, d, r(envs * d, 1.0))?;
     let goal = Latents::new(envs, d, r(envs * d, 1.0))?;
-    let mut worst = 0.0f64;
-    let mut report = |what: &str, g: &[f32], c: &[f32], secs: (f64, f64)| {
-        let e = rel_err(g, c);
-        worst = worst.max(e);
-        println!("{what:<16} rel err {e:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", secs.0 * 1e3, secs.1 * 1e3);
-    };
-    let time = |f: &mut dyn FnMut() -> hilewm::Result<Vec<f32>>| -> hilewm::Result<(Vec<f32>, f64)> {
-        let t = std::time::Instant::now();
-        let v = f()?;
-        Ok((v, t.elapsed().as_secs_f64()))
-    };
     let shape = CandShape { envs, cands: samples, horizon, dim: cfg.block_dim() };
     let acts = r(shape.len(), 1.5);
-    let (g, tg) = time(&mut || gpu.low_costs(&ctx, &goal, &acts, shape))?;
-    let (c, tc) = time(&mut || cpu.low_costs(&ctx, &goal, &acts, shape))?;
-    report("low_costs", &g, &c, (tg, tc));
-    let (g, tg) = time(&mut || gpu.low_rollout(&ctx, &acts, shape).map(|l| l.data))?;
-    let (c, tc) = time(&mut || cpu.low_rollout(&ctx, &acts, shape).map(|l| l.data))?;
-    report("low_rollout", &g, &c, (tg, tc));
+    let (ctx_l, goal, acts) = (&ctx_l, &goal, &acts);
+    let mut calls: Vec<(&str, Call)> = vec![
+        ("low_costs", Box::new(move |b| b.low_costs(ctx_l, goal, acts, shape))),
+        ("low_rollout", Box::new(move |b| b.low_rollout(ctx_l, acts, shape).map(|l| l.data))),
+    ];
     if let Some(h) = cfg.high.as_ref() {
-        let shape = CandShape { envs, cands: samples, horizon: hh, dim: h.macro_encoder.latent_dim };
-        let m = r(shape.len(), 1.5);
-        let (g, tg) = time(&mut || gpu.high_costs(&ctx, &goal, &m, shape))?;
-        let (c, tc) = time(&mut || cpu.high_costs(&ctx, &goal, &m, shape))?;
-        report("high_costs", &g, &c, (tg, tc));
-        let (g, tg) = time(&mut || gpu.high_rollout(&ctx, &m, shape).map(|l| l.data))?;
-        let (c, tc) = time(&mut || cpu.high_rollout(&ctx, &m, shape).map(|l| l.data))?;
-        report("high_rollout", &g, &c, (tg, tc));
+        let hs = CandShape { envs, cands: samples, horizon: hh, dim: h.macro_encoder.latent_dim };
+        let m = r(hs.len(), 1.5);
         let cs = ChunkShape { batch: samples, max_len: h.macro_encoder.max_seq_len, dim: cfg.block_dim() };
         let chunks = r(cs.batch * cs.max_len * cs.dim, 1.5);
         let lens: Vec<u32> = (0..cs.batch).map(|i| 1 + (i % cs.max_len) as u32).collect();
-        let (g, tg) = time(&mut || gpu.encode_macros(&chunks, &lens, cs))?;
-        let (c, tc) = time(&mut || cpu.encode_macros(&chunks, &lens, cs))?;
-        report("encode_macros", &g, &c, (tg, tc));
+        let m2 = m.clone();
+        calls.push(("high_costs", Box::new(move |b| b.high_costs(ctx_l, goal, &m, hs))));
+        calls.push(("high_rollout", Box::new(move |b| b.high_rollout(ctx_l, &m2, hs).map(|l| l.data))));
+        calls.push(("encode_macros", Box::new(move |b| b.encode_macros(&chunks, &lens, cs))));
     }
     let s = cfg.encoder.image_size();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
     let frames = Frames { count: images, height: s, width: s, data: (0..images * s * s * 3).map(|_| rng.random::<u8>()).collect() };
-    let (g, tg) = time(&mut || gpu.encode(&frames).map(|l| l.data))?;
-    let (c, tc) = time(&mut || cpu.encode(&frames).map(|l| l.data))?;
-    report("encode", &g, &c, (tg, tc));
-    println!("worst relative error {worst:.2e} (tolerance {tol:.0e}); first GPU calls include pipeline compilation");
+    calls.push(("encode", Box::new(move |b| b.encode(&frames).map(|l| l.data))));
+    let time = |call: &Call, b: &mut dyn WorldModel| -> hilewm::Result<(Vec<f32>, f64)> {
+        let t = std::time::Instant::now();
+        let v = call(b)?;
+        Ok((v, t.elapsed().as_secs_f64()))
+    };
+    let mut worst = 0.0f64;
+    for (what, call) in &calls {
+        let (g, tg) = time(call, &mut gpu)?;
+        let (c, tc) = time(call, &mut cpu)?;
+        match gpu32.as_mut() {
+            None => {
+                let e = rel_err(&g, &c);
+                worst = worst.max(e);
+                println!("{what:<16} rel err {e:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", tg * 1e3, tc * 1e3);
+            }
+            Some(g32) => {
+                let (f, tf) = time(call, g32)?;
+                let (ef, ec) = (tensor_rel_err(&g, &f), tensor_rel_err(&g, &c));
+                worst = worst.max(ef).max(ec);
+                println!(
+                    "{what:<16} {precision} vs gpu f32 {ef:.2e}   vs cpu f32 {ec:.2e}   gpu {precision} {:>8.1} ms   gpu f32 {:>8.1} ms   cpu {:>8.1} ms",
+                    tg * 1e3,
+                    tf * 1e3,
+                    tc * 1e3
+                );
+            }
+        }
+    }
+    let measure = if reduced { "max |a-b| / max |b| per tensor" } else { "elementwise, floor 1% of the tensor's max" };
+    println!("worst relative error {worst:.2e} ({measure}; tolerance {tol:.0e}); first GPU calls include pipeline compilation");
     if worst > tol {
-        bail!("GPU and CPU backends disagree: relative error {worst:.2e} > {tol:.0e}");
+        bail!("GPU ({precision}) and the f32 references disagree: relative error {worst:.2e} > {tol:.0e}");
     }
     Ok(())
 }
@@ -183,7 +214,7 @@ fn info(adapter: Option<String>) -> Result<()> {
 }
 
 fn profile(a: ProfileArgs) -> Result<()> {
-    let ProfileArgs { preset, weights, level, envs, samples, horizon, adapter, trace } = a;
+    let ProfileArgs { preset, weights, level, envs, samples, horizon, adapter, precision, trace } = a;
     if envs == 0 || samples == 0 || horizon == 0 {
         bail!("--envs, --samples and --horizon must be > 0");
     }
@@ -195,8 +226,8 @@ fn profile(a: ProfileArgs) -> Result<()> {
             LoadedWeights { config: cfg, params, dtypes: Default::default() }
         }
     };
-    let mut be = GpuBackend::new(&w, GpuOptions { adapter, ..Default::default() })?;
-    println!("device: {}", be.describe().device);
+    let mut be = GpuBackend::new(&w, GpuOptions { adapter, precision, ..Default::default() })?;
+    println!("device: {} ({precision})", be.describe().device);
     let cfg = be.config().clone();
     let d = cfg.latent_dim();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
@@ -250,17 +281,18 @@ fn profile(a: ProfileArgs) -> Result<()> {
 /// The GEMM kernel alone at predictor shapes on the chosen adapter (for `bench --backend
 /// gpu`): one figure per shape, `gemm-ceiling` (their FLOP-weighted mean) and, where the
 /// adapter's fp32 peak is known or given, the fraction of it.
-pub fn gemm_figures(rows: usize, shapes: &[(usize, usize)], peak_tflops: Option<f64>) -> Result<Vec<Figure>> {
+pub fn gemm_figures(rows: usize, shapes: &[(usize, usize)], peak_tflops: Option<f64>, precision: Precision) -> Result<Vec<Figure>> {
     let ctx = GpuContext::open(None)?;
     let name = ctx.dev.summary.label();
+    let elem = ctx.dev.operands(precision)?;
     let mut figs = Vec::new();
     let mut mean = f64::NAN;
-    for (shape, g) in gemm_gflops(&ctx, rows, shapes)? {
+    for (shape, g) in gemm_gflops(&ctx, rows, shapes, elem)? {
         match shape {
-            Some((r, i, o)) => figs.push(Figure { name: format!("gpu-gemm-{r}x{i}x{o}"), value: g, unit: "GFLOP/s".into(), note: "WGSL register-tiled GEMM".into() }),
+            Some((r, i, o)) => figs.push(Figure { name: format!("gpu-gemm-{r}x{i}x{o}"), value: g, unit: "GFLOP/s".into(), note: format!("WGSL register-tiled GEMM, {precision} operands") }),
             None => {
                 mean = g;
-                figs.push(Figure { name: "gemm-ceiling".into(), value: g, unit: "GFLOP/s".into(), note: "GPU GEMM kernel, FLOP-weighted over the predictor's shapes".into() });
+                figs.push(Figure { name: "gemm-ceiling".into(), value: g, unit: "GFLOP/s".into(), note: format!("GPU GEMM kernel ({precision} operands, f32 accumulation), FLOP-weighted over the predictor's shapes") });
             }
         }
     }

@@ -11,6 +11,7 @@ use hilewm::eval::inflight::Watch;
 use hilewm::eval::slurm::ShardPlan;
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{presets, video, CellConfig, Variant};
+use hilewm::backend::Precision;
 use hilewm::model::load::LoadedWeights;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -150,7 +151,13 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides: CellConfig::parse_sets(&sets)? };
+    let mut overrides = CellConfig::parse_sets(&sets)?;
+    // A reduced --precision is recorded in every cell (f32, the default, leaves the cells as
+    // they are, so their keys stay those of f32 results).
+    if engine.precision != Precision::F32 {
+        overrides.insert("precision".into(), toml::Value::String(engine.precision.name().into()));
+    }
+    let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides };
     let g = sweep::load(&grid, &opts)?;
     let (si, sn) = match &shard {
         Some(s) => sweep::parse_shard(s)?,
@@ -203,7 +210,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         bail!("--weights is required: {} pending cells need it", todo.iter().filter(|c| c.config.variant != Variant::Flat || flat_weights.is_none()).count());
     }
     let ds = data.load()?;
-    let identity = inputs.identity(&models.backend_kind())?;
+    let identity = inputs.identity(&models.backend_kind(), models.precision())?;
     sweep::check_identity(&out, &resume, &identity)?;
     sweep::check_all(&todo, &mut models, &ds)?;
     let mut app = Appender::open(&out, &Header::of_run(&g, identity), &resume)?;

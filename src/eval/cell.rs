@@ -1,6 +1,6 @@
 //! One evaluation cell: variant + planner config + offset d + seed, its E episodes run in
 //! lockstep through one backend, one record per episode and a summary.
-use crate::backend::{Frames, Latents, WorldModel};
+use crate::backend::{Frames, Latents, Precision, WorldModel};
 use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
 use super::retire::Retiring;
 use crate::plan::policy::{Episodes, PlanCounts, Policy};
@@ -93,6 +93,11 @@ pub struct CellConfig {
     /// episode for its whole budget); not serialized when off, so cells keep their hashes.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub retire_solved: bool,
+    /// The precision of the model's GEMMs and attention (`--precision`), so a result says what
+    /// it ran in and an f16 cell never resumes an f32 one (its key differs). Not serialized
+    /// when f32, so f32 cells keep their hashes.
+    #[serde(default, skip_serializing_if = "Precision::is_f32")]
+    pub precision: Precision,
 }
 
 impl CellConfig {
@@ -111,6 +116,7 @@ impl CellConfig {
             stage_duration: None,
             simulator: false,
             retire_solved: false,
+            precision: Precision::F32,
         }
     }
 

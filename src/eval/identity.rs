@@ -6,9 +6,6 @@ use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The arithmetic every backend computes in today (a precision option will fill this slot).
-pub const PRECISION: &str = "f32";
-
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Identity {
     /// Fingerprint of the model file of the hierarchical (and, without a flat model, every) cell.
@@ -21,6 +18,7 @@ pub struct Identity {
     pub bank: Option<String>,
     /// `hilewm VERSION`.
     pub binary: String,
+    /// The backend's `--precision` ("f32" for the simulator).
     pub precision: String,
     /// "cpu" or "gpu".
     pub backend: String,
@@ -85,7 +83,7 @@ mod tests {
         assert_eq!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
         std::fs::write(&b, b"other").unwrap();
         assert_ne!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
-        let id = Identity { weights: Some("w1".into()), flat_weights: None, dataset: "d".into(), bank: None, binary: binary(), precision: PRECISION.into(), backend: "cpu".into() };
+        let id = Identity { weights: Some("w1".into()), flat_weights: None, dataset: "d".into(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into() };
         let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
         assert!(id.differences(&id).is_empty());
         assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);

@@ -78,6 +78,9 @@ impl WorldModel for Retiring<'_> {
     fn config(&self) -> &ModelConfig {
         self.inner.config()
     }
+    fn precision(&self) -> crate::backend::Precision {
+        self.inner.precision()
+    }
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
         self.inner.encode(frames)
     }

@@ -53,6 +53,14 @@ impl EvalData {
 pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<Vec<EvalEpisode>> {
     let ds = &data.episodes;
     cfg.validate()?;
+    if cfg.precision != wm.precision() {
+        return Err(Error::config(format!(
+            "the cell asks for precision {} but the backend runs {}: pass --precision {}",
+            cfg.precision,
+            wm.precision(),
+            cfg.precision
+        )));
+    }
     if cfg.variant.hierarchical() && wm.config().high.is_none() {
         return Err(Error::input(format!(
             "variant {} needs high-level weights (p_hi and g): the model file holds a LeWM only; load a Hi-LeWM file",

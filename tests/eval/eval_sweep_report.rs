@@ -158,6 +158,22 @@ fn cell_keys_are_stable_and_tell_configs_apart() {
 }
 
 #[test]
+fn a_reduced_precision_is_recorded_in_the_cell_and_its_key() {
+    use hilewm::backend::Precision;
+    let c = presets::find("pusht-d25").unwrap().cell(Variant::Flat).unwrap();
+    // f32 is not written, so every f32 cell keeps the key it had before precisions existed.
+    assert!(!serde_json::to_string(&c).unwrap().contains("precision"));
+    let f16 = CellConfig { precision: Precision::F16, ..c.clone() };
+    assert_ne!(cell_key(&c), cell_key(&f16), "an f16 result never resumes an f32 cell");
+    let back: CellConfig = serde_json::from_str(&serde_json::to_string(&f16).unwrap()).unwrap();
+    assert_eq!(back.precision, Precision::F16);
+    // As an override (what `--precision f16` adds to a sweep's grid).
+    let set = c.with_overrides(&CellConfig::parse_sets(&["precision=f16".into()]).unwrap()).unwrap();
+    assert_eq!(cell_key(&set), cell_key(&f16));
+    assert!(c.with_overrides(&CellConfig::parse_sets(&["precision=f8".into()]).unwrap()).is_err());
+}
+
+#[test]
 fn a_cut_last_line_is_reported_and_left_out() {
     let dir = std::env::temp_dir().join(format!("hilewm-sweep-unit-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

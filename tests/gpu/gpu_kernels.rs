@@ -11,7 +11,7 @@ const TOL: f64 = 1e-4;
 
 /// Reference y = epilogue(x W^T) with the same row maps.
 #[allow(clippy::too_many_arguments)]
-fn gemm_ref(p: &GemmParams, x: &[f32], w: &[f32], b: &[f32], g: &[f32], out0: &[f32], act: Act) -> Vec<f64> {
+pub(crate) fn gemm_ref(p: &GemmParams, x: &[f32], w: &[f32], b: &[f32], g: &[f32], out0: &[f32], act: Act) -> Vec<f64> {
     let mut out: Vec<f64> = out0.iter().map(|v| *v as f64).collect();
     for r in 0..p.m as usize {
         let xb = p.xmap.apply(r) * p.ldx as usize + p.x_col as usize;
@@ -202,7 +202,7 @@ fn layernorm_more_rows_than_one_grid_dimension() {
 
 /// Reference attention with the kernel's addressing (causal / key lengths).
 #[allow(clippy::needless_range_loop)]
-fn attn_ref(p: &AttnParams, qkv: &[f32], lens: &[u32]) -> Vec<f64> {
+pub(crate) fn attn_ref(p: &AttnParams, qkv: &[f32], lens: &[u32]) -> Vec<f64> {
     let (dh, ld) = (p.dh as usize, p.ld as usize);
     let mut out = vec![0.0; p.seqs as usize * p.tq as usize * p.ldo as usize];
     for s in 0..p.seqs as usize {

@@ -6,6 +6,7 @@ mod fixture_support;
 mod gpu_support;
 mod gpu_backend;
 mod gpu_kernels;
+mod gpu_f16;
 mod gpu_parity;
 mod gpu_eval_e2e;
 mod eval_sweep_gpu;

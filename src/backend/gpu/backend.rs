@@ -6,7 +6,9 @@ use super::encoders::{self, EncoderArena};
 use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
 use super::weights::{GEncoder, GModel};
 use super::program::Program;
+use super::kernels::Elem;
 use super::GpuContext;
+use crate::backend::precision::Precision;
 use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::load::LoadedWeights;
@@ -30,12 +32,14 @@ pub struct GpuOptions {
     pub memory_budget: u64,
     /// Upper bound on rows per chunk (None: `HILEWM_GPU_CHUNK` or no bound).
     pub max_chunk: Option<usize>,
+    /// f32, or f16 GEMM / attention operands (needs shader-f16); bf16 is refused.
+    pub precision: Precision,
 }
 
 impl Default for GpuOptions {
     fn default() -> Self {
         let mib = std::env::var(MEMORY_ENV).ok().and_then(|v| v.parse::<u64>().ok()).filter(|&m| m > 0).unwrap_or(1024);
-        GpuOptions { adapter: None, memory_budget: mib << 20, max_chunk: None }
+        GpuOptions { adapter: None, memory_budget: mib << 20, max_chunk: None, precision: Precision::F32 }
     }
 }
 
@@ -150,7 +154,8 @@ impl GpuBackend {
     /// On an already open device (tests share one).
     pub fn with_context(ctx: Arc<GpuContext>, weights: &LoadedWeights, opts: GpuOptions) -> Result<Self> {
         weights.config.validate()?;
-        let model = GModel::upload(&ctx, &weights.config, &weights.params);
+        let elem = ctx.dev.operands(opts.precision)?;
+        let model = GModel::upload(&ctx, &weights.config, &weights.params, elem);
         ctx.dev.take_errors()?;
         Ok(GpuBackend { ctx, model, opts, low: CallCache::default(), high: CallCache::default(), vit: CallCache::default(), mac: CallCache::default() })
     }
@@ -249,6 +254,13 @@ impl GpuBackend {
         c.run(&[prog], Some((&ob, out_bytes)))
     }
 
+    fn precision_note(&self) -> String {
+        match self.model.elem {
+            Elem::F32 => "f32".into(),
+            Elem::F16 => "f16 GEMM and attention operands, f32 accumulation, norms, softmax, residuals, activations and costs".into(),
+        }
+    }
+
     /// Programs cached so far (for tests of reuse).
     pub fn cached_programs(&self) -> usize {
         self.low.programs.len() + self.high.programs.len() + self.vit.programs.len() + self.mac.programs.len()
@@ -262,11 +274,16 @@ impl WorldModel for GpuBackend {
         details.push(("weights".into(), format!("{:.1} MiB resident", self.model.bytes as f64 / (1 << 20) as f64)));
         details.push(("activation budget".into(), format!("{} MiB per chunk", self.opts.memory_budget >> 20)));
         details.push(("pipelines".into(), self.ctx.pipelines.len().to_string()));
+        details.push(("precision".into(), self.precision_note()));
         BackendInfo { backend: "gpu".into(), device: s.label(), details }
     }
 
     fn config(&self) -> &ModelConfig {
         &self.model.config
+    }
+
+    fn precision(&self) -> Precision {
+        self.opts.precision
     }
 
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {

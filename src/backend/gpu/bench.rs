@@ -1,7 +1,7 @@
 //! The GEMM kernel alone at given shapes (the predictor's), as GFLOP/s, and the fraction of a
 //! device's fp32 peak. Timing: many dispatches in one submit, wall clock around submit+wait,
 //! so per-submit overhead is amortised; repetitions adapt to the device's speed.
-use super::kernels::GemmParams;
+use super::kernels::{Elem, GemmParams};
 use super::program::ProgramBuilder;
 use super::GpuContext;
 use crate::Result;
@@ -26,12 +26,13 @@ pub fn known_fp32_peak_tflops(adapter: &str) -> Option<f64> {
     table.iter().find(|(k, _)| a.contains(k)).map(|(_, v)| *v)
 }
 
-/// GFLOP/s of `y[rows, dout] = x[rows, din] W^T + b` for each `(din, dout)`, then the
-/// FLOP-weighted mean as the last entry (`shape` None).
 /// (rows, in, out) of one measured GEMM; None for the FLOP-weighted mean.
 pub type GemmShape = Option<(usize, usize, usize)>;
 
-pub fn gemm_gflops(ctx: &GpuContext, rows: usize, shapes: &[(usize, usize)]) -> Result<Vec<(GemmShape, f64)>> {
+/// GFLOP/s of `y[rows, dout] = x[rows, din] W^T + b` for each `(din, dout)`, then the
+/// FLOP-weighted mean as the last entry (`shape` None); the weights and operand tiles in
+/// `elem` (f16 needs the device's shader-f16).
+pub fn gemm_gflops(ctx: &GpuContext, rows: usize, shapes: &[(usize, usize)], elem: Elem) -> Result<Vec<(GemmShape, f64)>> {
     let mut out = Vec::new();
     let (mut tf, mut tt) = (0.0, 0.0);
     for &(din, dout) in shapes {
@@ -42,7 +43,7 @@ pub fn gemm_gflops(ctx: &GpuContext, rows: usize, shapes: &[(usize, usize)]) -> 
         let p = GemmParams::new(rows, dout, din).with_flags(true, super::kernels::Act::None, super::kernels::Residual::None);
         let flops = 2.0 * (rows * din * dout) as f64;
         let prog = |reps: usize| {
-            let mut pb = ProgramBuilder::new(ctx);
+            let mut pb = ProgramBuilder::with_operands(ctx, elem);
             pb.stage("bench.gemm");
             for _ in 0..reps {
                 pb.gemm(p, &x, &w, Some(&b), None, &y);

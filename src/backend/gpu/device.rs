@@ -2,6 +2,8 @@
 //! `--adapter NAME` / `HILEWM_ADAPTER` force one by (case-insensitive) substring of
 //! "name (backend)". The instance reads `WGPU_BACKEND`, so `WGPU_BACKEND=vulkan|gl` picks
 //! between lavapipe and llvmpipe, which share the name "llvmpipe".
+use super::kernels::Elem;
+use crate::backend::precision::Precision;
 use crate::{Error, Result};
 use std::sync::{Arc, Mutex};
 
@@ -179,6 +181,11 @@ impl GpuDevice {
         Ok(GpuDevice { device, queue, summary: summaries[idx].clone(), limits, features, errors })
     }
 
+    /// The operand element type of `precision` on this device, or why it cannot run it.
+    pub fn operands(&self, precision: Precision) -> Result<Elem> {
+        operands_for(&self.summary.label(), self.features, precision)
+    }
+
     pub fn has_timestamps(&self) -> bool {
         self.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
@@ -198,6 +205,21 @@ impl GpuDevice {
     pub fn wait(&self) -> Result<()> {
         self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| Error::Gpu(format!("device poll failed: {e}")))?;
         Ok(())
+    }
+}
+
+/// The GEMM / attention operand type of `precision` on an adapter `label` with `features`:
+/// f16 needs shader-f16; bf16 has no WGSL type at all.
+pub fn operands_for(label: &str, features: wgpu::Features, precision: Precision) -> Result<Elem> {
+    match precision {
+        Precision::F32 => Ok(Elem::F32),
+        Precision::F16 if features.contains(wgpu::Features::SHADER_F16) => Ok(Elem::F16),
+        Precision::F16 => Err(Error::Gpu(format!(
+            "--precision f16: adapter {label} lacks the shader-f16 feature (wgpu::Features::SHADER_F16), so its shaders cannot hold f16; use --precision f32 or another adapter (hilewm info lists their features)"
+        ))),
+        Precision::Bf16 => Err(Error::Gpu(
+            "--precision bf16: the GPU backend has no bf16 path: WGSL has no bf16 type; its reduced precision is --precision f16 (on an adapter with shader-f16)".into(),
+        )),
     }
 }
 
@@ -257,5 +279,16 @@ mod tests {
         let e = choose(&a, Some("radeon")).unwrap_err().to_string();
         assert!(e.contains("radeon") && e.contains("NVIDIA H100 (Vulkan)"), "{e}");
         assert!(choose(&[], None).unwrap_err().to_string().contains("no GPU adapter"));
+    }
+
+    #[test]
+    fn precisions_map_to_operands_or_say_what_is_missing() {
+        let f16 = wgpu::Features::SHADER_F16;
+        assert_eq!(operands_for("A", wgpu::Features::empty(), Precision::F32).unwrap(), Elem::F32);
+        assert_eq!(operands_for("A", f16, Precision::F16).unwrap(), Elem::F16);
+        let e = operands_for("Old GPU (Gl)", wgpu::Features::empty(), Precision::F16).unwrap_err().to_string();
+        assert!(e.contains("Old GPU (Gl)") && e.contains("shader-f16"), "{e}");
+        let e = operands_for("A", f16, Precision::Bf16).unwrap_err().to_string();
+        assert!(e.contains("WGSL has no bf16 type"), "{e}");
     }
 }

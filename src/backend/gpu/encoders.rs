@@ -10,6 +10,12 @@ fn lin(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residua
     pb.gemm(p, x, &l.w, l.b.as_ref(), None, out);
 }
 
+/// As `lin`, into packed q/k/v rows stored in the program's operand type.
+fn lin_qkv(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, x: &wgpu::Buffer, out: &wgpu::Buffer) {
+    let p = GemmParams::new(rows, l.dout, l.din).with_flags(l.b.is_some(), Act::None, Residual::None);
+    pb.gemm_qkv(p, x, &l.w, l.b.as_ref(), out);
+}
+
 /// As `lin`, writing (and accumulating into) output rows `omap(r)`.
 #[allow(clippy::too_many_arguments)]
 fn lin_mapped(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residual, x: &wgpu::Buffer, out: &wgpu::Buffer, omap: RowMap) {
@@ -82,7 +88,7 @@ pub fn build_vit(ctx: &GpuContext, v: &GVit, proj: &GProj, a: &EncoderArena, pix
     let c = &v.cfg;
     let (t, np, hid) = (c.tokens(), c.tokens() - 1, c.hidden);
     let dout = proj.fc2.dout;
-    let mut pb = ProgramBuilder::new(ctx);
+    let mut pb = ProgramBuilder::with_operands(ctx, v.elem);
     let mut i0 = 0;
     while i0 < count {
         let b = a.cap.min(count - i0);
@@ -103,7 +109,7 @@ pub fn build_vit(ctx: &GpuContext, v: &GVit, proj: &GProj, a: &EncoderArena, pix
         for (li, l) in v.layers.iter().enumerate() {
             pb.stage(format!("encode.layer{li}"));
             pb.norm(NormParams::new(rows, hid, l.ln1.eps).affine(), &a.x, Some(&l.ln1.gb), None, None, &a.x2);
-            lin(&mut pb, &l.qkv, rows, Act::None, Residual::None, &a.x2, &a.qkv);
+            lin_qkv(&mut pb, &l.qkv, rows, &a.x2, &a.qkv);
             // After the last layer's attention only the CLS row matters (as on the CPU).
             let last = li + 1 == nl;
             let mut ap = AttnParams::packed(b, t, c.heads, hid / c.heads);
@@ -137,7 +143,7 @@ pub fn build_vit(ctx: &GpuContext, v: &GVit, proj: &GProj, a: &EncoderArena, pix
 pub fn build_cnn(ctx: &GpuContext, v: &GCnn, proj: &GProj, a: &EncoderArena, pixels: &wgpu::Buffer, out: &wgpu::Buffer, count: usize) -> Program {
     let c = &v.cfg;
     let dout = proj.fc2.dout;
-    let mut pb = ProgramBuilder::new(ctx);
+    let mut pb = ProgramBuilder::with_operands(ctx, v.elem);
     let mut i0 = 0;
     while i0 < count {
         let b = a.cap.min(count - i0);
@@ -168,7 +174,7 @@ pub fn build_cnn(ctx: &GpuContext, v: &GCnn, proj: &GProj, a: &EncoderArena, pix
 pub fn build_macro(ctx: &GpuContext, g: &GMacro, a: &EncoderArena, chunks: &wgpu::Buffer, keys: &wgpu::Buffer, out: &wgpu::Buffer, count: usize, max_len: usize) -> Program {
     let c = &g.cfg;
     let (t, md, dl) = (max_len + 1, c.model_dim, c.latent_dim);
-    let mut pb = ProgramBuilder::new(ctx);
+    let mut pb = ProgramBuilder::with_operands(ctx, g.elem);
     pb.stage("macro_encoder");
     let mut i0 = 0;
     while i0 < count {
@@ -186,7 +192,7 @@ pub fn build_macro(ctx: &GpuContext, g: &GMacro, a: &EncoderArena, chunks: &wgpu
         let rows = b * t;
         for l in &g.layers {
             // post-norm: x = norm1(x + SA(x)); x = norm2(x + FF(x))
-            lin(&mut pb, &l.in_proj, rows, Act::None, Residual::None, &a.x, &a.qkv);
+            lin_qkv(&mut pb, &l.in_proj, rows, &a.x, &a.qkv);
             let mut ap = AttnParams::packed(b, t, c.num_heads, md / c.num_heads).key_lengths();
             ap.lens_off = i0 as u32;
             pb.attention(ap, &a.qkv, Some(keys), &a.att);

@@ -7,13 +7,35 @@ use std::sync::Mutex;
 
 const COMMON: &str = include_str!("../../../shaders/common.wgsl");
 
+/// The element type a kernel stores in its f16-capable bindings. The WGSL sources name
+/// these types by aliases (`alias WT = f32;`); an f16 variant is the same text with the alias
+/// set to f16 and `enable f16;` in front, so both precisions come from one source.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Elem {
+    #[default]
+    F32,
+    F16,
+}
+
+impl Elem {
+    pub fn wgsl(self) -> &'static str {
+        match self {
+            Elem::F32 => "f32",
+            Elem::F16 => "f16",
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
-    Gemm(GemmTile),
+    /// `w`: weights and the staged operand tiles; `out`: the output (f16 only for q/k/v).
+    Gemm { tile: GemmTile, w: Elem, out: Elem },
     Norm,
-    /// Variant: the largest head width it handles (`DH_MAX`, a private array size).
-    Attention(u32),
-    Rows,
+    /// `dh`: the largest head width it handles (`DH_MAX`, a private array size); `kv`: the
+    /// element type of the packed q/k/v rows.
+    Attention { dh: u32, kv: Elem },
+    /// `a`: the element type of the gathered input (f16 when it is an f16 q/k/v cache).
+    Rows { a: Elem },
     Cost,
     Patch,
     ConvCols,
@@ -21,32 +43,62 @@ pub enum Kernel {
 
 impl Kernel {
     pub fn name(&self) -> &'static str {
-        match self {
-            Kernel::Gemm(GemmTile::Small) => "gemm64",
-            Kernel::Gemm(GemmTile::Large) => "gemm128",
-            Kernel::Norm => "layernorm",
-            Kernel::Attention(_) => "attention",
-            Kernel::Rows => "rows",
-            Kernel::Cost => "cost",
-            Kernel::Patch => "patch_embed",
-            Kernel::ConvCols => "conv_cols",
+        let f16 = self.aliases().iter().any(|(_, e)| *e == Elem::F16);
+        match (self, f16) {
+            (Kernel::Gemm { tile: GemmTile::Small, .. }, false) => "gemm64",
+            (Kernel::Gemm { tile: GemmTile::Small, .. }, true) => "gemm64-f16",
+            (Kernel::Gemm { tile: GemmTile::Large, .. }, false) => "gemm128",
+            (Kernel::Gemm { tile: GemmTile::Large, .. }, true) => "gemm128-f16",
+            (Kernel::Norm, _) => "layernorm",
+            (Kernel::Attention { .. }, false) => "attention",
+            (Kernel::Attention { .. }, true) => "attention-f16",
+            (Kernel::Rows { .. }, false) => "rows",
+            (Kernel::Rows { .. }, true) => "rows-f16",
+            (Kernel::Cost, _) => "cost",
+            (Kernel::Patch, _) => "patch_embed",
+            (Kernel::ConvCols, _) => "conv_cols",
         }
     }
 
-    fn source(&self) -> String {
+    /// The element-type aliases of this variant's source and what each is set to.
+    fn aliases(&self) -> Vec<(&'static str, Elem)> {
+        match *self {
+            Kernel::Gemm { w, out, .. } => vec![("WT", w), ("OT", out)],
+            Kernel::Attention { kv, .. } => vec![("KV", kv)],
+            Kernel::Rows { a } => vec![("AT", a)],
+            _ => vec![],
+        }
+    }
+
+    /// Whether the variant needs the device's shader-f16 feature.
+    pub fn needs_f16(&self) -> bool {
+        self.aliases().iter().any(|(_, e)| *e == Elem::F16)
+    }
+
+    pub(crate) fn source(&self) -> String {
         let body = match self {
-            Kernel::Gemm(GemmTile::Small) => include_str!("../../../shaders/gemm.wgsl").to_string(),
-            Kernel::Gemm(GemmTile::Large) => include_str!("../../../shaders/gemm.wgsl")
+            Kernel::Gemm { tile: GemmTile::Small, .. } => include_str!("../../../shaders/gemm.wgsl").to_string(),
+            Kernel::Gemm { tile: GemmTile::Large, .. } => include_str!("../../../shaders/gemm.wgsl")
                 .replace("const TM: u32 = 4u;\nconst BK: u32 = 16u;", "const TM: u32 = 8u;\nconst BK: u32 = 8u;"),
             Kernel::Norm => include_str!("../../../shaders/norm.wgsl").to_string(),
-            Kernel::Attention(dh) => include_str!("../../../shaders/attention.wgsl")
+            Kernel::Attention { dh, .. } => include_str!("../../../shaders/attention.wgsl")
                 .replace("const DH_MAX: u32 = 64u;", &format!("const DH_MAX: u32 = {dh}u;")),
-            Kernel::Rows => include_str!("../../../shaders/rows.wgsl").to_string(),
+            Kernel::Rows { .. } => include_str!("../../../shaders/rows.wgsl").to_string(),
             Kernel::Cost => include_str!("../../../shaders/cost.wgsl").to_string(),
             Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
             Kernel::ConvCols => include_str!("../../../shaders/conv_cols.wgsl").to_string(),
         };
-        format!("{COMMON}\n{body}")
+        let mut src = format!("{COMMON}\n{body}");
+        for (alias, elem) in self.aliases() {
+            if elem != Elem::F32 {
+                src = src.replace(&format!("alias {alias} = f32;"), &format!("alias {alias} = {};", elem.wgsl()));
+            }
+        }
+        if self.needs_f16() {
+            // Must precede every other declaration.
+            src = format!("enable f16;\n{src}");
+        }
+        src
     }
 }
 
@@ -76,8 +128,8 @@ impl GemmTile {
 }
 
 /// Attention variants are compiled for head widths rounded up to a multiple of 16.
-pub fn attention_variant(dim_head: usize) -> Kernel {
-    Kernel::Attention((dim_head.max(1).div_ceil(16) * 16) as u32)
+pub fn attention_variant(dim_head: usize, kv: Elem) -> Kernel {
+    Kernel::Attention { dh: (dim_head.max(1).div_ceil(16) * 16) as u32, kv }
 }
 
 /// Compiled pipelines, created on first use and kept for the device's lifetime.
@@ -112,6 +164,12 @@ impl PipelineCache {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+}
+
+/// f32 values as IEEE half-precision bits (round to nearest even; beyond +-65504 they become
+/// infinite): the one conversion the f16 path uses on the host, at weight upload.
+pub fn to_f16_bits(v: &[f32]) -> Vec<u16> {
+    v.iter().map(|&x| half::f16::from_f32(x).to_bits()).collect()
 }
 
 /// `map(r) = ((r + pre) / div) * mul + ((r + pre) % div) * mm + add` (see common.wgsl).

@@ -76,12 +76,21 @@ pub struct ProgramBuilder<'a> {
     ops: Vec<Pending>,
     align: usize,
     stage: String,
+    /// The operand type: of every GEMM's weights (as uploaded) and of the q/k/v rows that
+    /// `gemm_qkv` writes and `attention` / `rows_qkv` read. Every other buffer is f32.
+    operands: Elem,
 }
 
 impl<'a> ProgramBuilder<'a> {
+    /// A builder of f32 programs.
     pub fn new(ctx: &'a GpuContext) -> Self {
+        Self::with_operands(ctx, Elem::F32)
+    }
+
+    /// A builder whose GEMM weights and q/k/v rows are `operands` (f16 needs shader-f16).
+    pub fn with_operands(ctx: &'a GpuContext, operands: Elem) -> Self {
         let align = ctx.dev.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
-        ProgramBuilder { ctx, params: Vec::new(), ops: Vec::new(), align, stage: "other".into() }
+        ProgramBuilder { ctx, params: Vec::new(), ops: Vec::new(), align, stage: "other".into(), operands }
     }
 
     /// Stage name that the following dispatches are attributed to in profiles.
@@ -106,11 +115,24 @@ impl<'a> ProgramBuilder<'a> {
 
     #[allow(clippy::too_many_arguments)]
     pub fn gemm_tiled(&mut self, tile: GemmTile, p: GemmParams, x: &wgpu::Buffer, w: &wgpu::Buffer, bias: Option<&wgpu::Buffer>, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
+        self.gemm_into(tile, Elem::F32, p, x, w, bias, gate, out);
+    }
+
+    /// A GEMM whose output is the packed q/k/v rows an attention reads: stored in the operand
+    /// type (no residual: the f16 output is never read back into an epilogue).
+    pub fn gemm_qkv(&mut self, p: GemmParams, x: &wgpu::Buffer, w: &wgpu::Buffer, bias: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
+        debug_assert_eq!(p.residual(), 0);
+        let tile = GemmTile::for_shape(p.m, p.n);
+        self.gemm_into(tile, self.operands, p, x, w, bias, None, out);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn gemm_into(&mut self, tile: GemmTile, out_elem: Elem, p: GemmParams, x: &wgpu::Buffer, w: &wgpu::Buffer, bias: Option<&wgpu::Buffer>, gate: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
         debug_assert_eq!(p.has_bias(), bias.is_some());
         debug_assert_eq!(p.residual() == 2, gate.is_some());
         let d = &self.ctx.dummy;
         let g = p.groups(tile);
-        self.push(Kernel::Gemm(tile), &p, vec![x.clone(), w.clone(), bias.unwrap_or(d).clone(), gate.unwrap_or(d).clone(), out.clone()], g);
+        self.push(Kernel::Gemm { tile, w: self.operands, out: out_elem }, &p, vec![x.clone(), w.clone(), bias.unwrap_or(d).clone(), gate.unwrap_or(d).clone(), out.clone()], g);
     }
 
     /// LayerNorm (+affine / modulation / second affine norm, per the params' flags).
@@ -120,18 +142,28 @@ impl<'a> ProgramBuilder<'a> {
         self.push(Kernel::Norm, &p, vec![x.clone(), gb1.unwrap_or(d).clone(), modu.unwrap_or(d).clone(), gb2.unwrap_or(d).clone(), out.clone()], g);
     }
 
+    /// Attention over q/k/v rows in the operand type (as `gemm_qkv` wrote them); f32 output.
     pub fn attention(&mut self, p: AttnParams, qkv: &wgpu::Buffer, lens: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
-        let k = attention_variant(p.dh as usize);
+        let k = attention_variant(p.dh as usize, self.operands);
         let d = &self.ctx.dummy;
         let g = p.groups();
         self.push(k, &p, vec![qkv.clone(), lens.unwrap_or(d).clone(), out.clone()], g);
     }
 
     pub fn rows(&mut self, p: RowsParams, a: &wgpu::Buffer, b: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
+        self.rows_of(Elem::F32, p, a, b, out);
+    }
+
+    /// `rows` reading q/k/v rows (in the operand type) into f32 rows.
+    pub fn rows_qkv(&mut self, p: RowsParams, qkv: &wgpu::Buffer, out: &wgpu::Buffer) {
+        self.rows_of(self.operands, p, qkv, None, out);
+    }
+
+    fn rows_of(&mut self, a_elem: Elem, p: RowsParams, a: &wgpu::Buffer, b: Option<&wgpu::Buffer>, out: &wgpu::Buffer) {
         debug_assert_eq!(p.has_b(), b.is_some());
         let d = &self.ctx.dummy;
         let g = p.groups();
-        self.push(Kernel::Rows, &p, vec![a.clone(), b.unwrap_or(d).clone(), out.clone()], g);
+        self.push(Kernel::Rows { a: a_elem }, &p, vec![a.clone(), b.unwrap_or(d).clone(), out.clone()], g);
     }
 
     pub fn cost(&mut self, p: CostParams, z: &wgpu::Buffer, goal: &wgpu::Buffer, out: &wgpu::Buffer) {

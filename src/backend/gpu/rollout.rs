@@ -155,7 +155,7 @@ pub fn build(
     // once per window, without keeping a per-window copy.
     debug_assert!(sched.savings.cache_modulation);
     let total = envs * per_env;
-    let mut pb = ProgramBuilder::new(ctx);
+    let mut pb = ProgramBuilder::with_operands(ctx, p.elem);
     let a = arena;
     let mut c0 = 0;
     while c0 < total {
@@ -208,7 +208,7 @@ pub fn build(
                 pb.norm(np, &a.x, None, Some(&a.mods[j]), Some(&blk.attn_norm.gb), &a.hb);
                 let mut qp = gp(&blk.qkv, rows);
                 qp.omap = RowMap::grouped(nn, f, p0);
-                gemm(&mut pb, &blk.qkv, qp, Act::None, Residual::None, &a.hb, None, &a.cache[j]);
+                pb.gemm_qkv(GemmParams { flags: 0, ..qp }.with_flags(blk.qkv.b.is_some(), Act::None, Residual::None), &a.hb, &blk.qkv.w, blk.qkv.b.as_ref(), &a.cache[j]);
                 let nq = bs.queries;
                 if bs.own_value {
                     // Its own value row: cache columns [2 inner, 3 inner) of position 0.
@@ -217,7 +217,7 @@ pub fn build(
                     vp.a_col = (2 * inner) as u32;
                     vp.amap = RowMap::affine(f, 0);
                     vp.omap = RowMap::affine(nq, 0);
-                    pb.rows(vp, &a.cache[j], None, &a.att);
+                    pb.rows_qkv(vp, &a.cache[j], &a.att);
                 }
                 if bs.attended() > 0 {
                     let own = usize::from(bs.own_value);

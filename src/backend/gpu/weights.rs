@@ -1,5 +1,8 @@
 //! The model's weights, resident on the device: uploaded once at load from the same
-//! validated tensors (and the same BatchNorm folding) as the CPU reference.
+//! validated tensors (and the same BatchNorm folding) as the CPU reference. GEMM weights are
+//! stored in the operand type (f16: converted once, here); norms, biases, positions and
+//! CLS tokens stay f32.
+use super::kernels::{to_f16_bits, Elem};
 use super::GpuContext;
 use crate::model::cnn::Cnn;
 use crate::model::config::{CnnConfig, EncoderConfig, MacroEncoderConfig, ModelConfig, PredictorConfig, VitConfig};
@@ -11,7 +14,38 @@ use crate::model::predictor::Predictor;
 use crate::model::proj::ProjMlp;
 use crate::model::vit::Vit;
 use crate::tensor::Tensor;
+use std::cell::Cell;
 use std::collections::HashMap;
+
+/// One upload pass: the device, the GEMM weights' element type, and the bytes uploaded so far.
+pub struct Upload<'a> {
+    ctx: &'a GpuContext,
+    pub elem: Elem,
+    bytes: Cell<u64>,
+}
+
+impl<'a> Upload<'a> {
+    pub fn new(ctx: &'a GpuContext, elem: Elem) -> Self {
+        Upload { ctx, elem, bytes: Cell::new(0) }
+    }
+
+    /// f32 data (norms, biases, positions, tokens).
+    fn f32s(&self, label: &str, v: &[f32]) -> wgpu::Buffer {
+        self.bytes.set(self.bytes.get() + 4 * v.len() as u64);
+        self.ctx.upload(label, v)
+    }
+
+    /// GEMM weights, in the operand type.
+    fn weights(&self, label: &str, v: &[f32]) -> wgpu::Buffer {
+        match self.elem {
+            Elem::F32 => self.f32s(label, v),
+            Elem::F16 => {
+                self.bytes.set(self.bytes.get() + 2 * v.len() as u64);
+                self.ctx.upload(label, &to_f16_bits(v))
+            }
+        }
+    }
+}
 
 pub struct GLinear {
     pub w: wgpu::Buffer,
@@ -21,8 +55,8 @@ pub struct GLinear {
 }
 
 impl GLinear {
-    fn up(ctx: &GpuContext, l: &Linear) -> Self {
-        GLinear { w: ctx.upload("weight", &l.w), b: l.b.as_ref().map(|b| ctx.upload("bias", b)), din: l.din, dout: l.dout }
+    fn up(u: &Upload, l: &Linear) -> Self {
+        GLinear { w: u.weights("weight", &l.w), b: l.b.as_ref().map(|b| u.f32s("bias", b)), din: l.din, dout: l.dout }
     }
 }
 
@@ -33,10 +67,10 @@ pub struct GNorm {
 }
 
 impl GNorm {
-    fn up(ctx: &GpuContext, n: &LayerNorm) -> Self {
+    fn up(u: &Upload, n: &LayerNorm) -> Self {
         let mut v = n.weight.clone().unwrap_or_else(|| vec![1.0; n.dim]);
         v.extend(n.bias.clone().unwrap_or_else(|| vec![0.0; n.dim]));
-        GNorm { gb: ctx.upload("layernorm", &v), eps: n.eps }
+        GNorm { gb: u.f32s("layernorm", &v), eps: n.eps }
     }
 }
 
@@ -52,27 +86,29 @@ pub struct GBlock {
 
 pub struct GPredictor {
     pub cfg: PredictorConfig,
+    /// The GEMM weights' and q/k/v cache's element type.
+    pub elem: Elem,
     pub pos: wgpu::Buffer,
     pub blocks: Vec<GBlock>,
     pub norm: GNorm,
 }
 
 impl GPredictor {
-    fn up(ctx: &GpuContext, p: &Predictor) -> Self {
+    fn up(u: &Upload, p: &Predictor) -> Self {
         let blocks = p
             .blocks
             .iter()
             .map(|b| GBlock {
-                ada: GLinear::up(ctx, &b.ada),
-                attn_norm: GNorm::up(ctx, &b.attn_norm),
-                qkv: GLinear::up(ctx, &b.qkv),
-                out: GLinear::up(ctx, &b.out),
-                mlp_norm: GNorm::up(ctx, &b.mlp_norm),
-                fc1: GLinear::up(ctx, &b.fc1),
-                fc2: GLinear::up(ctx, &b.fc2),
+                ada: GLinear::up(u, &b.ada),
+                attn_norm: GNorm::up(u, &b.attn_norm),
+                qkv: GLinear::up(u, &b.qkv),
+                out: GLinear::up(u, &b.out),
+                mlp_norm: GNorm::up(u, &b.mlp_norm),
+                fc1: GLinear::up(u, &b.fc1),
+                fc2: GLinear::up(u, &b.fc2),
             })
             .collect();
-        GPredictor { cfg: p.cfg.clone(), pos: ctx.upload("pos", &p.pos), blocks, norm: GNorm::up(ctx, &p.norm) }
+        GPredictor { cfg: p.cfg.clone(), elem: u.elem, pos: u.f32s("pos", &p.pos), blocks, norm: GNorm::up(u, &p.norm) }
     }
 }
 
@@ -82,8 +118,8 @@ pub struct GProj {
 }
 
 impl GProj {
-    fn up(ctx: &GpuContext, p: &ProjMlp) -> Self {
-        GProj { fc1: GLinear::up(ctx, &p.fc1), fc2: GLinear::up(ctx, &p.fc2) }
+    fn up(u: &Upload, p: &ProjMlp) -> Self {
+        GProj { fc1: GLinear::up(u, &p.fc1), fc2: GLinear::up(u, &p.fc2) }
     }
 }
 
@@ -99,6 +135,7 @@ pub struct GVitLayer {
 
 pub struct GVit {
     pub cfg: VitConfig,
+    pub elem: Elem,
     pub patch: GLinear,
     pub cls: wgpu::Buffer,
     pub pos: wgpu::Buffer,
@@ -109,6 +146,7 @@ pub struct GVit {
 /// The conv encoder, with the CPU reference's channels-last weight layout.
 pub struct GCnn {
     pub cfg: CnnConfig,
+    pub elem: Elem,
     /// Per layer `[c_out, (ky, kx, c_in)]`.
     pub convs: Vec<GLinear>,
     pub fc: GLinear,
@@ -130,6 +168,7 @@ pub struct GMacroLayer {
 
 pub struct GMacro {
     pub cfg: MacroEncoderConfig,
+    pub elem: Elem,
     pub input: GLinear,
     pub cls: wgpu::Buffer,
     pub pos: wgpu::Buffer,
@@ -146,6 +185,8 @@ pub struct GHigh {
 
 pub struct GModel {
     pub config: ModelConfig,
+    /// The operand type of every GEMM and attention (`Elem::F16` for `--precision f16`).
+    pub elem: Elem,
     pub encoder: GEncoder,
     pub projector: GProj,
     pub embedder: [GLinear; 3],
@@ -167,72 +208,76 @@ fn stack(ls: &[&Linear]) -> Linear {
 
 impl GModel {
     /// Uploads every module of a validated weight set (canonical names), as the CPU
-    /// reference loads it: names, epsilons and foldings come from `model`.
-    pub fn upload(ctx: &GpuContext, config: &ModelConfig, params: &HashMap<String, Tensor>) -> Self {
+    /// reference loads it: names, epsilons and foldings come from `model`; GEMM weights in
+    /// `elem`.
+    pub fn upload(ctx: &GpuContext, config: &ModelConfig, params: &HashMap<String, Tensor>, elem: Elem) -> Self {
+        let u = &Upload::new(ctx, elem);
         let root = Params::new(params, "");
         let encoder = match &config.encoder {
-            EncoderConfig::Vit(c) => GEncoder::Vit(upload_vit(ctx, &Vit::load(&root.sub("encoder"), c))),
+            EncoderConfig::Vit(c) => GEncoder::Vit(upload_vit(u, &Vit::load(&root.sub("encoder"), c))),
             EncoderConfig::Cnn(c) => {
                 let cnn = Cnn::load(&root.sub("encoder"), c);
-                GEncoder::Cnn(GCnn { cfg: c.clone(), convs: cnn.convs.iter().map(|l| GLinear::up(ctx, l)).collect(), fc: GLinear::up(ctx, &cnn.fc) })
+                GEncoder::Cnn(GCnn { cfg: c.clone(), elem, convs: cnn.convs.iter().map(|l| GLinear::up(u, l)).collect(), fc: GLinear::up(u, &cnn.fc) })
             }
         };
         let emb = Embedder::load(&root.sub("action_encoder"));
         let high = config.high.as_ref().map(|h| GHigh {
-            predictor: GPredictor::up(ctx, &Predictor::load(&root.sub("high_predictor"), &h.predictor)),
-            pred_proj: GProj::up(ctx, &ProjMlp::load(&root.sub("high_pred_proj"))),
-            macro_encoder: upload_macro(ctx, &MacroEncoder::load(&root.sub("latent_action_encoder"), &h.macro_encoder)),
-            macro_to_condition: GLinear::up(ctx, &root.linear("macro_to_condition")),
+            predictor: GPredictor::up(u, &Predictor::load(&root.sub("high_predictor"), &h.predictor)),
+            pred_proj: GProj::up(u, &ProjMlp::load(&root.sub("high_pred_proj"))),
+            macro_encoder: upload_macro(u, &MacroEncoder::load(&root.sub("latent_action_encoder"), &h.macro_encoder)),
+            macro_to_condition: GLinear::up(u, &root.linear("macro_to_condition")),
         });
         GModel {
             config: config.clone(),
+            elem,
             encoder,
-            projector: GProj::up(ctx, &ProjMlp::load(&root.sub("projector"))),
-            embedder: [GLinear::up(ctx, &emb.patch), GLinear::up(ctx, &emb.fc1), GLinear::up(ctx, &emb.fc2)],
-            predictor: GPredictor::up(ctx, &Predictor::load(&root.sub(config.low_predictor_prefix()), &config.predictor)),
-            pred_proj: GProj::up(ctx, &ProjMlp::load(&root.sub(config.low_pred_proj_prefix()))),
+            projector: GProj::up(u, &ProjMlp::load(&root.sub("projector"))),
+            embedder: [GLinear::up(u, &emb.patch), GLinear::up(u, &emb.fc1), GLinear::up(u, &emb.fc2)],
+            predictor: GPredictor::up(u, &Predictor::load(&root.sub(config.low_predictor_prefix()), &config.predictor)),
+            pred_proj: GProj::up(u, &ProjMlp::load(&root.sub(config.low_pred_proj_prefix()))),
             high,
-            bytes: params.values().map(|t| t.data.len() as u64 * 4).sum(),
+            bytes: u.bytes.get(),
         }
     }
 }
 
 /// The ViT with query, key and value stacked into one GEMM per layer.
-fn upload_vit(ctx: &GpuContext, v: &Vit) -> GVit {
+fn upload_vit(u: &Upload, v: &Vit) -> GVit {
     let layers = v
         .layers
         .iter()
         .map(|l| GVitLayer {
-            ln1: GNorm::up(ctx, &l.ln1),
-            qkv: GLinear::up(ctx, &stack(&[&l.q, &l.k, &l.v])),
-            o: GLinear::up(ctx, &l.o),
-            ln2: GNorm::up(ctx, &l.ln2),
-            fc1: GLinear::up(ctx, &l.fc1),
-            fc2: GLinear::up(ctx, &l.fc2),
+            ln1: GNorm::up(u, &l.ln1),
+            qkv: GLinear::up(u, &stack(&[&l.q, &l.k, &l.v])),
+            o: GLinear::up(u, &l.o),
+            ln2: GNorm::up(u, &l.ln2),
+            fc1: GLinear::up(u, &l.fc1),
+            fc2: GLinear::up(u, &l.fc2),
         })
         .collect();
-    GVit { cfg: v.cfg.clone(), patch: GLinear::up(ctx, &v.patch), cls: ctx.upload("cls", &v.cls), pos: ctx.upload("pos", &v.pos), layers, norm: GNorm::up(ctx, &v.norm) }
+    GVit { cfg: v.cfg.clone(), elem: u.elem, patch: GLinear::up(u, &v.patch), cls: u.f32s("cls", &v.cls), pos: u.f32s("pos", &v.pos), layers, norm: GNorm::up(u, &v.norm) }
 }
 
-fn upload_macro(ctx: &GpuContext, g: &MacroEncoder) -> GMacro {
+fn upload_macro(u: &Upload, g: &MacroEncoder) -> GMacro {
     let layers = g
         .layers
         .iter()
         .map(|l| GMacroLayer {
-            in_proj: GLinear::up(ctx, &l.in_proj),
-            out_proj: GLinear::up(ctx, &l.out_proj),
-            fc1: GLinear::up(ctx, &l.fc1),
-            fc2: GLinear::up(ctx, &l.fc2),
-            norm1: GNorm::up(ctx, &l.norm1),
-            norm2: GNorm::up(ctx, &l.norm2),
+            in_proj: GLinear::up(u, &l.in_proj),
+            out_proj: GLinear::up(u, &l.out_proj),
+            fc1: GLinear::up(u, &l.fc1),
+            fc2: GLinear::up(u, &l.fc2),
+            norm1: GNorm::up(u, &l.norm1),
+            norm2: GNorm::up(u, &l.norm2),
         })
         .collect();
     GMacro {
         cfg: g.cfg.clone(),
-        input: GLinear::up(ctx, &g.input),
-        cls: ctx.upload("cls", &g.cls),
-        pos: ctx.upload("pos", &g.pos),
+        elem: u.elem,
+        input: GLinear::up(u, &g.input),
+        cls: u.f32s("cls", &g.cls),
+        pos: u.f32s("pos", &g.pos),
         layers,
-        output: GLinear::up(ctx, &g.output),
+        output: GLinear::up(u, &g.output),
     }
 }

@@ -19,6 +19,11 @@ impl Models {
         self.main.as_ref().or(self.flat.as_ref()).map_or_else(|| "none".into(), |m| m.describe().backend)
     }
 
+    /// The precision the models run in (both open at the same one).
+    pub fn precision(&self) -> crate::backend::Precision {
+        self.main.as_ref().or(self.flat.as_ref()).map_or(crate::backend::Precision::F32, |m| m.precision())
+    }
+
     pub fn for_variant(&mut self, v: Variant) -> Result<&mut (dyn WorldModel + 'static)> {
         let m = if v == Variant::Flat && self.flat.is_some() { &mut self.flat } else { &mut self.main };
         match m {

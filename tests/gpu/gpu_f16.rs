@@ -10,7 +10,7 @@
 //! Model contract: max |a - b| / max |b| per output tensor <= 2e-2 (the measure of the
 //! fixture parity tests).
 use crate::fixture_support;
-use crate::gpu_kernels::{attn_ref, gemm_ref};
+use crate::gpu_kernels::{attn_ref, gated_rows_case, gemm_ref};
 use crate::gpu_support::*;
 use hilewm::backend::forward::forward;
 use hilewm::backend::gpu::kernels::*;
@@ -102,20 +102,9 @@ fn f16_gemm_bias_gelu_multi_tile() {
 
 #[test]
 fn f16_gemm_gated_residual_with_row_maps() {
-    // The predictor's attention-out / fc2 shape class (see gpu_kernels): mapped rows, column
-    // offsets, a gate from a modulation row; the residual stream stays f32.
-    let (m, n, k) = (21, 40, 26);
-    let mut p = GemmParams::new(m, n, k).with_flags(true, Act::None, Residual::Gated);
-    p.xmap = RowMap::affine(3, 2);
-    p.ldx = 30;
-    p.x_col = 4;
-    p.omap = RowMap::affine(2, 1);
-    p.ldo = 50;
-    p.o_col = 7;
-    p.gmap = RowMap::broadcast(3, 1);
-    p.ldg = 6 * n as u32;
-    p.g_col = 2 * n as u32;
-    gemm_case("f16_gemm_gated_residual_with_row_maps", 4, p, Act::None, 3 * m * 30, (2 * m + 1) * 50, (m / 3 + 2) * 6 * n);
+    // The predictor's attention-out / fc2 shape class; the residual stream stays f32.
+    let (p, xlen, olen, glen) = gated_rows_case();
+    gemm_case("f16_gemm_gated_residual_with_row_maps", 4, p, Act::None, xlen, olen, glen);
 }
 
 #[test]

@@ -86,11 +86,10 @@ fn gemm_bias_silu_residual_add() {
     run_gemm("gemm_bias_silu_residual_add", 3, p, Act::Silu, m * k, m * n, 0);
 }
 
-#[test]
-fn gemm_gated_residual_with_row_maps() {
-    // Predictor shape class: input rows are the last token of 3-token windows, output goes to
-    // a wider buffer at a column offset, the gate is a column range of a modulation row
-    // shared by groups of rows.
+/// The predictor's gated-residual shape class: input rows are the last token of 3-token
+/// windows, output goes to a wider buffer at a column offset, the gate is a column range of a
+/// modulation row shared by groups of rows. Returns the params and the x / out / gate lengths.
+pub(crate) fn gated_rows_case() -> (GemmParams, usize, usize, usize) {
     let (m, n, k) = (21, 40, 26);
     let mut p = GemmParams::new(m, n, k).with_flags(true, Act::None, Residual::Gated);
     p.xmap = RowMap::affine(3, 2);
@@ -102,9 +101,12 @@ fn gemm_gated_residual_with_row_maps() {
     p.gmap = RowMap::broadcast(3, 1);
     p.ldg = 6 * n as u32;
     p.g_col = 2 * n as u32;
-    let xlen = (3 * m) * 30;
-    let olen = (2 * m + 1) * 50;
-    let glen = (m / 3 + 2) * 6 * n;
+    (p, (3 * m) * 30, (2 * m + 1) * 50, (m / 3 + 2) * 6 * n)
+}
+
+#[test]
+fn gemm_gated_residual_with_row_maps() {
+    let (p, xlen, olen, glen) = gated_rows_case();
     run_gemm("gemm_gated_residual_with_row_maps", 4, p, Act::None, xlen, olen, glen);
 }
 

@@ -111,9 +111,14 @@ impl RunInputs {
     }
 }
 
-/// The model files of a sweep (main, flat): the flags', else the shipped ones that exist.
+/// The model files of a sweep (main, flat): the flags', else the shipped ones that exist. A
+/// `--weights` given without `--flat-weights` serves the flat cells too (as the flag says), so
+/// the shipped LeWM fills in only when neither flag names a file.
 pub fn shipped_models(main: Option<PathBuf>, flat: Option<PathBuf>) -> (Option<PathBuf>, Option<PathBuf>) {
-    (main.or_else(|| shipped::existing(shipped::HILEWM)), flat.or_else(|| shipped::existing(shipped::LEWM)))
+    match main {
+        Some(m) => (Some(m), flat),
+        None => (shipped::existing(shipped::HILEWM), flat.or_else(|| shipped::existing(shipped::LEWM))),
+    }
 }
 
 /// The model file of a variant: the flag's, else the shipped one (LeWM for flat, Hi-LeWM

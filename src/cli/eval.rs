@@ -84,6 +84,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     if staged {
         cfg.staged = true;
     }
+    // Before the cell keys are made: the simulator is part of what a cell is.
+    cfg.simulator = simulator;
     // A reduced --precision is recorded in the cell (f32 leaves it as the config says).
     if engine.precision != hilewm::backend::Precision::F32 {
         cfg.precision = engine.precision;

@@ -257,13 +257,39 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     Ok(())
 }
 
+/// The configs of the models the learned cells ran with, for their FLOPs: a given (or shipped)
+/// model file counts when its fingerprint is the one the results record; otherwise a note says
+/// whose FLOPs are unknown.
+fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::compute::PlanningModels> {
+    let mut known: Vec<(String, hilewm::model::config::ModelConfig)> = Vec::new();
+    for p in files.iter().flatten() {
+        let config = hilewm::model::load::ModelSource::read(p).with_context(|| format!("reading {} for the report's FLOPs", p.display()))?.config;
+        known.push((hilewm::eval::identity::fingerprint(p)?, config));
+    }
+    let learned: Vec<_> = m.grids.iter().filter_map(|h| h.identity.clone()).filter(|i| i.backend != "simulator").collect();
+    let has = |v: Variant| m.records.iter().any(|r| !r.result.config.simulator && (r.result.config.variant == Variant::Flat) == (v == Variant::Flat));
+    let mut pick = |want: Option<String>, what: &str, needed: bool| {
+        let found = want.as_ref().and_then(|fp| known.iter().find(|(k, _)| k == fp)).map(|(_, c)| c.clone());
+        if found.is_none() && needed {
+            let fp = want.unwrap_or_else(|| "not recorded".into());
+            m.notes.push(format!("the {what} cells' model FLOPs are not computed: no --weights / --flat-weights file has the recorded fingerprint {fp}"));
+        }
+        found
+    };
+    let id = learned.first();
+    Ok(report::compute::PlanningModels {
+        flat: pick(id.and_then(|i| i.flat_weights.clone().or_else(|| i.weights.clone())), "flat", has(Variant::Flat)),
+        hierarchical: pick(id.and_then(|i| i.weights.clone()), "hierarchical", has(Variant::Hilewm)),
+    })
+}
+
 /// `hilewm report`: the report files of merged results files, and GIFs of chosen episodes.
 fn report_cmd(a: ReportArgs) -> Result<()> {
     let ReportArgs { results, out_dir, video, weights, flat_weights, data, video_size, engine } = a;
     let (weights, flat_weights) = shipped_models(weights, flat_weights);
     let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
-    report::check_one_grid(&files)?;
-    let m = report::merge(&files);
+    report::check_mergeable(&files)?;
+    let mut m = report::merge(&files);
     if m.records.is_empty() {
         bail!("no finished cells in {}", results.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
     }
@@ -277,7 +303,8 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     for (i, eps) in &picks {
         gifs.extend(eps.iter().map(|e| format!("{}-ep{e}.gif", m.records[*i].key)));
     }
-    let report_files = report::report_files(&m);
+    let models = planning_models(&mut m, &[weights.as_deref(), flat_weights.as_deref()])?;
+    let report_files = report::report_files(&m, &models);
     for name in report_files.iter().map(|f| f.name).chain(gifs.iter().map(String::as_str)) {
         hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
     }

@@ -323,7 +323,7 @@ fn slurm_plans_shards_by_flops_and_sweep_status_reads_the_run_from_its_files() {
     let (ok, text) = hilewm(&[&["sweep", &s.grid], &task.iter().map(String::as_str).collect::<Vec<_>>()[..], &["--plan", plan_path.to_str().unwrap(), "--shard", "0/4", "--out", dir.join("x.jsonl").to_str().unwrap()]].concat());
     assert!(!ok && text.contains("the plan has 3 shards"), "{text}");
 
-    // The report merges shards of one grid and refuses another grid's file.
+    // The report merges shards of one grid, and another grid's results of the same model.
     let other = s.dir.join("slurm-other-grid.jsonl");
     let (ok, text) = sweep(&other, &["--seeds", "9", "--shard", "0/6"]);
     assert!(ok, "{text}");
@@ -332,7 +332,18 @@ fn slurm_plans_shards_by_flops_and_sweep_status_reads_the_run_from_its_files() {
     let (ok, text) = hilewm(&["report", s0.to_str().unwrap(), s1.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
     assert!(ok && text.contains("cells are present"), "{text}");
     let (ok, text) = hilewm(&["report", s0.to_str().unwrap(), other.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
-    assert!(!ok && text.contains("report the shards of one grid at a time"), "{text}");
+    assert!(ok && text.contains("merged results of 2 different grids"), "{text}");
+    let cells = std::fs::read_to_string(rep.join("cells.csv")).unwrap();
+    assert_eq!(cells.lines().count() - 1, n(0) + lines(&other).len() - 1, "every cell of both files: {cells}");
+    // The same cells' results from another model file (the identity says so) are refused.
+    let text0 = std::fs::read_to_string(&other).unwrap();
+    let mut header: serde_json::Value = serde_json::from_str(text0.lines().next().unwrap()).unwrap();
+    header["identity"]["weights"] = "0000000000000000-1".into();
+    assert!(header["identity"]["flat_weights"].is_null(), "--weights alone serves the flat cells too: {header}");
+    let foreign = s.dir.join("slurm-other-model.jsonl");
+    std::fs::write(&foreign, format!("{header}\n{}", text0.split_once('\n').unwrap().1)).unwrap();
+    let (ok, text) = hilewm(&["report", other.to_str().unwrap(), foreign.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
+    assert!(!ok && text.contains("cells' model file: ") && text.contains("0000000000000000-1"), "{text}");
 }
 
 #[test]

@@ -163,6 +163,33 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
         let solver = line["config"]["low"]["solver"].as_str().unwrap_or("cem");
         assert_eq!(solver, preset.rsplit_once('-').map(|(_, s)| if s == "icem" || s == "mppi" { s } else { "cem" }).unwrap());
     }
+    // The same CEM cell on the learned model is another cell (the simulator is in its key),
+    // and one report holds both: the learned point priced in model GFLOP, the simulator's not.
+    let learned = dir.join("cem-learned.jsonl");
+    let mut args = vec!["eval", "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--threads", "2", "--weights", &lewm, "--out", learned.to_str().unwrap()];
+    args.extend_from_slice(cem);
+    let (ok, text) = hilewm(&args);
+    assert!(ok, "{text}");
+    let key = |p: &Path| -> String {
+        let v: serde_json::Value = serde_json::from_str(std::fs::read_to_string(p).unwrap().lines().nth(1).unwrap()).unwrap();
+        v["key"].as_str().unwrap().to_string()
+    };
+    assert_ne!(key(&learned), key(&dir.join("s3.jsonl")), "simulator and learned cells have their own keys");
+    let rep = dir.join("report");
+    let (s3, l) = (dir.join("s3.jsonl"), learned.to_str().unwrap().to_string());
+    let (ok, text) = hilewm(&["report", s3.to_str().unwrap(), &l, "--flat-weights", &lewm, "--weights", &model, "--out-dir", rep.to_str().unwrap()]);
+    assert!(ok && !text.contains("appears in"), "{text}");
+    let csv = std::fs::read_to_string(rep.join("success_vs_compute.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|r| r.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    let col = csv.lines().next().unwrap().split(',').position(|c| c == "model_gflop_per_episode").unwrap();
+    let cfg = hilewm::model::load::ModelSource::read(&lewm).unwrap().config;
+    // 2 solves x 2 iterations x 16 candidates, each one 5-block rollout.
+    let want = 2.0 * 2.0 * 16.0 * hilewm::eval::bench::rollout_flops(&cfg, 5, hilewm::model::predictor::Savings::ALL) / 1e9;
+    let (lr, sr) = (rows.iter().find(|r| r[0] == "learned").unwrap(), rows.iter().find(|r| r[0] == "simulator").unwrap());
+    let got: f64 = lr[col].parse().unwrap();
+    assert!((got - want).abs() <= 1e-6 + 1e-5 * want, "learned GFLOP {got} vs {want}: {csv}");
+    assert_eq!(sr[col], "", "the simulator has no model FLOPs: {csv}");
     // The simulator refuses what it cannot run, before any work.
     let (ok, t) = hilewm(&["eval", "--simulator", "--dataset", &ds, "--variant", "hilewm", "--preset", "pusht-d25", "--episodes", "2"]);
     assert!(!ok && t.contains("simulator model has no high level"), "{t}");

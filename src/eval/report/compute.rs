@@ -4,12 +4,17 @@
 //! with the simulator model, the ceiling table beside the paper's flat LeWM numbers.
 //!
 //! Compute is counted in rollout steps (candidates x horizon, see `Summary::low_rollout_steps`),
-//! which is what a learned model spends its FLOPs on: multiply by the predictor's FLOPs per
-//! step for a trained model. For the simulator one block step is `frameskip` env steps.
+//! which is what a learned model spends its FLOPs on; when the report knows the model config a
+//! learned cell ran with, its model FLOPs per episode are those steps priced by
+//! `rollout_flops` (the estimate `hilewm bench` and sweep sizing use). For the simulator one
+//! block step is `frameskip` env steps.
 use super::stats::wilson;
 use crate::eval::cell::{CellConfig, Variant};
 use crate::eval::presets::best_flat;
+use crate::eval::bench::{high_rollout_flops, rollout_flops};
 use crate::eval::sweep::{row_hash, SweepRecord};
+use crate::model::config::ModelConfig;
+use crate::model::predictor::Savings;
 use crate::plan::config::LowSolver;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -36,9 +41,45 @@ pub struct ComputePoint {
     /// Env actions per rollout step (the model's frameskip).
     pub frameskip: usize,
     pub wall_seconds_per_step: f64,
+    /// Model GFLOP per episode (mean over seeds), when the model config is known.
+    pub gflop: Option<f64>,
+    /// Mean final position error (px), mean over seeds.
+    pub final_pos_error: f64,
+}
+
+/// The model configs that price a report's learned cells: the flat cells' model and the
+/// hierarchical cells' (None: FLOPs unknown, the points keep their rollout steps only).
+#[derive(Clone, Debug, Default)]
+pub struct PlanningModels {
+    pub flat: Option<ModelConfig>,
+    pub hierarchical: Option<ModelConfig>,
+}
+
+/// Model GFLOP of one learned cell's average episode: its scored rollout steps over the
+/// horizon are whole candidate rollouts, each `rollout_flops` (low) or `high_rollout_flops`.
+fn gflop_per_episode(r: &SweepRecord, models: &PlanningModels) -> Option<f64> {
+    let c = &r.result.config;
+    if c.simulator {
+        return None;
+    }
+    let m = if c.variant == Variant::Flat { models.flat.as_ref() } else { models.hierarchical.as_ref() }?;
+    let s = &r.result.summary;
+    let h = c.low.horizon.max(1);
+    let low = s.low_rollout_steps as f64 / h as f64 * rollout_flops(m, h, Savings::ALL);
+    let high = match (&c.high, s.high_rollout_steps) {
+        (_, 0) => 0.0,
+        (Some(hc), n) => n as f64 / hc.horizon.max(1) as f64 * high_rollout_flops(m, hc.horizon.max(1), Savings::ALL)?,
+        (None, _) => return None,
+    };
+    Some((low + high) / 1e9)
 }
 
 impl ComputePoint {
+    /// What names the point in the tables: model, offset, variant, solver, budget.
+    fn names(&self) -> [String; 5] {
+        [self.model().into(), self.d.to_string(), self.variant.name().into(), self.solver.into(), self.budget.clone()]
+    }
+
     pub fn model(&self) -> &'static str {
         if self.simulator {
             "simulator"
@@ -64,8 +105,8 @@ fn solver_of(c: &CellConfig) -> (&'static str, String) {
 }
 
 /// The points of every configuration whose records count their rollout steps (older records
-/// do not), sorted by model, offset, solver and compute.
-pub fn points(records: &[SweepRecord]) -> Vec<ComputePoint> {
+/// do not), sorted by model, offset, solver and compute; learned cells priced with `models`.
+pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePoint> {
     let mut groups: BTreeMap<u64, Vec<&SweepRecord>> = BTreeMap::new();
     for r in records.iter().filter(|r| r.result.summary.low_rollout_steps > 0) {
         groups.entry(row_hash(&r.result.config)).or_default().push(r);
@@ -94,6 +135,8 @@ pub fn points(records: &[SweepRecord]) -> Vec<ComputePoint> {
                 // Flat LeWM and the simulator act in blocks of 5 env steps (PushT's frameskip).
                 frameskip: crate::eval::simulator::SIM_FRAMESKIP,
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / n,
+                gflop: g.iter().map(|r| gflop_per_episode(r, models)).sum::<Option<f64>>().map(|t| t / n),
+                final_pos_error: g.iter().map(|r| r.result.summary.mean_final_pos_error).sum::<f64>() / n,
             }
         })
         .collect();
@@ -102,18 +145,15 @@ pub fn points(records: &[SweepRecord]) -> Vec<ComputePoint> {
 }
 
 pub fn csv(points: &[ComputePoint]) -> String {
-    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,wall_s_per_step\n");
+    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,model_gflop_per_episode,wall_s_per_step\n");
     for p in points {
         let seeds: Vec<String> = p.seeds.iter().map(u64::to_string).collect();
         let env = if p.simulator { format!("{:.0}", p.rollout_steps * p.frameskip as f64) } else { String::new() };
+        let gflop = p.gflop.map(|g| format!("{g:.6}")).unwrap_or_default();
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{:.6}",
-            p.model(),
-            p.d,
-            p.variant.name(),
-            p.solver,
-            p.budget,
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{gflop},{:.6}",
+            p.names().join(","),
             seeds.join(" "),
             p.episodes,
             p.successes,
@@ -139,11 +179,21 @@ fn dash(i: usize) -> &'static str {
     ["", "6 4", "2 3", "10 3 2 3"][i % 4]
 }
 
+/// GFLOP per rollout step shared by every priced learned point (None when none is priced, or
+/// when they differ: hierarchical cells, other horizons or models), for the SVG's top scale.
+fn gflop_per_step(points: &[ComputePoint]) -> Option<f64> {
+    let ks: Vec<f64> = points.iter().filter_map(|p| p.gflop.filter(|_| p.rollout_steps > 0.0).map(|g| g / p.rollout_steps)).collect();
+    let k = *ks.first()?;
+    ks.iter().all(|v| (v - k).abs() <= 1e-9 * k).then_some(k)
+}
+
 /// Success % against rollout steps per episode (log scale): one line per (model, offset,
 /// solver) through its budgets, color by solver, dash by offset.
 pub fn svg(points: &[ComputePoint], title: &str) -> String {
+    let per_step = gflop_per_step(points);
     let (w, h) = (760.0, 440.0);
-    let (left, right, top, bottom) = (60.0, 230.0, 40.0, 56.0);
+    let (left, right, bottom) = (60.0, 230.0, 56.0);
+    let top = if per_step.is_some() { 64.0 } else { 40.0 };
     let (pw, ph) = (w - left - right, h - top - bottom);
     let xs: Vec<f64> = points.iter().map(|p| p.rollout_steps.max(1.0).log10()).collect();
     let lo = xs.iter().copied().fold(f64::INFINITY, f64::min).floor();
@@ -153,7 +203,7 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#);
     let _ = writeln!(s, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
-    let _ = writeln!(s, r#"<text x="{}" y="22" text-anchor="middle" font-size="14">{}</text>"#, left + pw / 2.0, title.replace('&', "&amp;").replace('<', "&lt;"));
+    let _ = writeln!(s, r#"<text x="{}" y="20" text-anchor="middle" font-size="14">{}</text>"#, left + pw / 2.0, title.replace('&', "&amp;").replace('<', "&lt;"));
     for k in 0..=5 {
         let v = 20.0 * k as f64;
         let _ = writeln!(s, r##"<line x1="{left}" x2="{}" y1="{1:.1}" y2="{1:.1}" stroke="#e5e5e5"/>"##, left + pw, y(v));
@@ -164,6 +214,18 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
             let px = x(10f64.powi(e));
             let _ = writeln!(s, r##"<line x1="{px:.1}" x2="{px:.1}" y1="{top}" y2="{}" stroke="#e5e5e5"/>"##, top + ph);
             let _ = writeln!(s, r#"<text x="{px:.1}" y="{}" text-anchor="middle">1e{e}</text>"#, top + ph + 18.0);
+        }
+        // The learned model's FLOPs are proportional to its rollout steps: a second scale on top.
+        if let Some(k) = per_step {
+            let (glo, ghi) = ((10f64.powf(lo) * k).log10().floor() as i32, (10f64.powf(hi) * k).log10().ceil() as i32);
+            for e in glo..=ghi {
+                let px = x(10f64.powi(e) / k);
+                if px >= left - 0.5 && px <= left + pw + 0.5 {
+                    let _ = writeln!(s, r##"<line x1="{px:.1}" x2="{px:.1}" y1="{}" y2="{top}" stroke="#444"/>"##, top - 5.0);
+                    let _ = writeln!(s, r#"<text x="{px:.1}" y="{}" text-anchor="middle">1e{e}</text>"#, top - 8.0);
+                }
+            }
+            let _ = writeln!(s, r#"<text x="{}" y="38" text-anchor="middle">learned model: GFLOP per episode ({:.1} MFLOP per rollout step)</text>"#, left + pw / 2.0, k * 1e3);
         }
     }
     let _ = writeln!(s, r##"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
@@ -180,20 +242,45 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
         let c = solver_color(solver);
         let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
         let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.rate))).collect();
+        // The simulator's points are hollow and its lines faint: the ceiling behind the model.
+        let (fill, op) = if *sim { ("white", 0.5) } else { (c, 1.0) };
         if line.len() > 1 {
-            let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="2" stroke-dasharray="{da}"/>"#, line.join(" "));
+            let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, line.join(" "));
         }
         let name = format!("{} d={d} {variant} {solver}", if *sim { "sim" } else { "model" });
         for p in pts {
             let (cx, cy) = (x(p.rollout_steps), y(p.rate));
             let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.ci.0), y(p.ci.1));
-            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{c}"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.rate, p.successes, p.episodes, p.rollout_steps);
+            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.rate, p.successes, p.episodes, p.rollout_steps);
         }
         let (lx, ly) = (left + pw + 14.0, top + 10.0 + 18.0 * li as f64);
-        let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2" stroke-dasharray="{da}"/>"#, lx + 28.0);
+        let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, lx + 28.0);
+        let _ = writeln!(s, r#"<circle cx="{}" cy="{ly}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"/>"#, lx + 14.0);
         let _ = writeln!(s, r#"<text x="{}" y="{}">{name}</text>"#, lx + 34.0, ly + 4.0);
     }
     let _ = writeln!(s, "</svg>");
+    s
+}
+
+/// Every point as a markdown table: success with its Wilson interval against the compute
+/// spent, for reading beside the SVG.
+pub fn markdown(points: &[ComputePoint]) -> String {
+    let mut s = String::from("| model | d | variant | solver | budget | success % (k/n) | 95 % CI | rollout steps per episode | model GFLOP per episode | mean final position error (px) |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for p in points {
+        let gflop = p.gflop.map(|g| format!("{g:.0}")).unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.0} | {gflop} | {:.1} |",
+            p.names().join(" | "),
+            p.rate,
+            p.successes,
+            p.episodes,
+            p.ci.0,
+            p.ci.1,
+            p.rollout_steps,
+            p.final_pos_error
+        );
+    }
     s
 }
 

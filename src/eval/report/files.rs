@@ -12,9 +12,9 @@ pub struct ReportFile {
 }
 
 /// The files of a report of `m`: the table (markdown first, then CSV), the per-cell CSV and
-/// success against offset; when the records carry compute, success against compute and, where
-/// the flat rows reach their ceiling, the ceiling table.
-pub fn report_files(m: &Merged) -> Vec<ReportFile> {
+/// success against offset; when the records carry compute, success against compute (learned
+/// cells priced in FLOPs with `models`) and, for simulator cells, the ceiling table.
+pub fn report_files(m: &Merged, models: &compute::PlanningModels) -> Vec<ReportFile> {
     let rows = rows(&m.records);
     let title = match m.grids.as_slice() {
         [h] => format!("PushT success rate vs goal offset ({})", h.grid),
@@ -26,8 +26,9 @@ pub fn report_files(m: &Merged) -> Vec<ReportFile> {
         ReportFile { name: "cells.csv", text: cells_csv(&m.records) },
         ReportFile { name: "success_vs_offset.svg", text: svg(&rows, &title) },
     ];
-    let points = compute::points(&m.records);
+    let points = compute::points(&m.records, models);
     if !points.is_empty() {
+        files.push(ReportFile { name: "success_vs_compute.md", text: compute::markdown(&points) });
         files.push(ReportFile { name: "success_vs_compute.csv", text: compute::csv(&points) });
         files.push(ReportFile { name: "success_vs_compute.svg", text: compute::svg(&points, "PushT success rate vs planning compute") });
         if let Some(text) = compute::ceiling_markdown(&points) {

@@ -1,5 +1,7 @@
-//! Results files of one grid (its shards) merged into one set of records.
-use crate::eval::sweep::{Header, ResultsFile, SweepRecord};
+//! Results files (the shards of a sweep, or one-cell eval files of one model) merged into one
+//! set of records.
+use crate::eval::cell::Variant;
+use crate::eval::sweep::{cell_key, Header, ResultsFile, SweepRecord};
 use std::collections::HashMap;
 
 /// Records of several results files with duplicates dropped, and what was noticed.
@@ -10,30 +12,66 @@ pub struct Merged {
     pub notes: Vec<String>,
 }
 
-/// Refuses files of different grids (name or hash): shards of one run merge, other grids'
-/// results would mix configurations the report cannot tell apart. Files without a sweep
-/// header (`hilewm eval --out`) are not checked.
-pub fn check_one_grid(files: &[ResultsFile]) -> crate::Result<()> {
-    let mut first: Option<(&Header, &ResultsFile)> = None;
-    for f in files {
-        let Some(h) = &f.header else { continue };
-        match first {
-            None => first = Some((h, f)),
-            Some((h0, f0)) if h0.grid != h.grid || h0.grid_hash != h.grid_hash => {
+/// Refuses files whose records one report could not tell apart. Rows are keyed by their whole
+/// configuration (the simulator model included), but not by the model file, the episodes or
+/// the precision, so every file must share the dataset and macro bank, and the files' learned
+/// cells the same model file per kind (flat, hierarchical) and precision: shards of one
+/// sweep, or one-cell `hilewm eval --out` files of one model beside simulator cells. Files without an identity
+/// (version 1) may only be shards of one grid.
+pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
+    let headed: Vec<(&Header, &ResultsFile)> = files.iter().filter_map(|f| f.header.as_ref().map(|h| (h, f))).collect();
+    if headed.iter().any(|(h, _)| h.identity.is_none()) {
+        return check_one_grid(&headed);
+    }
+    // What each file's learned cells ran with: the flat cells' model (their own file, else the
+    // main one), the hierarchical cells' model, and the precision; None where it has no such cell.
+    let used = |h: &Header, f: &ResultsFile| {
+        let id = h.identity.clone().expect("checked above");
+        let learned = |flat: bool| f.records.iter().any(|r| !r.result.config.simulator && (r.result.config.variant == Variant::Flat) == flat);
+        let any = learned(true) || learned(false);
+        [
+            ("dataset", Some(id.dataset.clone())),
+            ("macro bank", Some(id.bank.clone().unwrap_or_default())),
+            ("flat cells' model file", learned(true).then(|| id.flat_weights.clone().or(id.weights.clone()).unwrap_or_default())),
+            ("hierarchical cells' model file", learned(false).then(|| id.weights.clone().unwrap_or_default())),
+            ("precision", any.then(|| id.precision.clone())),
+        ]
+    };
+    for (i, (h, f)) in headed.iter().enumerate() {
+        let b = used(h, f);
+        for (h0, f0) in &headed[..i] {
+            let a = used(h0, f0);
+            let differ = a.iter().zip(&b).find(|((_, x), (_, y))| x.is_some() && y.is_some() && x != y);
+            if let Some(((field, x), (_, y))) = differ {
+                let show = |v: &Option<String>| v.clone().filter(|s| !s.is_empty()).unwrap_or_else(|| "none".into());
                 return Err(crate::Error::input(format!(
-                    "{} holds grid '{}' (hash {}) but {} holds grid '{}' (hash {}): report the shards of one grid at a time",
+                    "{} and {} were run with different {field}: {} vs {}: one report holds the results of one model on one set of episodes",
                     f0.path.display(),
-                    h0.grid,
-                    h0.grid_hash,
                     f.path.display(),
-                    h.grid,
-                    h.grid_hash
-                )))
+                    show(x),
+                    show(y)
+                )));
             }
-            Some(_) => {}
         }
     }
     Ok(())
+}
+
+/// Files without an identity: shards of one grid only (name and hash).
+fn check_one_grid(headed: &[(&Header, &ResultsFile)]) -> crate::Result<()> {
+    let Some((h0, f0)) = headed.first() else { return Ok(()) };
+    match headed.iter().find(|(h, _)| h.grid != h0.grid || h.grid_hash != h0.grid_hash) {
+        Some((h, f)) => Err(crate::Error::input(format!(
+            "{} holds grid '{}' (hash {}) but {} holds grid '{}' (hash {}), and a file without a run identity (version 1) cannot say which model made it: report the shards of one grid at a time",
+            f0.path.display(),
+            h0.grid,
+            h0.grid_hash,
+            f.path.display(),
+            h.grid,
+            h.grid_hash
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Merges shard files: each cell key once (the first file's record wins).
@@ -41,6 +79,7 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
     let mut m = Merged::default();
     let mut seen: HashMap<String, (usize, String)> = HashMap::new();
     let mut per_grid: HashMap<(String, String), usize> = HashMap::new();
+    let mut stale = Vec::new();
     for (fi, f) in files.iter().enumerate() {
         if f.partial_tail > 0 {
             m.notes.push(format!("{}: ignored a partial last line ({} bytes; a run killed mid-write, its cell reruns on resume)", f.path.display(), f.partial_tail));
@@ -52,7 +91,14 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
         } else {
             m.notes.push(format!("{}: no sweep header (a `hilewm eval --out` file?): its cells have no preset name, so no paper number", f.path.display()));
         }
-        for r in &f.records {
+        // A key is its config's (`cell_key`); records of an older hilewm may carry another
+        // (eval --simulator keyed its cells without the simulator flag), so the config decides.
+        let n = f.records.iter().filter(|r| r.key != cell_key(&r.result.config)).count();
+        if n > 0 {
+            stale.push(format!("{} ({n})", f.path.display()));
+        }
+        for r in f.records.iter().map(|r| SweepRecord { key: cell_key(&r.result.config), ..r.clone() }) {
+            let r = &r;
             let sig = format!("{:?}", r.result.records.iter().map(|e| (e.success, e.first_success_step)).collect::<Vec<_>>());
             match seen.get(&r.key) {
                 Some((first, s)) => {
@@ -69,9 +115,14 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
             }
         }
     }
-    if m.grids.len() > 1 {
-        let names: Vec<String> = m.grids.iter().map(|h| format!("{} ({})", h.grid, h.grid_hash)).collect();
-        m.notes.push(format!("merged results of {} different grids: {}", m.grids.len(), names.join(", ")));
+    if !stale.is_empty() {
+        m.notes.push(format!("records whose stored key is not their config's (written by an older hilewm) are keyed by their config: {}", stale.join(", ")));
+    }
+    let mut names: Vec<String> = m.grids.iter().map(|h| format!("{} ({})", h.grid, h.grid_hash)).collect();
+    names.sort();
+    names.dedup();
+    if names.len() > 1 {
+        m.notes.push(format!("merged results of {} different grids: {}", names.len(), names.join(", ")));
     }
     for h in &m.grids {
         let have = per_grid.get(&(h.grid.clone(), h.grid_hash.clone())).copied().unwrap_or(0);

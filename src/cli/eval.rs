@@ -1,10 +1,10 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use super::engine::EngineArgs;
 use super::data::{weights_for, DataArgs, RunInputs};
 use hilewm::eval::presets;
-use hilewm::eval::run::{check_cell, run_cell, run_cell_on_simulator};
+use hilewm::eval::run::{check_cell, run_cell_on_simulator_recording, run_cell_recording};
 use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{mean_std, CellConfig, Variant};
@@ -52,6 +52,13 @@ pub enum EvalCmd {
         /// seeds already in it are not run again.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Write the executed episodes (every state from the start, the planner's actions, and
+        /// frames) as a dataset file: episode `k * E + i` is episode i of the k-th seed.
+        #[arg(long)]
+        record_episodes: Option<PathBuf>,
+        /// Pixels per side of the recorded frames (0: states and actions only).
+        #[arg(long, default_value_t = 64, requires = "record_episodes")]
+        record_image_size: usize,
         /// Print the resolved config and exit.
         #[arg(long)]
         dry_run: bool,
@@ -62,7 +69,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, simulator, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, simulator, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, record_episodes, record_image_size, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names().into_iter().chain(presets::solver_names()) {
             println!("{n}");
@@ -110,6 +117,17 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         })
         .collect();
     let grid = Grid { name: format!("eval-{}-{preset}", variant.name()), cells };
+    if let Some(path) = &record_episodes {
+        inputs.check_output(path).context("--record-episodes")?;
+        if out.as_ref().is_some_and(|o| o == path) {
+            bail!("--record-episodes and --out name the same file {}", path.display());
+        }
+    }
+    let renderer = match (&record_episodes, record_image_size) {
+        (Some(_), n) if n > 0 => Some(hilewm::env::pusht::Renderer::new(n).context("--record-image-size")?),
+        _ => None,
+    };
+    let mut recorded = hilewm::data::Dataset::default();
     let results = match &out {
         Some(path) => {
             inputs.check_output(path).context("--out")?;
@@ -143,6 +161,9 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         let (c, s) = (&cell.config, cell.config.seed);
         let done = results.as_ref().and_then(|(_, _, r)| r.records.iter().find(|r| r.key == cell.key));
         let r = match done {
+            Some(_) if record_episodes.is_some() => {
+                bail!("seed {s} is already in {} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes", out.as_ref().map_or(String::new(), |p| p.display().to_string()));
+            }
             Some(rec) => {
                 println!("seed {s}: already in {} (delete the file or give another --out to run it again)", out.as_ref().map_or(String::new(), |p| p.display().to_string()));
                 rec.result.clone()
@@ -156,10 +177,15 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                     bar.set_position(step as u64);
                     bar.set_message(format!("success {k}/{n}"));
                 };
-                let r = match be.as_mut() {
-                    Some(be) => run_cell(c, be.as_mut(), &ds, &mut tick)?,
-                    None => run_cell_on_simulator(c, &ds, &mut tick)?,
+                let record = record_episodes.is_some();
+                let (r, episodes) = match be.as_mut() {
+                    Some(be) => run_cell_recording(c, be.as_mut(), &ds, record, &mut tick)?,
+                    None => run_cell_on_simulator_recording(c, &ds, record, &mut tick)?,
                 };
+                let first = recorded.episodes();
+                for (i, ep) in episodes.iter().enumerate() {
+                    recorded.push_episode(first + i, ep);
+                }
                 bar.finish_and_clear();
                 if let Some(a) = appender.as_mut() {
                     a.append(&SweepRecord { key: cell.key.clone(), preset: preset.clone(), result: r.clone() })?;
@@ -182,6 +208,15 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
             sm.low_rollout_steps + sm.high_rollout_steps
         );
         rates.push(sm.success_rate);
+    }
+    if let Some(path) = &record_episodes {
+        if let Some(r) = &renderer {
+            let states: Vec<_> = (0..recorded.rows()).map(|i| recorded.state(i)).collect();
+            recorded.frames = Some(hilewm::data::Frames { size: r.size(), data: r.render_batch(&states) });
+        }
+        let extra = std::collections::HashMap::from([("source".to_string(), format!("hilewm eval --variant {} --preset {preset}, seeds {:?}", variant.name(), seeds))]);
+        hilewm::data::write_dataset(path, &recorded, &extra)?;
+        println!("{} episodes, {} rows -> {}", recorded.episodes(), recorded.rows(), path.display());
     }
     let (m, sd) = mean_std(&rates);
     let paper = p.paper(variant).map(|v| format!(" (paper {v:.1})")).unwrap_or_default();

@@ -21,8 +21,9 @@ pub enum SweepCmd {
     /// Run a grid of cells (a built-in grid or a TOML file), appending one result line per
     /// finished cell to --out; a rerun skips finished cells.
     Sweep(SweepArgs),
-    /// Merge results files (shards) into the paper-style table (markdown, CSV), per-cell CSV
-    /// and an SVG of success against offset; optionally GIFs of chosen episodes.
+    /// Merge results files (a sweep's shards, or eval files of one model) into the paper-style
+    /// table (markdown, CSV), per-cell CSV, an SVG of success against offset and success against
+    /// planning compute (model GFLOP); optionally GIFs of chosen episodes.
     Report(ReportArgs),
     /// The high-level forecast diagnostic on dataset trajectories: per-dimension MSE of the
     /// stage predictions, teacher-forced, open-loop with true macros, open-loop with CEM macros.
@@ -85,7 +86,8 @@ pub struct ReportArgs {
     /// pusht-d50-staged/hilewm-c/42:0,3.
     #[arg(long)]
     pub video: Vec<String>,
-    /// Model files and data for --video (the episodes are re-run; defaults as for sweep).
+    /// Model files for --video (the episodes are re-run) and for the learned cells' FLOPs
+    /// (used when their fingerprint is the recorded one); defaults as for sweep.
     #[arg(long)]
     pub weights: Option<PathBuf>,
     #[arg(long)]

@@ -5,6 +5,7 @@ use super::cell::{EnvBatch, GoalStatus};
 use crate::backend::{Frames, Latents};
 use crate::data::{Dataset, EvalEpisode};
 use crate::env::pusht::geometry::angle_distance;
+use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{is_success, step_many, PushT, Renderer, State};
 use crate::plan::empirical::ActionEpisodes;
 use crate::{Error, Result};
@@ -14,6 +15,8 @@ pub struct PushtBatch {
     states: Vec<State>,
     goals: Vec<State>,
     renderer: Renderer,
+    /// The executed trajectories (every state from the start, every action), when recording.
+    recorded: Option<Vec<Episode>>,
 }
 
 impl PushtBatch {
@@ -26,7 +29,17 @@ impl PushtBatch {
             envs.push(env);
         }
         let states = envs.iter().map(|e| e.state()).collect();
-        Ok(PushtBatch { envs, states, goals: episodes.iter().map(|e| e.goal).collect(), renderer })
+        Ok(PushtBatch { envs, states, goals: episodes.iter().map(|e| e.goal).collect(), renderer, recorded: None })
+    }
+
+    /// Records every env's executed trajectory from now on (its current state first).
+    pub fn record(&mut self) {
+        self.recorded = Some(self.states.iter().map(|s| Episode { states: vec![*s], actions: Vec::new() }).collect());
+    }
+
+    /// The recorded trajectories (empty when not recording).
+    pub fn take_recorded(&mut self) -> Vec<Episode> {
+        self.recorded.take().unwrap_or_default()
     }
 
     /// Renders states as model input frames.
@@ -56,6 +69,12 @@ impl EnvBatch for PushtBatch {
         }
         let a: Vec<[f32; 2]> = actions.chunks(2).map(|c| [c[0], c[1]]).collect();
         self.states = step_many(&mut self.envs, &a)?;
+        if let Some(rec) = self.recorded.as_mut() {
+            for ((ep, act), st) in rec.iter_mut().zip(&a).zip(&self.states) {
+                ep.actions.push(*act);
+                ep.states.push(*st);
+            }
+        }
         Ok(())
     }
     fn status(&self) -> Vec<GoalStatus> {

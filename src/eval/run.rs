@@ -5,6 +5,7 @@ use super::pusht::{DatasetActions, PushtBatch};
 use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
 use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
+use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{Renderer, Snapshot};
 use crate::model::config::ActionStats;
 use crate::plan::config::HighSolver;
@@ -148,19 +149,30 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
 pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    Ok(run_cell_recording(cfg, wm, data, false, progress)?.0)
+}
+
+/// [`run_cell`], and with `record` the episodes' executed trajectories (states from the start,
+/// the actions the planner sent), in episode order.
+pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
     let setup = std::time::Instant::now();
     if cfg.simulator {
         return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
     }
     let eps = check_cell(cfg, wm, data)?;
     let (policy, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
-    execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup }, progress)
+    execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup, record }, progress)
 }
 
 /// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
 /// latents are the true states, goals included, and actions are z-scored
 /// with the episodes' dataset statistics. Flat only (the simulator has no p_hi).
 pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    Ok(run_cell_on_simulator_recording(cfg, data, false, progress)?.0)
+}
+
+/// [`run_cell_on_simulator`], and with `record` the executed trajectories (as [`run_cell_recording`]).
+pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
     if cfg.variant != Variant::Flat {
@@ -176,7 +188,7 @@ pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut d
     let ids = (0..eps.len() as u64).collect();
     let episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
     let pol = policy(cfg, &sim, stats, None)?;
-    execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup }, progress)
+    execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup, record }, progress)
 }
 
 /// A cell ready to run: its policy, episodes and goals, how the policy observes, and when its
@@ -187,12 +199,17 @@ struct Prepared {
     eps: Vec<EvalEpisode>,
     observe: Observe,
     setup: std::time::Instant,
+    /// Keep the executed trajectories.
+    record: bool,
 }
 
 /// Runs a prepared cell and collects its records.
-fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    let Prepared { mut policy, episodes, eps, observe, setup } = p;
+fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
+    let Prepared { mut policy, episodes, eps, observe, setup, record } = p;
     let mut env = PushtBatch::new(&eps, wm.config().encoder.image_size())?;
+    if record {
+        env.record();
+    }
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();
     let opts = RunOptions { observe, retire_solved: cfg.retire_solved };
@@ -213,5 +230,5 @@ fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mu
         })
         .collect();
     let summary = summarize(&records, &timing);
-    Ok(CellResult { config: cfg.clone(), records, summary, setup_seconds })
+    Ok((CellResult { config: cfg.clone(), records, summary, setup_seconds }, env.take_recorded()))
 }

@@ -200,3 +200,51 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
     let (ok, t) = hilewm(&["eval", "--list-presets"]);
     assert!(ok && t.lines().any(|l| l == "pusht-d50-mppi"), "{t}");
 }
+
+#[test]
+fn recorded_episodes_are_the_executed_trajectories() {
+    let dir = tmp().join("record");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (_, lewm, ds) = setup(&dir);
+    let (out, rec) = (dir.join("r.jsonl"), dir.join("episodes.safetensors"));
+    let (ok, text) = hilewm(&[
+        "eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--seeds", "4,5",
+        "--set", "low.cem.samples=16", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=4", "--threads", "2",
+        "--out", out.to_str().unwrap(), "--record-episodes", rec.to_str().unwrap(), "--record-image-size", "32",
+    ]);
+    assert!(ok && text.contains("4 episodes, 204 rows"), "{text}");
+    let got = hilewm::data::read_dataset(&rec).unwrap();
+    let eval_ds = hilewm::data::read_dataset(Path::new(&ds)).unwrap();
+    let frames = got.frames.as_ref().expect("frames recorded");
+    let renderer = hilewm::env::pusht::Renderer::new(32).unwrap();
+    assert_eq!(frames.size, 32);
+    // Episode k * 2 + i is episode i of seed k; its first state is where that episode's start
+    // row sets the env, and replaying its actions from there gives every recorded state.
+    let lines: Vec<String> = std::fs::read_to_string(&out).unwrap().lines().skip(1).map(String::from).collect();
+    for (k, line) in lines.iter().enumerate() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        for (i, r) in v["result"]["records"].as_array().unwrap().iter().enumerate() {
+            let e = k * 2 + i;
+            let (off, len) = (got.ep_offset[e], got.ep_len[e]);
+            assert_eq!(len, 51, "the budget's 50 steps and the start");
+            // (Setting a state runs one substep, as the reference's env does.)
+            let mut env = hilewm::env::pusht::PushT::new();
+            env.set_state(&eval_ds.state(r["start_row"].as_u64().unwrap() as usize));
+            assert_eq!(got.state(off).to_f32(), env.state().to_f32(), "episode {e} starts where its start row sets the env");
+            for t in 0..len - 1 {
+                let a = &got.actions[(off + t) * 2..(off + t) * 2 + 2];
+                assert_eq!(env.step([a[0], a[1]]).to_f32(), got.state(off + t + 1).to_f32(), "episode {e} step {t}");
+            }
+            assert!(got.actions[(off + len - 1) * 2].is_nan(), "the last row has no action");
+            let px = 32 * 32 * 3;
+            assert_eq!(&frames.data[off * px..(off + 1) * px], &renderer.render_batch(&[got.state(off)])[..], "frames are the recorded states rendered");
+        }
+    }
+    // A seed already in --out would not run again, so it cannot be recorded.
+    let (ok, text) = hilewm(&[
+        "eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--seeds", "4,5",
+        "--set", "low.cem.samples=16", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=4",
+        "--out", out.to_str().unwrap(), "--record-episodes", dir.join("again.safetensors").to_str().unwrap(),
+    ]);
+    assert!(!ok && text.contains("cannot be recorded"), "{text}");
+}

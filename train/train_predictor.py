@@ -16,6 +16,10 @@ predicted latent of a one-frame context; this objective costs ~4x a teacher-forc
 
     python train/train_predictor.py --encoder RUN1/encoder.pt --data DATA --run RUN2 --steps 6000
     python train/train_predictor.py --run RUN2 --resume          # continue
+`--extra-data D2` mixes a second dataset into every batch (`--extra-fraction` of its clips), e.g.
+the planner's own executed episodes from `hilewm eval --record-episodes`, so the model learns
+where planning looks; its held-out episodes are evaluated apart (val_extra_* in the log).
+
 Outputs in RUN2: latents.npy (+ latents.json: which encoder made it), ckpt.pt (atomic),
 log.jsonl (train loss, held-out prediction MSE against "no change"), lewm.safetensors (export).
 """
@@ -66,6 +70,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", type=float, default=1.0)
     p.add_argument("--rollout", type=int, default=0, metavar="H",
                    help="train on the planner's H-block autoregressive rollout from one latent (0: teacher forcing)")
+    p.add_argument("--extra-data", help="a second dataset with frames mixed into every batch, e.g. the planner's own "
+                                        "episodes (`hilewm eval --record-episodes`); its last --extra-heldout-episodes "
+                                        "are held out and evaluated apart (val_extra_*)")
+    p.add_argument("--extra-fraction", type=float, default=0.5,
+                   help="share of each batch drawn from --extra-data (rounded to whole clips)")
+    p.add_argument("--extra-heldout-episodes", type=int, default=20)
     p.add_argument("--bf16", action="store_true", help="bf16 autocast for the predictor (CPU AMX / CUDA)")
     p.add_argument("--encode-batch", type=int, default=512)
     add_run_args(p)
@@ -85,10 +95,11 @@ def file_digest(path: Path) -> str:
 
 
 @torch.no_grad()
-def cache_latents(model, data: PushTData, run: Path, encoder_digest: str, batch: int, device, log) -> np.ndarray:
-    """Latents of every row of the dataset, in row order (files in order); reused when the same
-    encoder made them for the same dataset."""
-    out, meta = run / "latents.npy", run / "latents.json"
+def cache_latents(model, data: PushTData, run: Path, encoder_digest: str, batch: int, device, log,
+                  name: str = "latents") -> np.ndarray:
+    """Latents of every row of the dataset, in row order (files in order), in RUN/NAME.npy;
+    reused when the same encoder made them for the same dataset."""
+    out, meta = run / f"{name}.npy", run / f"{name}.json"
     rows = sum(len(c["state"]) for c in data.cols)
     want = {"encoder_sha256": encoder_digest, "rows": rows, "files": [str(f) for f in data.files]}
     if out.exists() and meta.exists() and json.loads(meta.read_text()) == want:
@@ -102,11 +113,11 @@ def cache_latents(model, data: PushTData, run: Path, encoder_digest: str, batch:
             x = torch.from_numpy(np.array(px[i:i + batch])).to(device)
             z[r + i:r + i + len(x)] = model.encode_pixels(x).float().cpu().numpy()
         r += len(px)
-    tmp = out.with_name(".latents.tmp.npy")
+    tmp = out.with_name(f".{name}.tmp.npy")
     np.save(tmp, z)
     tmp.replace(out)
     meta.write_text(json.dumps(want))
-    log.write(step=0, event="latents", rows=rows, encode_s=round(time.time() - t0, 1))
+    log.write(step=0, event=name, rows=rows, encode_s=round(time.time() - t0, 1))
     return z
 
 
@@ -203,6 +214,40 @@ def init_from(model, path: Path) -> None:
         getattr(model, name).load_state_dict(getattr(other, name).state_dict())
 
 
+class ExtraMix:
+    """The --extra-data mixed into every batch: its clip samplers (training / held-out
+    episodes), its cached latents and the held-out clips evaluated."""
+
+    def __init__(self, train, held, z, eval_idx, fraction):
+        self.train, self.held, self.z, self.eval_idx, self.fraction = train, held, z, eval_idx, fraction
+
+    def clips(self, batch: int) -> int:
+        return int(round(self.fraction * batch))
+
+
+def extra_mix(a, model, frames, stats, run, digest, device, log, fresh: bool):
+    """None without --extra-data; otherwise its samplers and latents (same encoder, same action
+    statistics as the main data: the model's)."""
+    if not a.extra_data:
+        return None
+    if not 0.0 < a.extra_fraction < 1.0:
+        raise SystemExit(f"--extra-fraction must lie in (0, 1), got {a.extra_fraction}")
+    if int(round(a.extra_fraction * a.batch)) in (0, a.batch):
+        raise SystemExit(f"--extra-fraction {a.extra_fraction} of --batch {a.batch} leaves one of the two datasets no clip")
+    data = PushTData(a.extra_data)
+    if data.image_size != model.config.encoder.image_size:
+        raise SystemExit(f"--extra-data frames are {data.image_size} px, the encoder wants {model.config.encoder.image_size}")
+    train_eps, held_eps = data.split(a.extra_heldout_episodes)
+    skip = model.config.frameskip
+    train, held = ClipSampler(data, train_eps, frames, skip, *stats), ClipSampler(data, held_eps, frames, skip, *stats)
+    eval_idx = np.sort(np.random.default_rng(a.seed + 98).choice(len(held), min(a.eval_clips, len(held)), replace=False))
+    z = cache_latents(model, data, run, digest, a.encode_batch, device, log, name="latents-extra")
+    if fresh:
+        log.write(step=0, event="extra_data", data=str(a.extra_data), train_clips=len(train), heldout_clips=len(held),
+                  fraction=a.extra_fraction)
+    return ExtraMix(train, held, z, eval_idx, a.extra_fraction)
+
+
 def main(argv=None):
     a = parser().parse_args(argv)
     run = Path(a.run)
@@ -233,6 +278,7 @@ def main(argv=None):
         log.write(step=0, event="start", encoder=str(enc_path), init_from=a.init_from, train_clips=len(train_s), heldout_clips=len(held_s),
                   config=cfg.to_json())
     z = cache_latents(model, data, run, file_digest(enc_path), a.encode_batch, device, log)
+    mix = extra_mix(a, model, frames, stats, run, file_digest(enc_path), device, log, fresh=state is None)
 
     for m in (model.encoder, model.projector):
         m.requires_grad_(False)
@@ -286,10 +332,15 @@ def main(argv=None):
     while step < stop:
         t0 = time.time()
         rng = np.random.default_rng(step_seed(a.seed, step))
-        b = train_s.batch(rng.integers(0, len(train_s), a.batch), pixels=False)
+        n_extra = 0 if mix is None else mix.clips(a.batch)
+        b = train_s.batch(rng.integers(0, len(train_s), a.batch - n_extra), pixels=False)
+        zb, ab = clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device)
+        if n_extra:
+            bx = mix.train.batch(rng.integers(0, len(mix.train), n_extra), pixels=False)
+            zb = torch.cat([zb, clip_latents(mix.z, bx, device)])
+            ab = torch.cat([ab, torch.from_numpy(bx["actions"]).to(device)])
         torch.manual_seed(step_seed(a.seed, step))
-        loss = predict_loss(model, clip_latents(z, b, device), torch.from_numpy(b["actions"]).to(device), autocast,
-                            a.rollout)
+        loss = predict_loss(model, zb, ab, autocast, a.rollout)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
@@ -307,7 +358,10 @@ def main(argv=None):
         if do_eval or do_export:
             m = deployed()
             if do_eval:
-                log.write(step=step, event="eval", wall_s=round(wall, 1), **heldout_error(m, z, held_s, eval_idx, device, a.rollout))
+                errs = heldout_error(m, z, held_s, eval_idx, device, a.rollout)
+                if mix is not None:
+                    errs.update({f"val_extra_{k[4:]}": v for k, v in heldout_error(m, mix.z, mix.held, mix.eval_idx, device, a.rollout).items()})
+                log.write(step=step, event="eval", wall_s=round(wall, 1), **errs)
             if do_export:
                 export(m)
             t_last = time.time()

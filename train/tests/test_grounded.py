@@ -167,3 +167,29 @@ def test_rollout_objective_is_the_planners_rollout(dataset, tmp_path):
         assert torch.equal(m.state_dict()[k], tf.state_dict()[k]), k
     with pytest.raises(SystemExit, match="--rollout must be >= 0"):
         run_predictor(dataset, enc_pt, tmp_path / "r3", 1, extra=["--rollout", "-1"])
+
+
+def test_extra_data_mixes_into_every_batch_and_is_evaluated_apart(dataset, tmp_path):
+    """--extra-data: a share of each batch from a second dataset (its own latent cache), its
+    held-out clips logged as val_extra_*, resumable like a plain run; bad shares refused."""
+    extra_ds = write_dataset(tmp_path / "extra", seed=7)
+    run_encoder(dataset, tmp_path / "enc", 2)
+    enc_pt = tmp_path / "enc" / "encoder.pt"
+    mix = ["--extra-data", str(extra_ds), "--extra-fraction", "0.25", "--extra-heldout-episodes", "2"]
+    whole = run_predictor(dataset, enc_pt, tmp_path / "m1", 4, extra=mix)
+    run_predictor(dataset, enc_pt, tmp_path / "m2", 4, now=2, extra=mix)
+    resumed = run_predictor(dataset, enc_pt, tmp_path / "m2", 4, resume=True)
+    assert_same_state(whole["model"], resumed["model"])
+    plain = run_predictor(dataset, enc_pt, tmp_path / "p", 4)
+    assert any(not torch.equal(v, plain["model"][k]) for k, v in whole["model"].items()), "the extra clips change training"
+    lines = [json.loads(l) for l in (tmp_path / "m1" / "log.jsonl").read_text().splitlines()]
+    ev = [l for l in lines if l.get("event") == "extra_data"]
+    assert len(ev) == 1 and ev[0]["fraction"] == 0.25
+    evals = [l for l in lines if l.get("event") == "eval"]
+    assert evals and all("val_extra_pred_over_copy" in l and "val_pred_over_copy" in l for l in evals)
+    # the extra cache holds the extra dataset's rows, encoded by the same frozen encoder
+    z = np.load(tmp_path / "m1" / "latents-extra.npy")
+    assert len(z) == sum(len(c["state"]) for c in PushTData(extra_ds).cols)
+    for bad, msg in (("1.0", "must lie in"), ("0.01", "no clip")):
+        with pytest.raises(SystemExit, match=msg):
+            run_predictor(dataset, enc_pt, tmp_path / f"bad{bad}", 1, extra=["--extra-data", str(extra_ds), "--extra-fraction", bad])

@@ -269,7 +269,7 @@ fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::co
         known.push((hilewm::eval::identity::fingerprint(p)?, config));
     }
     let learned: Vec<_> = m.grids.iter().filter_map(|h| h.identity.clone()).filter(|i| i.backend != "simulator").collect();
-    let has = |v: Variant| m.records.iter().any(|r| !r.result.config.simulator && (r.result.config.variant == Variant::Flat) == (v == Variant::Flat));
+    let (flat, hier) = (report::has_learned(&m.records, true), report::has_learned(&m.records, false));
     let mut pick = |want: Option<String>, what: &str, needed: bool| {
         let found = want.as_ref().and_then(|fp| known.iter().find(|(k, _)| k == fp)).map(|(_, c)| c.clone());
         if found.is_none() && needed {
@@ -280,8 +280,8 @@ fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::co
     };
     let id = learned.first();
     Ok(report::compute::PlanningModels {
-        flat: pick(id.and_then(|i| i.flat_weights.clone().or_else(|| i.weights.clone())), "flat", has(Variant::Flat)),
-        hierarchical: pick(id.and_then(|i| i.weights.clone()), "hierarchical", has(Variant::Hilewm)),
+        flat: pick(id.and_then(|i| i.flat_model().cloned()), "flat", flat),
+        hierarchical: pick(id.and_then(|i| i.weights.clone()), "hierarchical", hier),
     })
 }
 

@@ -25,6 +25,11 @@ pub struct Identity {
 }
 
 impl Identity {
+    /// The model file the flat cells ran with: their own, else the main one.
+    pub fn flat_model(&self) -> Option<&String> {
+        self.flat_weights.as_ref().or(self.weights.as_ref())
+    }
+
     /// Differences from `other`, as "field: this vs other".
     pub fn differences(&self, other: &Identity) -> Vec<String> {
         let a = serde_json::to_value(self).expect("identities serialize");

@@ -23,25 +23,25 @@ pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
     if headed.iter().any(|(h, _)| h.identity.is_none()) {
         return check_one_grid(&headed);
     }
-    // What each file's learned cells ran with: the flat cells' model (their own file, else the
-    // main one), the hierarchical cells' model, and the precision; None where it has no such cell.
-    let used = |h: &Header, f: &ResultsFile| {
-        let id = h.identity.clone().expect("checked above");
-        let learned = |flat: bool| f.records.iter().any(|r| !r.result.config.simulator && (r.result.config.variant == Variant::Flat) == flat);
-        let any = learned(true) || learned(false);
-        [
-            ("dataset", Some(id.dataset.clone())),
-            ("macro bank", Some(id.bank.clone().unwrap_or_default())),
-            ("flat cells' model file", learned(true).then(|| id.flat_weights.clone().or(id.weights.clone()).unwrap_or_default())),
-            ("hierarchical cells' model file", learned(false).then(|| id.weights.clone().unwrap_or_default())),
-            ("precision", any.then(|| id.precision.clone())),
-        ]
-    };
-    for (i, (h, f)) in headed.iter().enumerate() {
-        let b = used(h, f);
-        for (h0, f0) in &headed[..i] {
-            let a = used(h0, f0);
-            let differ = a.iter().zip(&b).find(|((_, x), (_, y))| x.is_some() && y.is_some() && x != y);
+    // What each file's learned cells ran with: the flat cells' model, the hierarchical cells'
+    // model, and the precision; None where it has no such cell.
+    let used: Vec<[(&str, Option<String>); 5]> = headed
+        .iter()
+        .map(|(h, f)| {
+            let id = h.identity.as_ref().expect("checked above");
+            let (flat, hier) = (has_learned(&f.records, true), has_learned(&f.records, false));
+            [
+                ("dataset", Some(id.dataset.clone())),
+                ("macro bank", Some(id.bank.clone().unwrap_or_default())),
+                ("flat cells' model file", flat.then(|| id.flat_model().cloned().unwrap_or_default())),
+                ("hierarchical cells' model file", hier.then(|| id.weights.clone().unwrap_or_default())),
+                ("precision", (flat || hier).then(|| id.precision.clone())),
+            ]
+        })
+        .collect();
+    for (i, (_, f)) in headed.iter().enumerate() {
+        for (j, (_, f0)) in headed[..i].iter().enumerate() {
+            let differ = used[j].iter().zip(&used[i]).find(|((_, x), (_, y))| x.is_some() && y.is_some() && x != y);
             if let Some(((field, x), (_, y))) = differ {
                 let show = |v: &Option<String>| v.clone().filter(|s| !s.is_empty()).unwrap_or_else(|| "none".into());
                 return Err(crate::Error::input(format!(
@@ -55,6 +55,12 @@ pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Whether `records` hold a cell planned with a learned model of the kind: flat, or (`false`)
+/// hierarchical (hilewm, hilewm-c, oracle).
+pub fn has_learned(records: &[SweepRecord], flat: bool) -> bool {
+    records.iter().any(|r| !r.result.config.simulator && (r.result.config.variant == Variant::Flat) == flat)
 }
 
 /// Files without an identity: shards of one grid only (name and hash).
@@ -93,12 +99,11 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
         }
         // A key is its config's (`cell_key`); records of an older hilewm may carry another
         // (eval --simulator keyed its cells without the simulator flag), so the config decides.
-        let n = f.records.iter().filter(|r| r.key != cell_key(&r.result.config)).count();
-        if n > 0 {
-            stale.push(format!("{} ({n})", f.path.display()));
-        }
-        for r in f.records.iter().map(|r| SweepRecord { key: cell_key(&r.result.config), ..r.clone() }) {
-            let r = &r;
+        let mut n = 0;
+        for r in &f.records {
+            let key = cell_key(&r.result.config);
+            n += usize::from(key != r.key);
+            let r = &SweepRecord { key, ..r.clone() };
             let sig = format!("{:?}", r.result.records.iter().map(|e| (e.success, e.first_success_step)).collect::<Vec<_>>());
             match seen.get(&r.key) {
                 Some((first, s)) => {
@@ -113,6 +118,9 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
                     m.records.push(r.clone());
                 }
             }
+        }
+        if n > 0 {
+            stale.push(format!("{} ({n})", f.path.display()));
         }
     }
     if !stale.is_empty() {

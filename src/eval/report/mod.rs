@@ -14,7 +14,7 @@ mod table;
 mod svg;
 
 pub use files::{report_files, ReportFile};
-pub use merge::{check_mergeable, merge, Merged};
+pub use merge::{check_mergeable, has_learned, merge, Merged};
 pub use stats::{interval, t975, wilson};
 pub use rows::{best, changes, describe, method, rows, Row};
 pub use table::{cells_csv, csv, markdown};

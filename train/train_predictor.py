@@ -16,7 +16,7 @@ predicted latent of a one-frame context; this objective costs ~4x a teacher-forc
 
     python train/train_predictor.py --encoder RUN1/encoder.pt --data DATA --run RUN2 --steps 6000
     python train/train_predictor.py --run RUN2 --resume          # continue
-`--extra-data D2` mixes a second dataset into every batch (`--extra-fraction` of its clips), e.g.
+`--extra-data D2 [D3 ...]` mixes a second dataset into every batch (`--extra-fraction` of its clips), e.g.
 the planner's own executed episodes from `hilewm eval --record-episodes`, so the model learns
 where planning looks; its held-out episodes are evaluated apart (val_extra_* in the log).
 
@@ -70,9 +70,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--clip", type=float, default=1.0)
     p.add_argument("--rollout", type=int, default=0, metavar="H",
                    help="train on the planner's H-block autoregressive rollout from one latent (0: teacher forcing)")
-    p.add_argument("--extra-data", help="a second dataset with frames mixed into every batch, e.g. the planner's own "
-                                        "episodes (`hilewm eval --record-episodes`); its last --extra-heldout-episodes "
-                                        "are held out and evaluated apart (val_extra_*)")
+    p.add_argument("--extra-data", nargs="+",
+                   help="a second dataset with frames mixed into every batch, e.g. the planner's own episodes "
+                        "(`hilewm eval --record-episodes`; several files: the rounds of DAgger, read as one "
+                        "dataset); the last --extra-heldout-episodes (of the last file) are held out and "
+                        "evaluated apart (val_extra_*)")
     p.add_argument("--extra-fraction", type=float, default=0.5,
                    help="share of each batch drawn from --extra-data (rounded to whole clips)")
     p.add_argument("--extra-heldout-episodes", type=int, default=20)
@@ -243,7 +245,7 @@ def extra_mix(a, model, frames, stats, run, digest, device, log, fresh: bool):
     eval_idx = np.sort(np.random.default_rng(a.seed + 98).choice(len(held), min(a.eval_clips, len(held)), replace=False))
     z = cache_latents(model, data, run, digest, a.encode_batch, device, log, name="latents-extra")
     if fresh:
-        log.write(step=0, event="extra_data", data=str(a.extra_data), train_clips=len(train), heldout_clips=len(held),
+        log.write(step=0, event="extra_data", data=[str(d) for d in a.extra_data], train_clips=len(train), heldout_clips=len(held),
                   fraction=a.extra_fraction)
     return ExtraMix(train, held, z, eval_idx, a.extra_fraction)
 

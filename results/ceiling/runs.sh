@@ -13,7 +13,9 @@ run d75-mppi-100x5 --preset pusht-d75-mppi $M100
 run d25-icem-100x5 --preset pusht-d25-icem --set low.icem.samples=100 --set low.icem.iterations=5 --set low.icem.topk=10
 run d25-cem-100x10 --preset pusht-d25 --set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10
 run d50-icem-300x10 --preset pusht-d50-icem
-run d75-icem-300x10 --preset pusht-d75-icem
-run d25-icem-300x10 --preset pusht-d25-icem
-run d25-cem-300x30 --preset pusht-d25
+run d75-icem-100x5 --preset pusht-d75-icem --set low.icem.samples=100 --set low.icem.iterations=5 --set low.icem.topk=10
+run d50-cem-100x10 --preset pusht-d50 --set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10
+run d75-cem-100x10 --preset pusht-d75 --set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10
+# the paper's budget, with retire_solved (same success rate, less work)
+run d25-cem-300x30 --preset pusht-d25 --set retire_solved=true
 echo "== $(date -u +%H:%M:%S) all done"

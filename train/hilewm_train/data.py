@@ -73,18 +73,35 @@ class Episode:
 
 
 class PushTData:
-    """All episodes of a dataset; `pixels(file)` gives that file's frames (memory-mapped)."""
+    """All episodes of a dataset; `pixels(file)` gives that file's frames (memory-mapped).
+
+    `path` is one dataset (a file or a folder of shards) or a list of them, e.g. the recordings
+    of several DAgger rounds. Within one dataset the episode ids are its own (global across its
+    shards); each further dataset's ids follow the previous ones', so the last episodes (what
+    `split` holds out) are the last dataset's."""
 
     def __init__(self, path, pixels: bool = True):
-        self.files = dataset_files(path)
-        self.cols = [_open_file(f, pixels) for f in self.files]
-        self.episodes: list[Episode] = []
-        for fi, c in enumerate(self.cols):
-            for off, ln in zip(c["ep_offset"].tolist(), c["ep_len"].tolist()):
-                self.episodes.append(Episode(int(c["episode_idx"][off]), fi, off, ln))
-        ids = [e.id for e in self.episodes]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"{path}: episode ids repeat across files")
+        sources = list(path) if isinstance(path, (list, tuple)) else [path]
+        if not sources:
+            raise ValueError("no dataset given")
+        self.files, self.cols, self.episodes = [], [], []
+        base = 0
+        for src in sources:
+            eps = []
+            for f in dataset_files(src):
+                fi = len(self.files)
+                self.files.append(f)
+                c = _open_file(f, pixels)
+                self.cols.append(c)
+                for off, ln in zip(c["ep_offset"].tolist(), c["ep_len"].tolist()):
+                    eps.append(Episode(int(c["episode_idx"][off]), fi, off, ln))
+            ids = [e.id for e in eps]
+            if len(set(ids)) != len(ids):
+                raise ValueError(f"{src}: episode ids repeat across files")
+            for e in eps:
+                e.id += base
+            base = max((e.id for e in eps), default=base - 1) + 1
+            self.episodes += eps
         self.episodes.sort(key=lambda e: e.id)
         self.has_pixels = pixels and all("pixels" in c for c in self.cols)
         if pixels and not self.has_pixels:

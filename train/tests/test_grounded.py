@@ -190,6 +190,11 @@ def test_extra_data_mixes_into_every_batch_and_is_evaluated_apart(dataset, tmp_p
     # the extra cache holds the extra dataset's rows, encoded by the same frozen encoder
     z = np.load(tmp_path / "m1" / "latents-extra.npy")
     assert len(z) == sum(len(c["state"]) for c in PushTData(extra_ds).cols)
+    # several recordings are one extra dataset, cached together
+    two = run_predictor(dataset, enc_pt, tmp_path / "m3", 1, extra=["--extra-data", str(extra_ds), str(dataset), "--extra-heldout-episodes", "2"])
+    assert two["step"] == 1
+    z3 = np.load(tmp_path / "m3" / "latents-extra.npy")
+    assert len(z3) == len(z) + sum(len(c["state"]) for c in PushTData(dataset).cols)
     for bad, msg in (("1.0", "must lie in"), ("0.01", "no clip")):
         with pytest.raises(SystemExit, match=msg):
             run_predictor(dataset, enc_pt, tmp_path / f"bad{bad}", 1, extra=["--extra-data", str(extra_ds), "--extra-fraction", bad])

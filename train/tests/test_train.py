@@ -68,6 +68,22 @@ def test_reader_and_split(dataset):
     np.testing.assert_allclose(std, a.std(0))
 
 
+def test_several_datasets_read_as_one(dataset, tmp_path):
+    """A list of datasets (DAgger rounds): each one's ids follow the previous one's, so ids stay
+    unique and the held-out episodes are the last dataset's; rows keep each file's content."""
+    other = write_dataset(tmp_path / "other", seed=3)
+    d = PushTData([dataset, other])
+    assert [e.id for e in d.episodes] == list(range(10))
+    assert len(d.files) == 2 * len(PushTData(dataset).files)
+    train, held = d.split(5)
+    assert {d.files[e.file].parent for e in held} == {other}
+    one = PushTData(other)
+    for a, b in zip(held, one.episodes):
+        np.testing.assert_array_equal(d.states(a), one.states(b))
+    with pytest.raises(ValueError, match="no dataset"):
+        PushTData([])
+
+
 def test_not_a_dataset(tmp_path):
     p = tmp_path / "x.safetensors"
     save_file({"a": np.zeros(2, np.float32)}, str(p))

@@ -78,6 +78,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--extra-fraction", type=float, default=0.5,
                    help="share of each batch drawn from --extra-data (rounded to whole clips)")
     p.add_argument("--extra-heldout-episodes", type=int, default=20)
+    p.add_argument("--state-weight", type=float, default=0.0,
+                   help="weight of the squared error of the agent and block positions (100 px units) read from "
+                        "the predicted latents by a ridge readout fitted on the training latents (0: latent MSE only)")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast for the predictor (CPU AMX / CUDA)")
     p.add_argument("--encode-batch", type=int, default=512)
     add_run_args(p)
@@ -127,15 +130,33 @@ def clip_latents(z, batch, device):
     return torch.from_numpy(np.asarray(z[batch["rows"].ravel()]).reshape(*batch["rows"].shape, -1)).to(device)
 
 
-def predict_loss(model, z, actions, autocast, rollout: int = 0):
+def predict_loss(model, z, actions, autocast, rollout: int = 0, readout=None, state_weight: float = 0.0):
     """Teacher-forced next-latent MSE on the first FRAMES frames, or (rollout H > 0) the mean
-    MSE of the planner's H-block rollout from z_0 against z_1..z_H."""
-    if rollout == 0:
-        with autocast():
-            pred = model.predict(z[:, :FRAMES - 1], model.action_encoder(actions[:, :FRAMES])[:, :FRAMES - 1])
-        return F.mse_loss(pred.float(), z[:, 1:FRAMES])
+    MSE of the planner's H-block rollout from z_0 against z_1..z_H. With `state_weight` > 0, plus
+    that weight times the squared error of the agent and block positions read from the predicted
+    latents through `readout` (units of 100 px): the coordinates of PushT's success test."""
     with autocast():
-        return F.mse_loss(rollout_latents(model, z[:, 0], actions[:, :rollout]).float(), z[:, 1:rollout + 1])
+        if rollout == 0:
+            pred = model.predict(z[:, :FRAMES - 1], model.action_encoder(actions[:, :FRAMES])[:, :FRAMES - 1])
+            true = z[:, 1:FRAMES]
+        else:
+            pred, true = rollout_latents(model, z[:, 0], actions[:, :rollout]), z[:, 1:rollout + 1]
+    loss = F.mse_loss(pred.float(), true)
+    if state_weight > 0:
+        loss = loss + state_weight * ((pred.float() - true) @ readout).pow(2).sum(-1).mean()
+    return loss
+
+
+def fit_readout(z, data: PushTData, episodes, seed: int, rows: int = 20000) -> np.ndarray:
+    """A ridge map [D, 4] from latents to (agent x, agent y, block x, block y) / 100 px, fitted on
+    `rows` seeded training rows (with an intercept, dropped: only differences are read)."""
+    base = np.concatenate([[0], np.cumsum([len(c["state"]) for c in data.cols])])
+    all_rows = np.concatenate([base[e.file] + e.offset + np.arange(e.length) for e in episodes])
+    pick = np.sort(np.random.default_rng(seed + 77).choice(all_rows, min(rows, len(all_rows)), replace=False))
+    states = np.concatenate([c["state"] for c in data.cols])[pick, :4].astype(np.float64) / 100.0
+    x = np.c_[np.asarray(z[pick], np.float64), np.ones(len(pick))]
+    w = np.linalg.solve(x.T @ x + 1e-3 * np.eye(x.shape[1]), x.T @ states)
+    return w[:-1].astype(np.float32)
 
 
 def rollout_latents(model, z0, actions):
@@ -152,12 +173,15 @@ def rollout_latents(model, z0, actions):
 
 
 @torch.no_grad()
-def heldout_error(model, z, sampler, idx, device, rollout: int = 0, batch=256) -> dict:
+def heldout_error(model, z, sampler, idx, device, rollout: int = 0, readout=None, batch=256) -> dict:
     """Held-out teacher-forced MSE against "no change" (z_t for z_t+1), and with a rollout the
-    H-th rolled-out latent's MSE against "no change" (z_0 for z_H): the error planning sees."""
+    H-th rolled-out latent's MSE against "no change" (z_0 for z_H): the error planning sees; with
+    a `readout`, also the mean px distance between the agent and block positions read from the
+    H-th rolled-out latent and from the true one (`val_roll_agent_px`, `val_roll_block_px`)."""
     was = model.training
     model.eval()
-    acc = {"val_pred": 0.0, "val_copy": 0.0, "val_roll": 0.0, "val_roll_copy": 0.0}
+    acc = {"val_pred": 0.0, "val_copy": 0.0, "val_roll": 0.0, "val_roll_copy": 0.0,
+           "val_roll_agent_px": 0.0, "val_roll_block_px": 0.0}
     for i in range(0, len(idx), batch):
         b = sampler.batch(idx[i:i + batch], pixels=False)
         zc = clip_latents(z, b, device)
@@ -169,12 +193,18 @@ def heldout_error(model, z, sampler, idx, device, rollout: int = 0, batch=256) -
             last = rollout_latents(model, zc[:, 0], act[:, :rollout])[:, -1]
             acc["val_roll"] += F.mse_loss(last, zc[:, rollout]).item() * w
             acc["val_roll_copy"] += F.mse_loss(zc[:, 0], zc[:, rollout]).item() * w
+            if readout is not None:
+                d = 100.0 * ((last - zc[:, rollout]) @ readout)
+                acc["val_roll_agent_px"] += d[:, :2].norm(dim=-1).mean().item() * w
+                acc["val_roll_block_px"] += d[:, 2:].norm(dim=-1).mean().item() * w
     model.train(was)
     out = {"val_pred": acc["val_pred"], "val_copy": acc["val_copy"],
            "val_pred_over_copy": acc["val_pred"] / max(acc["val_copy"], 1e-12)}
     if rollout:
         out.update(val_roll=acc["val_roll"], val_roll_copy=acc["val_roll_copy"],
                    val_roll_over_copy=acc["val_roll"] / max(acc["val_roll_copy"], 1e-12))
+        if readout is not None:
+            out.update(val_roll_agent_px=acc["val_roll_agent_px"], val_roll_block_px=acc["val_roll_block_px"])
     return out
 
 
@@ -281,6 +311,9 @@ def main(argv=None):
                   config=cfg.to_json())
     z = cache_latents(model, data, run, file_digest(enc_path), a.encode_batch, device, log)
     mix = extra_mix(a, model, frames, stats, run, file_digest(enc_path), device, log, fresh=state is None)
+    if a.state_weight < 0:
+        raise SystemExit(f"--state-weight must be >= 0, got {a.state_weight}")
+    readout = torch.from_numpy(fit_readout(z, data, train_eps, a.seed)).to(device)
 
     for m in (model.encoder, model.projector):
         m.requires_grad_(False)
@@ -342,7 +375,7 @@ def main(argv=None):
             zb = torch.cat([zb, clip_latents(mix.z, bx, device)])
             ab = torch.cat([ab, torch.from_numpy(bx["actions"]).to(device)])
         torch.manual_seed(step_seed(a.seed, step))
-        loss = predict_loss(model, zb, ab, autocast, a.rollout)
+        loss = predict_loss(model, zb, ab, autocast, a.rollout, readout, a.state_weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
@@ -360,9 +393,9 @@ def main(argv=None):
         if do_eval or do_export:
             m = deployed()
             if do_eval:
-                errs = heldout_error(m, z, held_s, eval_idx, device, a.rollout)
+                errs = heldout_error(m, z, held_s, eval_idx, device, a.rollout, readout)
                 if mix is not None:
-                    errs.update({f"val_extra_{k[4:]}": v for k, v in heldout_error(m, mix.z, mix.held, mix.eval_idx, device, a.rollout).items()})
+                    errs.update({f"val_extra_{k[4:]}": v for k, v in heldout_error(m, mix.z, mix.held, mix.eval_idx, device, a.rollout, readout).items()})
                 log.write(step=step, event="eval", wall_s=round(wall, 1), **errs)
             if do_export:
                 export(m)

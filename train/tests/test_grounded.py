@@ -169,6 +169,34 @@ def test_rollout_objective_is_the_planners_rollout(dataset, tmp_path):
         run_predictor(dataset, enc_pt, tmp_path / "r3", 1, extra=["--rollout", "-1"])
 
 
+def test_readout_recovers_positions_from_linear_latents(dataset):
+    """fit_readout: on latents that are an exact linear image of the state, reading a latent
+    difference gives the position difference in units of 100 px."""
+    d = PushTData(dataset, pixels=False)
+    states = np.concatenate([c["state"] for c in d.cols]).astype(np.float64)
+    mix = np.random.default_rng(0).normal(size=(7, 12))
+    z = (states @ mix).astype(np.float32)
+    r = train_predictor.fit_readout(z, d, d.episodes, seed=0, rows=200)
+    assert r.shape == (12, 4)
+    diff = (z[10] - z[3]) @ r
+    np.testing.assert_allclose(diff, (states[10, :4] - states[3, :4]) / 100.0, atol=2e-3)
+
+
+def test_state_weight_adds_the_position_error_and_logs_it_in_px(dataset, tmp_path):
+    """--state-weight changes training; every rollout eval logs the px error of the positions read
+    from the H-th predicted latent; a negative weight is refused."""
+    run_encoder(dataset, tmp_path / "enc", 2)
+    enc_pt = tmp_path / "enc" / "encoder.pt"
+    roll = ["--rollout", "3"]
+    plain = run_predictor(dataset, enc_pt, tmp_path / "p", 2, extra=roll)
+    weighted = run_predictor(dataset, enc_pt, tmp_path / "w", 2, extra=roll + ["--state-weight", "1.0"])
+    assert any(not torch.equal(v, plain["model"][k]) for k, v in weighted["model"].items())
+    evals = [json.loads(l) for l in (tmp_path / "w" / "log.jsonl").read_text().splitlines() if '"eval"' in l]
+    assert evals and all(l["val_roll_agent_px"] > 0 and l["val_roll_block_px"] > 0 for l in evals)
+    with pytest.raises(SystemExit, match="--state-weight must be >= 0"):
+        run_predictor(dataset, enc_pt, tmp_path / "bad", 1, extra=roll + ["--state-weight", "-1"])
+
+
 def test_extra_data_mixes_into_every_batch_and_is_evaluated_apart(dataset, tmp_path):
     """--extra-data: a share of each batch from a second dataset (its own latent cache), its
     held-out clips logged as val_extra_*, resumable like a plain run; bad shares refused."""

@@ -10,6 +10,7 @@ run d25-mppi-100x5 --preset pusht-d25-mppi --set low.mppi.samples=100 --set low.
 run d25-icem-100x5 --preset pusht-d25-icem --set low.icem.samples=100 --set low.icem.iterations=5 --set low.icem.topk=10
 run d25-cem-100x10 --preset pusht-d25 --set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10
 run d25-icem-300x10 --preset pusht-d25-icem
+run d25-mppi-200x5 --preset pusht-d25-mppi --set low.mppi.samples=200 --set low.mppi.iterations=5 --set low.mppi.topk=20
 M20="--set low.mppi.samples=20 --set low.mppi.iterations=3 --set low.mppi.topk=3"
 M40="--set low.mppi.samples=40 --set low.mppi.iterations=3 --set low.mppi.topk=5"
 M100="--set low.mppi.samples=100 --set low.mppi.iterations=5 --set low.mppi.topk=10"

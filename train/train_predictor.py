@@ -150,8 +150,7 @@ def predict_loss(model, z, actions, autocast, rollout: int = 0, readout=None, st
 def fit_readout(z, data: PushTData, episodes, seed: int, rows: int = 20000) -> np.ndarray:
     """A ridge map [D, 4] from latents to (agent x, agent y, block x, block y) / 100 px, fitted on
     `rows` seeded training rows (with an intercept, dropped: only differences are read)."""
-    base = np.concatenate([[0], np.cumsum([len(c["state"]) for c in data.cols])])
-    all_rows = np.concatenate([base[e.file] + e.offset + np.arange(e.length) for e in episodes])
+    all_rows = np.concatenate([data.rows(e) for e in episodes])
     pick = np.sort(np.random.default_rng(seed + 77).choice(all_rows, min(rows, len(all_rows)), replace=False))
     states = np.concatenate([c["state"] for c in data.cols])[pick, :4].astype(np.float64) / 100.0
     x = np.c_[np.asarray(z[pick], np.float64), np.ones(len(pick))]
@@ -301,6 +300,8 @@ def main(argv=None):
         raise SystemExit(f"dataset frames are {data.image_size} px, the encoder wants {cfg.encoder.image_size}")
     if a.rollout < 0:
         raise SystemExit(f"--rollout must be >= 0, got {a.rollout}")
+    if a.state_weight < 0:
+        raise SystemExit(f"--state-weight must be >= 0, got {a.state_weight}")
     stats = (cfg.action_stats.mean, cfg.action_stats.std)
     frames = max(FRAMES, a.rollout + 1)
     train_s = ClipSampler(data, train_eps, frames, cfg.frameskip, *stats)
@@ -309,10 +310,9 @@ def main(argv=None):
     if state is None:
         log.write(step=0, event="start", encoder=str(enc_path), init_from=a.init_from, train_clips=len(train_s), heldout_clips=len(held_s),
                   config=cfg.to_json())
-    z = cache_latents(model, data, run, file_digest(enc_path), a.encode_batch, device, log)
-    mix = extra_mix(a, model, frames, stats, run, file_digest(enc_path), device, log, fresh=state is None)
-    if a.state_weight < 0:
-        raise SystemExit(f"--state-weight must be >= 0, got {a.state_weight}")
+    enc_digest = file_digest(enc_path)
+    z = cache_latents(model, data, run, enc_digest, a.encode_batch, device, log)
+    mix = extra_mix(a, model, frames, stats, run, enc_digest, device, log, fresh=state is None)
     readout = torch.from_numpy(fit_readout(z, data, train_eps, a.seed)).to(device)
 
     for m in (model.encoder, model.projector):

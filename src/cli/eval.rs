@@ -156,16 +156,17 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         sweep::check_identity(path, resume, &identity)?;
         appender = Some(Appender::open(path, &Header::of_run(&grid, identity), resume)?);
     }
+    let out_name = out.as_ref().map_or(String::new(), |p| p.display().to_string());
     let mut rates = Vec::new();
     for cell in &grid.cells {
         let (c, s) = (&cell.config, cell.config.seed);
         let done = results.as_ref().and_then(|(_, _, r)| r.records.iter().find(|r| r.key == cell.key));
         let r = match done {
             Some(_) if record_episodes.is_some() => {
-                bail!("seed {s} is already in {} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes", out.as_ref().map_or(String::new(), |p| p.display().to_string()));
+                bail!("seed {s} is already in {out_name} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes");
             }
             Some(rec) => {
-                println!("seed {s}: already in {} (delete the file or give another --out to run it again)", out.as_ref().map_or(String::new(), |p| p.display().to_string()));
+                println!("seed {s}: already in {out_name} (delete the file or give another --out to run it again)");
                 rec.result.clone()
             }
             None => {

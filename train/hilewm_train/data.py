@@ -103,6 +103,9 @@ class PushTData:
             base = max((e.id for e in eps), default=base - 1) + 1
             self.episodes += eps
         self.episodes.sort(key=lambda e: e.id)
+        # first row of each file in the dataset's row order (file 0's rows, then file 1's, ...):
+        # the index of per-row arrays over the whole dataset, such as cached latents
+        self.file_base = np.concatenate([[0], np.cumsum([len(c["state"]) for c in self.cols])])[:-1]
         self.has_pixels = pixels and all("pixels" in c for c in self.cols)
         if pixels and not self.has_pixels:
             raise ValueError(f"{path}: dataset has no frames (collect with --image-size)")
@@ -113,6 +116,10 @@ class PushTData:
         if not 0 < heldout < len(self.episodes):
             raise ValueError(f"held-out episodes {heldout} must lie in 1..{len(self.episodes) - 1}")
         return self.episodes[:-heldout], self.episodes[-heldout:]
+
+    def rows(self, ep: Episode) -> np.ndarray:
+        """The episode's rows in the whole dataset's row order."""
+        return self.file_base[ep.file] + ep.offset + np.arange(ep.length)
 
     def actions(self, ep: Episode) -> np.ndarray:
         return self.cols[ep.file]["action"][ep.offset:ep.offset + ep.length]
@@ -154,8 +161,7 @@ class ClipSampler:
         self.ep_file = np.array([e.file for e in self.eps], dtype=np.int64)
         self.ep_offset = np.array([e.offset for e in self.eps], dtype=np.int64)
         self.ep_id = np.array([e.id for e in self.eps], dtype=np.int64)
-        # first row of each file in the dataset's row order (file 0's rows, then file 1's, ...)
-        self.file_base = np.concatenate([[0], np.cumsum([len(c["state"]) for c in data.cols])])[:-1]
+        self.file_base = data.file_base
 
     def __len__(self) -> int:
         return int(self.cum[-1])

@@ -39,19 +39,20 @@ pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
             ]
         })
         .collect();
-    for (i, (_, f)) in headed.iter().enumerate() {
-        for (j, (_, f0)) in headed[..i].iter().enumerate() {
-            let differ = used[j].iter().zip(&used[i]).find(|((_, x), (_, y))| x.is_some() && y.is_some() && x != y);
-            if let Some(((field, x), (_, y))) = differ {
-                let show = |v: &Option<String>| v.clone().filter(|s| !s.is_empty()).unwrap_or_else(|| "none".into());
-                return Err(crate::Error::input(format!(
-                    "{} and {} were run with different {field}: {} vs {}: one report holds the results of one model on one set of episodes",
-                    f0.path.display(),
-                    f.path.display(),
-                    show(x),
-                    show(y)
-                )));
-            }
+    // Each field against the first file that has it: all agree when all agree with that one.
+    for k in 0..used.first().map_or(0, |u| u.len()) {
+        let mut have = used.iter().zip(&headed).filter_map(|(u, (_, f))| u[k].1.as_ref().map(|v| (v, f)));
+        let Some((v0, f0)) = have.next() else { continue };
+        if let Some((v, f)) = have.find(|(v, _)| *v != v0) {
+            let show = |v: &String| if v.is_empty() { "none".to_string() } else { v.clone() };
+            return Err(crate::Error::input(format!(
+                "{} and {} were run with different {}: {} vs {}: one report holds the results of one model on one set of episodes",
+                f0.path.display(),
+                f.path.display(),
+                used[0][k].0,
+                show(v0),
+                show(v)
+            )));
         }
     }
     Ok(())
@@ -103,19 +104,18 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
         for r in &f.records {
             let key = cell_key(&r.result.config);
             n += usize::from(key != r.key);
-            let r = &SweepRecord { key, ..r.clone() };
             let sig = format!("{:?}", r.result.records.iter().map(|e| (e.success, e.first_success_step)).collect::<Vec<_>>());
-            match seen.get(&r.key) {
+            match seen.get(&key) {
                 Some((first, s)) => {
                     let how = if *s == sig { "the same outcomes" } else { "DIFFERENT outcomes (the first is kept)" };
-                    m.notes.push(format!("cell {} appears in {} and {} with {how}", r.key, files[*first].path.display(), f.path.display()));
+                    m.notes.push(format!("cell {key} appears in {} and {} with {how}", files[*first].path.display(), f.path.display()));
                 }
                 None => {
-                    seen.insert(r.key.clone(), (fi, sig));
+                    seen.insert(key.clone(), (fi, sig));
                     if let Some(h) = &f.header {
                         *per_grid.entry((h.grid.clone(), h.grid_hash.clone())).or_default() += 1;
                     }
-                    m.records.push(r.clone());
+                    m.records.push(SweepRecord { key, ..r.clone() });
                 }
             }
         }

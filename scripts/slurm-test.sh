@@ -106,7 +106,7 @@ phase "cluster up: $(sinfo -h -o '%P %a %D %T')"
 # A tiny model, a small dataset, and a grid of 8 cells (4 configurations x 2 seeds).
 "$HILEWM" init-random --preset tiny --seed 3 --out "$W/tiny.safetensors" >/dev/null
 "$HILEWM" collect --episodes 12 --seed 1 --out "$W/ds.safetensors" >/dev/null
-small='["low.cem.samples=128", "low.cem.iterations=4", "low.cem.topk=8", "high.solver.samples=32", "high.solver.iterations=2", "high.solver.topk=4"]'
+small='["low.cem.samples=512", "low.cem.iterations=4", "low.cem.topk=8", "high.solver.samples=32", "high.solver.iterations=2", "high.solver.topk=4"]'
 cat >"$W/grid.toml" <<EOF
 name = "slurm-test"
 seeds = [42, 123]
@@ -115,7 +115,7 @@ episodes = 4
 [[cell]]
 preset = "pusht-d25-flat-h5-r5"
 variant = "flat"
-set = ["low.cem.samples=128", "low.cem.iterations=4", "low.cem.topk=8", "low.receding=1"]
+set = ["low.cem.samples=512", "low.cem.iterations=4", "low.cem.topk=8", "low.receding=1"]
 
 [[cell]]
 presets = ["pusht-d25", "pusht-d25-staged"]
@@ -138,12 +138,16 @@ phase "submitted array job $JOB"
 
 lines() { if [ -f "$1" ]; then grep -c . "$1" || true; else echo 0; fi; }
 state() { scontrol show job "${JOB}_$1" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | head -n 1 | cut -d= -f2; }
-# Prints a shard other than $1 that has a finished cell and another in flight (its marker on
-# disk), once there is one.
+# Prints a shard other than $1 that has a finished cell and another in flight, once there is
+# one. The marker must name a cell that is not in the results file yet: between a record's
+# append and the marker's removal, the marker still names the finished cell.
 mid_cell_shard() {
+  local key
   for _ in $(seq 1 1500); do
     for i in 0 1 2 3; do
-      [ "$i" != "$1" ] && [ "$(lines "$RUN/shard-$i.jsonl")" -ge 2 ] && [ -f "$RUN/shard-$i.jsonl.inflight" ] && { echo "$i"; return 0; }
+      [ "$i" != "$1" ] && [ "$(lines "$RUN/shard-$i.jsonl")" -ge 2 ] || continue
+      key=$(grep -o '"key":"[^"]*"' "$RUN/shard-$i.jsonl.inflight" 2>/dev/null) || continue
+      grep -qF "$key" "$RUN/shard-$i.jsonl" || { echo "$i"; return 0; }
     done
     sleep 0.1
   done

@@ -9,6 +9,8 @@ trained afterwards on the frozen latents (train_predictor.py).
 
     python train/train_encoder.py --data DATA --run RUN --steps 4000
     python train/train_encoder.py --run RUN --resume          # continue
+    python train/train_encoder.py --data DATA --run RUN --init-from LEWM.safetensors --lr 2e-4
+                                        # refine a trained encoder (its config, its weights)
 Outputs in RUN: ckpt.pt (atomic, every --ckpt-every steps), log.jsonl (loss, held-out probe R^2),
 encoder.pt (at the end: the model with BatchNorm statistics recalibrated, what stage 2 loads).
 """
@@ -30,8 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hilewm_train.config import (ActionStats, CnnConfig, EmbedderConfig, ModelConfig,  # noqa: E402
                                  PredictorConfig, ProjConfig, VitConfig)
 from hilewm_train.data import PushTData, action_stats, block_pose  # noqa: E402
+from hilewm_train.export import load_model  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
-from hilewm_train.probe import PoseProbe  # noqa: E402
+from hilewm_train.probe import PoseProbe, encode  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_torch_save, recalibrate_bn,  # noqa: E402
                                    resume_args, select_device, truncate_log, warmup_cosine)
 
@@ -60,6 +63,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--proj-hidden", type=int, default=2048)
     p.add_argument("--pred-depth", type=int, default=6, help="the predictor stage 2 trains (published: 6)")
     p.add_argument("--pred-mlp", type=int, default=2048)
+    p.add_argument("--init-from", help="a LeWM .safetensors whose encoder and projector (and config: the model "
+                                       "flags above are then ignored) are refined; the state head starts at "
+                                       "the least-squares fit of their latents")
     add_run_args(p)
     p.add_argument("--probe-fit", type=int, default=2000)
     p.add_argument("--probe-test", type=int, default=1000)
@@ -131,6 +137,34 @@ class FrameSampler:
         return frames, states
 
 
+def load_init(path: str, image_size: int) -> LeWM:
+    """The LeWM of --init-from, checked against the data's frames."""
+    try:
+        model = load_model(path, torch.float32)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise SystemExit(f"--init-from: {path} is not a loadable model file: {e}") from None
+    if not isinstance(model, LeWM):
+        raise SystemExit(f"--init-from: {path} is not a LeWM file")
+    if model.config.encoder.image_size != image_size:
+        raise SystemExit(f"--init-from: {path} encodes {model.config.encoder.image_size} px frames, the data has {image_size} px")
+    return model
+
+
+@torch.no_grad()
+def fit_head(head, model, sampler: FrameSampler, seed: int, n: int = 4096) -> None:
+    """Sets the linear state head to the ridge fit (as the probe's) of the model's latents (eval
+    mode) on n training frames, so refining starts from the encoder's own reading of the state."""
+    frames, states = sampler.batch(np.random.default_rng(seed + 777).integers(0, len(sampler), n))
+    z = encode(model, frames)
+    mu, sd = z.mean(0), z.std(0) + 1e-8
+    x = (z - mu) / sd
+    y = state_targets(states).astype(np.float64)
+    w = np.linalg.solve(x.T @ x + 1e-3 * len(x) * np.eye(x.shape[1]), x.T @ (y - y.mean(0)))
+    # the standardization folded into the head: y = ((z - mu) / sd) w + mean(y)
+    head.weight.copy_(torch.from_numpy((w / sd[:, None]).T).float())
+    head.bias.copy_(torch.from_numpy(y.mean(0) - (mu / sd) @ w).float())
+
+
 def step_seed(seed: int, step: int) -> int:
     return (seed * 1_000_003 + step * 7919 + 17) % (2**63)
 
@@ -150,13 +184,20 @@ def main(argv=None):
 
     data = PushTData(a.data)
     train_eps, held_eps = data.split(a.heldout_episodes)
-    cfg = make_config(a, data.image_size, action_stats(data, train_eps))
     sampler = FrameSampler(data, train_eps)
     probe = PoseProbe(data, train_eps, held_eps, a.probe_fit, a.probe_test, seed=a.seed)
 
     torch.manual_seed(a.seed)
-    model = LeWM(cfg).to(device)
+    if a.init_from:
+        model = load_init(a.init_from, data.image_size)
+        cfg = model.config
+    else:
+        cfg = make_config(a, data.image_size, action_stats(data, train_eps))
+        model = LeWM(cfg)
+    model = model.to(device)
     head = torch.nn.Linear(cfg.latent_dim, len(STATE_NAMES)).to(device)
+    if a.init_from and state is None:
+        fit_head(head, model, sampler, a.seed)
     params = [*model.encoder.parameters(), *model.projector.parameters(), *head.parameters()]
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
@@ -172,7 +213,9 @@ def main(argv=None):
         log.write(step=step, event="resume", wall_s=wall)
     else:
         log.write(step=0, event="start", train_episodes=len(train_eps), heldout_episodes=len(held_eps),
-                  train_frames=len(sampler), config=cfg.to_json())
+                  train_frames=len(sampler), config=cfg.to_json(), init_from=a.init_from)
+        if a.init_from:
+            log.write(step=0, event="eval", wall_s=0.0, **probe(model, device))
     model.train()
 
     def deployed():

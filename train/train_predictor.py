@@ -57,7 +57,10 @@ def parser() -> argparse.ArgumentParser:
                                      ".safetensors whose encoder and projector are taken")
     p.add_argument("--init-from", help="a LeWM .safetensors (e.g. the committed checkpoint) whose action encoder, "
                                        "predictor and pred_proj start this run (fresh optimizer and schedule); "
-                                       "its encoder must be the frozen one")
+                                       "its encoder must be the frozen one unless --adapt-to-encoder")
+    p.add_argument("--adapt-to-encoder", action="store_true",
+                   help="--init-from may have another encoder than --encoder (same model config): its low "
+                        "level then starts this run on the new encoder's latents, e.g. after a refined encoder")
     p.add_argument("--data", help="dataset file or shard folder with frames")
     p.add_argument("--run", required=True)
     p.add_argument("--resume", action="store_true")
@@ -230,17 +233,18 @@ def load_encoder_run(path: Path, device):
     return model.to(device)
 
 
-def init_from(model, path: Path) -> None:
+def init_from(model, path: Path, adapt: bool) -> None:
     """The trained low level of a LeWM file; its encoder and projector must be the frozen ones
-    (the cached latents are theirs)."""
+    (the cached latents are theirs) unless `adapt`."""
     other = load_encoder_run(path, "cpu")
     if other.config.to_json() != model.config.to_json():
         raise SystemExit(f"--init-from: {path} has another model config than the --encoder")
     mine = model.state_dict()
     for k, v in other.state_dict().items():
-        if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked"):
+        if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked") and not adapt:
             if not torch.equal(v.to(mine[k].dtype), mine[k].cpu()):
-                raise SystemExit(f"--init-from: {path} has another encoder than --encoder ({k} differs)")
+                raise SystemExit(f"--init-from: {path} has another encoder than --encoder ({k} differs; "
+                                 "--adapt-to-encoder allows it)")
     for name in ("action_encoder", "predictor", "pred_proj"):
         getattr(model, name).load_state_dict(getattr(other, name).state_dict())
 
@@ -324,7 +328,7 @@ def main(argv=None):
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
     step, wall = 0, 0.0
     if state is None and a.init_from:
-        init_from(model, Path(a.init_from))
+        init_from(model, Path(a.init_from), a.adapt_to_encoder)
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])

@@ -52,6 +52,10 @@ def fit_r2(z_fit, y_fit, z_test, y_test, ridge: float = 1e-3) -> dict:
     r2 = 1.0 - ss_res / ss_tot
     out = {f"r2_{k}": float(v) for k, v in zip(TARGETS, r2)}
     out["r2_mean"] = float(r2.mean())
+    if y_test.shape[1] == len(TARGETS):
+        # Median position errors in the targets' units (px for the state poses).
+        out["block_px_med"] = float(np.median(np.linalg.norm(pred[:, 0:2] - y_test[:, 0:2], axis=1)))
+        out["agent_px_med"] = float(np.median(np.linalg.norm(pred[:, 4:6] - y_test[:, 4:6], axis=1)))
     return out
 
 

@@ -136,6 +136,73 @@ def test_predictor_stage_continues_from_an_exported_lewm(dataset, tmp_path):
     with pytest.raises(SystemExit, match="another encoder"):
         run_predictor(dataset, None, tmp_path / "p3", 1,
                       extra=["--encoder", str(tmp_path / "enc" / "encoder.pt"), "--init-from", str(ck)])
+    # --adapt-to-encoder: ck's low level starts a run on the latents of another encoder
+    start = run_predictor(dataset, None, tmp_path / "p4", 1, extra=["--encoder", str(tmp_path / "enc" / "encoder.pt"),
+                                                                   "--init-from", str(ck), "--adapt-to-encoder", "--lr", "0"])
+    enc = torch.load(tmp_path / "enc" / "encoder.pt", weights_only=False)["model"]
+    for k, v in start["model"].items():
+        if k.startswith(("predictor.", "action_encoder.")):
+            assert torch.equal(v, want[k]), k
+        if k.startswith("encoder."):
+            assert torch.equal(v, enc[k]), k
+
+
+def test_encoder_init_from_refines_a_lewm_files_encoder(dataset, tmp_path):
+    """--init-from: the file's config and encoder start the run, its state head is the least
+    squares fit of the file's latents (so step 0's probe is the file's), and bad files are named."""
+    from hilewm_train.export import save_model
+
+    run_encoder(dataset, tmp_path / "enc", 2)
+    run_predictor(dataset, tmp_path / "enc" / "encoder.pt", tmp_path / "p1", 2)
+    ck = tmp_path / "p1" / "lewm.safetensors"
+    argv = ["--run", str(tmp_path / "r"), "--data", str(dataset), "--steps", "2", "--init-from", str(ck), "--lr", "0"]
+    argv += ENC_ARGS[:4] + ENC_ARGS[16:]  # no model flags: the file's config is used
+    train_encoder.main(argv)
+    st = torch.load(tmp_path / "r" / "ckpt.pt", weights_only=False)
+    want = load_model(ck).state_dict()
+    for k, v in st["model"].items():
+        if k.startswith(("encoder.", "projector.net.0")):
+            assert torch.equal(v, want[k]), k
+    assert st["config"] == load_model(ck).config.to_json()
+    log = [json.loads(x) for x in (tmp_path / "r" / "log.jsonl").read_text().splitlines()]
+    assert log[0]["init_from"] == str(ck) and log[1]["event"] == "eval" and "agent_px_med" in log[1]
+    # the run starts from the ridge readout of the file's latents (lr 0: the head did not move)
+    d = PushTData(dataset)
+    head = torch.nn.Linear(st["config"]["projector"]["output_dim"], 6)
+    train_encoder.fit_head(head, load_model(ck), train_encoder.FrameSampler(d, d.split(2)[0]), 0)
+    assert_same_state(head.state_dict(), st["head"])
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"not a model")
+    with pytest.raises(SystemExit, match="not a loadable model file"):
+        train_encoder.main(["--run", str(tmp_path / "j"), "--data", str(dataset), "--steps", "1", "--init-from", str(junk),
+                            "--heldout-episodes", "2"])
+
+
+def test_fit_head_reads_a_linear_latent_exactly():
+    """The ridge fit with the standardization folded into the head's weights and bias."""
+    rng = np.random.default_rng(0)
+    states = np.zeros((600, 7), np.float32)
+    states[:, [0, 1, 2, 3]] = rng.uniform(50, 450, (600, 4))
+    states[:, 4] = rng.uniform(-np.pi, np.pi, 600)
+    t = train_encoder.state_targets(states)
+    z = (t @ rng.normal(size=(6, 24)) * rng.uniform(0.1, 10, 24) + rng.normal(size=24)).astype(np.float32)
+
+    class Latent(torch.nn.Module):  # "frames" are the latents themselves
+        def encode_pixels(self, px):
+            return px
+
+    class Rows:
+        def __len__(self):
+            return len(z)
+
+        def batch(self, idx):
+            return z[idx], states[idx]
+
+    head = torch.nn.Linear(24, 6)
+    train_encoder.fit_head(head, Latent(), Rows(), 0, n=600)
+    with torch.no_grad():
+        out = head(torch.from_numpy(z)).numpy()
+    np.testing.assert_allclose(out, t, atol=0.02)
 
 
 def test_rollout_objective_is_the_planners_rollout(dataset, tmp_path):

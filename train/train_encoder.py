@@ -66,6 +66,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", help="a LeWM .safetensors whose encoder and projector (and config: the model "
                                        "flags above are then ignored) are refined; the state head starts at "
                                        "the least-squares fit of their latents")
+    p.add_argument("--pos-unit", type=float, default=100.0,
+                   help="px per unit of the position targets (the success test's 20 weighs positions as planning needs)")
+    p.add_argument("--angle-unit", type=float, default=1.0,
+                   help="unit of the angle's cos / sin targets (the success test's 0.349 = pi / 9)")
     add_run_args(p)
     p.add_argument("--probe-fit", type=int, default=2000)
     p.add_argument("--probe-test", type=int, default=1000)
@@ -104,11 +108,13 @@ def make_config(a, image_size: int, stats) -> ModelConfig:
     return c
 
 
-def state_targets(states: np.ndarray) -> np.ndarray:
-    """state rows [..., 7] -> the regression targets [..., 6], positions scaled from the 512 px
-    world to O(1) so no target dominates the loss."""
+def state_targets(states: np.ndarray, pos_unit: float = 100.0, angle_unit: float = 1.0) -> np.ndarray:
+    """state rows [..., 7] -> the regression targets [..., 6]: positions as (p - 256) / pos_unit,
+    the angle's cos and sin over angle_unit. The default units make every target O(1); the
+    success test's (20 px, pi / 9 ~ 0.349) weigh each target by what planning must resolve."""
     t = np.concatenate([block_pose(states), states[..., :2]], axis=-1).astype(np.float32)
-    t[..., [0, 1, 4, 5]] = (t[..., [0, 1, 4, 5]] - 256.0) / 100.0
+    t[..., [0, 1, 4, 5]] = (t[..., [0, 1, 4, 5]] - 256.0) / pos_unit
+    t[..., [2, 3]] /= angle_unit
     return t
 
 
@@ -151,14 +157,14 @@ def load_init(path: str, image_size: int) -> LeWM:
 
 
 @torch.no_grad()
-def fit_head(head, model, sampler: FrameSampler, seed: int, n: int = 4096) -> None:
+def fit_head(head, model, sampler: FrameSampler, seed: int, pos_unit: float, angle_unit: float, n: int = 4096) -> None:
     """Sets the linear state head to the ridge fit (as the probe's) of the model's latents (eval
     mode) on n training frames, so refining starts from the encoder's own reading of the state."""
     frames, states = sampler.batch(np.random.default_rng(seed + 777).integers(0, len(sampler), n))
     z = encode(model, frames)
     mu, sd = z.mean(0), z.std(0) + 1e-8
     x = (z - mu) / sd
-    y = state_targets(states).astype(np.float64)
+    y = state_targets(states, pos_unit, angle_unit).astype(np.float64)
     w = np.linalg.solve(x.T @ x + 1e-3 * len(x) * np.eye(x.shape[1]), x.T @ (y - y.mean(0)))
     # the standardization folded into the head: y = ((z - mu) / sd) w + mean(y)
     head.weight.copy_(torch.from_numpy((w / sd[:, None]).T).float())
@@ -178,6 +184,8 @@ def main(argv=None):
         raise SystemExit("--data is required")
     if min(a.steps, a.batch) < 1:
         raise SystemExit("--steps and --batch must be >= 1")
+    if not (a.pos_unit > 0 and a.angle_unit > 0):
+        raise SystemExit(f"--pos-unit and --angle-unit must be > 0, got {a.pos_unit} and {a.angle_unit}")
     device = select_device(a.device, a.threads)
     run.mkdir(parents=True, exist_ok=True)
     (run / "args.json").write_text(json.dumps(vars(a), indent=1))
@@ -197,7 +205,7 @@ def main(argv=None):
     model = model.to(device)
     head = torch.nn.Linear(cfg.latent_dim, len(STATE_NAMES)).to(device)
     if a.init_from and state is None:
-        fit_head(head, model, sampler, a.seed)
+        fit_head(head, model, sampler, a.seed, a.pos_unit, a.angle_unit)
     params = [*model.encoder.parameters(), *model.projector.parameters(), *head.parameters()]
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
@@ -234,7 +242,7 @@ def main(argv=None):
         t0 = time.time()
         rng = np.random.default_rng(step_seed(a.seed, step))
         frames, states = sampler.batch(rng.integers(0, len(sampler), a.batch))
-        target = torch.from_numpy(state_targets(states)).to(device)
+        target = torch.from_numpy(state_targets(states, a.pos_unit, a.angle_unit)).to(device)
         with autocast():
             out = head(model.encode_pixels(torch.from_numpy(frames).to(device)))
         loss = ((out.float() - target) ** 2).mean()

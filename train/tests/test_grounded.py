@@ -169,7 +169,7 @@ def test_encoder_init_from_refines_a_lewm_files_encoder(dataset, tmp_path):
     # the run starts from the ridge readout of the file's latents (lr 0: the head did not move)
     d = PushTData(dataset)
     head = torch.nn.Linear(st["config"]["projector"]["output_dim"], 6)
-    train_encoder.fit_head(head, load_model(ck), train_encoder.FrameSampler(d, d.split(2)[0]), 0)
+    train_encoder.fit_head(head, load_model(ck), train_encoder.FrameSampler(d, d.split(2)[0]), 0, 100.0, 1.0)
     assert_same_state(head.state_dict(), st["head"])
     junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"not a model")
@@ -199,10 +199,14 @@ def test_fit_head_reads_a_linear_latent_exactly():
             return z[idx], states[idx]
 
     head = torch.nn.Linear(24, 6)
-    train_encoder.fit_head(head, Latent(), Rows(), 0, n=600)
+    train_encoder.fit_head(head, Latent(), Rows(), 0, 100.0, 1.0, n=600)
     with torch.no_grad():
         out = head(torch.from_numpy(z)).numpy()
     np.testing.assert_allclose(out, t, atol=0.02)
+    # the targets in the success test's units
+    u = train_encoder.state_targets(states, 20.0, 0.349)
+    np.testing.assert_allclose(u[:, [0, 1, 4, 5]], t[:, [0, 1, 4, 5]] * 5, rtol=1e-5)
+    np.testing.assert_allclose(u[:, [2, 3]], t[:, [2, 3]] / 0.349, rtol=1e-5)
 
 
 def test_rollout_objective_is_the_planners_rollout(dataset, tmp_path):

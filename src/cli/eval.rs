@@ -18,12 +18,17 @@ pub enum EvalCmd {
     Eval {
         /// Model file (LeWM for flat; Hi-LeWM for hierarchical variants). Default: the
         /// shipped one in weights/pusht/.
-        #[arg(long, conflicts_with = "simulator")]
+        #[arg(long)]
         weights: Option<PathBuf>,
         /// Plan with PushT's own simulator as the world model (true states as latents): the
         /// planner's ceiling. The flat variant only; no weights, no backend.
         #[arg(long)]
         simulator: bool,
+        /// With --simulator: score its end states by the LeWM's (--weights, default the shipped
+        /// one) latent distance to the goal, as the model scores its predictions: perfect
+        /// dynamics, the model's encoder and cost. What that encoder lets a planner reach.
+        #[arg(long, requires = "simulator")]
+        latent_cost: bool,
         #[command(flatten)]
         data: DataArgs,
         /// flat, hilewm, hilewm-c or oracle.
@@ -69,7 +74,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, simulator, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, record_episodes, record_image_size, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, simulator, latent_cost, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, record_episodes, record_image_size, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names().into_iter().chain(presets::solver_names()) {
             println!("{n}");
@@ -93,6 +98,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
     // Before the cell keys are made: the simulator is part of what a cell is.
     cfg.simulator = simulator;
+    cfg.latent_cost = latent_cost;
+    if simulator && !latent_cost && weights.is_some() {
+        bail!("--simulator plans without a model; --weights goes with it only to score end states (--latent-cost)");
+    }
     // A reduced --precision is recorded in the cell (f32 leaves it as the config says).
     if engine.precision != hilewm::backend::Precision::F32 {
         cfg.precision = engine.precision;
@@ -104,7 +113,11 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         println!("{}", toml::to_string(&cfg)?);
         return Ok(());
     }
-    let weights = if simulator { None } else { Some(weights_for(weights, variant)?) };
+    let weights = match (simulator, latent_cost) {
+        (true, false) => None,
+        (true, true) => Some(weights_for(weights, Variant::Flat)?),
+        (false, _) => Some(weights_for(weights, variant)?),
+    };
     let (dataset, bank) = data.paths()?;
     let inputs = RunInputs { weights: weights.clone(), flat_weights: None, dataset, bank, others: config.iter().map(|c| ("config file", c.clone())).collect() };
     // The --out file is a results file of a one-row grid (one cell per seed): the same header,
@@ -138,16 +151,17 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         None => None,
     };
     let ds = data.load()?;
-    let mut be = match &weights {
-        None => None,
-        Some(weights) => {
-            let w = LoadedWeights::load(weights)?;
-            let be = engine.open(&w)?;
+    let loaded = weights.as_deref().map(LoadedWeights::load).transpose()?;
+    // The planning model; None plans with the simulator (scored by `loaded` with --latent-cost).
+    let mut be = match &loaded {
+        Some(w) if !simulator => {
+            let be = engine.open(w)?;
             for c in &grid.cells {
                 check_cell(&c.config, be.as_ref(), &ds)?;
             }
             Some(be)
         }
+        _ => None,
     };
     let mut appender = None;
     if let Some((path, _, resume)) = &results {
@@ -181,7 +195,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                 let record = record_episodes.is_some();
                 let (r, episodes) = match be.as_mut() {
                     Some(be) => run_cell_recording(c, be.as_mut(), &ds, record, &mut tick)?,
-                    None => run_cell_on_simulator_recording(c, &ds, record, &mut tick)?,
+                    None => {
+                        let encoder = loaded.as_ref().map(|w| engine.open(w)).transpose()?;
+                        run_cell_on_simulator_recording(c, &ds, encoder, record, &mut tick)?
+                    }
                 };
                 let first = recorded.episodes();
                 for (i, ep) in episodes.iter().enumerate() {

@@ -87,6 +87,12 @@ pub struct CellConfig {
     /// of a learned model. Not serialized when false, so model cells keep their hashes.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub simulator: bool,
+    /// With `simulator`: its end states are scored by a learned model's latent distance to the
+    /// goal (both rendered at the model's image size and encoded) instead of the success
+    /// test's quantities: the planning ceiling of that model's encoder, with perfect dynamics.
+    /// Not serialized when off.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub latent_cost: bool,
     /// Stop planning an episode once it has passed the success test (its outcome is decided):
     /// the same successes and first-success steps for less model work; the final errors of a
     /// success are then those at its first success. Off by default (the reference plans every
@@ -115,6 +121,7 @@ impl CellConfig {
             staged: false,
             stage_duration: None,
             simulator: false,
+            latent_cost: false,
             retire_solved: false,
             precision: Precision::F32,
         }
@@ -135,6 +142,9 @@ impl CellConfig {
 
     /// Checks the config on its own (model and data checks come when the cell is built).
     pub fn validate(&self) -> Result<()> {
+        if self.latent_cost && !self.simulator {
+            return Err(Error::config("latent_cost scores the simulator's end states: it needs simulator = true"));
+        }
         if self.offset == 0 || self.episodes == 0 || self.budget() == 0 {
             return Err(Error::config(format!(
                 "offset ({}), episodes ({}) and budget ({}) must be >= 1",

@@ -168,11 +168,13 @@ pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &Eval
 /// latents are the true states, goals included, and actions are z-scored
 /// with the episodes' dataset statistics. Flat only (the simulator has no p_hi).
 pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_cell_on_simulator_recording(cfg, data, false, progress)?.0)
+    Ok(run_cell_on_simulator_recording(cfg, data, None, false, progress)?.0)
 }
 
-/// [`run_cell_on_simulator`], and with `record` the executed trajectories (as [`run_cell_recording`]).
-pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
+/// [`run_cell_on_simulator`], and with `record` the executed trajectories (as
+/// [`run_cell_recording`]). A cell with `latent_cost` needs `encoder`, the model whose latent
+/// distance scores the simulator's end states; a cell without it takes none.
+pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encoder: Option<Box<dyn WorldModel>>, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
     if cfg.variant != Variant::Flat {
@@ -184,6 +186,12 @@ pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, record
     let ds = &data.episodes;
     let stats = dataset_stats(ds)?;
     let mut sim = SimulatorModel::new(stats.clone())?;
+    sim = match (cfg.latent_cost, encoder) {
+        (true, Some(e)) => sim.with_latent_cost(e)?,
+        (false, None) => sim,
+        (true, None) => return Err(Error::config("this cell scores the simulator with a model's latent cost (latent_cost = true): give the model (hilewm eval --simulator --latent-cost --weights W)")),
+        (false, Some(_)) => return Err(Error::config("a model was given to score the simulator, but the cell has latent_cost = false")),
+    };
     let eps = check_cell(cfg, &sim, data)?;
     let ids = (0..eps.len() as u64).collect();
     let episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;

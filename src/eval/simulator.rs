@@ -8,14 +8,22 @@
 //! `(||goal[0:4] - s[0:4]|| / 20)^2 + (angle_distance / (pi / 9))^2`, so a cost below 1 is
 //! always inside the success region's box and most successes cost under 2.
 //!
+//! With a latent cost ([`SimulatorModel::with_latent_cost`]) the end states are instead scored
+//! as a learned model scores its predictions: the goal and every end state rendered at the
+//! model's image size, encoded, and their latents' squared distance taken (the model's
+//! terminal cost). Dynamics are then perfect and only the encoder's cost landscape is left: the
+//! planning ceiling of that encoder, which separates its share of a model's failures from the
+//! predictor's.
+//!
 //! It lives in `eval`, not in `backend`: it needs the env, and the backend layer (models) must
 //! not know the env, nor the plan layer rapier. Observations reach it as states, not frames:
 //! the eval loop (see `cell::Observe::States`) hands it the envs' snapshots as latents and
 //! `encode` refuses frames. It has no high level, so it runs the flat variant only.
 use crate::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::env::pusht::geometry::{angle_distance, SUCCESS_ANGLE_RAD, SUCCESS_POS_PX};
-use crate::env::pusht::{PushT, Snapshot, State};
+use crate::env::pusht::{PushT, Renderer, Snapshot, State};
 use crate::model::config::{ActionStats, Layout, ModelConfig};
+use crate::model::terminal_cost;
 use crate::{Error, Result};
 use rayon::prelude::*;
 
@@ -27,6 +35,31 @@ pub const SIM_FRAMESKIP: usize = 5;
 pub struct SimulatorModel {
     cfg: ModelConfig,
     stats: ActionStats,
+    latent_cost: Option<LatentCost>,
+}
+
+/// The encoder that scores end states, and its renderer.
+struct LatentCost {
+    encoder: Box<dyn WorldModel>,
+    renderer: Renderer,
+}
+
+/// Frames encoded per call when scoring end states (bounds the rendered frames held at once).
+const ENCODE_CHUNK: usize = 4096;
+
+impl LatentCost {
+    /// The latents of `states` as the encoder sees their frames.
+    fn encode(&mut self, states: &[State]) -> Result<Latents> {
+        let size = self.renderer.size();
+        let (mut data, mut dim) = (Vec::new(), 0);
+        for ch in states.chunks(ENCODE_CHUNK) {
+            let frames = Frames { count: ch.len(), height: size, width: size, data: self.renderer.render_batch(ch) };
+            let z = self.encoder.encode(&frames)?;
+            dim = z.dim;
+            data.extend(z.data);
+        }
+        Latents::new(states.len(), dim, data)
+    }
 }
 
 /// The latent of a snapshot.
@@ -75,7 +108,13 @@ impl SimulatorModel {
         cfg.projector.output = SIM_LATENT_DIM;
         cfg.pred_proj.output = SIM_LATENT_DIM;
         cfg.action_stats = Some(stats.clone());
-        Ok(SimulatorModel { cfg, stats })
+        Ok(SimulatorModel { cfg, stats, latent_cost: None })
+    }
+
+    /// Scores end states by `encoder`'s latent distance to the goal (see the module docs).
+    pub fn with_latent_cost(self, encoder: Box<dyn WorldModel>) -> Result<Self> {
+        let renderer = Renderer::new(encoder.config().encoder.image_size())?;
+        Ok(SimulatorModel { latent_cost: Some(LatentCost { encoder, renderer }), ..self })
     }
 
     /// The final snapshot of every candidate, `(e, n)` row-major.
@@ -103,7 +142,13 @@ impl WorldModel for SimulatorModel {
         BackendInfo {
             backend: "simulator".into(),
             device: format!("rapier2d PushT on {} threads", rayon::current_num_threads()),
-            details: vec![("latent".into(), "true state + carried block motion (10)".into())],
+            details: vec![
+                ("latent".into(), "true state + carried block motion (10)".into()),
+                ("cost".into(), match &self.latent_cost {
+                    None => "success test's distances over their thresholds".into(),
+                    Some(l) => format!("latent distance of {} ({} px frames)", l.encoder.describe().backend, l.renderer.size()),
+                }),
+            ],
         }
     }
 
@@ -120,7 +165,13 @@ impl WorldModel for SimulatorModel {
             return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, SIM_LATENT_DIM], got: vec![goal.rows, goal.dim] });
         }
         let ends = self.rollouts(ctx, cands, shape)?;
-        Ok(ends.iter().enumerate().map(|(i, s)| goal_cost(goal.row(i / shape.cands), s)).collect())
+        let Some(lc) = self.latent_cost.as_mut() else {
+            return Ok(ends.iter().enumerate().map(|(i, s)| goal_cost(goal.row(i / shape.cands), s)).collect());
+        };
+        let goals: Vec<State> = (0..goal.rows).map(|e| snapshot(goal.row(e)).state).collect();
+        let zg = lc.encode(&goals)?;
+        let ze = lc.encode(&ends.iter().map(|s| s.state).collect::<Vec<_>>())?;
+        Ok((0..ze.rows).map(|i| terminal_cost(ze.row(i), zg.row(i / shape.cands))).collect())
     }
 
     fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {

@@ -236,6 +236,49 @@ fn simulator_model_rollouts_are_the_env_itself() {
 }
 
 #[test]
+fn simulator_latent_cost_is_the_encoders_distance_of_the_rendered_end_states() {
+    use hilewm::backend::cpu::CpuBackend;
+    use hilewm::backend::{CandShape, Latents, WorldModel};
+    use hilewm::env::pusht::{PushT, Renderer};
+    use hilewm::eval::simulator::{latent, SimulatorModel, SIM_LATENT_DIM};
+    use hilewm::model::config::ModelConfig;
+    use hilewm::model::init::random_params;
+    use hilewm::model::load::{model_file, LoadedWeights};
+    use hilewm::model::terminal_cost;
+    let cfg = ModelConfig::tiny();
+    let enc = || -> Box<dyn WorldModel> {
+        let f = model_file(&cfg, &random_params(&cfg, 5), false).unwrap();
+        Box::new(CpuBackend::new(&LoadedWeights::from_file(&f, cfg.clone()).unwrap(), 1).unwrap())
+    };
+    let stats = ActionStats { mean: vec![0.1, -0.2], std: vec![0.5, 0.8] };
+    let mut plain = SimulatorModel::new(stats.clone()).unwrap();
+    let mut sim = SimulatorModel::new(stats).unwrap().with_latent_cost(enc()).unwrap();
+    assert!(sim.describe().details.iter().any(|(k, v)| k == "cost" && v.contains("latent distance")));
+    let mut env = PushT::new();
+    env.step([0.0, -0.6]);
+    let ctx = Latents::new(2, SIM_LATENT_DIM, [latent(&env.snapshot()), latent(&PushT::new().snapshot())].concat()).unwrap();
+    let goal = Latents::new(2, SIM_LATENT_DIM, [latent(&PushT::new().snapshot()), latent(&env.snapshot())].concat()).unwrap();
+    let shape = CandShape { envs: 2, cands: 3, horizon: 2, dim: 10 };
+    let cands: Vec<f32> = (0..2 * 3 * 2 * 10).map(|i| ((i * 37 % 19) as f32 - 9.0) / 6.0).collect();
+    let costs = sim.low_costs(&ctx, &goal, &cands, shape).unwrap();
+    // The same end states as the simulator's own rollout, scored as the model scores a prediction.
+    let ends = plain.low_rollout(&ctx, &cands, shape).unwrap();
+    let r = Renderer::new(cfg.encoder.image_size()).unwrap();
+    let mut e = enc();
+    let mut z_of = |z: &Latents| {
+        let states: Vec<_> = (0..z.rows).map(|i| { let mut s = [0.0f64; 7]; s.iter_mut().zip(z.row(i)).for_each(|(o, v)| *o = *v as f64); hilewm::env::pusht::State(s) }).collect();
+        let size = r.size();
+        e.encode(&Frames { count: states.len(), height: size, width: size, data: r.render_batch(&states) }).unwrap()
+    };
+    let (ze, zg) = (z_of(&ends), z_of(&goal));
+    for (i, c) in costs.iter().enumerate() {
+        let want = terminal_cost(ze.row(i), zg.row(i / 3));
+        assert!((c - want).abs() <= 1e-4 * (1.0 + want), "candidate {i}: {c} vs {want}");
+    }
+    assert!(costs.iter().any(|c| *c > 0.0));
+}
+
+#[test]
 fn solver_presets_resolve_and_swap_only_the_low_solver() {
     use hilewm::eval::presets::solver_names;
     use hilewm::plan::config::LowSolver;

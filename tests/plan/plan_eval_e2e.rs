@@ -194,7 +194,26 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
     let (ok, t) = hilewm(&["eval", "--simulator", "--dataset", &ds, "--variant", "hilewm", "--preset", "pusht-d25", "--episodes", "2"]);
     assert!(!ok && t.contains("simulator model has no high level"), "{t}");
     let (ok, t) = hilewm(&["eval", "--simulator", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25"]);
-    assert!(!ok && t.contains("cannot be used with"), "{t}");
+    assert!(!ok && t.contains("only to score end states (--latent-cost)"), "{t}");
+    let (ok, t) = hilewm(&["eval", "--latent-cost", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25"]);
+    assert!(!ok && t.contains("--simulator"), "{t}");
+    // The simulator scored by the model's latent cost: its own cell, and its own report row.
+    let lc = dir.join("latent-cost.jsonl");
+    let mut args = vec!["eval", "--simulator", "--latent-cost", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--threads", "2", "--out", lc.to_str().unwrap()];
+    args.extend_from_slice(cem);
+    let (ok, text) = hilewm(&args);
+    assert!(ok, "{text}");
+    let v: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&lc).unwrap().lines().nth(1).unwrap()).unwrap();
+    assert_eq!(v["result"]["config"]["latent_cost"], true);
+    assert_eq!(v["result"]["summary"]["low_rollout_steps"].as_u64().unwrap(), 2 * 2 * 16 * 5);
+    assert_ne!(key(&lc), key(&dir.join("s3.jsonl")), "the latent cost is in the cell's key");
+    let rep = dir.join("report-lc");
+    let (ok, text) = hilewm(&["report", s3.to_str().unwrap(), lc.to_str().unwrap(), "--out-dir", rep.to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let csv = std::fs::read_to_string(rep.join("success_vs_compute.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.starts_with("simulator (latent cost),25,flat,cem,")), "{csv}");
+    let ceiling = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    assert!(ceiling.contains("Simulator, model's latent cost"), "{ceiling}");
     let (ok, t) = hilewm(&["eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25-icem", "--set", "low.icem.decay=0.5"]);
     assert!(!ok && t.contains("decay (gamma) must be finite and >= 1"), "{t}");
     let (ok, t) = hilewm(&["eval", "--list-presets"]);

@@ -25,6 +25,8 @@ pub struct ComputePoint {
     pub d: usize,
     pub variant: Variant,
     pub simulator: bool,
+    /// The simulator scored by the model's latent cost (an encoder's ceiling, not the planner's).
+    pub latent_cost: bool,
     /// The low level's solver: cem, icem or mppi.
     pub solver: &'static str,
     /// Its budget, e.g. "300x30 k30".
@@ -81,10 +83,10 @@ impl ComputePoint {
     }
 
     pub fn model(&self) -> &'static str {
-        if self.simulator {
-            "simulator"
-        } else {
-            "learned"
+        match (self.simulator, self.latent_cost) {
+            (true, true) => "simulator (latent cost)",
+            (true, false) => "simulator",
+            _ => "learned",
         }
     }
 }
@@ -124,6 +126,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
                 d: c.offset,
                 variant: c.variant,
                 simulator: c.simulator,
+                latent_cost: c.latent_cost,
                 solver,
                 budget,
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
@@ -140,7 +143,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
             }
         })
         .collect();
-    out.sort_by(|a, b| (a.simulator, a.d, a.variant.name(), a.solver).cmp(&(b.simulator, b.d, b.variant.name(), b.solver)).then(a.rollout_steps.total_cmp(&b.rollout_steps)));
+    out.sort_by(|a, b| (a.simulator, a.latent_cost, a.d, a.variant.name(), a.solver).cmp(&(b.simulator, b.latent_cost, b.d, b.variant.name(), b.solver)).then(a.rollout_steps.total_cmp(&b.rollout_steps)));
     out
 }
 
@@ -231,23 +234,24 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
     let _ = writeln!(s, r##"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
     let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="middle">candidate rollout steps per episode (log; x 5 env steps on the simulator)</text>"#, left + pw / 2.0, h - 12.0);
     let _ = writeln!(s, r#"<text transform="translate(16 {}) rotate(-90)" text-anchor="middle">success rate (%)</text>"#, top + ph / 2.0);
-    let mut series: BTreeMap<(bool, usize, &str, &str), Vec<&ComputePoint>> = BTreeMap::new();
+    let mut series: BTreeMap<(&str, usize, &str, &str), Vec<&ComputePoint>> = BTreeMap::new();
     for p in points {
-        series.entry((p.simulator, p.d, p.variant.name(), p.solver)).or_default().push(p);
+        series.entry((p.model(), p.d, p.variant.name(), p.solver)).or_default().push(p);
     }
     let mut ds: Vec<usize> = points.iter().map(|p| p.d).collect();
     ds.sort_unstable();
     ds.dedup();
-    for (li, ((sim, d, variant, solver), pts)) in series.iter().enumerate() {
+    for (li, ((model, d, variant, solver), pts)) in series.iter().enumerate() {
+        let sim = model.starts_with("simulator");
         let c = solver_color(solver);
         let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
         let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.rate))).collect();
         // The simulator's points are hollow and its lines faint: the ceiling behind the model.
-        let (fill, op) = if *sim { ("white", 0.5) } else { (c, 1.0) };
+        let (fill, op) = if sim { ("white", 0.5) } else { (c, 1.0) };
         if line.len() > 1 {
             let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, line.join(" "));
         }
-        let name = format!("{} d={d} {variant} {solver}", if *sim { "sim" } else { "model" });
+        let name = format!("{} d={d} {variant} {solver}", match *model { "simulator" => "sim", "learned" => "model", m => m });
         for p in pts {
             let (cx, cy) = (x(p.rollout_steps), y(p.rate));
             let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.ci.0), y(p.ci.1));
@@ -287,7 +291,7 @@ pub fn markdown(points: &[ComputePoint]) -> String {
 /// The ceiling table (markdown): flat cells planned with the simulator, beside the paper's
 /// best flat LeWM at each offset. None when there are no simulator cells.
 pub fn ceiling_markdown(points: &[ComputePoint]) -> Option<String> {
-    let sim: Vec<&ComputePoint> = points.iter().filter(|p| p.simulator && p.variant == Variant::Flat).collect();
+    let sim: Vec<&ComputePoint> = points.iter().filter(|p| p.simulator && !p.latent_cost && p.variant == Variant::Flat).collect();
     if sim.is_empty() {
         return None;
     }

@@ -8,6 +8,7 @@ use std::collections::{BTreeMap, HashMap};
 /// The method a config belongs to: its name and its place in tables and plots.
 pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
     match (cfg.variant, cfg.staged) {
+        _ if cfg.simulator && cfg.latent_cost => ("Simulator, model's latent cost", 7),
         _ if cfg.simulator => ("Simulator (ceiling)", 6),
         (Variant::Flat, _) => ("LeWM", 0),
         (Variant::Hilewm, false) => ("Hi-LeWM", 1),

@@ -21,7 +21,7 @@ pub enum EvalCmd {
         #[arg(long)]
         weights: Option<PathBuf>,
         /// Plan with PushT's own simulator as the world model (true states as latents): the
-        /// planner's ceiling. The flat variant only; no weights, no backend.
+        /// planner's ceiling. The flat variant only; no model (but see --latent-cost).
         #[arg(long)]
         simulator: bool,
         /// With --simulator: score its end states by the LeWM's (--weights, default the shipped

@@ -18,4 +18,10 @@ run d50-cem-100x10 --preset pusht-d50 --set low.cem.samples=100 --set low.cem.it
 run d75-cem-100x10 --preset pusht-d75 --set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10
 # the paper's budget, with retire_solved (same success rate, less work)
 run d25-cem-300x30 --preset pusht-d25 --set retire_solved=true
+# The shipped LeWM's latent cost on the simulator's dynamics: its encoder's ceiling
+DIR=results/ceiling/latent-cost
+mkdir -p "$DIR"
+EVAL_ARGS="--simulator --latent-cost --weights weights/pusht/lewm.safetensors"
+run d25-mppi-100x5 --preset pusht-d25-mppi $M100
+run d25-cem-300x30 --preset pusht-d25 --set retire_solved=true
 echo "== $(date -u +%H:%M:%S) all done"

@@ -32,9 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hilewm_train.config import (ActionStats, CnnConfig, EmbedderConfig, ModelConfig,  # noqa: E402
                                  PredictorConfig, ProjConfig, VitConfig)
 from hilewm_train.data import PushTData, action_stats, block_pose  # noqa: E402
-from hilewm_train.export import load_model  # noqa: E402
+from hilewm_train.export import load_lewm  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
-from hilewm_train.probe import PoseProbe, encode  # noqa: E402
+from hilewm_train.probe import PoseProbe, encode, ridge_fit  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_torch_save, recalibrate_bn,  # noqa: E402
                                    resume_args, select_device, truncate_log, warmup_cosine)
 
@@ -145,12 +145,7 @@ class FrameSampler:
 
 def load_init(path: str, image_size: int) -> LeWM:
     """The LeWM of --init-from, checked against the data's frames."""
-    try:
-        model = load_model(path, torch.float32)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
-        raise SystemExit(f"--init-from: {path} is not a loadable model file: {e}") from None
-    if not isinstance(model, LeWM):
-        raise SystemExit(f"--init-from: {path} is not a LeWM file")
+    model = load_lewm(path, "--init-from")
     if model.config.encoder.image_size != image_size:
         raise SystemExit(f"--init-from: {path} encodes {model.config.encoder.image_size} px frames, the data has {image_size} px")
     return model
@@ -161,14 +156,9 @@ def fit_head(head, model, sampler: FrameSampler, seed: int, pos_unit: float, ang
     """Sets the linear state head to the ridge fit (as the probe's) of the model's latents (eval
     mode) on n training frames, so refining starts from the encoder's own reading of the state."""
     frames, states = sampler.batch(np.random.default_rng(seed + 777).integers(0, len(sampler), n))
-    z = encode(model, frames)
-    mu, sd = z.mean(0), z.std(0) + 1e-8
-    x = (z - mu) / sd
-    y = state_targets(states, pos_unit, angle_unit).astype(np.float64)
-    w = np.linalg.solve(x.T @ x + 1e-3 * len(x) * np.eye(x.shape[1]), x.T @ (y - y.mean(0)))
-    # the standardization folded into the head: y = ((z - mu) / sd) w + mean(y)
-    head.weight.copy_(torch.from_numpy((w / sd[:, None]).T).float())
-    head.bias.copy_(torch.from_numpy(y.mean(0) - (mu / sd) @ w).float())
+    w, b = ridge_fit(encode(model, frames), state_targets(states, pos_unit, angle_unit).astype(np.float64))
+    head.weight.copy_(torch.from_numpy(w.T).float())
+    head.bias.copy_(torch.from_numpy(b).float())
 
 
 def step_seed(seed: int, step: int) -> int:

@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hilewm_train.config import ModelConfig  # noqa: E402
 from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
-from hilewm_train.export import load_model, save_model  # noqa: E402
+from hilewm_train.export import load_lewm, save_model  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save,  # noqa: E402
                                    finish_run, recalibrate_bn, resume_args, select_device,
@@ -214,13 +214,7 @@ def load_encoder_run(path: Path, device):
     if not path.is_file():
         raise SystemExit(f"--encoder: {path} does not exist")
     if path.suffix == ".safetensors":
-        try:
-            model = load_model(path, torch.float32)
-        except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
-            raise SystemExit(f"--encoder: {path} is not a loadable model file: {e}") from None
-        if not isinstance(model, LeWM):
-            raise SystemExit(f"--encoder: {path} is not a LeWM file")
-        return model.to(device)
+        return load_lewm(path, "--encoder").to(device)
     try:
         st = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
@@ -239,10 +233,11 @@ def init_from(model, path: Path, adapt: bool) -> None:
     other = load_encoder_run(path, "cpu")
     if other.config.to_json() != model.config.to_json():
         raise SystemExit(f"--init-from: {path} has another model config than the --encoder")
-    mine = model.state_dict()
-    for k, v in other.state_dict().items():
-        if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked") and not adapt:
-            if not torch.equal(v.to(mine[k].dtype), mine[k].cpu()):
+    if not adapt:
+        mine = model.state_dict()
+        for k, v in other.state_dict().items():
+            if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked") \
+                    and not torch.equal(v.to(mine[k].dtype), mine[k].cpu()):
                 raise SystemExit(f"--init-from: {path} has another encoder than --encoder ({k} differs; "
                                  "--adapt-to-encoder allows it)")
     for name in ("action_encoder", "predictor", "pred_proj"):

@@ -50,6 +50,7 @@ const ENCODE_CHUNK: usize = 4096;
 impl LatentCost {
     /// The latents of `states` as the encoder sees their frames.
     fn encode(&mut self, states: &[State]) -> Result<Latents> {
+        // Frames built here, not with `pusht::PushtBatch::render`: eval::pusht reads this module.
         let size = self.renderer.size();
         let (mut data, mut dim) = (Vec::new(), 0);
         for ch in states.chunks(ENCODE_CHUNK) {

@@ -267,8 +267,7 @@ fn simulator_latent_cost_is_the_encoders_distance_of_the_rendered_end_states() {
     let mut e = enc();
     let mut z_of = |z: &Latents| {
         let states: Vec<_> = (0..z.rows).map(|i| { let mut s = [0.0f64; 7]; s.iter_mut().zip(z.row(i)).for_each(|(o, v)| *o = *v as f64); hilewm::env::pusht::State(s) }).collect();
-        let size = r.size();
-        e.encode(&Frames { count: states.len(), height: size, width: size, data: r.render_batch(&states) }).unwrap()
+        e.encode(&hilewm::eval::pusht::PushtBatch::render(&r, &states)).unwrap()
     };
     let (ze, zg) = (z_of(&ends), z_of(&goal));
     for (i, c) in costs.iter().enumerate() {

@@ -28,7 +28,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from .config import ModelConfig
-from .models import HiJEPA, build
+from .models import HiJEPA, LeWM, build
 
 DTYPES = {"f32": torch.float32, "f16": torch.float16, "bf16": torch.bfloat16}
 
@@ -269,6 +269,18 @@ def load_model(path, dtype=torch.float32, config: ModelConfig | None = None):
     model = model.to(dtype)
     model.load_state_dict(state, strict=False)
     return model.eval()
+
+
+def load_lewm(path, flag: str) -> LeWM:
+    """A LeWM file given on the command line as `flag`, in f32; an unreadable file or another
+    kind of model ends the script with a message naming the flag."""
+    try:
+        model = load_model(path, torch.float32)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
+        raise SystemExit(f"{flag}: {path} is not a loadable model file: {e}") from None
+    if not isinstance(model, LeWM):
+        raise SystemExit(f"{flag}: {path} is not a LeWM file")
+    return model
 
 
 def _with_low_level(path, meta, config: ModelConfig, high: dict):

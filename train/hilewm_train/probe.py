@@ -39,14 +39,20 @@ def encode(model, frames: np.ndarray, device="cpu", batch: int = 256) -> np.ndar
     return np.concatenate(out).astype(np.float64)
 
 
-def fit_r2(z_fit, y_fit, z_test, y_test, ridge: float = 1e-3) -> dict:
-    mu, sd = z_fit.mean(0), z_fit.std(0) + 1e-8
-    x_fit = np.hstack([(z_fit - mu) / sd, np.ones((len(z_fit), 1))])
-    x_test = np.hstack([(z_test - mu) / sd, np.ones((len(z_test), 1))])
-    reg = ridge * len(x_fit) * np.eye(x_fit.shape[1])
+def ridge_fit(z, y, ridge: float = 1e-3):
+    """(W [D, K], b [K]) with y ~ z W + b: ridge regression on standardized latents (penalty
+    ridge * n, the intercept unpenalized), the standardization folded into W and b."""
+    mu, sd = z.mean(0), z.std(0) + 1e-8
+    x = np.hstack([(z - mu) / sd, np.ones((len(z), 1))])
+    reg = ridge * len(x) * np.eye(x.shape[1])
     reg[-1, -1] = 0.0
-    w = np.linalg.solve(x_fit.T @ x_fit + reg, x_fit.T @ y_fit)
-    pred = x_test @ w
+    w = np.linalg.solve(x.T @ x + reg, x.T @ y)
+    return w[:-1] / sd[:, None], w[-1] - (mu / sd) @ w[:-1]
+
+
+def fit_r2(z_fit, y_fit, z_test, y_test, ridge: float = 1e-3) -> dict:
+    w, b = ridge_fit(z_fit, y_fit, ridge)
+    pred = z_test @ w + b
     ss_res = ((pred - y_test) ** 2).sum(0)
     ss_tot = ((y_test - y_test.mean(0)) ** 2).sum(0)
     r2 = 1.0 - ss_res / ss_tot

@@ -242,7 +242,7 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
     ds.sort_unstable();
     ds.dedup();
     for (li, ((model, d, variant, solver), pts)) in series.iter().enumerate() {
-        let sim = model.starts_with("simulator");
+        let sim = pts[0].simulator;
         let c = solver_color(solver);
         let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
         let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.rate))).collect();

@@ -4,7 +4,7 @@ use clap::Subcommand;
 use super::engine::EngineArgs;
 use super::data::{weights_for, DataArgs, RunInputs};
 use hilewm::eval::presets;
-use hilewm::eval::run::{check_cell, run_cell_on_simulator_recording, run_cell_recording};
+use hilewm::eval::run::{check_cell, run_cell_on_simulator_recording, run_cell_recording, Record};
 use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{mean_std, CellConfig, Variant};
@@ -15,6 +15,7 @@ use std::path::PathBuf;
 #[derive(Subcommand)]
 pub enum EvalCmd {
     /// Evaluate one planner configuration on PushT (E episodes batched through one backend).
+    #[command(group = clap::ArgGroup::new("recording").multiple(true).args(["record_episodes", "record_probes"]))]
     Eval {
         /// Model file (LeWM for flat; Hi-LeWM for hierarchical variants). Default: the
         /// shipped one in weights/pusht/.
@@ -61,8 +62,17 @@ pub enum EvalCmd {
         /// frames) as a dataset file: episode `k * E + i` is episode i of the k-th seed.
         #[arg(long)]
         record_episodes: Option<PathBuf>,
+        /// Write, for every low-level solve of every env still planning, the trajectories of
+        /// the solve's plan and of --probes of its candidates (the lowest-cost one of evenly
+        /// spaced solver iterations), simulated from the state it planned from, as a dataset
+        /// file: what the planner believed good against what it does, to train a model on.
+        #[arg(long)]
+        record_probes: Option<PathBuf>,
+        /// Candidates kept per solve besides its plan, with --record-probes.
+        #[arg(long, default_value_t = 8, requires = "record_probes", value_parser = clap::value_parser!(u64).range(1..))]
+        probes: u64,
         /// Pixels per side of the recorded frames (0: states and actions only).
-        #[arg(long, default_value_t = 64, requires = "record_episodes")]
+        #[arg(long, default_value_t = 64, requires = "recording")]
         record_image_size: usize,
         /// Print the resolved config and exit.
         #[arg(long)]
@@ -74,7 +84,7 @@ pub enum EvalCmd {
 }
 
 pub fn run(cmd: EvalCmd) -> Result<()> {
-    let EvalCmd::Eval { weights, simulator, latent_cost, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, record_episodes, record_image_size, dry_run, list_presets } = cmd;
+    let EvalCmd::Eval { weights, simulator, latent_cost, data, variant, preset, episodes, seeds, staged, config, sets, engine, out, record_episodes, record_probes, probes, record_image_size, dry_run, list_presets } = cmd;
     if list_presets {
         for n in presets::names().into_iter().chain(presets::solver_names()) {
             println!("{n}");
@@ -130,17 +140,23 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         })
         .collect();
     let grid = Grid { name: format!("eval-{}-{preset}", variant.name()), cells };
-    if let Some(path) = &record_episodes {
-        inputs.check_output(path).context("--record-episodes")?;
-        if out.as_ref().is_some_and(|o| o == path) {
-            bail!("--record-episodes and --out name the same file {}", path.display());
+    for (path, flag) in [(&record_episodes, "--record-episodes"), (&record_probes, "--record-probes")] {
+        if let Some(path) = path {
+            inputs.check_output(path).context(flag)?;
+            if out.as_ref().is_some_and(|o| o == path) {
+                bail!("{flag} and --out name the same file {}", path.display());
+            }
         }
     }
-    let renderer = match (&record_episodes, record_image_size) {
-        (Some(_), n) if n > 0 => Some(hilewm::env::pusht::Renderer::new(n).context("--record-image-size")?),
+    if record_episodes.is_some() && record_episodes == record_probes {
+        bail!("--record-episodes and --record-probes name the same file");
+    }
+    let recording = record_episodes.is_some() || record_probes.is_some();
+    let renderer = match (recording, record_image_size) {
+        (true, n) if n > 0 => Some(hilewm::env::pusht::Renderer::new(n).context("--record-image-size")?),
         _ => None,
     };
-    let mut recorded = hilewm::data::Dataset::default();
+    let (mut recorded, mut probed) = (hilewm::data::Dataset::default(), hilewm::data::Dataset::default());
     let results = match &out {
         Some(path) => {
             inputs.check_output(path).context("--out")?;
@@ -176,8 +192,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         let (c, s) = (&cell.config, cell.config.seed);
         let done = results.as_ref().and_then(|(_, _, r)| r.records.iter().find(|r| r.key == cell.key));
         let r = match done {
-            Some(_) if record_episodes.is_some() => {
-                bail!("seed {s} is already in {out_name} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes");
+            Some(_) if recording => {
+                bail!("seed {s} is already in {out_name} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes / --record-probes");
             }
             Some(rec) => {
                 println!("seed {s}: already in {out_name} (delete the file or give another --out to run it again)");
@@ -192,17 +208,19 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                     bar.set_position(step as u64);
                     bar.set_message(format!("success {k}/{n}"));
                 };
-                let record = record_episodes.is_some();
-                let (r, episodes) = match be.as_mut() {
+                let record = Record { executed: record_episodes.is_some(), probes: if record_probes.is_some() { probes as usize } else { 0 } };
+                let (r, kept) = match be.as_mut() {
                     Some(be) => run_cell_recording(c, be.as_mut(), &ds, record, &mut tick)?,
                     None => {
                         let encoder = loaded.as_ref().map(|w| engine.open(w)).transpose()?;
                         run_cell_on_simulator_recording(c, &ds, encoder, record, &mut tick)?
                     }
                 };
-                let first = recorded.episodes();
-                for (i, ep) in episodes.iter().enumerate() {
-                    recorded.push_episode(first + i, ep);
+                for (ds, eps) in [(&mut recorded, &kept.executed), (&mut probed, &kept.probes)] {
+                    let first = ds.episodes();
+                    for (i, ep) in eps.iter().enumerate() {
+                        ds.push_episode(first + i, ep);
+                    }
                 }
                 bar.finish_and_clear();
                 if let Some(a) = appender.as_mut() {
@@ -227,14 +245,16 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         );
         rates.push(sm.success_rate);
     }
-    if let Some(path) = &record_episodes {
+    let source = format!("hilewm eval --variant {} --preset {preset}, seeds {:?}", variant.name(), seeds);
+    for (path, ds, what) in [(&record_episodes, &mut recorded, "executed episodes".to_string()), (&record_probes, &mut probed, format!("probe plans ({probes} per solve besides its plan)"))] {
+        let Some(path) = path else { continue };
         if let Some(r) = &renderer {
-            let states: Vec<_> = (0..recorded.rows()).map(|i| recorded.state(i)).collect();
-            recorded.frames = Some(hilewm::data::Frames { size: r.size(), data: r.render_batch(&states) });
+            let states: Vec<_> = (0..ds.rows()).map(|i| ds.state(i)).collect();
+            ds.frames = Some(hilewm::data::Frames { size: r.size(), data: r.render_batch(&states) });
         }
-        let extra = std::collections::HashMap::from([("source".to_string(), format!("hilewm eval --variant {} --preset {preset}, seeds {:?}", variant.name(), seeds))]);
-        hilewm::data::write_dataset(path, &recorded, &extra)?;
-        println!("{} episodes, {} rows -> {}", recorded.episodes(), recorded.rows(), path.display());
+        let extra = std::collections::HashMap::from([("source".to_string(), format!("{source}: {what}"))]);
+        hilewm::data::write_dataset(path, ds, &extra)?;
+        println!("{} {what}, {} rows -> {}", ds.episodes(), ds.rows(), path.display());
     }
     let (m, sd) = mean_std(&rates);
     let paper = p.paper(variant).map(|v| format!(" (paper {v:.1})")).unwrap_or_default();

@@ -3,7 +3,7 @@
 use crate::backend::{Frames, Latents, Precision, WorldModel};
 use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
 use super::retire::Retiring;
-use crate::plan::policy::{Episodes, PlanCounts, Policy};
+use crate::plan::policy::{Episodes, PlanCounts, Policy, Probes};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -264,6 +264,12 @@ pub trait EnvBatch {
     fn step(&mut self, actions: &[f32]) -> Result<()>;
     /// Where every env stands against its goal.
     fn status(&self) -> Vec<GoalStatus>;
+    /// Simulates each probe plan from its env's current state, leaving the envs as they are,
+    /// and keeps the trajectories; envs marked in `skip` are left out. Envs that cannot branch
+    /// refuse.
+    fn probe(&mut self, _probes: &Probes, _skip: &[bool]) -> Result<()> {
+        Err(Error::input("this env batch cannot simulate probe plans"))
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -383,6 +389,10 @@ pub fn run_batch_with(
         let actions = policy.act(&mut wm, step, obs.as_ref())?;
         t.plan_seconds += t0.elapsed().as_secs_f64();
         let t0 = Instant::now();
+        if let Some(p) = policy.low().take_probes() {
+            let retired: Vec<bool> = settled.iter().map(Option::is_some).collect();
+            env.probe(&p, &retired)?;
+        }
         env.step(&actions)?;
         for (i, s) in env.status().into_iter().enumerate() {
             if s.success && first[i].is_none() {

@@ -8,6 +8,7 @@ use crate::env::pusht::geometry::angle_distance;
 use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{is_success, step_many, PushT, Renderer, State};
 use crate::plan::empirical::ActionEpisodes;
+use crate::plan::policy::Probes;
 use crate::{Error, Result};
 
 pub struct PushtBatch {
@@ -17,6 +18,8 @@ pub struct PushtBatch {
     renderer: Renderer,
     /// The executed trajectories (every state from the start, every action), when recording.
     recorded: Option<Vec<Episode>>,
+    /// The simulated probe plans (see `EnvBatch::probe`), when keeping them.
+    probed: Option<Vec<Episode>>,
 }
 
 impl PushtBatch {
@@ -29,7 +32,7 @@ impl PushtBatch {
             envs.push(env);
         }
         let states = envs.iter().map(|e| e.state()).collect();
-        Ok(PushtBatch { envs, states, goals: episodes.iter().map(|e| e.goal).collect(), renderer, recorded: None })
+        Ok(PushtBatch { envs, states, goals: episodes.iter().map(|e| e.goal).collect(), renderer, recorded: None, probed: None })
     }
 
     /// Records every env's executed trajectory from now on (its current state first).
@@ -40,6 +43,16 @@ impl PushtBatch {
     /// The recorded trajectories (empty when not recording).
     pub fn take_recorded(&mut self) -> Vec<Episode> {
         self.recorded.take().unwrap_or_default()
+    }
+
+    /// Keeps the trajectories of probe plans from now on.
+    pub fn keep_probes(&mut self) {
+        self.probed = Some(Vec::new());
+    }
+
+    /// The probe trajectories in the order simulated (empty when not keeping them).
+    pub fn take_probed(&mut self) -> Vec<Episode> {
+        self.probed.take().unwrap_or_default()
     }
 
     /// Renders states as model input frames.
@@ -87,6 +100,30 @@ impl EnvBatch for PushtBatch {
                 angle_error: angle_distance(g.0[4], s.0[4]),
             })
             .collect()
+    }
+    fn probe(&mut self, probes: &Probes, skip: &[bool]) -> Result<()> {
+        let Some(out) = self.probed.as_mut() else {
+            return Err(Error::input("probe plans given to an env batch that does not keep them (keep_probes)"));
+        };
+        if probes.envs() != self.envs.len() || skip.len() != self.envs.len() || probes.action_dim != 2 {
+            return Err(Error::Shape { what: "probe plans".into(), expected: vec![self.envs.len(), probes.per_env, probes.steps, 2], got: vec![probes.envs(), probes.per_env, probes.steps, probes.action_dim] });
+        }
+        for (e, env) in self.envs.iter().enumerate().filter(|(e, _)| !skip[*e]) {
+            for p in 0..probes.per_env {
+                // A branch: a fresh simulation at the env's state, carried block motion included
+                // (the physics engine's contact caches start cold, so a branch may part from the
+                // env's own continuation by a fraction of a pixel once the agent touches the block).
+                let mut sim = env.clone();
+                let mut ep = Episode { states: vec![sim.state()], actions: Vec::with_capacity(probes.steps) };
+                for a in probes.plan(e, p).chunks(2) {
+                    let a = [a[0], a[1]];
+                    ep.states.push(sim.step(a));
+                    ep.actions.push(a);
+                }
+                out.push(ep);
+            }
+        }
+        Ok(())
     }
 }
 

@@ -149,12 +149,30 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
 pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_cell_recording(cfg, wm, data, false, progress)?.0)
+    Ok(run_cell_recording(cfg, wm, data, Record::default(), progress)?.0)
 }
 
-/// [`run_cell`], and with `record` the episodes' executed trajectories (states from the start,
-/// the actions the planner sent), in episode order.
-pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
+/// What a run keeps besides its results.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Record {
+    /// The episodes' executed trajectories (states from the start, the actions the planner
+    /// sent), in episode order.
+    pub executed: bool,
+    /// Per low-level solve and env still planning, the trajectories of its plan and of this
+    /// many of its candidates (see `plan::policy::Probes`), simulated from the state it
+    /// planned from (0: none).
+    pub probes: usize,
+}
+
+/// The trajectories a run kept (see [`Record`]).
+#[derive(Clone, Debug, Default)]
+pub struct Recorded {
+    pub executed: Vec<Episode>,
+    pub probes: Vec<Episode>,
+}
+
+/// [`run_cell`], and the trajectories `record` asks for.
+pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     if cfg.simulator {
         return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
@@ -168,13 +186,13 @@ pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &Eval
 /// latents are the true states, goals included, and actions are z-scored
 /// with the episodes' dataset statistics. Flat only (the simulator has no p_hi).
 pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_cell_on_simulator_recording(cfg, data, None, false, progress)?.0)
+    Ok(run_cell_on_simulator_recording(cfg, data, None, Record::default(), progress)?.0)
 }
 
-/// [`run_cell_on_simulator`], and with `record` the executed trajectories (as
+/// [`run_cell_on_simulator`], and the trajectories `record` asks for (as
 /// [`run_cell_recording`]). A cell with `latent_cost` needs `encoder`, the model whose latent
 /// distance scores the simulator's end states; a cell without it takes none.
-pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encoder: Option<Box<dyn WorldModel>>, record: bool, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
+pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encoder: Option<Box<dyn WorldModel>>, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
     if cfg.variant != Variant::Flat {
@@ -207,16 +225,19 @@ struct Prepared {
     eps: Vec<EvalEpisode>,
     observe: Observe,
     setup: std::time::Instant,
-    /// Keep the executed trajectories.
-    record: bool,
+    record: Record,
 }
 
 /// Runs a prepared cell and collects its records.
-fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Vec<Episode>)> {
+fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let Prepared { mut policy, episodes, eps, observe, setup, record } = p;
     let mut env = PushtBatch::new(&eps, wm.config().encoder.image_size())?;
-    if record {
+    if record.executed {
         env.record();
+    }
+    if record.probes > 0 {
+        policy.low().set_probes(record.probes);
+        env.keep_probes();
     }
     let budget = cfg.budget();
     let setup_seconds = setup.elapsed().as_secs_f64();
@@ -238,5 +259,6 @@ fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mu
         })
         .collect();
     let summary = summarize(&records, &timing);
-    Ok((CellResult { config: cfg.clone(), records, summary, setup_seconds }, env.take_recorded()))
+    let kept = Recorded { executed: env.take_recorded(), probes: env.take_probed() };
+    Ok((CellResult { config: cfg.clone(), records, summary, setup_seconds }, kept))
 }

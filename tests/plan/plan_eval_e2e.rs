@@ -221,6 +221,59 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
 }
 
 #[test]
+fn probe_plans_branch_from_the_state_each_solve_planned_from() {
+    let dir = tmp().join("probes");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (_, lewm, ds) = setup(&dir);
+    let (out, rec, probes) = (dir.join("r.jsonl"), dir.join("episodes.safetensors"), dir.join("probes.safetensors"));
+    let (ok, text) = hilewm(&[
+        "eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--seeds", "4",
+        "--set", "low.cem.samples=16", "--set", "low.cem.iterations=4", "--set", "low.cem.topk=4", "--threads", "2",
+        "--out", out.to_str().unwrap(), "--record-episodes", rec.to_str().unwrap(), "--record-probes", probes.to_str().unwrap(), "--probes", "2",
+        "--record-image-size", "32",
+    ]);
+    // 2 solves (50 steps, 25 a plan) x 2 envs x (the plan + 2 candidates), 26 rows each.
+    assert!(ok && text.contains("12 probe plans (2 per solve besides its plan), 312 rows"), "{text}");
+    let (ex, got) = (hilewm::data::read_dataset(&rec).unwrap(), hilewm::data::read_dataset(&probes).unwrap());
+    let eval_ds = hilewm::data::read_dataset(Path::new(&ds)).unwrap();
+    let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().nth(1).unwrap()).unwrap();
+    let start_rows: Vec<usize> = line["result"]["records"].as_array().unwrap().iter().map(|r| r["start_row"].as_u64().unwrap() as usize).collect();
+    let renderer = hilewm::env::pusht::Renderer::new(32).unwrap();
+    let px = 32 * 32 * 3;
+    for solve in 0..2 {
+        for e in 0..2 {
+            for p in 0..3 {
+                let i = (solve * 2 + e) * 3 + p;
+                let (off, len) = (got.ep_offset[i], got.ep_len[i]);
+                assert_eq!(len, 26);
+                let at = ex.ep_offset[e] + 25 * solve;
+                assert_eq!(got.state(off).to_f32(), ex.state(at).to_f32(), "probe {i} starts where the env stood at its solve");
+                let acts = &got.actions[off * 2..(off + 25) * 2];
+                if p == 0 {
+                    assert_eq!(acts, &ex.actions[at * 2..(at + 25) * 2], "the plan is what the env then executed");
+                } else {
+                    assert_ne!(acts, &got.actions[(off - len * p) * 2..(off - len * p + 25) * 2], "a candidate, not the plan");
+                }
+                if solve == 0 {
+                    // At a start the env is a fresh one set there: a branch is its clone.
+                    let mut set = hilewm::env::pusht::PushT::new();
+                    set.set_state(&eval_ds.state(start_rows[e]));
+                    let mut env = set.clone();
+                    for t in 0..25 {
+                        assert_eq!(env.step([acts[t * 2], acts[t * 2 + 1]]).to_f32(), got.state(off + t + 1).to_f32(), "probe {i} step {t}");
+                    }
+                }
+                assert_eq!(&got.frames.as_ref().unwrap().data[off * px..(off + 1) * px], &renderer.render_batch(&[got.state(off)])[..]);
+            }
+        }
+    }
+    let (ok, text) = hilewm(&["eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--probes", "3"]);
+    assert!(!ok && text.contains("--record-probes"), "--probes needs --record-probes: {text}");
+    let (ok, text) = hilewm(&["eval", "--weights", &lewm, "--dataset", &ds, "--variant", "flat", "--preset", "pusht-d25", "--record-probes", probes.to_str().unwrap(), "--probes", "0"]);
+    assert!(!ok && text.contains("--probes"), "{text}");
+}
+
+#[test]
 fn recorded_episodes_are_the_executed_trajectories() {
     let dir = tmp().join("record");
     std::fs::create_dir_all(&dir).unwrap();
@@ -231,7 +284,7 @@ fn recorded_episodes_are_the_executed_trajectories() {
         "--set", "low.cem.samples=16", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=4", "--threads", "2",
         "--out", out.to_str().unwrap(), "--record-episodes", rec.to_str().unwrap(), "--record-image-size", "32",
     ]);
-    assert!(ok && text.contains("4 episodes, 204 rows"), "{text}");
+    assert!(ok && text.contains("4 executed episodes, 204 rows"), "{text}");
     let got = hilewm::data::read_dataset(&rec).unwrap();
     let eval_ds = hilewm::data::read_dataset(Path::new(&ds)).unwrap();
     let frames = got.frames.as_ref().expect("frames recorded");

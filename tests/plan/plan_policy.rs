@@ -118,6 +118,49 @@ fn flat_actions_are_denormalized_and_not_clipped() {
 }
 
 #[test]
+fn probes_are_the_plan_then_the_best_candidate_of_spaced_iterations() {
+    let mut wm = Stub::new();
+    wm.low_optimum = 1.0;
+    let ep = episodes(&wm);
+    let st = stats();
+    // The stub's cost of an env-action plan: squared distance of its normalized values to 1.0.
+    let cost = |plan: &[f32]| -> f32 { plan.iter().enumerate().map(|(i, a)| ((a - st.mean[i % 2]) / st.std[i % 2] - 1.0).powi(2)).sum() };
+    for (k, iters) in [(2, vec![0, 2]), (1, vec![2]), (5, vec![0, 1, 2])] {
+        let mut p = Flat::new(low(&wm, 2, 2)); // 3 CEM iterations a solve
+        p.low().set_probes(k);
+        p.reset(&mut wm, &ep).unwrap();
+        wm.take();
+        let obs = wm.latents(ENVS, 7.0);
+        let mut executed = vec![Vec::new(); ENVS];
+        for s in 0..10 {
+            let a = p.act(&mut wm, s, Some(&obs)).unwrap();
+            for e in 0..ENVS {
+                executed[e].extend_from_slice(&a[e * 2..e * 2 + 2]);
+            }
+        }
+        let probes = p.low().take_probes().expect("a solve at step 0");
+        assert!(p.low().take_probes().is_none(), "taken once");
+        assert_eq!((probes.envs(), probes.per_env, probes.steps, probes.action_dim), (ENVS, 1 + iters.len(), 10, 2), "k {k}");
+        let calls = wm.take();
+        let firsts: Vec<&Vec<Vec<f32>>> = calls.iter().filter_map(|c| if let Call::Low { first, .. } = c { Some(first) } else { None }).collect();
+        assert_eq!(firsts.len(), 3);
+        for e in 0..ENVS {
+            assert_eq!(probes.plan(e, 0), &executed[e][..], "probe 0 is the plan the env executed (h = r)");
+            for (p, &it) in iters.iter().enumerate() {
+                // Candidate 0 of an iteration is its mean: the iteration's best costs no more.
+                let mean: Vec<f32> = firsts[it][e].iter().enumerate().map(|(i, v)| v * st.std[i % 2] + st.mean[i % 2]).collect();
+                assert!(cost(probes.plan(e, p + 1)) <= cost(&mean) + 1e-4, "k {k} probe {} of iteration {it}", p + 1);
+            }
+        }
+    }
+    let mut p = Flat::new(low(&wm, 2, 2));
+    p.reset(&mut wm, &ep).unwrap();
+    let obs = wm.latents(ENVS, 7.0);
+    p.act(&mut wm, 0, Some(&obs)).unwrap();
+    assert!(p.low().take_probes().is_none(), "no probes unless asked for");
+}
+
+#[test]
 fn flat_warm_start_is_the_shifted_plan() {
     let mut wm = Stub::new();
     let ep = episodes(&wm);

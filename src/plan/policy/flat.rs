@@ -39,6 +39,10 @@ impl Policy for Flat {
         self.low.pop()
     }
 
+    fn low(&mut self) -> &mut LowLevel {
+        &mut self.low
+    }
+
     fn counts(&self) -> PlanCounts {
         PlanCounts { low_solves: self.low.solves(), high_solves: 0, low_rollout_steps: self.low.rollout_steps(), high_rollout_steps: 0 }
     }

@@ -29,6 +29,54 @@ pub struct LowLevel {
     solves: usize,
     /// Candidate block steps scored per env since the reset (candidates x horizon).
     rollout_steps: u64,
+    /// How many of each solve's candidates to keep as probes (0: none).
+    probe_count: usize,
+    /// The last solve's probes, until taken.
+    probes: Option<Probes>,
+}
+
+/// Plans a solve produced or scored, kept so that what they really do can be simulated and set
+/// against what the model predicted of them (the data that shows a model where a planner
+/// exploits it). Per env: the returned plan first, then the lowest-cost candidate of evenly
+/// spaced solver iterations (the last one always), as env actions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Probes {
+    /// Plans per env.
+    pub per_env: usize,
+    /// Env steps per plan (horizon x frameskip).
+    pub steps: usize,
+    pub action_dim: usize,
+    /// `[E, per_env, steps, action_dim]` de-normalized env actions.
+    pub actions: Vec<f32>,
+}
+
+impl Probes {
+    pub fn envs(&self) -> usize {
+        self.actions.len() / (self.per_env * self.steps * self.action_dim).max(1)
+    }
+    /// Plan `p` of env `e`: `[steps, action_dim]`.
+    pub fn plan(&self, e: usize, p: usize) -> &[f32] {
+        let n = self.steps * self.action_dim;
+        let o = (e * self.per_env + p) * n;
+        &self.actions[o..o + n]
+    }
+}
+
+/// Appends a normalized plan's env actions to `out`. A block token is `frameskip` consecutive
+/// env actions, step-major, so coordinate `i` of a plan is action coordinate `i % action_dim`.
+fn denormalize(stats: &ActionStats, plan: &[f32], out: &mut Vec<f32>) {
+    let a = stats.mean.len();
+    out.extend(plan.iter().enumerate().map(|(i, v)| v * stats.std[i % a] + stats.mean[i % a]));
+}
+
+/// `k` indices evenly spaced over `0..n`, the last always included (all of them when k >= n).
+fn spaced(n: usize, k: usize) -> Vec<usize> {
+    match (n, k) {
+        (0, _) | (_, 0) => Vec::new(),
+        _ if k >= n => (0..n).collect(),
+        (_, 1) => vec![n - 1],
+        _ => (0..k).map(|i| (i * (n - 1) + (k - 1) / 2) / (k - 1)).collect(),
+    }
 }
 
 impl LowLevel {
@@ -68,7 +116,20 @@ impl LowLevel {
             cursor: 0,
             solves: 0,
             rollout_steps: 0,
+            probe_count: 0,
+            probes: None,
         })
+    }
+
+    /// Keep `k` candidates of every solve besides its plan as [`Probes`] (0: stop keeping).
+    pub fn set_probes(&mut self, k: usize) {
+        self.probe_count = k;
+        self.probes = None;
+    }
+
+    /// The last solve's probes, once (None when not keeping probes or already taken).
+    pub fn take_probes(&mut self) -> Option<Probes> {
+        self.probes.take()
     }
 
     pub fn config(&self) -> &LowConfig {
@@ -126,23 +187,46 @@ impl LowLevel {
             return Err(Error::input(format!("low-level planner has {envs} envs, got {} contexts and {} targets", ctx.rows, target.rows)));
         }
         let mut scored = 0u64;
+        let keep = self.probe_count > 0;
+        // With probes: every iteration's lowest-cost candidate per env, `[E, horizon * block]`.
+        let mut bests: Vec<Vec<f32>> = Vec::new();
         let mut cost = |c: &[f32], s: CandShape| {
             scored += (s.cands * s.horizon) as u64;
-            wm.low_costs(ctx, target, c, s)
+            let costs = wm.low_costs(ctx, target, c, s)?;
+            if keep && costs.len() == s.envs * s.cands {
+                let per = s.horizon * s.dim;
+                let mut best = Vec::with_capacity(s.envs * per);
+                for e in 0..s.envs {
+                    let ce = &costs[e * s.cands..(e + 1) * s.cands];
+                    let i = (0..s.cands).min_by(|&a, &b| ce[a].total_cmp(&ce[b]).then(a.cmp(&b))).unwrap_or(0);
+                    let o = (e * s.cands + i) * per;
+                    best.extend_from_slice(&c[o..o + per]);
+                }
+                bests.push(best);
+            }
+            Ok(costs)
         };
         let sol = self.solver.solve(&mut self.rngs, &mut cost)?;
         self.solves += 1;
         self.rollout_steps += scored;
+        if keep {
+            let per = sol.shape.per_env();
+            let picked = spaced(bests.len(), self.probe_count);
+            let mut actions = Vec::with_capacity(envs * (1 + picked.len()) * per);
+            for e in 0..envs {
+                for plan in std::iter::once(sol.env(e)).chain(picked.iter().map(|&k| &bests[k][e * per..(e + 1) * per])) {
+                    denormalize(&self.stats, plan, &mut actions);
+                }
+            }
+            let steps = self.cfg.horizon * self.frameskip;
+            self.probes = Some(Probes { per_env: 1 + picked.len(), steps, action_dim: self.action_dim, actions });
+        }
         let (r, fs, a) = (self.cfg.receding, self.frameskip, self.action_dim);
         self.steps = r * fs;
         self.cursor = 0;
         self.buffer = Vec::with_capacity(envs * self.steps * a);
         for e in 0..envs {
-            // A block token is `frameskip` consecutive env actions, step-major.
-            for (i, v) in sol.env(e)[..r * self.block].iter().enumerate() {
-                let j = i % a;
-                self.buffer.push(v * self.stats.std[j] + self.stats.mean[j]);
-            }
+            denormalize(&self.stats, &sol.env(e)[..r * self.block], &mut self.buffer);
         }
         if self.cfg.warm_start {
             self.solver.shift(r);

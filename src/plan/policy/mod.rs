@@ -14,7 +14,7 @@ mod staged;
 
 pub use flat::Flat;
 pub use high::HighLevel;
-pub use low::LowLevel;
+pub use low::{LowLevel, Probes};
 pub use online::Online;
 pub use staged::{Staged, Targets};
 
@@ -66,6 +66,8 @@ pub trait Policy {
     /// run 0, 1, 2, ... after each reset; `obs` must be given when `needs_observation(step)`.
     fn act(&mut self, wm: &mut dyn WorldModel, step: usize, obs: Option<&Latents>) -> Result<Vec<f32>>;
     fn counts(&self) -> PlanCounts;
+    /// The low level every policy executes through (e.g. to keep its probes).
+    fn low(&mut self) -> &mut LowLevel;
 }
 
 /// Shared step bookkeeping: steps must come in order, and observations when asked for.

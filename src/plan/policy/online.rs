@@ -67,6 +67,10 @@ impl Policy for Online {
         self.low.pop()
     }
 
+    fn low(&mut self) -> &mut LowLevel {
+        &mut self.low
+    }
+
     fn counts(&self) -> PlanCounts {
         PlanCounts { low_solves: self.low.solves(), high_solves: self.high.solves(), low_rollout_steps: self.low.rollout_steps(), high_rollout_steps: self.high.rollout_steps() }
     }

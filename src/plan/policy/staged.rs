@@ -102,6 +102,10 @@ impl Policy for Staged {
         self.low.pop()
     }
 
+    fn low(&mut self) -> &mut LowLevel {
+        &mut self.low
+    }
+
     fn counts(&self) -> PlanCounts {
         let (high, high_steps) = match &self.source {
             Targets::Planned(h) => (h.solves(), h.rollout_steps()),

@@ -269,7 +269,9 @@ def extra_mix(a, model, frames, stats, run, digest, device, log, fresh: bool):
         raise SystemExit(f"--extra-data frames are {data.image_size} px, the encoder wants {model.config.encoder.image_size}")
     train_eps, held_eps = data.split(a.extra_heldout_episodes)
     skip = model.config.frameskip
-    train, held = ClipSampler(data, train_eps, frames, skip, *stats), ClipSampler(data, held_eps, frames, skip, *stats)
+    # The last frame is only a target, so a recording's clips need not carry the block after it:
+    # a probe plan (`hilewm eval --record-probes`) is exactly one rollout long.
+    train, held = (ClipSampler(data, eps, frames, skip, *stats, last_block=False) for eps in (train_eps, held_eps))
     eval_idx = np.sort(np.random.default_rng(a.seed + 98).choice(len(held), min(a.eval_clips, len(held)), replace=False))
     z = cache_latents(model, data, run, digest, a.encode_batch, device, log, name="latents-extra")
     if fresh:

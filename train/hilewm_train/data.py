@@ -146,12 +146,19 @@ def normalize_actions(a: np.ndarray, mean, std) -> np.ndarray:
 
 
 class ClipSampler:
-    """Uniform clips of `frames` frames at `frameskip`, never crossing an episode end."""
+    """Uniform clips of `frames` frames at `frameskip`, never crossing an episode end.
 
-    def __init__(self, data: PushTData, episodes, frames: int, frameskip: int, mean, std):
+    A clip spans `frames * frameskip` rows: every frame with the action block that follows it.
+    With `last_block=False` it spans `(frames - 1) * frameskip + 1`: the last frame is only a
+    target (no objective here feeds the action block after the last frame), and its block is
+    zeros. That admits episodes exactly one rollout long, as `hilewm eval --record-probes` writes.
+    """
+
+    def __init__(self, data: PushTData, episodes, frames: int, frameskip: int, mean, std, last_block: bool = True):
         self.data, self.frames_n, self.skip = data, frames, frameskip
         self.mean, self.std = mean, std
-        self.window = frames * frameskip
+        self.last_block = last_block
+        self.window = frames * frameskip if last_block else (frames - 1) * frameskip + 1
         self.eps = [e for e in episodes if e.length >= self.window]
         if not self.eps:
             raise ValueError(f"no episode has the {self.window} rows a clip needs")
@@ -192,14 +199,16 @@ class ClipSampler:
         frame_rows = first[:, None] + self.skip * np.arange(self.frames_n)
         b = len(idx)
         c0 = self.data.cols[0]
-        act = np.empty((b, self.window, *c0["action"].shape[1:]), c0["action"].dtype)
+        # without the last block its rows (beyond the clip) stay NaN: zero tokens, as a last row's
+        act = np.full((b, self.frames_n * self.skip, *c0["action"].shape[1:]), np.nan, c0["action"].dtype)
+        blocks = self.window if self.last_block else self.window - 1
         states = np.empty((b, self.frames_n, *c0["state"].shape[1:]), c0["state"].dtype)
         if pixels:
             frames = np.empty((b, self.frames_n, *c0["pixels"].shape[1:]), c0["pixels"].dtype)
         for f in np.unique(file):
             sel = file == f
             cols = self.data.cols[f]
-            act[sel] = cols["action"][window[sel]]
+            act[sel, :blocks] = cols["action"][window[sel][:, :blocks]]
             states[sel] = cols["state"][frame_rows[sel]]
             if pixels:
                 frames[sel] = cols["pixels"][frame_rows[sel].ravel()].reshape(-1, *frames.shape[1:])

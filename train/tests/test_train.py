@@ -93,12 +93,12 @@ def test_not_a_dataset(tmp_path):
         PushTData(tmp_path / "missing")
 
 
-@pytest.mark.parametrize("frames", [4, 18])
-def test_sampler_never_crosses_episodes(dataset, frames):
+@pytest.mark.parametrize("frames,last_block", [(4, True), (18, True), (6, False)])
+def test_sampler_never_crosses_episodes(dataset, frames, last_block):
     d = PushTData(dataset)
     mean, std = [0.1, 0.1], [0.3, 0.3]
-    s = ClipSampler(d, d.episodes, frames, 5, mean, std)
-    window = frames * 5
+    s = ClipSampler(d, d.episodes, frames, 5, mean, std, last_block=last_block)
+    window = frames * 5 if last_block else (frames - 1) * 5 + 1
     assert len(s) == sum(max(0, e.length - window + 1) for e in d.episodes)
     seen = set()
     for i in range(len(s)):
@@ -110,8 +110,11 @@ def test_sampler_never_crosses_episodes(dataset, frames):
             rows = start + 5 * np.arange(frames)
             np.testing.assert_array_equal(c["states"], d.states(ep)[rows])
             np.testing.assert_array_equal(c["frames"], d.frames(ep, rows))
-            want = normalize_actions(d.actions(ep)[start:start + window], mean, std).reshape(frames, 10)
-            np.testing.assert_array_equal(c["actions"], want)
+            blocks = frames if last_block else frames - 1
+            want = normalize_actions(d.actions(ep)[start:start + 5 * blocks], mean, std).reshape(blocks, 10)
+            np.testing.assert_array_equal(c["actions"][:blocks], want)
+            if not last_block:  # the last frame is only a target: no block after it
+                np.testing.assert_array_equal(c["actions"][-1], np.zeros(10, np.float32))
             assert np.isfinite(c["actions"]).all()
     assert len(seen) == len(s)  # every valid window exactly once
     # a batch (both files, repeats, any order) is the clips stacked, with and without pixels

@@ -355,9 +355,16 @@ fn sigterm_abandons_the_cell_in_flight_and_the_rerun_resumes_without_loss_or_rep
     let extra = ["--shard", "1/4", "--set", "low.cem.samples=64", "--set", "low.cem.iterations=4", "--threads", "1"];
     let args = [&["sweep", &s.grid, "--weights", &s.model, "--dataset", &s.dataset, "--out", out.to_str().unwrap()][..], &extra].concat();
     let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    // Wait (bounded) until one cell is recorded and the next is in flight.
+    // Wait (bounded) until one cell is recorded and the next is in flight: the marker must name
+    // a cell not yet in the results file (it outlives a record's append by a moment, so a marker
+    // beside one record may still be the finished cell's).
+    let next_in_flight = || {
+        let key = std::fs::read_to_string(&marker).ok().and_then(|m| serde_json::from_str::<serde_json::Value>(&m).ok()).and_then(|v| v["key"].as_str().map(String::from));
+        let recorded = std::fs::read_to_string(&out).unwrap_or_default();
+        key.is_some_and(|k| recorded.lines().count() >= 2 && !recorded.contains(&format!("\"key\":\"{k}\"")))
+    };
     let t = std::time::Instant::now();
-    while !(marker.exists() && out.exists() && lines(&out).len() >= 2) {
+    while !next_in_flight() {
         assert!(t.elapsed().as_secs() < 300, "no second cell in flight");
         std::thread::sleep(std::time::Duration::from_millis(50));
     }

@@ -3,7 +3,7 @@
 //! the warm start.
 use crate::backend::{CandShape, Latents, WorldModel};
 use crate::model::config::ActionStats;
-use crate::plan::cem::PlanShape;
+use crate::plan::cem::{elites, PlanShape};
 use crate::plan::config::LowConfig;
 use crate::plan::rng::{streams, Purpose};
 use crate::plan::select::build;
@@ -198,8 +198,7 @@ impl LowLevel {
                 let mut best = Vec::with_capacity(s.envs * per);
                 for e in 0..s.envs {
                     let ce = &costs[e * s.cands..(e + 1) * s.cands];
-                    let i = (0..s.cands).min_by(|&a, &b| ce[a].total_cmp(&ce[b]).then(a.cmp(&b))).unwrap_or(0);
-                    let o = (e * s.cands + i) * per;
+                    let o = (e * s.cands + elites(ce, 1)[0]) * per;
                     best.extend_from_slice(&c[o..o + per]);
                 }
                 bests.push(best);

@@ -85,6 +85,9 @@ def parser() -> argparse.ArgumentParser:
                    help="weight of the squared error of the agent and block positions (100 px units) read from "
                         "the predicted latents by a ridge readout fitted on the training latents (0: latent MSE only)")
     p.add_argument("--bf16", action="store_true", help="bf16 autocast for the predictor (CPU AMX / CUDA)")
+    p.add_argument("--ema", type=float, default=0.0, metavar="DECAY",
+                   help="evaluate and export an exponential moving average of the trained weights "
+                        "(each step: ema += (1 - DECAY) (w - ema)); 0: the weights themselves")
     p.add_argument("--encode-batch", type=int, default=512)
     add_run_args(p)
     return p
@@ -303,6 +306,8 @@ def main(argv=None):
         raise SystemExit(f"--rollout must be >= 0, got {a.rollout}")
     if a.state_weight < 0:
         raise SystemExit(f"--state-weight must be >= 0, got {a.state_weight}")
+    if not 0.0 <= a.ema < 1.0:
+        raise SystemExit(f"--ema must lie in [0, 1), got {a.ema}")
     stats = (cfg.action_stats.mean, cfg.action_stats.std)
     frames = max(FRAMES, a.rollout + 1)
     train_s = ClipSampler(data, train_eps, frames, cfg.frameskip, *stats)
@@ -333,6 +338,13 @@ def main(argv=None):
         step, wall = state["step"], state["wall_s"]
         truncate_log(run / "log.jsonl", step)
         log.write(step=step, event="resume", wall_s=wall)
+    # The average starts at the weights the run starts from (the init, or the checkpoint's own).
+    ema = None
+    if a.ema:
+        ema = copy.deepcopy(model)
+        if state is not None and "ema" in state:
+            ema.load_state_dict(state["ema"])
+        ema_params = [p for m in (ema.action_encoder, ema.predictor, ema.pred_proj) for p in m.parameters()]
     # A rollout run trains the deployed computation itself: eval mode (no dropout, pred_proj's
     # BatchNorm on its running statistics). In train mode each rollout step's BatchNorm would
     # normalize one window position's tokens by their own batch statistics, which raised the
@@ -342,9 +354,10 @@ def main(argv=None):
     autocast = ((lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext)
 
     def deployed():
-        """A copy with pred_proj's BatchNorm statistics recomputed from the current weights (a
-        rollout run keeps the statistics it trains with)."""
-        m = copy.deepcopy(model)
+        """A copy of the weights evaluated and exported (the average with --ema), with
+        pred_proj's BatchNorm statistics recomputed from them (a rollout run keeps the statistics
+        it trains with)."""
+        m = copy.deepcopy(model if ema is None else ema)
         if a.rollout:
             return m
         rng = np.random.default_rng(a.seed + 555)
@@ -382,6 +395,9 @@ def main(argv=None):
         gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)
         opt.step()
         sched.step()
+        if ema is not None:
+            with torch.no_grad():
+                torch._foreach_lerp_(ema_params, params, 1.0 - a.ema)
         step += 1
         wall += time.time() - t0
         acc, n_acc = acc + loss.item(), n_acc + 1
@@ -397,13 +413,17 @@ def main(argv=None):
                 errs = heldout_error(m, z, held_s, eval_idx, device, a.rollout, readout)
                 if mix is not None:
                     errs.update({f"val_extra_{k[4:]}": v for k, v in heldout_error(m, mix.z, mix.held, mix.eval_idx, device, a.rollout, readout).items()})
+                if ema is not None and a.rollout:
+                    # the weights themselves beside their average (a rollout run's BatchNorm is fixed)
+                    errs.update({f"raw_{k}": v for k, v in heldout_error(model, z, held_s, eval_idx, device, a.rollout, readout).items()})
                 log.write(step=step, event="eval", wall_s=round(wall, 1), **errs)
             if do_export:
                 export(m)
             t_last = time.time()
         if step % a.ckpt_every == 0 or step == stop:
             atomic_torch_save({"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-                               "step": step, "args": vars(a), "wall_s": wall, "config": cfg.to_json()}, ckpt_path)
+                               "step": step, "args": vars(a), "wall_s": wall, "config": cfg.to_json(),
+                               **({} if ema is None else {"ema": ema.state_dict()})}, ckpt_path)
     if step >= a.steps:
         finish_run(log, step, wall, run / "lewm.safetensors", a.hilewm)
 

@@ -297,3 +297,34 @@ def test_extra_data_mixes_into_every_batch_and_is_evaluated_apart(dataset, tmp_p
     for bad, msg in (("1.0", "must lie in"), ("0.01", "no clip")):
         with pytest.raises(SystemExit, match=msg):
             run_predictor(dataset, enc_pt, tmp_path / f"bad{bad}", 1, extra=["--extra-data", str(extra_ds), "--extra-fraction", bad])
+
+
+def test_ema_exports_the_average_of_the_trained_weights_and_resumes(dataset, tmp_path):
+    """--ema D: each step the average moves (1 - D) of the way to the new weights; it is what the
+    run evaluates and exports, it survives a resume exactly, and the weights themselves are
+    logged beside it (raw_*); a decay outside [0, 1) is refused."""
+    run_encoder(dataset, tmp_path / "enc", 2)
+    enc_pt = tmp_path / "enc" / "encoder.pt"
+    opts = ["--rollout", "2", "--ema", "0.75", "--lr", "1e-2"]
+    whole = run_predictor(dataset, enc_pt, tmp_path / "w", 3, extra=opts)
+    one = run_predictor(dataset, enc_pt, tmp_path / "r", 3, now=2, extra=opts)
+    resumed = run_predictor(dataset, enc_pt, tmp_path / "r", 3, resume=True)
+    assert_same_state(whole["model"], resumed["model"])
+    assert_same_state(whole["ema"], resumed["ema"])
+    moved = False
+    for k, e in resumed["ema"].items():
+        if k.startswith(("predictor.", "action_encoder.", "pred_proj.")) and e.is_floating_point():
+            want = one["ema"][k] + 0.25 * (resumed["model"][k] - one["ema"][k])
+            torch.testing.assert_close(e, want, rtol=0, atol=1e-7)
+            moved |= not torch.equal(e, resumed["model"][k])
+        else:
+            assert torch.equal(e, resumed["model"][k]), f"{k}: only the trained weights are averaged"
+    assert moved, "the average lags the weights"
+    exported = load_model(tmp_path / "w" / "lewm.safetensors").state_dict()
+    for k, e in whole["ema"].items():
+        if e.is_floating_point():
+            assert torch.equal(exported[k], e), f"{k}: the export is the average"
+    evals = [json.loads(l) for l in (tmp_path / "w" / "log.jsonl").read_text().splitlines() if '"eval"' in l]
+    assert evals and all("raw_val_roll_over_copy" in l and "val_roll_over_copy" in l for l in evals)
+    with pytest.raises(SystemExit, match="--ema must lie in"):
+        run_predictor(dataset, enc_pt, tmp_path / "bad", 1, extra=["--ema", "1.0"])

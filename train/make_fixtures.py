@@ -7,6 +7,8 @@ hilewm_train/reference.py). Expected outputs are computed in float64 from exactl
 error of a float32 PyTorch run against them (`f32_torch_rel_err`, max|a-b|/max|b| per output).
 
     /work/venv/bin/python train/make_fixtures.py [--out tests/fixtures] [--only NAME]
+
+`tiny-decoder` is the latent decoder probe: `inputs.safetensors` `latents`, `expected` `images`.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from safetensors.torch import save_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hilewm_train import config as cfg  # noqa: E402
+from hilewm_train.decoder import DecoderConfig, LatentDecoder, load_decoder, randomize_decoder_, save_decoder  # noqa: E402
 from hilewm_train.export import load_model, randomize_, save_model  # noqa: E402
 from hilewm_train.models import build  # noqa: E402
 from hilewm_train.reference import forward_all, random_inputs, rel_err  # noqa: E402
@@ -62,6 +65,34 @@ FIXTURES = {
 }
 
 
+# The latent decoder probe (hilewm_train/decoder.py): name -> (config, seed, latents). Its
+# `inputs.safetensors` holds `latents` [B, D], `expected.safetensors` `images` [B, S, S, 3]
+# (ImageNet-normalized). Off the defaults' grid: 28 px in patches of 7 (4 x 4 queries), the
+# tiny model's latent 32, width 24, 2 blocks of 3 heads (8 wide), MLP ratio 2.
+DECODER_FIXTURES = {
+    "tiny-decoder": (DecoderConfig(latent_dim=32, image_size=28, patch_size=7, width=24, depth=2, heads=3, mlp_ratio=2), 6, 3),
+}
+
+
+def make_decoder(name: str, out_root: Path) -> dict:
+    config, seed, n = DECODER_FIXTURES[name]
+    out = out_root / name
+    out.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(seed)
+    model = LatentDecoder(config)
+    randomize_decoder_(model, seed)
+    save_decoder(model, out / "model.safetensors")
+    z = torch.randn(n, config.latent_dim, generator=torch.Generator().manual_seed(seed + 100))
+    save_file({"latents": z.contiguous()}, str(out / "inputs.safetensors"))
+    with torch.no_grad():
+        ref = load_decoder(out / "model.safetensors", torch.float64)(z.double())
+        f32 = load_decoder(out / "model.safetensors")(z)
+    errs = {"images": rel_err(f32, ref)}
+    meta = {"f32_torch_rel_err": json.dumps(errs), "computed_in": "float64", "made_by": "train/make_fixtures.py"}
+    save_file({"images": ref.float().contiguous()}, str(out / "expected.safetensors"), metadata=meta)
+    return {"dir": str(out), "latents": list(z.shape), "images": list(ref.shape), "f32_rel_err": errs}
+
+
 def make(name: str, out_root: Path) -> dict:
     make_config, seed, dtype, vit_names, shapes = FIXTURES[name]
     config = make_config()
@@ -87,11 +118,11 @@ def make(name: str, out_root: Path) -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "tests" / "fixtures"))
-    ap.add_argument("--only", choices=sorted(FIXTURES), action="append")
+    ap.add_argument("--only", choices=sorted(FIXTURES) + sorted(DECODER_FIXTURES), action="append")
     args = ap.parse_args()
     torch.use_deterministic_algorithms(True)
-    for name in args.only or FIXTURES:
-        info = make(name, Path(args.out))
+    for name in args.only or [*FIXTURES, *DECODER_FIXTURES]:
+        info = (make_decoder if name in DECODER_FIXTURES else make)(name, Path(args.out))
         print(json.dumps({name: info}))
 
 

@@ -15,6 +15,10 @@ pub const PREDICTOR_LN_EPS: f32 = 1e-5;
 pub const MODULATION_LN_EPS: f32 = 1e-6;
 /// Epsilon of the macro encoder's post-norm LayerNorms (`norm1`, `norm2`).
 pub const MACRO_LN_EPS: f32 = 1e-5;
+/// The config `kind` that marks a latent decoder probe file (`model::decoder`).
+pub const DECODER_KIND: &str = "latent_decoder";
+/// Epsilon of the latent decoder probe's LayerNorms (PyTorch's default; `model::decoder`).
+pub const DECODER_LN_EPS: f32 = 1e-5;
 /// Epsilon of the projectors' BatchNorm1d (folded into their first Linear at load).
 pub const BN_EPS: f32 = 1e-5;
 

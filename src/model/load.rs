@@ -40,6 +40,9 @@ pub fn config_of(file: &TensorFile, path: &Path) -> Result<ModelConfig> {
     };
     let v: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| Error::config(format!("{}: config is not valid JSON: {e}", path.display())))?;
+    if v.get("kind").and_then(|k| k.as_str()) == Some(super::constants::DECODER_KIND) {
+        return Err(Error::config(format!("{} is a latent decoder file (train/train_decoder.py), not a world model; it goes to --decoder", path.display())));
+    }
     ModelConfig::from_json(&v).map_err(|e| Error::config(format!("{}: {e}", path.display())))
 }
 
@@ -60,13 +63,14 @@ impl LoadedWeights {
 }
 
 /// The tensors of one file checked against `expected`: those that pass, and every problem.
-struct Checked {
-    params: HashMap<String, Tensor>,
-    dtypes: BTreeMap<String, Dtype>,
-    problems: Vec<String>,
+pub(crate) struct Checked {
+    pub(crate) params: HashMap<String, Tensor>,
+    pub(crate) dtypes: BTreeMap<String, Dtype>,
+    pub(crate) problems: Vec<String>,
 }
 
-fn check_tensors(file: &TensorFile, expected: &[ParamSpec]) -> Result<Checked> {
+/// Every tensor of `file` against `expected` (world models, and the latent decoder probe).
+pub(crate) fn check_tensors(file: &TensorFile, expected: &[ParamSpec]) -> Result<Checked> {
     let mut canon: BTreeMap<String, (&str, &Entry)> = BTreeMap::new();
     let mut problems = Vec::new();
     for (k, e) in &file.tensors {

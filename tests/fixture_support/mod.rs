@@ -17,7 +17,7 @@ pub fn weights(name: &str) -> LoadedWeights {
     LoadedWeights::load(dir(name).join("model.safetensors")).unwrap()
 }
 
-fn rel(a: &[f32], b: &[f32]) -> f32 {
+pub fn rel(a: &[f32], b: &[f32]) -> f32 {
     let num = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
     let den = b.iter().map(|y| y.abs()).fold(0.0, f32::max);
     num / den.max(1e-30)

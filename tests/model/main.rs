@@ -4,3 +4,4 @@
 mod fixture_support;
 mod engine;
 mod parity;
+mod decoder;

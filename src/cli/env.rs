@@ -114,14 +114,14 @@ fn read_actions(path: &Path) -> anyhow::Result<Vec<[f32; 2]>> {
 
 /// Refuses an output whose extension is not `ext` (the one format the writer produces),
 /// before anything is computed or written.
-fn require_extension(out: &Path, ext: &str, what: &str) -> anyhow::Result<()> {
+pub(super) fn require_extension(out: &Path, ext: &str, what: &str) -> anyhow::Result<()> {
     if !out.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
         bail!("--out {}: {what} writes {} only; give a .{ext} file name", out.display(), ext.to_uppercase());
     }
     Ok(())
 }
 
-fn save_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> anyhow::Result<()> {
+pub(super) fn save_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
     image::codecs::png::PngEncoder::new(&mut bytes)
         .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)

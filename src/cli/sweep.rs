@@ -5,6 +5,8 @@ use clap::{Args, Subcommand};
 use super::data::{shipped_models, DataArgs, RunInputs};
 use hilewm::data::read_dataset;
 use hilewm::eval::diagnose::{self, ForecastSpec};
+use hilewm::eval::pictures;
+use hilewm::model::decoder::Decoder;
 use hilewm::eval::report::{self, Merged};
 use hilewm::eval::sweep::{self, Appender, GridOptions, Header, Models, BUILTIN_GRIDS};
 use hilewm::eval::inflight::Watch;
@@ -134,6 +136,18 @@ pub struct DiagnoseArgs {
     /// Write the numbers as JSON.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// A latent decoder probe file (train/train_decoder.py) for --pictures; it must decode
+    /// this model's latents at its image size.
+    #[arg(long, requires = "pictures")]
+    pub decoder: Option<PathBuf>,
+    /// Draw what the planner aims at as a PNG grid, a row per pair: start frame, goal frame,
+    /// goal latent decoded, oracle subgoal frame (one stage on), its latent decoded, the
+    /// subgoal the high-level CEM of --variant selected, decoded (docs/sweeps.md).
+    #[arg(long, requires = "decoder")]
+    pub pictures: Option<PathBuf>,
+    /// Rows (pairs) of --pictures.
+    #[arg(long, default_value_t = 4)]
+    pub picture_rows: usize,
 }
 
 pub fn run(cmd: SweepCmd) -> Result<()> {
@@ -354,9 +368,17 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
 
 /// `hilewm diagnose`: the high-level forecast errors on dataset trajectories.
 fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
-    let DiagnoseArgs { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out } = a;
+    let DiagnoseArgs { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out, decoder, pictures, picture_rows } = a;
     if pairs == 0 {
         bail!("--pairs must be >= 1 (trajectory pairs the errors are averaged over)");
+    }
+    if pictures.is_some() && picture_rows == 0 {
+        bail!("--picture-rows must be >= 1");
+    }
+    if let Some(p) = &pictures {
+        super::env::require_extension(p, "png", "diagnose --pictures").context("--pictures")?;
+        let dec = decoder.as_deref().expect("clap: --pictures requires --decoder");
+        hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset), ("decoder file", dec)]).context("--pictures")?;
     }
     let v = Variant::parse(&variant)?;
     if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
@@ -374,12 +396,26 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
     cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
     let high = cell.high.context("the preset has no high-level config")?;
     let w = LoadedWeights::load(&weights)?;
+    let dec = match &decoder {
+        Some(p) => {
+            let dec = Decoder::load(p).with_context(|| format!("--decoder {}", p.display()))?;
+            dec.check_fits(w.config.latent_dim(), w.config.encoder.image_size(), &weights.display().to_string())
+                .with_context(|| format!("--decoder {}", p.display()))?;
+            Some(dec)
+        }
+        None => None,
+    };
     let mut be = engine.open(&w)?;
     let ds = read_dataset(&dataset)?;
-    let f = diagnose::forecast(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
+    let (f, lat) = diagnose::forecast_latents(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
     print!("{}", diagnose::markdown(&f));
     if let Some(p) = out {
         hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&f)? + "\n").as_bytes())?;
+    }
+    if let (Some(p), Some(dec)) = (&pictures, &dec) {
+        let pic = pictures::subgoal_grid(&ds, &lat, dec, picture_rows)?;
+        super::env::save_png(p, &pic.rgb, pic.width, pic.height)?;
+        println!("{}: {} rows of {}", p.display(), pic.height / (dec.config.image_size + pictures::GAP), pictures::COLUMNS.join(" | "));
     }
     Ok(())
 }

@@ -54,8 +54,28 @@ fn mse(pred: &[f32], truth: &[f32]) -> f64 {
     pred.iter().zip(truth).map(|(p, t)| ((p - t) as f64).powi(2)).sum::<f64>() / truth.len().max(1) as f64
 }
 
+/// The latents a forecast computed, for drawing (`eval::pictures`): per pair its start row in the
+/// dataset, the true latents of every stage boundary and the waypoints of the CEM's plan.
+#[derive(Clone, Debug)]
+pub struct ForecastLatents {
+    /// Start row of each pair; stage k ends at row `rows[i] + k * stage_steps`.
+    pub rows: Vec<usize>,
+    pub stage_steps: usize,
+    /// z_0 .. z_{h_h}, each `[pairs, D]`: the encoded true frames (z_{h_h} is the goal, z_1 the
+    /// oracle's first subgoal).
+    pub truth: Vec<Latents>,
+    /// The CEM plan's waypoints z_1^ .. z_{h_h}^, each `[pairs, D]` (z_1^ is the subgoal the
+    /// high level hands down).
+    pub cem: Vec<Latents>,
+}
+
 /// Runs the diagnostic on `pairs` trajectories of `ds`.
 pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<Forecast> {
+    Ok(forecast_latents(wm, ds, spec)?.0)
+}
+
+/// `forecast`, with the latents it computed.
+pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<(Forecast, ForecastLatents)> {
     spec.high.validate("high-level planner")?;
     if spec.pairs == 0 {
         return Err(Error::config("the diagnostic needs at least 1 trajectory pair (pairs = 0)"));
@@ -131,7 +151,7 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
     let plan = planner.plan(wm, &z[0], &z[h_h])?;
     let way = planner.waypoints(wm, &z[0], &plan, h_h)?;
     let open_loop_cem = way.iter().zip(&z[1..]).map(|(p, t)| mse(&p.data, &t.data)).collect();
-    Ok(Forecast {
+    let f = Forecast {
         offset: d,
         stages: h_h,
         pairs: n,
@@ -145,7 +165,8 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
         teacher_forced,
         open_loop_true,
         open_loop_cem,
-    })
+    };
+    Ok((f, ForecastLatents { rows: eps.iter().map(|e| e.row).collect(), stage_steps, truth: z, cem: way }))
 }
 
 /// The forecast table in markdown, with the paper's numbers where they apply (d = 50,

@@ -3,6 +3,7 @@ pub mod bench;
 pub mod cell;
 pub mod cost;
 pub mod diagnose;
+pub mod pictures;
 pub mod identity;
 pub mod inflight;
 pub mod memory;

@@ -243,6 +243,61 @@ fn diagnose_gives_finite_forecast_errors_per_stage() {
     assert!(!ok && text.contains("must split into h_h = 2 stages"), "{text}");
 }
 
+#[test]
+fn diagnose_pictures_draw_the_subgoals_through_the_decoder() {
+    use hilewm::backend::{cpu::CpuBackend, Frames, WorldModel};
+    use hilewm::model::decoder::{to_pixels, Decoder};
+    let s = setup();
+    // The committed decoder fixture decodes the tiny preset's 32-dim latents at its 28 px.
+    let dec_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny-decoder/model.safetensors");
+    let dec_file = dec_path.to_str().unwrap();
+    let png = s.dir.join("subgoals.png");
+    let small = ["--set", "high.solver.samples=16", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4", "--threads", "2", "--pairs", "4"];
+    let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", dec_file, "--pictures", png.to_str().unwrap(), "--picture-rows", "3"], &small[..]].concat();
+    let (ok, text) = hilewm(&args);
+    assert!(ok, "{text}");
+    assert!(text.contains("3 rows of start frame | goal frame | goal latent decoded"), "{text}");
+    let img = image::open(&png).unwrap().to_rgb8();
+    // 6 panels of 28 px across, 3 down, 2 px of white between and around them
+    assert_eq!((img.width(), img.height()), (6 * 30 + 2, 3 * 30 + 2));
+    assert!((0..img.width()).all(|x| img.get_pixel(x, 0).0 == [255, 255, 255] && img.get_pixel(x, 30).0 == [255, 255, 255]));
+    let img = &img;
+    let panel = |col: u32, row: u32| -> Vec<u8> {
+        (0..28).flat_map(|y| (0..28).flat_map(move |x| img.get_pixel(2 + col * 30 + x, 2 + row * 30 + y).0)).collect()
+    };
+    // column 3 is the goal frame (column 2) encoded by the model and decoded
+    let mut be = CpuBackend::new(&hilewm::model::load::LoadedWeights::load(&s.model).unwrap(), 1).unwrap();
+    let dec = Decoder::load(&dec_path).unwrap();
+    for row in 0..3 {
+        let goal = panel(1, row);
+        assert!(goal.iter().any(|&v| v != 255), "row {row}: the goal frame is blank");
+        let z = be.encode(&Frames { count: 1, height: 28, width: 28, data: goal }).unwrap();
+        let want = to_pixels(&dec.forward(&z.data, 1).unwrap());
+        let got = panel(2, row);
+        assert!(want.iter().zip(&got).all(|(a, b)| a.abs_diff(*b) <= 1), "row {row}: the decoded goal differs");
+    }
+    // a decoder for other latents is refused before anything runs
+    let mut f = hilewm::weights::TensorFile::read(&dec_path).unwrap();
+    let mut cfg: serde_json::Value = serde_json::from_str(&f.metadata["config"]).unwrap();
+    cfg["latent_dim"] = 16.into();
+    f.metadata.insert("config".into(), cfg.to_string());
+    f.insert("latent_proj.weight", hilewm::weights::Entry::from_f32(vec![24, 16], &[0.1; 24 * 16]));
+    let other = s.dir.join("decoder-16.safetensors");
+    f.write(&other).unwrap();
+    let bad = s.dir.join("bad.png");
+    let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", other.to_str().unwrap(), "--pictures", bad.to_str().unwrap()], &small[..]].concat();
+    let (ok, text) = hilewm(&args);
+    assert!(!ok && text.contains("the decoder decodes 16-dim latents, but") && text.contains("has 32-dim latents"), "{text}");
+    assert!(!bad.exists());
+    // the world model file is not a decoder; --pictures needs --decoder and a .png name
+    let (ok, text) = hilewm(&[&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", &s.model, "--pictures", bad.to_str().unwrap()], &small[..]].concat());
+    assert!(!ok && text.contains("is not a usable latent decoder file"), "{text}");
+    let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--pictures", bad.to_str().unwrap()]);
+    assert!(!ok && text.contains("--decoder"), "{text}");
+    let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", dec_file, "--pictures", "x.gif"]);
+    assert!(!ok && text.contains("give a .png file name"), "{text}");
+}
+
 /// The model / data arguments every task of a `hilewm slurm` run gets.
 fn task_args(s: &Setup) -> Vec<String> {
     ["--weights", &s.model, "--flat-weights", &s.model, "--dataset", &s.dataset].iter().map(|a| a.to_string()).collect()

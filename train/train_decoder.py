@@ -38,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
 from hilewm_train.decoder import (DecoderConfig, LatentDecoder, normalize_frames, psnr, save_decoder,  # noqa: E402
                                   ssim, to_unit)
-from hilewm_train.export import load_model  # noqa: E402
+from hilewm_train.export import load_kind  # noqa: E402
 from hilewm_train.losses import chunks_between, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save, resume_args,  # noqa: E402
@@ -96,12 +96,7 @@ def frames_at(data: PushTData, rows) -> np.ndarray:
 def load_high(path: str, encoder, device) -> HiJEPA:
     """The Hi-LeWM of --high; its encoder and projector must be the frozen encoder's (the cached
     latents are theirs, and they are what its high level was trained on)."""
-    try:
-        high = load_model(path, torch.float32)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
-        raise SystemExit(f"--high: {path} is not a loadable model file: {e}") from None
-    if not isinstance(high, HiJEPA):
-        raise SystemExit(f"--high: {path} is a LeWM file; the predicted-latent phase needs a Hi-LeWM file")
+    high = load_kind(path, "--high", HiJEPA, "is a LeWM file; the predicted-latent phase needs a Hi-LeWM file")
     mine = {k: v.cpu() for k, v in encoder.state_dict().items()}
     for k, v in high.state_dict().items():
         if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked"):

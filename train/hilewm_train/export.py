@@ -271,16 +271,22 @@ def load_model(path, dtype=torch.float32, config: ModelConfig | None = None):
     return model.eval()
 
 
-def load_lewm(path, flag: str) -> LeWM:
-    """A LeWM file given on the command line as `flag`, in f32; an unreadable file or another
-    kind of model ends the script with a message naming the flag."""
+def load_kind(path, flag: str, kind: type, wrong: str):
+    """A model file given on the command line as `flag`, in f32, that must be a `kind`; an
+    unreadable file or another kind of model ends the script with a message naming the flag
+    (`wrong`: what is said of another kind)."""
     try:
         model = load_model(path, torch.float32)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the same user error
         raise SystemExit(f"{flag}: {path} is not a loadable model file: {e}") from None
-    if not isinstance(model, LeWM):
-        raise SystemExit(f"{flag}: {path} is not a LeWM file")
+    if not isinstance(model, kind):
+        raise SystemExit(f"{flag}: {path} {wrong}")
     return model
+
+
+def load_lewm(path, flag: str) -> LeWM:
+    """A LeWM file given on the command line as `flag` (`load_kind`)."""
+    return load_kind(path, flag, LeWM, "is not a LeWM file")
 
 
 def _with_low_level(path, meta, config: ModelConfig, high: dict):

@@ -24,6 +24,7 @@ Writes RUN/ckpt.pt (atomic), RUN/log.jsonl, RUN/decoder.safetensors (f32 or --ex
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -71,6 +72,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--heads", type=int, default=4)
     p.add_argument("--mlp-ratio", type=int, default=4)
     p.add_argument("--encode-batch", type=int, default=512)
+    p.add_argument("--bf16", action="store_true",
+                   help="bf16 autocast for the training steps' forward passes (CPUs with AVX512-BF16 or AMX, CUDA); "
+                        "held-out quality is measured in f32")
     add_run_args(p)
     return p
 
@@ -246,6 +250,7 @@ def main(argv=None):
                                         "wall_s": round(wall, 1), "encoder": str(enc_path), "high": a.high})}),
                       run / "decoder.safetensors")
 
+    autocast = ((lambda: torch.autocast(device.type, dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext)
     decoder.train()
     stop = a.steps if a.max_steps_now is None else min(a.steps, a.max_steps_now)
     acc, n_acc, t_last = {}, 0, time.time()
@@ -256,8 +261,9 @@ def main(argv=None):
         rows = train_rows[rng.integers(0, len(train_rows), a.batch)]
         phase2 = high is not None and step >= pred_from
         clips = rng.integers(0, len(train_s), pred_batch) if phase2 else None
-        losses = batch_loss(decoder, data, z, rows, device, high if phase2 else None, train_s if phase2 else None,
-                            clips, torch.Generator().manual_seed(seed + 1), a.pred_weight)
+        with autocast():
+            losses = batch_loss(decoder, data, z, rows, device, high if phase2 else None, train_s if phase2 else None,
+                                clips, torch.Generator().manual_seed(seed + 1), a.pred_weight)
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         gnorm = torch.nn.utils.clip_grad_norm_(decoder.parameters(), a.clip)

@@ -3,6 +3,7 @@ use super::engine::EngineArgs;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use super::data::{shipped_models, DataArgs, RunInputs};
+use super::shipped;
 use hilewm::data::read_dataset;
 use hilewm::eval::diagnose::{self, ForecastSpec};
 use hilewm::eval::pictures;
@@ -88,6 +89,10 @@ pub struct ReportArgs {
     /// pusht-d50-staged/hilewm-c/42:0,3.
     #[arg(long)]
     pub video: Vec<String>,
+    /// A picture (e.g. a `diagnose --pictures` grid) inside --out-dir for report.md to show
+    /// (repeatable).
+    #[arg(long)]
+    pub picture: Vec<PathBuf>,
     /// Model files for --video (the episodes are re-run) and for the learned cells' FLOPs
     /// (used when their fingerprint is the recorded one); defaults as for sweep.
     #[arg(long)]
@@ -121,9 +126,14 @@ pub struct DiagnoseArgs {
     pub pairs: usize,
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
-    /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM).
-    #[arg(long, default_value = "hilewm")]
-    pub variant: String,
+    /// hilewm (Gaussian CEM) or hilewm-c (empirical-macro CEM); several, comma-separated
+    /// (hilewm,hilewm-c), run on the same pairs, each with its own table and --pictures column.
+    #[arg(long, default_value = "hilewm", value_delimiter = ',')]
+    pub variant: Vec<String>,
+    /// Trajectories hilewm-c's empirical macro bank is built from. Default: the shipped
+    /// training split when --dataset is the shipped held-out file, else --dataset itself.
+    #[arg(long)]
+    pub bank: Option<PathBuf>,
     /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h);
     /// pusht-d{d} by default (pusht-d50 for offsets the paper has no preset for).
     #[arg(long)]
@@ -133,7 +143,7 @@ pub struct DiagnoseArgs {
     pub sets: Vec<String>,
     #[command(flatten)]
     pub engine: EngineArgs,
-    /// Write the numbers as JSON.
+    /// Write the numbers as JSON (with several --variant values, an object of them by variant).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// A latent decoder probe file (train/train_decoder.py) for --pictures; it must decode
@@ -141,8 +151,8 @@ pub struct DiagnoseArgs {
     #[arg(long, requires = "pictures")]
     pub decoder: Option<PathBuf>,
     /// Draw what the planner aims at as a PNG grid, a row per pair: start frame, goal frame,
-    /// goal latent decoded, oracle subgoal frame (one stage on), its latent decoded, the
-    /// subgoal the high-level CEM of --variant selected, decoded (docs/sweeps.md).
+    /// goal latent decoded, oracle subgoal frame (one stage on), its latent decoded, then the
+    /// subgoal each --variant's high-level CEM selected, decoded (docs/sweeps.md).
     #[arg(long, requires = "decoder")]
     pub pictures: Option<PathBuf>,
     /// Rows (pairs) of --pictures.
@@ -301,7 +311,7 @@ fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::co
 
 /// `hilewm report`: the report files of merged results files, and GIFs of chosen episodes.
 fn report_cmd(a: ReportArgs) -> Result<()> {
-    let ReportArgs { results, out_dir, video, weights, flat_weights, data, video_size, engine } = a;
+    let ReportArgs { results, out_dir, video, picture, weights, flat_weights, data, video_size, engine } = a;
     let (weights, flat_weights) = shipped_models(weights, flat_weights);
     let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
     report::check_mergeable(&files)?;
@@ -316,11 +326,17 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
     inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
     let mut gifs = Vec::new();
+    let mut media = report::Media::default();
     for (i, eps) in &picks {
-        gifs.extend(eps.iter().map(|e| format!("{}-ep{e}.gif", m.records[*i].key)));
+        for e in eps {
+            let file = format!("{}-ep{e}.gif", m.records[*i].key);
+            gifs.push(file.clone());
+            media.gifs.push((file, *i, *e));
+        }
     }
+    media.pictures = picture.iter().map(|p| relative_to(p, &out_dir).with_context(|| format!("--picture {}", p.display()))).collect::<Result<_>>()?;
     let models = planning_models(&mut m, &[weights.as_deref(), flat_weights.as_deref()])?;
-    let report_files = report::report_files(&m, &models);
+    let report_files = report::report_files(&m, &models, &media);
     for name in report_files.iter().map(|f| f.name).chain(gifs.iter().map(String::as_str)) {
         hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
     }
@@ -368,33 +384,60 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
 
 /// `hilewm diagnose`: the high-level forecast errors on dataset trajectories.
 fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
-    let DiagnoseArgs { weights, dataset, d, h_h, pairs, seed, variant, preset, sets, engine, out, decoder, pictures, picture_rows } = a;
+    let DiagnoseArgs { weights, dataset, d, h_h, pairs, seed, variant, bank, preset, sets, engine, out, decoder, pictures, picture_rows } = a;
     if pairs == 0 {
         bail!("--pairs must be >= 1 (trajectory pairs the errors are averaged over)");
     }
     if pictures.is_some() && picture_rows == 0 {
         bail!("--picture-rows must be >= 1");
     }
+    let mut variants = Vec::new();
+    for name in &variant {
+        let v = Variant::parse(name)?;
+        if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
+            bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {name}");
+        }
+        if variants.contains(&v) {
+            bail!("--variant lists {name} twice");
+        }
+        variants.push(v);
+    }
+    // The empirical bank comes from the training split when the pairs are the shipped held-out ones.
+    let bank = match bank {
+        Some(b) => b,
+        None => {
+            let train = shipped::path(shipped::TRAIN);
+            if same_file(&shipped::path(shipped::HELDOUT), &dataset) && train.exists() {
+                train
+            } else {
+                dataset.clone()
+            }
+        }
+    };
+    let inputs: Vec<(&str, &Path)> = [("weights file", weights.as_path()), ("dataset", dataset.as_path()), ("bank dataset", bank.as_path())]
+        .into_iter()
+        .chain(decoder.as_deref().map(|p| ("decoder file", p)))
+        .collect();
     if let Some(p) = &pictures {
         super::env::require_extension(p, "png", "diagnose --pictures").context("--pictures")?;
-        let dec = decoder.as_deref().expect("clap: --pictures requires --decoder");
-        hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset), ("decoder file", dec)]).context("--pictures")?;
+        hilewm::outfile::check_output(p, &inputs).context("--pictures")?;
     }
-    let v = Variant::parse(&variant)?;
-    if !matches!(v, Variant::Hilewm | Variant::HilewmC) {
-        bail!("--variant must be hilewm or hilewm-c (the high-level solver to diagnose), got {variant}");
+    if let Some(p) = &out {
+        hilewm::outfile::check_output(p, &inputs).context("--out")?;
     }
     // The offset's own preset when the paper has one, else d = 50's budgets.
-    if let Some(p) = &out {
-        hilewm::outfile::check_output(p, &[("weights file", &weights), ("dataset", &dataset)]).context("--out")?;
-    }
     let name = preset.unwrap_or_else(|| if presets::find(&format!("pusht-d{d}")).is_ok() { format!("pusht-d{d}") } else { "pusht-d50".into() });
-    let mut cell = presets::find(&name)?.cell(v)?;
-    if let Some(h) = cell.high.as_mut() {
-        h.horizon = h_h;
-    }
-    cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
-    let high = cell.high.context("the preset has no high-level config")?;
+    let highs = variants
+        .iter()
+        .map(|&v| -> Result<_> {
+            let mut cell = presets::find(&name)?.cell(v)?;
+            if let Some(h) = cell.high.as_mut() {
+                h.horizon = h_h;
+            }
+            cell = cell.with_overrides(&CellConfig::parse_sets(&sets)?)?;
+            cell.high.context("the preset has no high-level config")
+        })
+        .collect::<Result<Vec<_>>>()?;
     let w = LoadedWeights::load(&weights)?;
     let dec = match &decoder {
         Some(p) => {
@@ -407,17 +450,40 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
     };
     let mut be = engine.open(&w)?;
     let ds = read_dataset(&dataset)?;
-    let (f, lat) = diagnose::forecast_latents(be.as_mut(), &ds, &ForecastSpec { offset: d, pairs, seed, high })?;
-    print!("{}", diagnose::markdown(&f));
+    let bank_ds = if bank == dataset { None } else { Some(read_dataset(&bank)?) };
+    let mut runs = Vec::new();
+    for (v, high) in variants.iter().zip(highs) {
+        let (f, lat) = diagnose::forecast_latents(be.as_mut(), &ds, bank_ds.as_ref().unwrap_or(&ds), &ForecastSpec { offset: d, pairs, seed, high })?;
+        print!("{}", diagnose::markdown(&f));
+        runs.push((v.name(), f, lat));
+    }
     if let Some(p) = out {
-        hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&f)? + "\n").as_bytes())?;
+        let json = match runs.as_slice() {
+            [(_, f, _)] => serde_json::to_value(f)?,
+            _ => serde_json::Value::Object(runs.iter().map(|(v, f, _)| Ok((v.to_string(), serde_json::to_value(f)?))).collect::<Result<_>>()?),
+        };
+        hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
     }
     if let (Some(p), Some(dec)) = (&pictures, &dec) {
-        let pic = pictures::subgoal_grid(&ds, &lat, dec, picture_rows)?;
+        let plans: Vec<_> = runs.iter().map(|(_, _, l)| l).collect();
+        let pic = pictures::subgoal_grid(&ds, &plans, dec, picture_rows)?;
         super::env::save_png(p, &pic.rgb, pic.width, pic.height)?;
-        println!("{}: {} rows of {}", p.display(), pic.height / (dec.config.image_size + pictures::GAP), pictures::COLUMNS.join(" | "));
+        let names: Vec<&str> = runs.iter().map(|(v, _, _)| *v).collect();
+        println!("{}: {} rows of {}", p.display(), pic.height / (dec.config.image_size + pictures::GAP), pictures::columns(&names).join(" | "));
     }
     Ok(())
+}
+
+/// `p`'s path inside `dir`, as report.md links it; an error when it is missing or elsewhere.
+fn relative_to(p: &Path, dir: &Path) -> Result<String> {
+    let (fp, fd) = (p.canonicalize().context("no such file")?, dir.canonicalize()?);
+    let rel = fp.strip_prefix(&fd).map_err(|_| anyhow::anyhow!("the picture must lie inside --out-dir {} (report.md links it by a relative path)", dir.display()))?;
+    Ok(rel.to_string_lossy().replace('\\', "/"))
+}
+
+/// Whether two paths name one file (so a relative and an absolute spelling agree).
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
 /// The grid, shard and how many of its cells are left.

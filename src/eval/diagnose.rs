@@ -69,13 +69,15 @@ pub struct ForecastLatents {
     pub cem: Vec<Latents>,
 }
 
-/// Runs the diagnostic on `pairs` trajectories of `ds`.
+/// Runs the diagnostic on `pairs` trajectories of `ds` (an empirical solver's bank drawn from
+/// `ds` too).
 pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<Forecast> {
-    Ok(forecast_latents(wm, ds, spec)?.0)
+    Ok(forecast_latents(wm, ds, ds, spec)?.0)
 }
 
-/// `forecast`, with the latents it computed.
-pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> Result<(Forecast, ForecastLatents)> {
+/// `forecast`, with the latents it computed; an empirical solver's macro bank is drawn from
+/// `bank` (the training split, so that a held-out pair's own macro-actions are not in it).
+pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, bank: &Dataset, spec: &ForecastSpec) -> Result<(Forecast, ForecastLatents)> {
     spec.high.validate("high-level planner")?;
     if spec.pairs == 0 {
         return Err(Error::config("the diagnostic needs at least 1 trajectory pair (pairs = 0)"));
@@ -142,7 +144,7 @@ pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSp
         HighSolver::Empirical(e) => {
             let bs = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: fs };
             let mut rng = stream(spec.seed, Purpose::Bank, 0);
-            Some(Arc::new(build_bank(wm, &DatasetActions(ds), bs, &stats, &mut rng)?))
+            Some(Arc::new(build_bank(wm, &DatasetActions(bank), bs, &stats, &mut rng)?))
         }
         _ => None,
     };

@@ -3,8 +3,9 @@
 //! (`model::decoder`). Columns, left to right (`COLUMNS`):
 //! 1. the start frame, 2. the goal frame (d env steps on), 3. the goal latent decoded,
 //! 4. the oracle's first subgoal: the true frame one stage (d / h_h env steps) on, 5. its latent
-//! decoded, 6. the first waypoint of the high level's CEM plan (the subgoal it hands down)
-//! decoded. Panels are the model's image size, 2 px of white between and around them.
+//! decoded, 6 and on. the first waypoint of each high-level planner's CEM plan (the subgoal it
+//! hands down) decoded, one column per planner (Hi-LeWM, Hi-LeWM-C) on the same pairs. Panels
+//! are the model's image size, 2 px of white between and around them.
 use super::diagnose::ForecastLatents;
 use crate::backend::Latents;
 use crate::data::Dataset;
@@ -12,9 +13,13 @@ use crate::env::pusht::Renderer;
 use crate::model::decoder::{to_pixels, Decoder};
 use crate::{Error, Result};
 
-/// The columns of a row, in order.
-pub const COLUMNS: [&str; 6] =
-    ["start frame", "goal frame", "goal latent decoded", "oracle subgoal frame", "oracle subgoal latent decoded", "CEM subgoal decoded"];
+/// The columns every row starts with, in order; then one per planner (`columns`).
+pub const COLUMNS: [&str; 5] = ["start frame", "goal frame", "goal latent decoded", "oracle subgoal frame", "oracle subgoal latent decoded"];
+
+/// Every column's title for planners named `plans`.
+pub fn columns(plans: &[&str]) -> Vec<String> {
+    COLUMNS.iter().map(|c| c.to_string()).chain(plans.iter().map(|p| format!("{p} CEM subgoal decoded"))).collect()
+}
 
 /// White pixels between and around the panels.
 pub const GAP: usize = 2;
@@ -27,22 +32,34 @@ pub struct Picture {
     pub rgb: Vec<u8>,
 }
 
-/// The grid of the first `rows` pairs of a forecast over `ds` (`COLUMNS`; a row per pair).
-pub fn subgoal_grid(ds: &Dataset, lat: &ForecastLatents, decoder: &Decoder, rows: usize) -> Result<Picture> {
+/// The grid of the first `rows` pairs of forecasts over `ds` (`columns`; a row per pair): the
+/// frames and true latents of the first plan's, then each plan's CEM subgoal. Every plan must
+/// have run on the same pairs.
+pub fn subgoal_grid(ds: &Dataset, plans: &[&ForecastLatents], decoder: &Decoder, rows: usize) -> Result<Picture> {
+    let Some(lat) = plans.first() else {
+        return Err(Error::input("a subgoal picture needs at least one planner's forecast"));
+    };
     let n = rows.min(lat.rows.len());
     if n == 0 {
         return Err(Error::input("a subgoal picture needs at least one forecast pair"));
     }
-    let (Some(goal), Some(oracle), Some(cem)) = (lat.truth.last(), lat.truth.get(1), lat.cem.first()) else {
+    if plans.iter().any(|p| p.rows != lat.rows || p.stage_steps != lat.stage_steps) {
+        return Err(Error::input("the planners of one subgoal picture must have run on the same pairs and stages"));
+    }
+    let (Some(goal), Some(oracle)) = (lat.truth.last(), lat.truth.get(1)) else {
         return Err(Error::input("a subgoal picture needs a forecast of at least one stage"));
     };
+    let cems = plans.iter().map(|p| p.cem.first().ok_or_else(|| Error::input("a subgoal picture needs a forecast of at least one stage"))).collect::<Result<Vec<_>>>()?;
     let stages = lat.truth.len() - 1;
     let s = decoder.config.image_size;
     let renderer = Renderer::new(s)?;
     let frames = |k: usize| renderer.render_batch(&lat.rows[..n].iter().map(|r| ds.state(r + k * lat.stage_steps)).collect::<Vec<_>>());
     let decode = |z: &Latents| -> Result<Vec<u8>> { Ok(to_pixels(&decoder.forward(&z.data[..n * z.dim], n)?)) };
-    let columns = [frames(0), frames(stages), decode(goal)?, frames(1), decode(oracle)?, decode(cem)?];
-    let (width, height) = (COLUMNS.len() * (s + GAP) + GAP, n * (s + GAP) + GAP);
+    let mut columns = vec![frames(0), frames(stages), decode(goal)?, frames(1), decode(oracle)?];
+    for c in cems {
+        columns.push(decode(c)?);
+    }
+    let (width, height) = (columns.len() * (s + GAP) + GAP, n * (s + GAP) + GAP);
     let mut rgb = vec![255u8; width * height * 3];
     for (c, panels) in columns.iter().enumerate() {
         for i in 0..n {

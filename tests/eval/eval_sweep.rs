@@ -127,15 +127,25 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     assert!(ok && text.contains("12 done, 0 to run") && text.contains("nothing to run"), "{text}");
     assert_eq!(lines(&out), second);
 
-    // Episode GIFs re-run the chosen episodes and match the record.
+    // Episode GIFs re-run the chosen episodes and match the record; report.md shows them and
+    // the pictures it is given (inside its folder only).
     let rep = s.dir.join("resume-report");
+    std::fs::create_dir_all(&rep).unwrap();
+    let pic = rep.join("subgoals.png");
+    std::fs::write(&pic, b"png").unwrap();
+    let (ok, text) = hilewm(&["report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--picture", out.to_str().unwrap()]);
+    assert!(!ok && text.contains("must lie inside --out-dir"), "{text}");
     let (ok, text) = hilewm(&[
         "report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "pusht-d50-staged/hilewm-c/123:0,2", "--video-size", "48",
-        "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2",
+        "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--picture", pic.to_str().unwrap(),
     ]);
     assert!(ok, "{text}");
     assert_eq!(text.matches("(as recorded)").count(), 2, "{text}");
-    let gifs: Vec<PathBuf> = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "gif")).collect();
+    let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
+    assert!(md.contains("## Episodes") && md.contains("**Hi-LeWM-C staged d = 50**") && md.contains("seed 123, episode 2: "), "{md}");
+    assert!(md.contains("-ep0.gif)") && md.contains("## Pictures\n\n![subgoals.png](subgoals.png)"), "{md}");
+    let mut gifs: Vec<PathBuf> = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "gif")).collect();
+    gifs.sort();
     assert_eq!(gifs.len(), 2);
     use image::AnimationDecoder;
     let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gifs[0]).unwrap())).unwrap();
@@ -253,13 +263,16 @@ fn diagnose_pictures_draw_the_subgoals_through_the_decoder() {
     let dec_file = dec_path.to_str().unwrap();
     let png = s.dir.join("subgoals.png");
     let small = ["--set", "high.solver.samples=16", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4", "--threads", "2", "--pairs", "4"];
-    let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", dec_file, "--pictures", png.to_str().unwrap(), "--picture-rows", "3"], &small[..]].concat();
+    // Both high-level solvers on the same pairs: a CEM-subgoal column each.
+    let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--variant", "hilewm,hilewm-c", "--decoder", dec_file, "--pictures", png.to_str().unwrap(), "--picture-rows", "3"], &small[..]].concat();
     let (ok, text) = hilewm(&args);
     assert!(ok, "{text}");
     assert!(text.contains("3 rows of start frame | goal frame | goal latent decoded"), "{text}");
+    assert!(text.contains("| hilewm CEM subgoal decoded | hilewm-c CEM subgoal decoded"), "{text}");
+    assert_eq!(text.matches("| stage 1 MSE |").count(), 2, "{text}");
     let img = image::open(&png).unwrap().to_rgb8();
-    // 6 panels of 28 px across, 3 down, 2 px of white between and around them
-    assert_eq!((img.width(), img.height()), (6 * 30 + 2, 3 * 30 + 2));
+    // 7 panels of 28 px across, 3 down, 2 px of white between and around them
+    assert_eq!((img.width(), img.height()), (7 * 30 + 2, 3 * 30 + 2));
     assert!((0..img.width()).all(|x| img.get_pixel(x, 0).0 == [255, 255, 255] && img.get_pixel(x, 30).0 == [255, 255, 255]));
     let img = &img;
     let panel = |col: u32, row: u32| -> Vec<u8> {
@@ -296,6 +309,8 @@ fn diagnose_pictures_draw_the_subgoals_through_the_decoder() {
     assert!(!ok && text.contains("--decoder"), "{text}");
     let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--decoder", dec_file, "--pictures", "x.gif"]);
     assert!(!ok && text.contains("give a .png file name"), "{text}");
+    let (ok, text) = hilewm(&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--variant", "hilewm,hilewm"]);
+    assert!(!ok && text.contains("--variant lists hilewm twice"), "{text}");
 }
 
 /// The model / data arguments every task of a `hilewm slurm` run gets.

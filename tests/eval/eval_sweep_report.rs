@@ -1,6 +1,6 @@
 //! Grids, keys, shards and results files, and the report's numbers on hand-made records.
 use hilewm::eval::presets;
-use hilewm::eval::report::{self, interval, merge, rows, t975, wilson};
+use hilewm::eval::report::{self, findings, independent_difference, interval, merge, paired_difference, rows, t975, wilson, Claim};
 use hilewm::eval::run::CellResult;
 use hilewm::eval::sweep::{self, builtin, cell_key, parse_shard, read_results, GridOptions, SweepRecord};
 use hilewm::eval::{summarize, BatchTiming, CellConfig, EpisodeRecord, Variant};
@@ -54,6 +54,69 @@ fn wilson_and_t_intervals_match_hand_values() {
     // Seeds that agree: t would have zero width, so Wilson on the pooled 14 / 20.
     let (ci, kind) = interval(&[70.0, 70.0], 14, 20);
     assert_eq!((ci, kind), (wilson(14, 20), "wilson-pooled"));
+}
+
+/// Newcombe (1998), Table II, example (a): 36 pairs both succeeded, 12 only the first, 2 only
+/// the second, 0 neither: +20 points, his method 10 gives [5.69, 34.04].
+#[test]
+fn paired_difference_matches_newcombes_worked_example() {
+    let d = paired_difference(36, 12, 2, 0);
+    assert!(close(d.diff, 20.0, 1e-12), "{d:?}");
+    assert!(close(d.ci.0, 5.69, 0.005) && close(d.ci.1, 34.04, 0.005), "{d:?}");
+    // Swapping the methods mirrors the interval.
+    let m = paired_difference(36, 2, 12, 0);
+    assert!(close(m.ci.0, -d.ci.1, 1e-9) && close(m.ci.1, -d.ci.0, 1e-9), "{m:?}");
+    // Independent samples: the two Wilson intervals' distances combined in quadrature.
+    let i = independent_difference(10, 20, 5, 20);
+    let (wa, wb) = (wilson(10, 20), wilson(5, 20));
+    let below = ((50.0 - wa.0).powi(2) + (wb.1 - 25.0).powi(2)).sqrt();
+    let above = ((wa.1 - 50.0).powi(2) + (25.0 - wb.0).powi(2)).sqrt();
+    assert!(close(i.diff, 25.0, 1e-12) && close(i.ci.0, 25.0 - below, 1e-9) && close(i.ci.1, 25.0 + above, 1e-9), "{i:?}");
+    // No discordant pair: zero difference inside its interval, and no panic at 100 %.
+    for d in [paired_difference(30, 0, 0, 20), paired_difference(50, 0, 0, 0)] {
+        assert!(d.diff == 0.0 && d.ci.0 <= 0.0 && d.ci.1 >= 0.0, "{d:?}");
+    }
+}
+
+#[test]
+fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
+    let mut recs = vec![
+        record("pusht-d25-flat-h5-r5", Variant::Flat, 42, 50, 45),
+        record("pusht-d50-flat-h5-r5", Variant::Flat, 42, 50, 20),
+        record("pusht-d50-hh1-hr5-hl2-rl1", Variant::Hilewm, 42, 50, 22),
+        record("pusht-d50-hh1-hr5-hl2-rl1", Variant::HilewmC, 42, 50, 35),
+        record("pusht-d50-staged", Variant::Oracle, 42, 50, 30),
+    ];
+    // The d = 25 cell started elsewhere: compared as independent samples.
+    for e in &mut recs[0].result.records {
+        e.start_row += 1;
+    }
+    let m = merge(&[file("a.jsonl", recs)]);
+    let f = findings(&rows(&m.records), &m.records);
+    assert_eq!(f.len(), 5);
+    // 1: flat 25 vs 50, independent (90 % vs 40 %); d = 75 did not run.
+    let c = &f[0].comparisons[0];
+    assert_eq!((c.pairs, c.a_count, c.b_count), (0, (45, 50), (20, 50)));
+    assert_eq!(c.difference, independent_difference(45, 50, 20, 50));
+    assert!(c.holds());
+    assert_eq!(f[0].verdict(), "confirmed where it ran; untested: LeWM at d = 50 vs d = 75");
+    // 2: Hi-LeWM 22 vs flat 20 on the same 50 starts (the first k of each succeed): paired,
+    // 20 both, 2 only Hi-LeWM; not better holds; the staged row did not run.
+    let c = &f[1].comparisons[0];
+    assert_eq!((c.pairs, c.claim), (50, Claim::NotBetter));
+    assert_eq!(c.difference, paired_difference(20, 2, 0, 28));
+    assert!(c.holds() && f[1].verdict().starts_with("confirmed where it ran"));
+    // 3: Hi-LeWM-C 35 vs Hi-LeWM 22 at d = 50 online: 13 only Hi-LeWM-C.
+    assert_eq!(f[2].comparisons.len(), 1);
+    assert_eq!(f[2].comparisons[0].difference, paired_difference(22, 13, 0, 15));
+    assert!(f[2].comparisons[0].holds());
+    // 4: the best hierarchical row at d = 50 is Hi-LeWM-C (70 %) against flat's 40 %.
+    assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C d = 50"), "{:?}", f[3].comparisons[0]);
+    // 5: oracle against staged rows that did not run: untested.
+    assert!(f[4].comparisons.is_empty());
+    assert_eq!(f[4].verdict(), "untested");
+    let md = report::findings_markdown(&f);
+    assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5) | LeWM d = 50 (h=5 r=5) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
 }
 
 #[test]

@@ -114,6 +114,16 @@ def test_export_loads_back_and_reproduces_the_trained_decoder(dataset, models, t
         assert (half - dec(z)).abs().max() / dec(z).abs().max() < 1e-2
 
 
+def test_bf16_autocast_trains_close_to_f32(dataset, models, tmp_path):
+    run(dataset, models, tmp_path / "f", 2, extra=["--pred-from", "1"])
+    run(dataset, models, tmp_path / "b", 2, extra=["--pred-from", "1", "--bf16"])
+    f, b = ({r["step"]: r for r in records(tmp_path / x) if "loss" in r} for x in "fb")
+    for s in (1, 2):
+        assert b[s]["loss"] == pytest.approx(f[s]["loss"], rel=2e-2)
+        assert b[s]["loss"] != f[s]["loss"]
+    assert json.loads((tmp_path / "b" / "args.json").read_text())["bf16"] is True
+
+
 def test_one_step_lowers_the_loss(dataset, models):
     data = PushTData(dataset)
     z = load_encoder_run(models[0], "cpu").eval().encode_pixels(torch.from_numpy(train_decoder.frames_at(data, range(ROWS)))).detach().numpy()

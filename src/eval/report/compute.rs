@@ -24,6 +24,8 @@ use std::fmt::Write as _;
 pub struct ComputePoint {
     pub d: usize,
     pub variant: Variant,
+    /// Staged execution (the hierarchical variants' "-staged" rows).
+    pub staged: bool,
     pub simulator: bool,
     /// The simulator scored by the model's latent cost (an encoder's ceiling, not the planner's).
     pub latent_cost: bool,
@@ -43,6 +45,8 @@ pub struct ComputePoint {
     /// Env actions per rollout step (the model's frameskip).
     pub frameskip: usize,
     pub wall_seconds_per_step: f64,
+    /// Wall seconds of the cell per episode (the batch's whole run over its episodes), mean over seeds.
+    pub wall_seconds_per_episode: f64,
     /// Model GFLOP per episode (mean over seeds), when the model config is known.
     pub gflop: Option<f64>,
     /// Mean final position error (px), mean over seeds.
@@ -79,7 +83,12 @@ fn gflop_per_episode(r: &SweepRecord, models: &PlanningModels) -> Option<f64> {
 impl ComputePoint {
     /// What names the point in the tables: model, offset, variant, solver, budget.
     fn names(&self) -> [String; 5] {
-        [self.model().into(), self.d.to_string(), self.variant.name().into(), self.solver.into(), self.budget.clone()]
+        [self.model().into(), self.d.to_string(), self.variant_label(), self.solver.into(), self.budget.clone()]
+    }
+
+    /// The variant, "-staged" added for staged execution (as in cell keys).
+    pub fn variant_label(&self) -> String {
+        format!("{}{}", self.variant.name(), if self.staged { "-staged" } else { "" })
     }
 
     pub fn model(&self) -> &'static str {
@@ -125,6 +134,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
             ComputePoint {
                 d: c.offset,
                 variant: c.variant,
+                staged: c.staged && c.variant.hierarchical() && c.variant != Variant::Oracle,
                 simulator: c.simulator,
                 latent_cost: c.latent_cost,
                 solver,
@@ -138,24 +148,25 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
                 // Flat LeWM and the simulator act in blocks of 5 env steps (PushT's frameskip).
                 frameskip: crate::eval::simulator::SIM_FRAMESKIP,
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / n,
+                wall_seconds_per_episode: g.iter().map(|r| r.result.summary.wall_seconds / r.result.summary.episodes.max(1) as f64).sum::<f64>() / n,
                 gflop: g.iter().map(|r| gflop_per_episode(r, models)).sum::<Option<f64>>().map(|t| t / n),
                 final_pos_error: g.iter().map(|r| r.result.summary.mean_final_pos_error).sum::<f64>() / n,
             }
         })
         .collect();
-    out.sort_by(|a, b| (a.simulator, a.latent_cost, a.d, a.variant.name(), a.solver).cmp(&(b.simulator, b.latent_cost, b.d, b.variant.name(), b.solver)).then(a.rollout_steps.total_cmp(&b.rollout_steps)));
+    out.sort_by(|a, b| (a.simulator, a.latent_cost, a.d, a.variant.name(), a.staged, a.solver).cmp(&(b.simulator, b.latent_cost, b.d, b.variant.name(), b.staged, b.solver)).then(a.rollout_steps.total_cmp(&b.rollout_steps)));
     out
 }
 
 pub fn csv(points: &[ComputePoint]) -> String {
-    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,model_gflop_per_episode,wall_s_per_step\n");
+    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,model_gflop_per_episode,wall_s_per_step,wall_s_per_episode\n");
     for p in points {
         let seeds: Vec<String> = p.seeds.iter().map(u64::to_string).collect();
         let env = if p.simulator { format!("{:.0}", p.rollout_steps * p.frameskip as f64) } else { String::new() };
         let gflop = p.gflop.map(|g| format!("{g:.6}")).unwrap_or_default();
         let _ = writeln!(
             s,
-            "{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{gflop},{:.6}",
+            "{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{gflop},{:.6},{:.3}",
             p.names().join(","),
             seeds.join(" "),
             p.episodes,
@@ -164,7 +175,8 @@ pub fn csv(points: &[ComputePoint]) -> String {
             p.ci.0,
             p.ci.1,
             p.rollout_steps,
-            p.wall_seconds_per_step
+            p.wall_seconds_per_step,
+            p.wall_seconds_per_episode
         );
     }
     s
@@ -269,12 +281,12 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
 /// Every point as a markdown table: success with its Wilson interval against the compute
 /// spent, for reading beside the SVG.
 pub fn markdown(points: &[ComputePoint]) -> String {
-    let mut s = String::from("| model | d | variant | solver | budget | success % (k/n) | 95 % CI | rollout steps per episode | model GFLOP per episode | mean final position error (px) |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| model | d | variant | solver | budget | success % (k/n) | 95 % CI | rollout steps per episode | model GFLOP per episode | wall s per episode | mean final position error (px) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for p in points {
         let gflop = p.gflop.map(|g| format!("{g:.0}")).unwrap_or_else(|| "-".into());
         let _ = writeln!(
             s,
-            "| {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.0} | {gflop} | {:.1} |",
+            "| {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.0} | {gflop} | {:.1} | {:.1} |",
             p.names().join(" | "),
             p.rate,
             p.successes,
@@ -282,6 +294,7 @@ pub fn markdown(points: &[ComputePoint]) -> String {
             p.ci.0,
             p.ci.1,
             p.rollout_steps,
+            p.wall_seconds_per_episode,
             p.final_pos_error
         );
     }

@@ -15,6 +15,42 @@ pub fn wilson(k: usize, n: usize) -> (f64, f64) {
     (100.0 * (center - half).max(0.0), 100.0 * (center + half).min(1.0))
 }
 
+/// A difference of two success rates, `a - b`, in percentage points, with its 95 % interval.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Difference {
+    pub diff: f64,
+    pub ci: (f64, f64),
+}
+
+/// Newcombe's hybrid score interval of p_a - p_b (his method 10, Statistics in Medicine 1998):
+/// it combines the two rates' Wilson intervals, so it stays inside [-100, 100] and keeps its
+/// coverage at rates near 0 or 1 and at 20-50 episodes, where the normal interval fails.
+/// `phi` is the correlation of the paired outcomes (0 for independent samples).
+fn newcombe(ka: usize, na: usize, kb: usize, nb: usize, phi: f64) -> Difference {
+    let (pa, pb) = (100.0 * ka as f64 / na as f64, 100.0 * kb as f64 / nb as f64);
+    let ((la, ua), (lb, ub)) = (wilson(ka, na), wilson(kb, nb));
+    let (dla, dua, dlb, dub) = (pa - la, ua - pa, pb - lb, ub - pb);
+    let below = (dla * dla - 2.0 * phi * dla * dub + dub * dub).max(0.0).sqrt();
+    let above = (dua * dua - 2.0 * phi * dua * dlb + dlb * dlb).max(0.0).sqrt();
+    let diff = pa - pb;
+    Difference { diff, ci: (diff - below, diff + above) }
+}
+
+/// The difference of two methods run on the same episodes: `both` succeeded, `only_a`,
+/// `only_b`, `neither`. Pairing removes the episodes' own difficulty from the comparison.
+pub fn paired_difference(both: usize, only_a: usize, only_b: usize, neither: usize) -> Difference {
+    let n = both + only_a + only_b + neither;
+    let (a, b, c, d) = (both as f64, only_a as f64, only_b as f64, neither as f64);
+    let margins = (a + b) * (c + d) * (a + c) * (b + d);
+    let phi = if margins > 0.0 { (a * d - b * c) / margins.sqrt() } else { 0.0 };
+    newcombe(both + only_a, n, both + only_b, n, phi)
+}
+
+/// The difference of two methods run on different episodes (e.g. at different offsets).
+pub fn independent_difference(ka: usize, na: usize, kb: usize, nb: usize) -> Difference {
+    newcombe(ka, na, kb, nb, 0.0)
+}
+
 /// The two-sided 95 % quantile of Student's t with `df` degrees of freedom.
 pub fn t975(df: usize) -> f64 {
     const T: [f64; 30] = [
@@ -45,3 +81,4 @@ pub fn interval(rates: &[f64], successes: usize, episodes: usize) -> ((f64, f64)
     let half = t975(rates.len() - 1) * s / (rates.len() as f64).sqrt();
     (((m - half).max(0.0), (m + half).min(100.0)), "t")
 }
+

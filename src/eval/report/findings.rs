@@ -1,0 +1,240 @@
+//! The paper's qualitative PushT findings, each tested on the rows that ran: a difference of
+//! success rates with its 95 % interval, paired episode by episode where the two rows ran the
+//! same start states (same seed, same episode, same dataset row), else as independent samples.
+//! A claim "A beats B" is confirmed when the whole interval of A - B lies above zero; a claim
+//! "A is not better than B" is confirmed unless it does. A finding whose rows did not run is
+//! untested.
+use super::rows::{best, Row};
+use super::stats::{independent_difference, paired_difference, Difference};
+use crate::eval::sweep::SweepRecord;
+use std::collections::{BTreeMap, HashMap};
+use std::fmt::Write as _;
+
+/// Method ranks of `rows::method`.
+const FLAT: usize = 0;
+const HILEWM: usize = 1;
+const HILEWM_C: usize = 2;
+const HILEWM_STAGED: usize = 3;
+const HILEWM_C_STAGED: usize = 4;
+const ORACLE: usize = 5;
+
+/// What a comparison claims of A against B.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Claim {
+    /// A's success rate is higher.
+    Beats,
+    /// A's success rate is not higher.
+    NotBetter,
+}
+
+/// One comparison of two rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    pub a: String,
+    pub b: String,
+    pub claim: Claim,
+    /// Successes and episodes of A and of B over the compared episodes.
+    pub a_count: (usize, usize),
+    pub b_count: (usize, usize),
+    /// Episode pairs compared (0: independent samples).
+    pub pairs: usize,
+    pub difference: Difference,
+}
+
+impl Comparison {
+    pub fn holds(&self) -> bool {
+        match self.claim {
+            Claim::Beats => self.difference.ci.0 > 0.0,
+            Claim::NotBetter => self.difference.ci.0 <= 0.0,
+        }
+    }
+}
+
+/// One finding of the paper and the comparisons that test it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Finding {
+    pub statement: &'static str,
+    pub comparisons: Vec<Comparison>,
+    /// Comparisons the finding needs whose rows did not run.
+    pub missing: Vec<String>,
+}
+
+impl Finding {
+    /// "confirmed", "not confirmed" or "untested", with what decided it.
+    pub fn verdict(&self) -> String {
+        let held = self.comparisons.iter().filter(|c| c.holds()).count();
+        let verdict = match (self.comparisons.len(), held) {
+            (0, _) => "untested".to_string(),
+            (n, h) if h == n => "confirmed".to_string(),
+            (n, h) => format!("not confirmed ({h} of {n} comparisons hold)"),
+        };
+        if self.missing.is_empty() || self.comparisons.is_empty() {
+            verdict
+        } else {
+            format!("{verdict} where it ran; untested: {}", self.missing.join(", "))
+        }
+    }
+}
+
+/// Each episode's (dataset row, success) of a row, keyed by (seed, episode).
+fn outcomes(row: &Row, records: &HashMap<&str, &SweepRecord>) -> BTreeMap<(u64, usize), (usize, bool)> {
+    let mut out = BTreeMap::new();
+    for k in &row.keys {
+        if let Some(r) = records.get(k.as_str()) {
+            for e in &r.result.records {
+                out.insert((r.result.config.seed, e.episode), (e.start_row, e.success));
+            }
+        }
+    }
+    out
+}
+
+fn label(r: &Row) -> String {
+    format!("{} d = {} ({})", r.method, r.d, r.config)
+}
+
+/// A against B: paired on their common episodes when those started from the same dataset rows,
+/// else independent over all of each.
+pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRecord>) -> Comparison {
+    let (oa, ob) = (outcomes(a, records), outcomes(b, records));
+    let common: Vec<((usize, bool), (usize, bool))> = oa.iter().filter_map(|(k, x)| ob.get(k).map(|y| (*x, *y))).collect();
+    let same_starts = !common.is_empty() && common.iter().all(|(x, y)| x.0 == y.0);
+    let count = |o: &BTreeMap<(u64, usize), (usize, bool)>| (o.values().filter(|v| v.1).count(), o.len());
+    if same_starts {
+        let mut t = [0usize; 4];
+        for (x, y) in &common {
+            t[match (x.1, y.1) {
+                (true, true) => 0,
+                (true, false) => 1,
+                (false, true) => 2,
+                (false, false) => 3,
+            }] += 1;
+        }
+        let n = common.len();
+        Comparison {
+            a: label(a),
+            b: label(b),
+            claim,
+            a_count: (t[0] + t[1], n),
+            b_count: (t[0] + t[2], n),
+            pairs: n,
+            difference: paired_difference(t[0], t[1], t[2], t[3]),
+        }
+    } else {
+        let (ca, cb) = (count(&oa), count(&ob));
+        Comparison { a: label(a), b: label(b), claim, a_count: ca, b_count: cb, pairs: 0, difference: independent_difference(ca.0, ca.1, cb.0, cb.1) }
+    }
+}
+
+/// The five findings of the paper's PushT study, tested on `rows` (best row per method and
+/// offset) with the episodes of `records`.
+pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
+    let recs: HashMap<&str, &SweepRecord> = records.iter().map(|r| (r.key.as_str(), r)).collect();
+    let learned: Vec<Row> = rows.iter().filter(|r| r.rank <= ORACLE).cloned().collect();
+    let top = best(&learned);
+    let get = |rank: usize, d: usize| top.get(&(rank, d)).map(|(r, _)| *r);
+    let name = |rank: usize| match rank {
+        FLAT => "LeWM",
+        HILEWM => "Hi-LeWM",
+        HILEWM_C => "Hi-LeWM-C",
+        HILEWM_STAGED => "Hi-LeWM staged",
+        HILEWM_C_STAGED => "Hi-LeWM-C staged",
+        _ => "Oracle subgoals",
+    };
+    // A finding from (A rank, B rank, d) triples; a triple whose rows are absent is missing.
+    let build = |statement: &'static str, claim: Claim, pairs: &[(usize, usize, usize)]| {
+        let mut f = Finding { statement, comparisons: Vec::new(), missing: Vec::new() };
+        for &(ra, rb, d) in pairs {
+            match (get(ra, d), get(rb, d)) {
+                (Some(a), Some(b)) => f.comparisons.push(compare(a, b, claim, &recs)),
+                _ => f.missing.push(format!("{} vs {} at d = {d}", name(ra), name(rb))),
+            }
+        }
+        f
+    };
+    let mut out = Vec::new();
+    // Flat success falls as d grows: each offset against the next larger one.
+    let mut falls = Finding { statement: "flat LeWM's success falls as the goal offset d grows", comparisons: Vec::new(), missing: Vec::new() };
+    for (d0, d1) in [(25, 50), (50, 75)] {
+        match (get(FLAT, d0), get(FLAT, d1)) {
+            (Some(a), Some(b)) => falls.comparisons.push(compare(a, b, Claim::Beats, &recs)),
+            _ => falls.missing.push(format!("LeWM at d = {d0} vs d = {d1}")),
+        }
+    }
+    out.push(falls);
+    out.push(build(
+        "unconstrained Hi-LeWM (latent macro-actions, no empirical bank) is not better than flat LeWM at d = 50",
+        Claim::NotBetter,
+        &[(HILEWM, FLAT, 50), (HILEWM_STAGED, FLAT, 50)],
+    ));
+    out.push(build(
+        "Hi-LeWM-C beats Hi-LeWM",
+        Claim::Beats,
+        &[(HILEWM_C, HILEWM, 25), (HILEWM_C_STAGED, HILEWM_STAGED, 25), (HILEWM_C, HILEWM, 50), (HILEWM_C_STAGED, HILEWM_STAGED, 50), (HILEWM_C, HILEWM, 75), (HILEWM_C_STAGED, HILEWM_STAGED, 75)],
+    ));
+    // The best hierarchical row per offset, chosen on these same episodes.
+    let mut hier = Finding { statement: "the best hierarchical configuration beats flat LeWM at d = 50 and d = 75", comparisons: Vec::new(), missing: Vec::new() };
+    for d in [50, 75] {
+        let top_hier = [HILEWM, HILEWM_C, HILEWM_STAGED, HILEWM_C_STAGED].iter().filter_map(|&k| get(k, d)).fold(None::<&Row>, |m, r| match m {
+            Some(m) if m.mean >= r.mean => Some(m),
+            _ => Some(r),
+        });
+        match (top_hier, get(FLAT, d)) {
+            (Some(a), Some(b)) => hier.comparisons.push(compare(a, b, Claim::Beats, &recs)),
+            _ => hier.missing.push(format!("best hierarchical vs LeWM at d = {d}")),
+        }
+    }
+    out.push(hier);
+    out.push(build(
+        "oracle subgoals beat generated ones (the staged schedule with the dataset's true waypoints against the high level's)",
+        Claim::Beats,
+        &[(ORACLE, HILEWM_STAGED, 50), (ORACLE, HILEWM_C_STAGED, 50)],
+    ));
+    out
+}
+
+fn pct(v: f64) -> String {
+    format!("{v:+.1}")
+}
+
+/// The findings as a markdown section.
+pub fn markdown(findings: &[Finding]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "## The paper's findings, tested\n");
+    let _ = writeln!(
+        s,
+        "Difference = A's success % minus B's, in points, with Newcombe's hybrid score 95 % interval (his method 10): paired episode by episode where A and B ran the same start states \
+         (pairs > 0), else as independent samples. \"A beats B\" holds when the whole interval is above 0; \"A is not better than B\" holds unless it is. \
+         The best hierarchical configuration is chosen on the same episodes it is then compared on, which favours it.\n"
+    );
+    for (i, f) in findings.iter().enumerate() {
+        let _ = writeln!(s, "{}. **{}**: {}", i + 1, f.statement, f.verdict());
+    }
+    let _ = writeln!(s, "\n| finding | A | B | claim | A successes | B successes | pairs | difference | 95 % CI | holds |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    for (i, f) in findings.iter().enumerate() {
+        for c in &f.comparisons {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} / {} | {} / {} | {} | {} | [{}, {}] | {} |",
+                i + 1,
+                c.a,
+                c.b,
+                match c.claim {
+                    Claim::Beats => "A beats B",
+                    Claim::NotBetter => "A not better",
+                },
+                c.a_count.0,
+                c.a_count.1,
+                c.b_count.0,
+                c.b_count.1,
+                c.pairs,
+                pct(c.difference.diff),
+                pct(c.difference.ci.0),
+                pct(c.difference.ci.1),
+                if c.holds() { "yes" } else { "no" }
+            );
+        }
+    }
+    s
+}

@@ -1,7 +1,7 @@
 //! Episode videos: chosen episodes of a recorded cell are re-run from the cell's config (same
 //! starts, same per-episode random streams) with every state kept, and written as GIFs with
 //! the goal beside the scene.
-use super::cell::{run_batch, CellConfig, EnvBatch, GoalStatus};
+use super::cell::{run_batch_with, CellConfig, EnvBatch, GoalStatus, RunOptions};
 use super::pusht::PushtBatch;
 use super::run::{check_cell, prepare, EvalData};
 use crate::backend::{Frames, WorldModel};
@@ -62,13 +62,21 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
     let inner = PushtBatch::new(&eps, wm.config().encoder.image_size())?;
     let states = inner.states().iter().map(|s| vec![*s]).collect();
     let mut env = Recording { inner, states };
-    let (out, _) = run_batch(wm, pol.as_mut(), &mut env, &episodes, cfg.budget(), &mut |_, _| {})?;
+    // A cell that retired its solved episodes recorded each at its first success: so does the
+    // re-run, and its trace ends there.
+    let opts = RunOptions { retire_solved: cfg.retire_solved, ..Default::default() };
+    let (out, _) = run_batch_with(wm, pol.as_mut(), &mut env, &episodes, cfg.budget(), opts, &mut |_, _| {})?;
     Ok(picks
         .iter()
         .zip(&eps)
         .zip(out)
         .zip(env.states)
-        .map(|(((&p, ep), o), states)| EpisodeTrace { episode: p, goal: ep.goal, states, first_success_step: o.first_success_step, final_pos_error: o.last.pos_error })
+        .map(|(((&p, ep), o), mut states)| {
+            if let (true, Some(f)) = (cfg.retire_solved, o.first_success_step) {
+                states.truncate(f + 1);
+            }
+            EpisodeTrace { episode: p, goal: ep.goal, states, first_success_step: o.first_success_step, final_pos_error: o.last.pos_error }
+        })
         .collect())
 }
 

@@ -112,6 +112,11 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     assert!(f[2].comparisons[0].holds());
     // 4: the best hierarchical row at d = 50 is Hi-LeWM-C (70 %) against flat's 40 %.
     assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C d = 50"), "{:?}", f[3].comparisons[0]);
+    // A claimed gain whose interval lies below 0 is named as reversed.
+    let mut rev = f[2].clone();
+    rev.comparisons[0] = report::compare(&rows(&m.records)[2], &rows(&m.records)[3], Claim::Beats, &m.records.iter().map(|r| (r.key.as_str(), r)).collect());
+    assert!(rev.comparisons[0].a.starts_with("Hi-LeWM d = 50") && rev.comparisons[0].difference.ci.1 < 0.0, "{:?}", rev.comparisons[0]);
+    assert!(rev.verdict().starts_with("not confirmed (0 of 1 comparisons hold; the reverse holds in 1) where it ran"), "{}", rev.verdict());
     // 5: oracle against staged rows that did not run: untested.
     assert!(f[4].comparisons.is_empty());
     assert_eq!(f[4].verdict(), "untested");

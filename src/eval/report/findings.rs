@@ -66,7 +66,12 @@ impl Finding {
         let verdict = match (self.comparisons.len(), held) {
             (0, _) => "untested".to_string(),
             (n, h) if h == n => "confirmed".to_string(),
-            (n, h) => format!("not confirmed ({h} of {n} comparisons hold)"),
+            (n, h) => {
+                // Claims of a gain whose whole interval lies below 0: the reverse is shown.
+                let reverse = self.comparisons.iter().filter(|c| c.claim == Claim::Beats && c.difference.ci.1 < 0.0).count();
+                let also = if reverse > 0 { format!("; the reverse holds in {reverse}") } else { String::new() };
+                format!("not confirmed ({h} of {n} comparisons hold{also})")
+            }
         };
         if self.missing.is_empty() || self.comparisons.is_empty() {
             verdict
@@ -141,56 +146,54 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
         HILEWM_C_STAGED => "Hi-LeWM-C staged",
         _ => "Oracle subgoals",
     };
-    // A finding from (A rank, B rank, d) triples; a triple whose rows are absent is missing.
-    let build = |statement: &'static str, claim: Claim, pairs: &[(usize, usize, usize)]| {
+    // A finding from (A, B, what is missing when either row is absent) triples.
+    let finding = |statement: &'static str, claim: Claim, pairs: Vec<(Option<&Row>, Option<&Row>, String)>| {
         let mut f = Finding { statement, comparisons: Vec::new(), missing: Vec::new() };
-        for &(ra, rb, d) in pairs {
-            match (get(ra, d), get(rb, d)) {
+        for (a, b, missing) in pairs {
+            match (a, b) {
                 (Some(a), Some(b)) => f.comparisons.push(compare(a, b, claim, &recs)),
-                _ => f.missing.push(format!("{} vs {} at d = {d}", name(ra), name(rb))),
+                _ => f.missing.push(missing),
             }
         }
         f
     };
-    let mut out = Vec::new();
-    // Flat success falls as d grows: each offset against the next larger one.
-    let mut falls = Finding { statement: "flat LeWM's success falls as the goal offset d grows", comparisons: Vec::new(), missing: Vec::new() };
-    for (d0, d1) in [(25, 50), (50, 75)] {
-        match (get(FLAT, d0), get(FLAT, d1)) {
-            (Some(a), Some(b)) => falls.comparisons.push(compare(a, b, Claim::Beats, &recs)),
-            _ => falls.missing.push(format!("LeWM at d = {d0} vs d = {d1}")),
-        }
-    }
-    out.push(falls);
-    out.push(build(
-        "unconstrained Hi-LeWM (latent macro-actions, no empirical bank) is not better than flat LeWM at d = 50",
-        Claim::NotBetter,
-        &[(HILEWM, FLAT, 50), (HILEWM_STAGED, FLAT, 50)],
-    ));
-    out.push(build(
-        "Hi-LeWM-C beats Hi-LeWM",
-        Claim::Beats,
-        &[(HILEWM_C, HILEWM, 25), (HILEWM_C_STAGED, HILEWM_STAGED, 25), (HILEWM_C, HILEWM, 50), (HILEWM_C_STAGED, HILEWM_STAGED, 50), (HILEWM_C, HILEWM, 75), (HILEWM_C_STAGED, HILEWM_STAGED, 75)],
-    ));
-    // The best hierarchical row per offset, chosen on these same episodes.
-    let mut hier = Finding { statement: "the best hierarchical configuration beats flat LeWM at d = 50 and d = 75", comparisons: Vec::new(), missing: Vec::new() };
-    for d in [50, 75] {
-        let top_hier = [HILEWM, HILEWM_C, HILEWM_STAGED, HILEWM_C_STAGED].iter().filter_map(|&k| get(k, d)).fold(None::<&Row>, |m, r| match m {
+    // (A rank, B rank, d) triples of the table's best rows.
+    let ranked = |pairs: &[(usize, usize, usize)]| pairs.iter().map(|&(ra, rb, d)| (get(ra, d), get(rb, d), format!("{} vs {} at d = {d}", name(ra), name(rb)))).collect::<Vec<_>>();
+    // The best hierarchical row at d, chosen on these same episodes.
+    let top_hier = |d: usize| {
+        [HILEWM, HILEWM_C, HILEWM_STAGED, HILEWM_C_STAGED].iter().filter_map(|&k| get(k, d)).fold(None::<&Row>, |m, r| match m {
             Some(m) if m.mean >= r.mean => Some(m),
             _ => Some(r),
-        });
-        match (top_hier, get(FLAT, d)) {
-            (Some(a), Some(b)) => hier.comparisons.push(compare(a, b, Claim::Beats, &recs)),
-            _ => hier.missing.push(format!("best hierarchical vs LeWM at d = {d}")),
-        }
-    }
-    out.push(hier);
-    out.push(build(
-        "oracle subgoals beat generated ones (the staged schedule with the dataset's true waypoints against the high level's)",
-        Claim::Beats,
-        &[(ORACLE, HILEWM_STAGED, 50), (ORACLE, HILEWM_C_STAGED, 50)],
-    ));
-    out
+        })
+    };
+    vec![
+        // Each offset against the next larger one.
+        finding(
+            "flat LeWM's success falls as the goal offset d grows",
+            Claim::Beats,
+            [(25, 50), (50, 75)].iter().map(|&(d0, d1)| (get(FLAT, d0), get(FLAT, d1), format!("LeWM at d = {d0} vs d = {d1}"))).collect(),
+        ),
+        finding(
+            "unconstrained Hi-LeWM (latent macro-actions, no empirical bank) is not better than flat LeWM at d = 50",
+            Claim::NotBetter,
+            ranked(&[(HILEWM, FLAT, 50), (HILEWM_STAGED, FLAT, 50)]),
+        ),
+        finding(
+            "Hi-LeWM-C beats Hi-LeWM",
+            Claim::Beats,
+            ranked(&[(HILEWM_C, HILEWM, 25), (HILEWM_C_STAGED, HILEWM_STAGED, 25), (HILEWM_C, HILEWM, 50), (HILEWM_C_STAGED, HILEWM_STAGED, 50), (HILEWM_C, HILEWM, 75), (HILEWM_C_STAGED, HILEWM_STAGED, 75)]),
+        ),
+        finding(
+            "the best hierarchical configuration beats flat LeWM at d = 50 and d = 75",
+            Claim::Beats,
+            [50, 75].iter().map(|&d| (top_hier(d), get(FLAT, d), format!("best hierarchical vs LeWM at d = {d}"))).collect(),
+        ),
+        finding(
+            "oracle subgoals beat generated ones (the staged schedule with the dataset's true waypoints against the high level's)",
+            Claim::Beats,
+            ranked(&[(ORACLE, HILEWM_STAGED, 50), (ORACLE, HILEWM_C_STAGED, 50)]),
+        ),
+    ]
 }
 
 fn pct(v: f64) -> String {

@@ -450,7 +450,8 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
     };
     let mut be = engine.open(&w)?;
     let ds = read_dataset(&dataset)?;
-    let bank_ds = if bank == dataset { None } else { Some(read_dataset(&bank)?) };
+    // Only Hi-LeWM-C draws a bank.
+    let bank_ds = if bank == dataset || !variants.contains(&Variant::HilewmC) { None } else { Some(read_dataset(&bank)?) };
     let mut runs = Vec::new();
     for (v, high) in variants.iter().zip(highs) {
         let (f, lat) = diagnose::forecast_latents(be.as_mut(), &ds, bank_ds.as_ref().unwrap_or(&ds), &ForecastSpec { offset: d, pairs, seed, high })?;

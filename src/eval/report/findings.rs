@@ -4,19 +4,12 @@
 //! A claim "A beats B" is confirmed when the whole interval of A - B lies above zero; a claim
 //! "A is not better than B" is confirmed unless it does. A finding whose rows did not run is
 //! untested.
-use super::rows::{best, Row};
+use super::rows::{best, Row, FLAT, HILEWM, HILEWM_C, HILEWM_C_STAGED, HILEWM_STAGED, ORACLE};
 use super::stats::{independent_difference, paired_difference, Difference};
 use crate::eval::sweep::SweepRecord;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
 
-/// Method ranks of `rows::method`.
-const FLAT: usize = 0;
-const HILEWM: usize = 1;
-const HILEWM_C: usize = 2;
-const HILEWM_STAGED: usize = 3;
-const HILEWM_C_STAGED: usize = 4;
-const ORACLE: usize = 5;
 
 /// What a comparison claims of A against B.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -5,17 +5,27 @@ use crate::eval::cell::{mean_std, CellConfig, Variant};
 use crate::eval::sweep::{preset_of, row_hash, SweepRecord};
 use std::collections::{BTreeMap, HashMap};
 
+/// Method ranks: each method's place in tables and plots (`method`).
+pub const FLAT: usize = 0;
+pub const HILEWM: usize = 1;
+pub const HILEWM_C: usize = 2;
+pub const HILEWM_STAGED: usize = 3;
+pub const HILEWM_C_STAGED: usize = 4;
+pub const ORACLE: usize = 5;
+pub const SIMULATOR: usize = 6;
+pub const SIMULATOR_LATENT_COST: usize = 7;
+
 /// The method a config belongs to: its name and its place in tables and plots.
 pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
     match (cfg.variant, cfg.staged) {
-        _ if cfg.simulator && cfg.latent_cost => ("Simulator, model's latent cost", 7),
-        _ if cfg.simulator => ("Simulator (ceiling)", 6),
-        (Variant::Flat, _) => ("LeWM", 0),
-        (Variant::Hilewm, false) => ("Hi-LeWM", 1),
-        (Variant::HilewmC, false) => ("Hi-LeWM-C", 2),
-        (Variant::Hilewm, true) => ("Hi-LeWM staged", 3),
-        (Variant::HilewmC, true) => ("Hi-LeWM-C staged", 4),
-        (Variant::Oracle, _) => ("Oracle subgoals", 5),
+        _ if cfg.simulator && cfg.latent_cost => ("Simulator, model's latent cost", SIMULATOR_LATENT_COST),
+        _ if cfg.simulator => ("Simulator (ceiling)", SIMULATOR),
+        (Variant::Flat, _) => ("LeWM", FLAT),
+        (Variant::Hilewm, false) => ("Hi-LeWM", HILEWM),
+        (Variant::HilewmC, false) => ("Hi-LeWM-C", HILEWM_C),
+        (Variant::Hilewm, true) => ("Hi-LeWM staged", HILEWM_STAGED),
+        (Variant::HilewmC, true) => ("Hi-LeWM-C staged", HILEWM_C_STAGED),
+        (Variant::Oracle, _) => ("Oracle subgoals", ORACLE),
     }
 }
 

@@ -43,7 +43,7 @@ from hilewm_train.export import load_kind  # noqa: E402
 from hilewm_train.losses import chunks_between, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save, resume_args,  # noqa: E402
-                                   select_device, truncate_log, warmup_cosine)
+                                   restore_schedule, select_device, warmup_cosine)
 from train_high import CLIP_FRAMES  # noqa: E402
 from train_predictor import cache_latents, clip_latents, file_digest, load_encoder_run  # noqa: E402
 
@@ -225,11 +225,7 @@ def main(argv=None):
     step, wall = 0, 0.0
     if state is not None:
         decoder.load_state_dict(state["decoder"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        step, wall = state["step"], state["wall_s"]
-        truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=wall)
+        step, wall = restore_schedule(state, opt, sched, run, log)
     else:
         log.write(step=0, event="start", encoder=str(enc_path), high=a.high, config=dcfg.to_json(),
                   params=sum(p.numel() for p in decoder.parameters()), train_frames=len(train_rows),

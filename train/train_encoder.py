@@ -36,7 +36,7 @@ from hilewm_train.export import load_lewm  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.probe import PoseProbe, encode, ridge_fit  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_torch_save, recalibrate_bn,  # noqa: E402
-                                   resume_args, select_device, truncate_log, warmup_cosine)
+                                   resume_args, restore_schedule, select_device, warmup_cosine)
 
 STATE_NAMES = ("block_x", "block_y", "cos", "sin", "agent_x", "agent_y")
 
@@ -204,11 +204,7 @@ def main(argv=None):
     if state is not None:
         model.load_state_dict(state["model"])
         head.load_state_dict(state["head"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        step, wall = state["step"], state["wall_s"]
-        truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=wall)
+        step, wall = restore_schedule(state, opt, sched, run, log)
     else:
         log.write(step=0, event="start", train_episodes=len(train_eps), heldout_episodes=len(held_eps),
                   train_frames=len(sampler), config=cfg.to_json(), init_from=a.init_from)

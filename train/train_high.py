@@ -36,7 +36,7 @@ from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoi
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
-                                   recalibrate_bn, select_device, truncate_log, warmup_cosine)
+                                   recalibrate_bn, restore_schedule, select_device, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
 
@@ -198,11 +198,7 @@ def main(argv=None):
     if state is not None:
         for name in HiJEPA.HIGH_MODULES:
             getattr(model, name).load_state_dict(state["high"][name])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        step, wall = state["step"], state["wall_s"]
-        truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=wall, steps=a.steps, rescheduled=a.reschedule_steps is not None)
+        step, wall = restore_schedule(state, opt, sched, run, log, steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
         log.write(step=0, event="start", trainable=sum(p.numel() for p in params), train_clips=len(train_s),
                   heldout_clips=len(held_s), config=model.config.to_json())

@@ -34,7 +34,7 @@ from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.modules import preprocess_pixels  # noqa: E402
 from hilewm_train.probe import PoseProbe  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
-                                   recalibrate_lewm, select_device, truncate_log, warmup_cosine)
+                                   recalibrate_lewm, restore_schedule, select_device, warmup_cosine)
 
 FRAMES = 4
 
@@ -170,11 +170,7 @@ def main(argv=None):
     log = JsonlLog(run / "log.jsonl")
     if state is not None:
         model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        step = state["step"]
-        truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=state["wall_s"], steps=a.steps, rescheduled=a.reschedule_steps is not None)
+        step, _ = restore_schedule(state, opt, sched, run, log, steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
         if a.init_from:
             init_model(model, a.init_from)

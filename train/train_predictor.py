@@ -45,8 +45,8 @@ from hilewm_train.data import ClipSampler, PushTData  # noqa: E402
 from hilewm_train.export import load_lewm, save_model  # noqa: E402
 from hilewm_train.models import LeWM  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save,  # noqa: E402
-                                   finish_run, recalibrate_bn, resume_args, select_device,
-                                   truncate_log, warmup_cosine)
+                                   finish_run, recalibrate_bn, restore_schedule, resume_args, select_device,
+                                   warmup_cosine)
 
 FRAMES = 4
 
@@ -333,11 +333,7 @@ def main(argv=None):
         init_from(model, Path(a.init_from), a.adapt_to_encoder)
     if state is not None:
         model.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        sched.load_state_dict(state["sched"])
-        step, wall = state["step"], state["wall_s"]
-        truncate_log(run / "log.jsonl", step)
-        log.write(step=step, event="resume", wall_s=wall)
+        step, wall = restore_schedule(state, opt, sched, run, log)
     # The average starts at the weights the run starts from (the init, or the checkpoint's own).
     ema = None
     if a.ema:

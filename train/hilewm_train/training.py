@@ -90,6 +90,18 @@ def truncate_log(path: Path, step: int) -> None:
     path.write_text("".join(l + "\n" for l in keep))
 
 
+def restore_schedule(state, opt, sched, run, log, **fields) -> tuple:
+    """On resume, after the script has loaded its modules from `state`: the optimizer and LR
+    schedule from the checkpoint, the log cut back to the checkpoint's step, a "resume" record
+    (with `fields`). Returns (step, wall seconds so far)."""
+    opt.load_state_dict(state["opt"])
+    sched.load_state_dict(state["sched"])
+    step, wall = state["step"], state["wall_s"]
+    truncate_log(Path(run) / "log.jsonl", step)
+    log.write(step=step, event="resume", wall_s=wall, **fields)
+    return step, wall
+
+
 def check_with_hilewm(path, hilewm: str, seed: int = 0, tol: float = 1e-4) -> dict:
     """Runs `hilewm forward` on the exported file and compares every output with the PyTorch
     twin loaded from the same file (f32 compute on the stored weights). Returns rel errors."""

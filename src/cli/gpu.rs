@@ -2,7 +2,7 @@
 //! batched call, from timestamp queries).
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
-use hilewm::backend::gpu::device::{choose, forced_adapter};
+use hilewm::backend::gpu::device::{choose, forced_adapter, gl_asked};
 use hilewm::backend::gpu::bench::{gemm_gflops, known_fp32_peak_tflops};
 use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuContext, GpuOptions};
 use hilewm::eval::bench::Figure;
@@ -196,7 +196,7 @@ fn info(adapter: Option<String>) -> Result<()> {
     println!("WGPU_BACKEND={}", std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "(unset: all backends)".into()));
     println!("adapters seen: {}", all.len());
     let forced = forced_adapter(adapter.as_deref());
-    let chosen = choose(&all, forced.as_deref());
+    let chosen = choose(&all, forced.as_deref(), gl_asked());
     for (i, a) in all.iter().enumerate() {
         let mark = if chosen.as_ref().ok() == Some(&i) { "*" } else { " " };
         println!(" {mark} [{i}] {} ({}, driver {} {})", a.label(), a.device_type, a.driver, a.driver_info);

@@ -107,6 +107,12 @@ pub struct CellConfig {
 }
 
 impl CellConfig {
+    /// Whether this is a "-staged" row (as cell keys and reports name it): staged execution of a
+    /// generating high level. The oracle always acts by stage, so its rows carry no such mark.
+    pub fn staged_row(&self) -> bool {
+        self.staged && matches!(self.variant, Variant::Hilewm | Variant::HilewmC)
+    }
+
     /// A cell with the paper's flat config skeleton; presets fill in the rest.
     pub fn base(variant: Variant, offset: usize) -> Self {
         CellConfig {

@@ -114,8 +114,11 @@ pub fn list_adapters() -> Vec<AdapterSummary> {
     adapters.iter().map(AdapterSummary::of).collect()
 }
 
-/// Index of the adapter to use: the forced one (flag, else env) or the best ranked.
-pub fn choose(adapters: &[AdapterSummary], forced: Option<&str>) -> Result<usize> {
+/// Index of the adapter to use: the forced one (flag, else env) or the best ranked. An OpenGL
+/// adapter is chosen only when asked for (`gl_asked`: `WGPU_BACKEND` names GL) or forced by
+/// name: wgpu's GL backend panics when a context is used from several threads at once
+/// ("Could not lock adapter context"), which a busy machine running the tests does.
+pub fn choose(adapters: &[AdapterSummary], forced: Option<&str>, gl_asked: bool) -> Result<usize> {
     if adapters.is_empty() {
         return Err(Error::Gpu(format!(
             "no GPU adapter found (WGPU_BACKEND={}); for a software adapter install Debian's \
@@ -130,8 +133,23 @@ pub fn choose(adapters: &[AdapterSummary], forced: Option<&str>) -> Result<usize
             Error::Gpu(format!("no adapter matches {want:?}; adapters seen: {}", seen.join(", ")))
         });
     }
-    let best = (0..adapters.len()).min_by_key(|&i| (rank(&adapters[i]), i)).unwrap_or(0);
-    Ok(best)
+    let allowed = |a: &AdapterSummary| gl_asked || a.backend != "Gl";
+    (0..adapters.len()).filter(|&i| allowed(&adapters[i])).min_by_key(|&i| (rank(&adapters[i]), i)).ok_or_else(|| {
+        let seen: Vec<String> = adapters.iter().map(|a| a.label()).collect();
+        Error::Gpu(format!(
+            "only OpenGL adapters found ({}), which hilewm does not pick by itself: wgpu's GL backend \
+             panics when used from several threads; install Debian's mesa-vulkan-drivers and libvulkan1 \
+             (lavapipe), set WGPU_BACKEND=gl (or --adapter NAME) to use GL anyway, or use --backend cpu",
+            seen.join(", ")
+        ))
+    })
+}
+
+/// Whether `WGPU_BACKEND` asks for OpenGL (wgpu's names for it: gl, gles, opengl).
+pub fn gl_asked() -> bool {
+    std::env::var("WGPU_BACKEND")
+        .map(|v| v.to_lowercase().split(',').any(|b| matches!(b.trim(), "gl" | "gles" | "opengl")))
+        .unwrap_or(false)
 }
 
 /// The forced adapter name: the flag if given, else `HILEWM_ADAPTER`.
@@ -158,7 +176,7 @@ impl GpuDevice {
         let adapters = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::all()));
         let summaries: Vec<AdapterSummary> = adapters.iter().map(AdapterSummary::of).collect();
         let forced = forced_adapter(adapter_flag);
-        let idx = choose(&summaries, forced.as_deref())?;
+        let idx = choose(&summaries, forced.as_deref(), gl_asked())?;
         let adapter = &adapters[idx];
         let wanted = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wgpu::Features::SHADER_F16;
         let features = adapter.features() & wanted;
@@ -273,12 +291,24 @@ mod tests {
     #[test]
     fn hardware_beats_software_and_vulkan_beats_gl() {
         let a = vec![fake("llvmpipe", "Gl", "Cpu"), fake("llvmpipe", "Vulkan", "Cpu"), fake("NVIDIA H100", "Vulkan", "DiscreteGpu")];
-        assert_eq!(choose(&a, None).unwrap(), 2);
-        assert_eq!(choose(&a[..2], None).unwrap(), 1);
-        assert_eq!(choose(&a, Some("llvmpipe (gl")).unwrap(), 0);
-        let e = choose(&a, Some("radeon")).unwrap_err().to_string();
+        assert_eq!(choose(&a, None, false).unwrap(), 2);
+        assert_eq!(choose(&a[..2], None, false).unwrap(), 1);
+        assert_eq!(choose(&a, Some("llvmpipe (gl"), false).unwrap(), 0);
+        let e = choose(&a, Some("radeon"), false).unwrap_err().to_string();
         assert!(e.contains("radeon") && e.contains("NVIDIA H100 (Vulkan)"), "{e}");
-        assert!(choose(&[], None).unwrap_err().to_string().contains("no GPU adapter"));
+        assert!(choose(&[], None, false).unwrap_err().to_string().contains("no GPU adapter"));
+    }
+
+    #[test]
+    fn gl_is_chosen_only_when_asked_for() {
+        let gl = vec![fake("llvmpipe", "Gl", "Cpu")];
+        let e = choose(&gl, None, false).unwrap_err().to_string();
+        assert!(e.contains("only OpenGL adapters") && e.contains("llvmpipe (Gl)") && e.contains("WGPU_BACKEND=gl"), "{e}");
+        assert_eq!(choose(&gl, None, true).unwrap(), 0);
+        assert_eq!(choose(&gl, Some("llvmpipe"), false).unwrap(), 0);
+        let both = vec![fake("llvmpipe", "Gl", "Cpu"), fake("Intel UHD", "Gl", "IntegratedGpu"), fake("llvmpipe", "Vulkan", "Cpu")];
+        assert_eq!(choose(&both, None, false).unwrap(), 2);
+        assert_eq!(choose(&both, None, true).unwrap(), 1);
     }
 
     #[test]

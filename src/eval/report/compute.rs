@@ -134,7 +134,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
             ComputePoint {
                 d: c.offset,
                 variant: c.variant,
-                staged: c.staged && c.variant.hierarchical() && c.variant != Variant::Oracle,
+                staged: c.staged_row(),
                 simulator: c.simulator,
                 latent_cost: c.latent_cost,
                 solver,

@@ -4,7 +4,7 @@
 //! A claim "A beats B" is confirmed when the whole interval of A - B lies above zero; a claim
 //! "A is not better than B" is confirmed unless it does. A finding whose rows did not run is
 //! untested.
-use super::rows::{best, Row, FLAT, HILEWM, HILEWM_C, HILEWM_C_STAGED, HILEWM_STAGED, ORACLE};
+use super::rows::{best, method_name, Row, FLAT, HILEWM, HILEWM_C, HILEWM_C_STAGED, HILEWM_STAGED, ORACLE};
 use super::stats::{independent_difference, paired_difference, Difference};
 use crate::eval::sweep::SweepRecord;
 use std::collections::{BTreeMap, HashMap};
@@ -131,14 +131,6 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
     let learned: Vec<Row> = rows.iter().filter(|r| r.rank <= ORACLE).cloned().collect();
     let top = best(&learned);
     let get = |rank: usize, d: usize| top.get(&(rank, d)).map(|(r, _)| *r);
-    let name = |rank: usize| match rank {
-        FLAT => "LeWM",
-        HILEWM => "Hi-LeWM",
-        HILEWM_C => "Hi-LeWM-C",
-        HILEWM_STAGED => "Hi-LeWM staged",
-        HILEWM_C_STAGED => "Hi-LeWM-C staged",
-        _ => "Oracle subgoals",
-    };
     // A finding from (A, B, what is missing when either row is absent) triples.
     let finding = |statement: &'static str, claim: Claim, pairs: Vec<(Option<&Row>, Option<&Row>, String)>| {
         let mut f = Finding { statement, comparisons: Vec::new(), missing: Vec::new() };
@@ -151,7 +143,7 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
         f
     };
     // (A rank, B rank, d) triples of the table's best rows.
-    let ranked = |pairs: &[(usize, usize, usize)]| pairs.iter().map(|&(ra, rb, d)| (get(ra, d), get(rb, d), format!("{} vs {} at d = {d}", name(ra), name(rb)))).collect::<Vec<_>>();
+    let ranked = |pairs: &[(usize, usize, usize)]| pairs.iter().map(|&(ra, rb, d)| (get(ra, d), get(rb, d), format!("{} vs {} at d = {d}", method_name(ra), method_name(rb)))).collect::<Vec<_>>();
     // The best hierarchical row at d, chosen on these same episodes.
     let top_hier = |d: usize| {
         [HILEWM, HILEWM_C, HILEWM_STAGED, HILEWM_C_STAGED].iter().filter_map(|&k| get(k, d)).fold(None::<&Row>, |m, r| match m {

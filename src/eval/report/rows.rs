@@ -15,18 +15,28 @@ pub const ORACLE: usize = 5;
 pub const SIMULATOR: usize = 6;
 pub const SIMULATOR_LATENT_COST: usize = 7;
 
+/// Each method's name, by rank.
+const METHOD_NAMES: [&str; 8] =
+    ["LeWM", "Hi-LeWM", "Hi-LeWM-C", "Hi-LeWM staged", "Hi-LeWM-C staged", "Oracle subgoals", "Simulator (ceiling)", "Simulator, model's latent cost"];
+
+/// The name of the method of rank `rank` (one of the constants above).
+pub fn method_name(rank: usize) -> &'static str {
+    METHOD_NAMES.get(rank).copied().unwrap_or("unknown method")
+}
+
 /// The method a config belongs to: its name and its place in tables and plots.
 pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
-    match (cfg.variant, cfg.staged) {
-        _ if cfg.simulator && cfg.latent_cost => ("Simulator, model's latent cost", SIMULATOR_LATENT_COST),
-        _ if cfg.simulator => ("Simulator (ceiling)", SIMULATOR),
-        (Variant::Flat, _) => ("LeWM", FLAT),
-        (Variant::Hilewm, false) => ("Hi-LeWM", HILEWM),
-        (Variant::HilewmC, false) => ("Hi-LeWM-C", HILEWM_C),
-        (Variant::Hilewm, true) => ("Hi-LeWM staged", HILEWM_STAGED),
-        (Variant::HilewmC, true) => ("Hi-LeWM-C staged", HILEWM_C_STAGED),
-        (Variant::Oracle, _) => ("Oracle subgoals", ORACLE),
-    }
+    let rank = match (cfg.variant, cfg.staged) {
+        _ if cfg.simulator && cfg.latent_cost => SIMULATOR_LATENT_COST,
+        _ if cfg.simulator => SIMULATOR,
+        (Variant::Flat, _) => FLAT,
+        (Variant::Hilewm, false) => HILEWM,
+        (Variant::HilewmC, false) => HILEWM_C,
+        (Variant::Hilewm, true) => HILEWM_STAGED,
+        (Variant::HilewmC, true) => HILEWM_C_STAGED,
+        (Variant::Oracle, _) => ORACLE,
+    };
+    (method_name(rank), rank)
 }
 
 /// The planner shape of a config in the paper's column terms.

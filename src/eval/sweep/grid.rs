@@ -69,7 +69,7 @@ pub fn row_hash(cfg: &CellConfig) -> u64 {
 /// A cell's key: variant (and "staged"), offset, seed and episodes readable, then the
 /// resolved config's hash, which alone tells cells apart.
 pub fn cell_key(cfg: &CellConfig) -> String {
-    let staged = if cfg.staged && cfg.variant != Variant::Oracle { "-staged" } else { "" };
+    let staged = if cfg.staged_row() { "-staged" } else { "" };
     format!("{}{staged}-d{}-s{}-e{}-{:016x}", cfg.variant.name(), cfg.offset, cfg.seed, cfg.episodes, config_hash(cfg))
 }
 

@@ -157,6 +157,48 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
 }
 
 #[test]
+fn a_retired_episode_replays_to_its_first_success_as_recorded() {
+    // At d = 2 some starts pass the success test after one step: with retire_solved the record
+    // stops there, and the GIF's re-run must retire the same way (it ran on to the budget once,
+    // and every success was reported as a differing re-run).
+    let s = setup();
+    let grid = s.dir.join("retire-grid.toml");
+    std::fs::write(
+        &grid,
+        r#"name = "retire"
+seeds = [42]
+episodes = 6
+
+[[cell]]
+preset = "pusht-d25-flat-h5-r5"
+variant = "flat"
+set = ["offset=2", "retire_solved=true", "low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
+"#,
+    )
+    .unwrap();
+    let out = s.dir.join("retire.jsonl");
+    let (ok, text) = hilewm(&["sweep", grid.to_str().unwrap(), "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--out", out.to_str().unwrap()]);
+    assert!(ok, "{text}");
+    let rec: serde_json::Value = serde_json::from_str(&lines(&out)[1]).unwrap();
+    let records = rec["result"]["records"].as_array().unwrap();
+    let (solved, first) = records.iter().enumerate().find_map(|(i, r)| r["first_success_step"].as_u64().map(|f| (i, f))).expect("a start of this grid succeeds at d = 2");
+    let budget = 4;
+    assert!(first < budget, "retired before the budget of 2 d steps: {first}");
+    let rep = s.dir.join("retire-report");
+    let video = format!("flat-d2-s42:{solved}");
+    let (ok, text) = hilewm(&[
+        "report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", &video, "--video-size", "32",
+        "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2",
+    ]);
+    assert!(ok, "{text}");
+    assert_eq!(text.matches("(as recorded)").count(), 1, "{text}");
+    let gif = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "gif")).expect("a GIF");
+    use image::AnimationDecoder;
+    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gif).unwrap())).unwrap();
+    assert_eq!(dec.into_frames().collect_frames().unwrap().len() as u64, first + 1, "the start, then each step up to the first success");
+}
+
+#[test]
 fn shards_partition_the_grid_and_merge_back_to_the_same_report() {
     let s = setup();
     let full = s.dir.join("full.jsonl");

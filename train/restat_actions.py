@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hilewm_train.config import ActionStats  # noqa: E402
 from hilewm_train.data import PushTData, action_stats  # noqa: E402
 from hilewm_train.export import load_model, save_model  # noqa: E402
-from hilewm_train.models import HiJEPA, LeWM  # noqa: E402
+from hilewm_train.models import HiJEPA, LeWM, encoder_difference  # noqa: E402
 from hilewm_train.training import atomic_export  # noqa: E402
 
 
@@ -74,10 +74,9 @@ def graft_low_level(model: HiJEPA, lewm: LeWM) -> None:
     """The LeWM's low level in place of the Hi-LeWM's (same encoder and statistics required)."""
     if model.config.lewm_only().to_json() != lewm.config.to_json():
         raise SystemExit("--low-level: its config (encoder, predictor, action statistics) differs from the source's low level")
-    for name in ("encoder", "projector"):
-        for k, v in getattr(lewm, name).state_dict().items():
-            if not torch.equal(v, getattr(model, name).state_dict()[k]):
-                raise SystemExit(f"--low-level: another encoder than the source's ({name}.{k} differs)")
+    differs = encoder_difference(lewm, model)
+    if differs:
+        raise SystemExit(f"--low-level: another encoder than the source's ({differs} differs)")
     for mine, theirs in (("action_encoder", "action_encoder"), ("low_predictor", "predictor"), ("low_pred_proj", "pred_proj")):
         getattr(model, mine).load_state_dict(getattr(lewm, theirs).state_dict())
 

@@ -41,7 +41,7 @@ from hilewm_train.decoder import (DecoderConfig, LatentDecoder, normalize_frames
                                   ssim, to_unit)
 from hilewm_train.export import load_kind  # noqa: E402
 from hilewm_train.losses import chunks_between, sample_waypoints_random_sorted  # noqa: E402
-from hilewm_train.models import HiJEPA  # noqa: E402
+from hilewm_train.models import HiJEPA, encoder_difference  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, atomic_export, atomic_torch_save, resume_args,  # noqa: E402
                                    restore_schedule, select_device, warmup_cosine)
 from train_high import CLIP_FRAMES  # noqa: E402
@@ -101,11 +101,9 @@ def load_high(path: str, encoder, device) -> HiJEPA:
     """The Hi-LeWM of --high; its encoder and projector must be the frozen encoder's (the cached
     latents are theirs, and they are what its high level was trained on)."""
     high = load_kind(path, "--high", HiJEPA, "is a LeWM file; the predicted-latent phase needs a Hi-LeWM file")
-    mine = {k: v.cpu() for k, v in encoder.state_dict().items()}
-    for k, v in high.state_dict().items():
-        if k.startswith(("encoder.", "projector.")) and not k.endswith("num_batches_tracked"):
-            if k not in mine or mine[k].shape != v.shape or not torch.equal(v, mine[k].to(v.dtype)):
-                raise SystemExit(f"--high: {path} has another encoder than --encoder ({k} differs)")
+    differs = encoder_difference(high, encoder)
+    if differs:
+        raise SystemExit(f"--high: {path} has another encoder than --encoder ({differs} differs)")
     high.requires_grad_(False)
     return high.to(device).eval()
 

@@ -131,6 +131,20 @@ class HiJEPA(_WorldModel):
         return terminal_cost(self.high_rollout(context, macros)[:, :, -1], goal)
 
 
+def encoder_difference(a: nn.Module, b: nn.Module) -> str | None:
+    """The first tensor of the encoder and projector in which world models `a` and `b` differ
+    (name, shape or value; BatchNorm's step counters aside), or None when they encode alike."""
+    for part in ("encoder", "projector"):
+        theirs = getattr(b, part).state_dict()
+        for k, v in getattr(a, part).state_dict().items():
+            if k.endswith("num_batches_tracked"):
+                continue
+            w = theirs.get(k)
+            if w is None or w.shape != v.shape or not torch.equal(v.cpu(), w.cpu().to(v.dtype)):
+                return f"{part}.{k}"
+    return None
+
+
 def terminal_cost(final: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """final [E,N,D], goal [E,D] -> sum over D of squared differences [E,N]."""
     return ((final - goal[:, None, :]) ** 2).sum(-1)

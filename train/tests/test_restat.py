@@ -1,4 +1,6 @@
 """restat_actions.py: new action statistics folded into the action encoder, outputs unchanged."""
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -73,3 +75,9 @@ def test_hilewm_macro_encoder_and_graft():
     h.randomize_(other, 8)
     with pytest.raises(SystemExit):
         restat_actions.graft_low_level(hi, other.double())
+    # Same config and statistics, one encoder weight changed: named in the refusal.
+    moved = copy.deepcopy(lewm)
+    name, w = next(iter(moved.encoder.state_dict().items()))
+    w.view(-1)[0] += 1.0
+    with pytest.raises(SystemExit, match=f"another encoder than the source's \\(encoder.{name} differs"):
+        restat_actions.graft_low_level(hi, moved)

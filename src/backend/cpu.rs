@@ -6,6 +6,8 @@ use crate::model::config::ModelConfig;
 use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
 use crate::model::load::LoadedWeights;
+use super::cpu_precision::{self, Bf16Support};
+use super::Precision;
 use crate::{Error, Result};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -22,6 +24,8 @@ pub struct CpuBackend {
     /// Per thread of `pool`: a one-thread pool that runs a block's rollout (inside it the
     /// layers see one thread and do not split their work) and its buffers, kept between calls.
     workers: Vec<(rayon::ThreadPool, Mutex<Scratch>)>,
+    /// The GEMMs' operand type (the model's Linears were packed for it).
+    precision: Precision,
 }
 
 /// The cores this process may use (its affinity and cgroup quota included).
@@ -47,6 +51,15 @@ impl CpuBackend {
         Self::from_model(Model::new(weights), threads)
     }
 
+    /// At `precision`: f32, or bf16 GEMM operands where this CPU runs the bf16 kernel (else
+    /// the refusal of `cpu_precision::check`).
+    pub fn with_precision(weights: &LoadedWeights, threads: usize, precision: Precision) -> Result<Self> {
+        cpu_precision::check(precision, Bf16Support::detect())?;
+        let mut backend = Self::from_model(Model::new_with(weights, cpu_precision::operands(precision)), threads)?;
+        backend.precision = precision;
+        Ok(backend)
+    }
+
     pub fn from_model(model: Model, threads: usize) -> Result<Self> {
         let threads = if threads == 0 { available_cores() } else { threads };
         let pool = rayon::ThreadPoolBuilder::new()
@@ -59,7 +72,7 @@ impl CpuBackend {
                 Ok((p, Mutex::new(Scratch::default())))
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384, workers })
+        Ok(CpuBackend { model, pool, threads, savings: Savings::ALL, block: 384, workers, precision: Precision::F32 })
     }
 
     pub fn model(&self) -> &Model {
@@ -146,8 +159,16 @@ impl WorldModel for CpuBackend {
         BackendInfo {
             backend: "cpu".into(),
             device: format!("cpu x {} threads", self.threads),
-            details: vec![("savings".into(), format!("{:?}", self.savings)), ("block".into(), self.block.to_string())],
+            details: vec![
+                ("savings".into(), format!("{:?}", self.savings)),
+                ("block".into(), self.block.to_string()),
+                ("gemm".into(), if self.precision == Precision::Bf16 { "bf16 AVX512-BF16 (hilewm)".into() } else { crate::model::gemm::library().into() }),
+            ],
         }
+    }
+
+    fn precision(&self) -> Precision {
+        self.precision
     }
 
     fn config(&self) -> &ModelConfig {

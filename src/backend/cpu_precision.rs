@@ -1,8 +1,9 @@
-//! Which precisions the CPU backend runs: f32 only, for now. A bf16 path wants AMX-BF16
-//! (`tdpbf16ps`) or AVX512-BF16 (`vdpbf16ps`); neither the development nor the CI machine has
-//! either, so no bf16 kernel is built (one that no machine here can run would be untested).
-//! The refusal says what this CPU has, from runtime detection.
+//! Which precisions the CPU backend runs: f32 everywhere; bf16 GEMM operands where the CPU has
+//! AVX512-BF16 (`model::gemm_bf16`). AMX-BF16 (`tdpbf16ps`) has no kernel: no machine this
+//! project runs on has it, and a kernel none of them can run would be untested. A refusal says
+//! what this CPU has, from runtime detection.
 use super::precision::Precision;
+use crate::model::gemm_bf16;
 use crate::{Error, Result};
 
 /// The bf16 matrix instructions this CPU offers.
@@ -32,27 +33,37 @@ impl Bf16Support {
         }
     }
 
-    /// "neither AMX-BF16 nor AVX512-BF16", or what it has.
+    /// What this CPU has, for a refusal.
     pub fn describe(&self) -> String {
         match (self.amx_bf16, self.avx512_bf16) {
-            (false, false) => "this CPU has neither AMX-BF16 nor AVX512-BF16".into(),
-            (true, true) => "this CPU has AMX-BF16 and AVX512-BF16, but no kernel for them is built yet".into(),
-            (true, false) => "this CPU has AMX-BF16, but no kernel for it is built yet".into(),
-            (false, true) => "this CPU has AVX512-BF16, but no kernel for it is built yet".into(),
+            (false, false) => "this CPU has neither AVX512-BF16 nor AMX-BF16".into(),
+            (true, true) => "this CPU has AVX512-BF16 and AMX-BF16".into(),
+            (true, false) => "this CPU has AMX-BF16 but not AVX512-BF16, and hilewm's AMX kernel is not built".into(),
+            (false, true) => "this CPU has AVX512-BF16".into(),
         }
     }
 }
 
-/// Ok for f32; otherwise the reason the CPU backend cannot run `p`, naming what this CPU has.
+/// The CPU GEMMs' operand type at precision `p` (f16 has none: `check` refuses it).
+pub fn operands(p: Precision) -> gemm_bf16::Operands {
+    if p == Precision::Bf16 { gemm_bf16::Operands::Bf16 } else { gemm_bf16::Operands::F32 }
+}
+
+/// Ok where the CPU backend runs `p` on a CPU with `cpu`; otherwise why not.
 pub fn check(p: Precision, cpu: Bf16Support) -> Result<()> {
     match p {
         Precision::F32 => Ok(()),
+        Precision::Bf16 if cpu.avx512_bf16 && gemm_bf16::available() => Ok(()),
+        Precision::Bf16 if cpu.avx512_bf16 => Err(Error::input(format!(
+            "--precision bf16: {}=off turns the CPU backend's bf16 kernel off; unset it, or use --precision f32",
+            gemm_bf16::BF16_ENV
+        ))),
         Precision::Bf16 => Err(Error::input(format!(
-            "--precision bf16: the CPU backend's bf16 path is not built yet; {} (it runs f32 only)",
+            "--precision bf16: the CPU backend's bf16 kernel needs AVX512-BF16 (vdpbf16ps); {}; use --precision f32",
             cpu.describe()
         ))),
         Precision::F16 => Err(Error::input(
-            "--precision f16: the CPU backend runs f32 only; f16 is the GPU backend's (--backend gpu, on an adapter with shader-f16)",
+            "--precision f16: the CPU backend runs f32 and bf16; f16 is the GPU backend's (--backend gpu, on an adapter with shader-f16)",
         )),
     }
 }
@@ -62,16 +73,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn only_f32_runs_and_refusals_say_what_the_cpu_lacks() {
+    fn bf16_runs_with_avx512_bf16_and_refusals_say_what_the_cpu_lacks() {
         let none = Bf16Support::default();
         assert!(check(Precision::F32, none).is_ok());
         let e = check(Precision::Bf16, none).unwrap_err().to_string();
-        assert!(e.contains("bf16 path is not built yet") && e.contains("neither AMX-BF16 nor AVX512-BF16"), "{e}");
+        assert!(e.contains("needs AVX512-BF16") && e.contains("neither AVX512-BF16 nor AMX-BF16"), "{e}");
         let amx = Bf16Support { amx_bf16: true, avx512_bf16: false };
         let e = check(Precision::Bf16, amx).unwrap_err().to_string();
-        assert!(e.contains("has AMX-BF16, but no kernel"), "{e}");
+        assert!(e.contains("AMX kernel is not built"), "{e}");
+        let avx = Bf16Support { amx_bf16: false, avx512_bf16: true };
+        assert_eq!(check(Precision::Bf16, avx).is_ok(), gemm_bf16::available());
         let e = check(Precision::F16, none).unwrap_err().to_string();
-        assert!(e.contains("f32 only") && e.contains("--backend gpu") && e.contains("shader-f16"), "{e}");
+        assert!(e.contains("f32 and bf16") && e.contains("--backend gpu") && e.contains("shader-f16"), "{e}");
     }
 
     /// The detection agrees with /proc/cpuinfo's flags where Linux provides them.

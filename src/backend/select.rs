@@ -1,7 +1,6 @@
 //! Choosing a backend from `--backend cpu|gpu|auto`: `auto` takes the GPU when an adapter
 //! opens and otherwise falls back to the CPU backend, saying why.
 use super::cpu::CpuBackend;
-use super::cpu_precision::{self, Bf16Support};
 use super::gpu::{GpuBackend, GpuOptions};
 use super::WorldModel;
 use crate::model::load::LoadedWeights;
@@ -21,11 +20,10 @@ pub struct Opened {
 }
 
 /// `threads` is the CPU backend's thread count (0 = all cores); `gpu.precision` is the
-/// precision either backend must run (the CPU backend refuses all but f32).
+/// precision either backend must run (the CPU backend runs f32, and bf16 on AVX512-BF16).
 pub fn open(choice: Choice, weights: &LoadedWeights, threads: usize, gpu: GpuOptions) -> Result<Opened> {
     let cpu = |threads| -> Result<CpuBackend> {
-        cpu_precision::check(gpu.precision, Bf16Support::detect())?;
-        CpuBackend::new(weights, threads)
+        CpuBackend::with_precision(weights, threads, gpu.precision)
     };
     match choice {
         Choice::Cpu => Ok(Opened { backend: Box::new(cpu(threads)?), note: None }),
@@ -48,14 +46,16 @@ mod tests {
     use crate::model::init::random_params;
 
     #[test]
-    fn the_cpu_backend_refuses_reduced_precisions_with_the_reason() {
+    fn the_cpu_backend_runs_bf16_where_it_can_and_refuses_f16_with_the_reason() {
         let cfg = ModelConfig::tiny();
         let w = LoadedWeights { params: random_params(&cfg, 0), config: cfg, dtypes: Default::default() };
         let at = |precision| open(Choice::Cpu, &w, 1, GpuOptions { precision, ..Default::default() });
         assert_eq!(at(Precision::F32).unwrap().backend.precision(), Precision::F32);
-        let e = at(Precision::Bf16).err().expect("bf16 is refused").to_string();
-        assert!(e.contains("bf16 path is not built yet") && e.contains(&Bf16Support::detect().describe()), "{e}");
+        match at(Precision::Bf16) {
+            Ok(o) => assert!(crate::model::gemm_bf16::available() && o.backend.precision() == Precision::Bf16),
+            Err(e) => assert!(!crate::model::gemm_bf16::available() && e.to_string().contains("bf16"), "{e}"),
+        }
         let e = at(Precision::F16).err().expect("f16 is refused").to_string();
-        assert!(e.contains("f32 only") && e.contains("--backend gpu"), "{e}");
+        assert!(e.contains("f32 and bf16") && e.contains("--backend gpu"), "{e}");
     }
 }

@@ -80,8 +80,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     };
     let mut be: Box<dyn WorldModel> = match a.engine.backend {
         BackendKind::Cpu => {
-            hilewm::backend::cpu_precision::check(a.engine.precision, hilewm::backend::cpu_precision::Bf16Support::detect())?;
-            let mut c = CpuBackend::new(&w, threads)?;
+            let mut c = CpuBackend::with_precision(&w, threads, a.engine.precision)?;
             c.block = a.cpu_block;
             if a.no_savings {
                 c.savings = Savings::NONE;
@@ -107,13 +106,14 @@ pub fn run(a: BenchArgs) -> Result<()> {
         high_iterations: a.high_iterations,
         high_horizon: a.high_horizon,
     };
+    let operands = hilewm::backend::cpu_precision::operands(a.engine.precision);
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
     let mut figs = if a.solves_only {
         Vec::new()
     } else if info.backend == "gpu" {
         super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops, a.engine.precision)?
     } else {
-        bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)?
+        bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads, operands)?
     };
     figs.iter().for_each(show);
     let mut log = show;
@@ -121,7 +121,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     if info.backend != "gpu" && !a.solves_only {
         // The ceiling once more after the model's figures, keeping the better of the two for
         // each shape: a shared machine's load comes and goes.
-        for f in bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads)? {
+        for f in bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads, operands)? {
             if let Some(old) = figs.iter_mut().find(|o| o.name == f.name) {
                 if f.value > old.value {
                     *old = f;

@@ -29,8 +29,9 @@ pub struct EngineArgs {
     /// CPU threads (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// f32, bf16 or f16 GEMM and attention operands (f32 accumulation either way). f16 runs on
-    /// the GPU backend where the adapter has shader-f16; the CPU backend runs f32 only.
+    /// f32, bf16 or f16 GEMM (and, on the GPU, attention) operands, f32 accumulation either way.
+    /// bf16 runs on the CPU backend where the CPU has AVX512-BF16; f16 on the GPU backend where
+    /// the adapter has shader-f16.
     #[arg(long, default_value = "f32", value_parser = parse_precision)]
     pub precision: Precision,
 }

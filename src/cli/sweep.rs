@@ -354,10 +354,17 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
         if need_main && weights.is_none() {
             bail!("--video needs --weights (the model the cell ran with)");
         }
-        let mut models = open_models(engine, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?;
+        // A cell re-runs at the precision it ran in: the models are opened once per precision.
+        let mut opened: Vec<(hilewm::backend::Precision, Models)> = Vec::new();
         let ds = data.load()?;
         for (i, eps) in picks {
             let rec = &m.records[i];
+            let precision = rec.result.config.precision;
+            if !opened.iter().any(|(p, _)| *p == precision) {
+                let e = EngineArgs { precision, ..engine };
+                opened.push((precision, open_models(e, need_main.then_some(weights.as_deref()).flatten(), need_flat.then_some(flat_weights.as_deref()).flatten())?));
+            }
+            let models = &mut opened.iter_mut().find(|(p, _)| *p == precision).expect("opened above").1;
             let wm = models.for_variant(rec.result.config.variant)?;
             let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
             for t in traces {

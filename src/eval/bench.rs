@@ -206,15 +206,16 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
 /// The CPU GEMM ceiling at predictor shapes: the same `Linear` (library and packing) as the
 /// CPU backend, into preallocated outputs, on `threads` threads split the faster of two ways
 /// for each shape: by output columns (what the backend does) or by rows (each thread the
-/// whole W). Returns GFLOP/s per shape (rows, in, out) and their FLOP-weighted mean.
-pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> Result<Vec<Figure>> {
+/// whole W). Returns GFLOP/s per shape (rows, in, out) and their FLOP-weighted mean. With bf16
+/// `operands` the time includes rounding x to bf16, as in the backend.
+pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize, operands: crate::model::gemm_bf16::Operands) -> Result<Vec<Figure>> {
     use rayon::prelude::*;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| crate::Error::input(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut figs = Vec::new();
     let (mut tot_f, mut tot_t) = (0.0, 0.0);
     for &(din, dout) in shapes {
-        let lin = Linear::from_parts((0..din * dout).map(|_| rng.random_range(-0.1f32..0.1)).collect(), Some(vec![0.1; dout]), din, dout);
+        let lin = Linear::from_parts_with((0..din * dout).map(|_| rng.random_range(-0.1f32..0.1)).collect(), Some(vec![0.1; dout]), din, dout, operands);
         let x: Vec<f32> = (0..rows * din).map(|_| rng.random_range(-1.0f32..1.0)).collect();
         let mut out = vec![0.0f32; rows * dout];
         let per = rows.div_ceil(threads);
@@ -232,7 +233,8 @@ pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize) -> R
         let f = 2.0 * (rows * din * dout) as f64;
         tot_f += f;
         tot_t += dt;
-        figs.push(fig(&format!("gemm-{rows}x{din}x{dout}"), f / dt / 1e9, "GFLOP/s", format!("{}, {threads} threads, {how}", crate::model::gemm::library())));
+        let library = if operands == crate::model::gemm_bf16::Operands::Bf16 { "bf16 AVX512-BF16 (hilewm)" } else { crate::model::gemm::library() };
+        figs.push(fig(&format!("gemm-{rows}x{din}x{dout}"), f / dt / 1e9, "GFLOP/s", format!("{library}, {threads} threads, {how}")));
     }
     figs.push(fig("gemm-ceiling", tot_f / tot_t / 1e9, "GFLOP/s", "FLOP-weighted over the predictor's GEMM shapes".into()));
     Ok(figs)

@@ -51,13 +51,13 @@ impl Cnn {
                 let l = p.sub(&format!("convs.{i}"));
                 let (co, ci, k) = (cfg.channels[i], cfg.in_channels(i), cfg.kernels[i]);
                 let w = conv_weight_nhwc(&l.t("weight").data, co, ci, k);
-                Linear::from_parts(w, Some(l.t("bias").data.clone()), k * k * ci, co)
+                l.linear_from(w, Some(l.t("bias").data.clone()), k * k * ci, co)
             })
             .collect();
         let f = p.sub("fc");
         let c = *cfg.channels.last().expect("validated: at least one conv");
         let w = fc_weight_nhwc(&f.t("weight").data, cfg.hidden, c, cfg.final_size());
-        let fc = Linear::from_parts(w, Some(f.t("bias").data.clone()), cfg.flat(), cfg.hidden);
+        let fc = f.linear_from(w, Some(f.t("bias").data.clone()), cfg.flat(), cfg.hidden);
         Cnn { cfg: cfg.clone(), convs, fc }
     }
 

@@ -1,7 +1,6 @@
 //! Action `Embedder`: Conv1d(kernel 1) = per-token Linear, then Linear, SiLU, Linear.
 use super::ops::{silu_in_place, Linear};
 use super::params::Params;
-use crate::tensor::Tensor;
 
 #[derive(Clone, Debug)]
 pub struct Embedder {
@@ -14,8 +13,7 @@ impl Embedder {
     pub fn load(p: &Params) -> Self {
         // Conv1d weight [out, in, 1] is a Linear weight [out, in].
         let w = p.t("patch_embed.weight");
-        let w2 = Tensor { shape: vec![w.shape[0], w.shape[1]], data: w.data.clone() };
-        let patch = Linear::new(&w2, Some(p.t("patch_embed.bias")));
+        let patch = p.linear_from(w.data.clone(), Some(p.t("patch_embed.bias").data.clone()), w.shape[1], w.shape[0]);
         Embedder { patch, fc1: p.linear("embed.0"), fc2: p.linear("embed.2") }
     }
 

@@ -32,7 +32,7 @@ impl MacroEncoder {
                 let l = p.sub(&format!("encoder.layers.{i}"));
                 let sa = l.sub("self_attn");
                 MacroLayer {
-                    in_proj: Linear::new(sa.t("in_proj_weight"), Some(sa.t("in_proj_bias"))),
+                    in_proj: sa.linear_from(sa.t("in_proj_weight").data.clone(), Some(sa.t("in_proj_bias").data.clone()), sa.t("in_proj_weight").shape[1], sa.t("in_proj_weight").shape[0]),
                     out_proj: sa.linear("out_proj"),
                     fc1: l.linear("linear1"),
                     fc2: l.linear("linear2"),

@@ -10,6 +10,7 @@ pub mod constants;
 pub mod decoder;
 pub mod embedder;
 pub mod gemm;
+pub mod gemm_bf16;
 pub mod init;
 pub mod load;
 pub mod macro_encoder;
@@ -77,8 +78,18 @@ pub struct Model {
 
 impl Model {
     pub fn new(w: &LoadedWeights) -> Self {
+        Self::new_with(w, gemm_bf16::Operands::F32)
+    }
+
+    /// With the operand type of the GEMMs that plan (bf16: `gemm_bf16::available()` must
+    /// hold): predictors, their heads, the action and macro encoders. The image encoder and
+    /// its projector stay f32: they run once per observation, not per candidate, and in bf16
+    /// the shipped conv encoder's latents of rendered scenes moved by 10-40 % (against 0.3 %
+    /// on smooth random images), enough to reorder the planner's candidates.
+    pub fn new_with(w: &LoadedWeights, operands: gemm_bf16::Operands) -> Self {
         let c = &w.config;
-        let root = Params::new(&w.params, "");
+        let root = Params::with_operands(&w.params, "", operands);
+        let root32 = Params::new(&w.params, "");
         let high = c.high.as_ref().map(|h| HighLevel {
             predictor: Predictor::load(&root.sub("high_predictor"), &h.predictor),
             pred_proj: ProjMlp::load(&root.sub("high_pred_proj")),
@@ -87,8 +98,8 @@ impl Model {
         });
         Model {
             config: c.clone(),
-            encoder: Encoder::load(&root.sub("encoder"), &c.encoder),
-            projector: ProjMlp::load(&root.sub("projector")),
+            encoder: Encoder::load(&root32.sub("encoder"), &c.encoder),
+            projector: ProjMlp::load(&root32.sub("projector")),
             action_encoder: Embedder::load(&root.sub("action_encoder")),
             predictor: Predictor::load(&root.sub(c.low_predictor_prefix()), &c.predictor),
             pred_proj: ProjMlp::load(&root.sub(c.low_pred_proj_prefix())),

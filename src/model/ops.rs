@@ -2,30 +2,66 @@
 //! independent row blocks (images, candidate chunks), which keeps every GEMM large and
 //! free of synchronisation.
 use super::gemm::{self, PackedW};
+use super::gemm_bf16::{self, Operands, PackedBf16};
 use crate::tensor::Tensor;
 
 /// `y = x W^T + b` with W in PyTorch `[out, in]` layout. Fields are read-only after
-/// construction: `packed` is W packed for the AVX-512 GEMM (when the CPU has it).
+/// construction: `packed` is W packed for the GEMM that runs it.
 #[derive(Clone, Debug)]
 pub struct Linear {
     pub w: Vec<f32>,
     pub b: Option<Vec<f32>>,
     pub din: usize,
     pub dout: usize,
-    packed: Option<PackedW>,
+    packed: Packed,
+}
+
+/// Which GEMM a Linear runs, with W packed for it.
+#[derive(Clone, Debug)]
+enum Packed {
+    /// matrixmultiply on the f32 W (CPUs without AVX-512).
+    Library,
+    F32(PackedW),
+    Bf16(PackedBf16),
 }
 
 impl Linear {
     pub fn new(w: &Tensor, b: Option<&Tensor>) -> Self {
+        Self::new_with(w, b, Operands::F32)
+    }
+
+    pub fn new_with(w: &Tensor, b: Option<&Tensor>, operands: Operands) -> Self {
         let dout = w.shape[0];
         let din = w.data.len() / dout.max(1);
-        Self::from_parts(w.data.clone(), b.map(|t| t.data.clone()), din, dout)
+        Self::from_parts_with(w.data.clone(), b.map(|t| t.data.clone()), din, dout, operands)
     }
 
     pub fn from_parts(w: Vec<f32>, b: Option<Vec<f32>>, din: usize, dout: usize) -> Self {
+        Self::from_parts_with(w, b, din, dout, Operands::F32)
+    }
+
+    /// With bf16 operands W is packed in bf16 (`gemm_bf16::available()` must hold: the
+    /// backend checks before building a bf16 model).
+    pub fn from_parts_with(w: Vec<f32>, b: Option<Vec<f32>>, din: usize, dout: usize, operands: Operands) -> Self {
         assert_eq!(w.len(), din * dout, "weight is not [dout, din]");
-        let packed = (gemm::available() && din * dout > 0).then(|| PackedW::pack(&w, dout, din));
+        let packed = match operands {
+            _ if din * dout == 0 => Packed::Library,
+            Operands::Bf16 => {
+                assert!(gemm_bf16::available(), "bf16 operands on a CPU without the bf16 kernel");
+                Packed::Bf16(PackedBf16::pack(&w, dout, din))
+            }
+            Operands::F32 if gemm::available() => Packed::F32(PackedW::pack(&w, dout, din)),
+            Operands::F32 => Packed::Library,
+        };
         Linear { w, b, din, dout, packed }
+    }
+
+    /// The operand type its GEMM runs in.
+    pub fn operands(&self) -> Operands {
+        match self.packed {
+            Packed::Bf16(_) => Operands::Bf16,
+            _ => Operands::F32,
+        }
     }
 
     /// `out[rows, dout] = x[rows, din] W^T + b` (overwrites `out`).
@@ -71,16 +107,24 @@ impl Linear {
         let out_ptr = SendPtr(out.as_mut_ptr());
         // Split unit: packed panels, or 16 columns for matrixmultiply.
         let (unit, units) = match &self.packed {
-            Some(p) => (gemm::NR, p.panels()),
-            None => (16, self.dout.div_ceil(16)),
+            Packed::F32(p) => (gemm::NR, p.panels()),
+            Packed::Bf16(p) => (gemm::NR, p.panels()),
+            Packed::Library => (16, self.dout.div_ceil(16)),
         };
         let first = col0 / unit;
+        // bf16: x rounded once, before the column parts split.
+        let pairs = match &self.packed {
+            Packed::Bf16(_) => gemm_bf16::round_rows(x, rows, x_stride, self.din),
+            _ => Vec::new(),
+        };
         let run = |u0: usize, u1: usize| {
-            // SAFETY: parts write disjoint column ranges of `out`; bounds asserted above.
+            // SAFETY: parts write disjoint column ranges of `out`; bounds asserted above; a
+            // bf16 Linear exists only where its kernel runs (`from_parts_with`).
             unsafe {
                 match &self.packed {
-                    Some(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
-                    None => self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, u0 * unit, (u1 * unit).min(self.dout)),
+                    Packed::F32(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
+                    Packed::Bf16(p) => gemm_bf16::gemm_panels(pairs.as_ptr(), rows, p.pairs(), p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
+                    Packed::Library => self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, u0 * unit, (u1 * unit).min(self.dout)),
                 }
             }
         };

@@ -1,5 +1,6 @@
 //! Looking up loaded tensors by upstream name while building modules. Names were validated
 //! against `names::expected_tensors` at load, so a miss here is a programming error.
+use super::gemm_bf16::Operands;
 use super::ops::{LayerNorm, Linear};
 use crate::tensor::Tensor;
 use std::collections::HashMap;
@@ -7,14 +8,19 @@ use std::collections::HashMap;
 pub struct Params<'a> {
     pub map: &'a HashMap<String, Tensor>,
     pub prefix: String,
+    /// The operand type of every Linear built from here.
+    pub operands: Operands,
 }
 
 impl<'a> Params<'a> {
     pub fn new(map: &'a HashMap<String, Tensor>, prefix: &str) -> Self {
-        Params { map, prefix: prefix.to_string() }
+        Self::with_operands(map, prefix, Operands::F32)
+    }
+    pub fn with_operands(map: &'a HashMap<String, Tensor>, prefix: &str, operands: Operands) -> Self {
+        Params { map, prefix: prefix.to_string(), operands }
     }
     pub fn sub(&self, name: &str) -> Params<'a> {
-        Params { map: self.map, prefix: self.key(name) }
+        Params { map: self.map, prefix: self.key(name), operands: self.operands }
     }
     fn key(&self, name: &str) -> String {
         if self.prefix.is_empty() { name.to_string() } else { format!("{}.{name}", self.prefix) }
@@ -26,7 +32,12 @@ impl<'a> Params<'a> {
     pub fn linear(&self, name: &str) -> Linear {
         let p = self.sub(name);
         let b = p.map.get(&p.key("bias"));
-        Linear::new(p.t("weight"), b)
+        Linear::new_with(p.t("weight"), b, self.operands)
+    }
+    /// A Linear of weights laid out by the caller (convolutions, fused projections), with this
+    /// tree's operand type.
+    pub fn linear_from(&self, w: Vec<f32>, b: Option<Vec<f32>>, din: usize, dout: usize) -> Linear {
+        Linear::from_parts_with(w, b, din, dout, self.operands)
     }
     pub fn layernorm(&self, name: &str, eps: f32) -> LayerNorm {
         let p = self.sub(name);

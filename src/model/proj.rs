@@ -25,6 +25,8 @@ impl ProjMlp {
             }
             b[o] = (s * (b[o] as f64 - mean.data[o] as f64) + beta.data[o] as f64) as f32;
         }
+        // The folded first layer stays f32 whatever the tree's operands: BatchNorm's mean shift
+        // makes its outputs small differences of large sums, which bf16 weights would swamp.
         ProjMlp { fc1: Linear::from_parts(w, Some(b), fc1.din, fc1.dout), fc2: p.linear("net.3") }
     }
 

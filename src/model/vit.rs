@@ -4,7 +4,6 @@ use super::config::VitConfig;
 use super::constants::{normalize_pixel, VIT_LN_EPS as EPS};
 use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
-use crate::tensor::Tensor;
 
 #[derive(Clone, Debug)]
 pub struct VitLayer {
@@ -34,8 +33,7 @@ impl Vit {
         let e = p.sub("embeddings");
         let pw = e.t("patch_embeddings.projection.weight");
         // Conv weight [D, 3, p, p] flattened per output row is a Linear over (c, ky, kx).
-        let w = Tensor { shape: vec![pw.shape[0], pw.data.len() / pw.shape[0]], data: pw.data.clone() };
-        let patch = Linear::new(&w, Some(e.t("patch_embeddings.projection.bias")));
+        let patch = e.linear_from(pw.data.clone(), Some(e.t("patch_embeddings.projection.bias").data.clone()), pw.data.len() / pw.shape[0], pw.shape[0]);
         let layers = (0..cfg.layers)
             .map(|i| {
                 let l = p.sub(&format!("encoder.layer.{i}"));

@@ -199,6 +199,49 @@ set = ["offset=2", "retire_solved=true", "low.cem.samples=16", "low.cem.iteratio
 }
 
 #[test]
+fn bf16_results_merge_with_f32_ones_as_rows_of_their_own() {
+    if !hilewm::model::gemm_bf16::available() {
+        use std::io::Write;
+        let _ = writeln!(std::io::stderr(), "\n*** SKIPPED bf16_results_merge_with_f32_ones_as_rows_of_their_own: no AVX512-BF16 ***");
+        return;
+    }
+    let s = setup();
+    let grid = s.dir.join("precision-grid.toml");
+    std::fs::write(
+        &grid,
+        r#"name = "precision"
+seeds = [42]
+episodes = 4
+
+[[cell]]
+preset = "pusht-d25-flat-h5-r5"
+variant = "flat"
+set = ["offset=2", "low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
+"#,
+    )
+    .unwrap();
+    let mut files = Vec::new();
+    for p in ["f32", "bf16"] {
+        let out = s.dir.join(format!("precision-{p}.jsonl"));
+        let (ok, text) = hilewm(&["sweep", grid.to_str().unwrap(), "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--precision", p, "--out", out.to_str().unwrap()]);
+        assert!(ok, "{text}");
+        files.push(out.to_str().unwrap().to_string());
+    }
+    let bf16_key = key(&lines(Path::new(&files[1]))[1]);
+    let rep = s.dir.join("precision-report");
+    let video = format!("{bf16_key}:0");
+    let (ok, text) = hilewm(&[
+        "report", &files[0], &files[1], "--out-dir", rep.to_str().unwrap(), "--video", &video, "--video-size", "32",
+        "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2",
+    ]);
+    assert!(ok, "{text}");
+    assert!(text.contains("(as recorded)"), "the bf16 cell re-runs in bf16: {text}");
+    let csv = std::fs::read_to_string(rep.join("report.csv")).unwrap();
+    assert_eq!(csv.lines().filter(|l| l.contains(",h=5 r=5,")).count(), 1, "{csv}");
+    assert_eq!(csv.lines().filter(|l| l.contains(",h=5 r=5 bf16,")).count(), 1, "{csv}");
+}
+
+#[test]
 fn shards_partition_the_grid_and_merge_back_to_the_same_report() {
     let s = setup();
     let full = s.dir.join("full.jsonl");

@@ -5,3 +5,4 @@ mod fixture_support;
 mod engine;
 mod parity;
 mod decoder;
+mod precision;

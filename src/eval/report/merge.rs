@@ -13,19 +13,20 @@ pub struct Merged {
 }
 
 /// Refuses files whose records one report could not tell apart. Rows are keyed by their whole
-/// configuration (the simulator model included), but not by the model file, the episodes or
-/// the precision, so every file must share the dataset and macro bank, and the files' learned
-/// cells the same model file per kind (flat, hierarchical) and precision: shards of one
-/// sweep, or one-cell `hilewm eval --out` files of one model beside simulator cells. Files without an identity
-/// (version 1) may only be shards of one grid.
+/// configuration (the simulator model and the precision included), but not by the model file
+/// or the episodes, so every file must share the dataset and macro bank, and the files' learned
+/// cells the same model file per kind (flat, hierarchical): shards of one sweep, or one-cell
+/// `hilewm eval --out` files of one model beside simulator cells; an f32 and a bf16 row of one
+/// configuration are two rows. Files without an identity (version 1) may only be shards of one
+/// grid.
 pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
     let headed: Vec<(&Header, &ResultsFile)> = files.iter().filter_map(|f| f.header.as_ref().map(|h| (h, f))).collect();
     if headed.iter().any(|(h, _)| h.identity.is_none()) {
         return check_one_grid(&headed);
     }
-    // What each file's learned cells ran with: the flat cells' model, the hierarchical cells'
-    // model, and the precision; None where it has no such cell.
-    let used: Vec<[(&str, Option<String>); 5]> = headed
+    // What each file's cells ran with: the dataset, the bank, the flat cells' model and the
+    // hierarchical cells' model; None where it has no such cell.
+    let used: Vec<[(&str, Option<String>); 4]> = headed
         .iter()
         .map(|(h, f)| {
             let id = h.identity.as_ref().expect("checked above");
@@ -35,7 +36,6 @@ pub fn check_mergeable(files: &[ResultsFile]) -> crate::Result<()> {
                 ("macro bank", Some(id.bank.clone().unwrap_or_default())),
                 ("flat cells' model file", flat.then(|| id.flat_model().cloned().unwrap_or_default())),
                 ("hierarchical cells' model file", hier.then(|| id.weights.clone().unwrap_or_default())),
-                ("precision", (flat || hier).then(|| id.precision.clone())),
             ]
         })
         .collect();

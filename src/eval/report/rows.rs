@@ -41,11 +41,13 @@ pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
 
 /// The planner shape of a config in the paper's column terms.
 pub fn describe(cfg: &CellConfig) -> String {
-    match (&cfg.high, cfg.variant) {
+    let shape = match (&cfg.high, cfg.variant) {
         (None, _) => format!("h={} r={}", cfg.low.horizon, cfg.low.receding),
         (Some(h), Variant::Oracle) => format!("h_h={} h_l={} r_l={}", h.horizon, cfg.low.horizon, cfg.low.receding),
         (Some(h), _) => format!("h_h={} h_replan={} h_l={} r_l={}", h.horizon, h.replan_every, cfg.low.horizon, cfg.low.receding),
-    }
+    };
+    // A reduced precision is part of the row (f32, the default, is not named).
+    if cfg.precision.is_f32() { shape } else { format!("{shape} {}", cfg.precision) }
 }
 
 fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {

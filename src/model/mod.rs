@@ -81,18 +81,19 @@ impl Model {
         Self::new_with(w, gemm_bf16::Operands::F32)
     }
 
-    /// With the operand type of the GEMMs that plan (bf16: `gemm_bf16::available()` must
-    /// hold): predictors, their heads, the action and macro encoders. The image encoder and
-    /// its projector stay f32: they run once per observation, not per candidate, and in bf16
-    /// the shipped conv encoder's latents of rendered scenes moved by 10-40 % (against 0.3 %
-    /// on smooth random images), enough to reorder the planner's candidates.
+    /// With the operand type of the transformers' GEMMs (bf16: `gemm_bf16::available()` must
+    /// hold): both predictors, the macro encoder and its projection. The rest stays f32, as
+    /// measured on the shipped models: the image encoder and its projector run once per
+    /// observation, and in bf16 the conv encoder's latents of rendered scenes moved by 10-40 %
+    /// (flat d = 25 planned 52 % instead of 86 %); with the action encoder and the pred_proj
+    /// heads in bf16 too, flat d = 25 planned 78 %; with them in f32, 86 %, as f32 does.
     pub fn new_with(w: &LoadedWeights, operands: gemm_bf16::Operands) -> Self {
         let c = &w.config;
         let root = Params::with_operands(&w.params, "", operands);
         let root32 = Params::new(&w.params, "");
         let high = c.high.as_ref().map(|h| HighLevel {
             predictor: Predictor::load(&root.sub("high_predictor"), &h.predictor),
-            pred_proj: ProjMlp::load(&root.sub("high_pred_proj")),
+            pred_proj: ProjMlp::load(&root32.sub("high_pred_proj")),
             macro_encoder: MacroEncoder::load(&root.sub("latent_action_encoder"), &h.macro_encoder),
             macro_to_condition: root.linear("macro_to_condition"),
         });
@@ -100,9 +101,9 @@ impl Model {
             config: c.clone(),
             encoder: Encoder::load(&root32.sub("encoder"), &c.encoder),
             projector: ProjMlp::load(&root32.sub("projector")),
-            action_encoder: Embedder::load(&root.sub("action_encoder")),
+            action_encoder: Embedder::load(&root32.sub("action_encoder")),
             predictor: Predictor::load(&root.sub(c.low_predictor_prefix()), &c.predictor),
-            pred_proj: ProjMlp::load(&root.sub(c.low_pred_proj_prefix())),
+            pred_proj: ProjMlp::load(&root32.sub(c.low_pred_proj_prefix())),
             high,
         }
     }

@@ -56,14 +56,6 @@ impl Linear {
         Linear { w, b, din, dout, packed }
     }
 
-    /// The operand type its GEMM runs in.
-    pub fn operands(&self) -> Operands {
-        match self.packed {
-            Packed::Bf16(_) => Operands::Bf16,
-            _ => Operands::F32,
-        }
-    }
-
     /// `out[rows, dout] = x[rows, din] W^T + b` (overwrites `out`).
     pub fn forward(&self, x: &[f32], rows: usize, out: &mut [f32]) {
         self.forward_strided(x, rows, self.din, out, self.dout, 0.0);

@@ -69,6 +69,42 @@ pub fn library() -> &'static str {
     }
 }
 
+/// Calls `kernel::<R>(args)` with R = `rows` (1 to MR): the microkernels are const generic in
+/// their row count, so the accumulators of every R stay in registers.
+macro_rules! for_rows {
+    ($rows:expr, $($kernel:ident)::+, $args:expr) => {
+        match $rows {
+            12 => $($kernel)::+::<12>($args),
+            11 => $($kernel)::+::<11>($args),
+            10 => $($kernel)::+::<10>($args),
+            9 => $($kernel)::+::<9>($args),
+            8 => $($kernel)::+::<8>($args),
+            7 => $($kernel)::+::<7>($args),
+            6 => $($kernel)::+::<6>($args),
+            5 => $($kernel)::+::<5>($args),
+            4 => $($kernel)::+::<4>($args),
+            3 => $($kernel)::+::<3>($args),
+            2 => $($kernel)::+::<2>($args),
+            _ => $($kernel)::+::<1>($args),
+        }
+    };
+}
+pub(crate) use for_rows;
+
+/// The microkernel calls of panels `[p0, p1)` x `rows` rows, as `f(panel, first row, rows <=
+/// MR)`: rows in chunks whose activations (`row_bytes` each) stay in L2 (~512 KB), within a
+/// chunk panels outside and row blocks inside, so each weight panel is read once per chunk.
+pub(crate) fn blocks(rows: usize, row_bytes: usize, p0: usize, p1: usize, mut f: impl FnMut(usize, usize, usize)) {
+    let mc = ((512 * 1024 / row_bytes.max(1)) / MR * MR).max(MR);
+    for c0 in (0..rows).step_by(mc) {
+        for p in p0..p1 {
+            for r0 in (c0..rows.min(c0 + mc)).step_by(MR) {
+                f(p, r0, MR.min(rows - r0));
+            }
+        }
+    }
+}
+
 /// Output columns of panels `[p0, p1)` for `rows` rows.
 ///
 /// # Safety
@@ -94,39 +130,23 @@ pub unsafe fn gemm_panels(
         let accumulate = beta != 0.0;
         debug_assert!(beta == 0.0 || beta == 1.0, "beta is 0 (overwrite) or 1 (accumulate)");
         let k = w.k;
-        // Rows in chunks whose activations stay in L2 (~512 KB); within a chunk, panels
-        // outside and row blocks inside, so each weight panel is read once per chunk (from L3
-        // the first time: a layer's W is evicted by the other layers') and then from L1/L2.
-        let mc = ((512 * 1024 / (4 * k.max(1))) / MR * MR).max(MR);
-        for c0 in (0..rows).step_by(mc) {
-            for p in p0..p1 {
-                for r0 in (c0..rows.min(c0 + mc)).step_by(MR) {
-                    let mr = MR.min(rows - r0);
-                    let xr = x.add(r0 * x_stride);
-                    let orow = out.add(r0 * out_stride);
-                    let col = p * NR;
-                    let ncols = NR.min(w.n - col);
-                    let b = w.data.as_ptr().add(p * k * NR);
-                    let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col));
-                    let o = orow.add(col);
-                    let a = Args { x: xr, xs: x_stride, k, b, bias, accumulate, out: o, os: out_stride, ncols };
-                    match mr {
-                        12 => avx512::kernel::<12>(a),
-                        11 => avx512::kernel::<11>(a),
-                        10 => avx512::kernel::<10>(a),
-                        9 => avx512::kernel::<9>(a),
-                        8 => avx512::kernel::<8>(a),
-                        7 => avx512::kernel::<7>(a),
-                        6 => avx512::kernel::<6>(a),
-                        5 => avx512::kernel::<5>(a),
-                        4 => avx512::kernel::<4>(a),
-                        3 => avx512::kernel::<3>(a),
-                        2 => avx512::kernel::<2>(a),
-                        _ => avx512::kernel::<1>(a),
-                    }
-                }
-            }
-        }
+        // Each weight panel is read once per row chunk (from L3 the first time: a layer's W is
+        // evicted by the other layers') and then from L1/L2.
+        blocks(rows, 4 * k, p0, p1, |p, r0, mr| {
+            let col = p * NR;
+            let a = Args {
+                x: x.add(r0 * x_stride),
+                xs: x_stride,
+                k,
+                b: w.data.as_ptr().add(p * k * NR),
+                bias: bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col)),
+                accumulate,
+                out: out.add(r0 * out_stride + col),
+                os: out_stride,
+                ncols: NR.min(w.n - col),
+            };
+            for_rows!(mr, avx512::kernel, a);
+        });
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -12,7 +12,7 @@
 //! savings (which drop rows) give the same numbers in bf16 too.
 //!
 //! AMX-BF16 (`tdpbf16ps`) is not built: no machine this project runs on has it to test with.
-use super::gemm::{MR, NR};
+use super::gemm::{blocks, for_rows, NR};
 
 /// The operand type of a model's GEMMs on the CPU backend.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -142,39 +142,21 @@ pub unsafe fn gemm_panels(
         debug_assert!(beta == 0.0 || beta == 1.0, "beta is 0 (overwrite) or 1 (accumulate)");
         let kp = w.pairs();
         // As the f32 kernel: row chunks whose activations stay in L2, panels outside.
-        let mc = ((512 * 1024 / (4 * kp.max(1))) / MR * MR).max(MR);
-        for c0 in (0..rows).step_by(mc) {
-            for p in p0..p1 {
-                for r0 in (c0..rows.min(c0 + mc)).step_by(MR) {
-                    let col = p * NR;
-                    let a = avx512::Args {
-                        x: xp.add(r0 * xp_stride),
-                        xs: xp_stride,
-                        kp,
-                        b: w.data.as_ptr().add(p * kp * NR * 2),
-                        bias: bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col)),
-                        accumulate: beta != 0.0,
-                        out: out.add(r0 * out_stride + col),
-                        os: out_stride,
-                        ncols: NR.min(w.n - col),
-                    };
-                    match MR.min(rows - r0) {
-                        12 => avx512::kernel::<12>(a),
-                        11 => avx512::kernel::<11>(a),
-                        10 => avx512::kernel::<10>(a),
-                        9 => avx512::kernel::<9>(a),
-                        8 => avx512::kernel::<8>(a),
-                        7 => avx512::kernel::<7>(a),
-                        6 => avx512::kernel::<6>(a),
-                        5 => avx512::kernel::<5>(a),
-                        4 => avx512::kernel::<4>(a),
-                        3 => avx512::kernel::<3>(a),
-                        2 => avx512::kernel::<2>(a),
-                        _ => avx512::kernel::<1>(a),
-                    }
-                }
-            }
-        }
+        blocks(rows, 4 * kp, p0, p1, |p, r0, mr| {
+            let col = p * NR;
+            let a = avx512::Args {
+                x: xp.add(r0 * xp_stride),
+                xs: xp_stride,
+                kp,
+                b: w.data.as_ptr().add(p * kp * NR * 2),
+                bias: bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col)),
+                accumulate: beta != 0.0,
+                out: out.add(r0 * out_stride + col),
+                os: out_stride,
+                ncols: NR.min(w.n - col),
+            };
+            for_rows!(mr, avx512::kernel, a);
+        });
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -147,13 +147,39 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     let mut gifs: Vec<PathBuf> = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "gif")).collect();
     gifs.sort();
     assert_eq!(gifs.len(), 2);
-    use image::AnimationDecoder;
-    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gifs[0]).unwrap())).unwrap();
-    let frames = dec.into_frames().collect_frames().unwrap();
-    assert_eq!(frames.len(), 101, "start + budget 2 d = 100 steps");
-    assert_eq!(frames[0].buffer().dimensions(), (2 * 48 + 12, 48 + 8));
+    assert_eq!(gif_frames(&gifs[0]), 101, "start + budget 2 d = 100 steps");
+    let (w, h) = image::image_dimensions(&gifs[0]).unwrap();
+    assert_eq!((w, h), (2 * 48 + 12, 48 + 8));
     let (ok, text) = hilewm(&["report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "hilewm:0"]);
     assert!(!ok && text.contains("matches"), "{text}");
+}
+
+/// A grid file of one flat cell at d = 2 (where some starts succeed after one step) on a tiny CEM.
+fn flat_d2_grid(name: &str, episodes: usize, extra: &str) -> PathBuf {
+    let grid = setup().dir.join(format!("{name}-grid.toml"));
+    std::fs::write(
+        &grid,
+        format!(
+            r#"name = "{name}"
+seeds = [42]
+episodes = {episodes}
+
+[[cell]]
+preset = "pusht-d25-flat-h5-r5"
+variant = "flat"
+set = ["offset=2", {extra}"low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
+"#
+        ),
+    )
+    .unwrap();
+    grid
+}
+
+/// The number of frames of a GIF.
+fn gif_frames(path: &Path) -> usize {
+    use image::AnimationDecoder;
+    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap())).unwrap();
+    dec.into_frames().collect_frames().unwrap().len()
 }
 
 #[test]
@@ -162,20 +188,7 @@ fn a_retired_episode_replays_to_its_first_success_as_recorded() {
     // stops there, and the GIF's re-run must retire the same way (it ran on to the budget once,
     // and every success was reported as a differing re-run).
     let s = setup();
-    let grid = s.dir.join("retire-grid.toml");
-    std::fs::write(
-        &grid,
-        r#"name = "retire"
-seeds = [42]
-episodes = 6
-
-[[cell]]
-preset = "pusht-d25-flat-h5-r5"
-variant = "flat"
-set = ["offset=2", "retire_solved=true", "low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
-"#,
-    )
-    .unwrap();
+    let grid = flat_d2_grid("retire", 6, r#""retire_solved=true", "#);
     let out = s.dir.join("retire.jsonl");
     let (ok, text) = hilewm(&["sweep", grid.to_str().unwrap(), "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--out", out.to_str().unwrap()]);
     assert!(ok, "{text}");
@@ -193,9 +206,7 @@ set = ["offset=2", "retire_solved=true", "low.cem.samples=16", "low.cem.iteratio
     assert!(ok, "{text}");
     assert_eq!(text.matches("(as recorded)").count(), 1, "{text}");
     let gif = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).find(|p| p.extension().is_some_and(|e| e == "gif")).expect("a GIF");
-    use image::AnimationDecoder;
-    let dec = image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gif).unwrap())).unwrap();
-    assert_eq!(dec.into_frames().collect_frames().unwrap().len() as u64, first + 1, "the start, then each step up to the first success");
+    assert_eq!(gif_frames(&gif) as u64, first + 1, "the start, then each step up to the first success");
 }
 
 #[test]
@@ -206,20 +217,7 @@ fn bf16_results_merge_with_f32_ones_as_rows_of_their_own() {
         return;
     }
     let s = setup();
-    let grid = s.dir.join("precision-grid.toml");
-    std::fs::write(
-        &grid,
-        r#"name = "precision"
-seeds = [42]
-episodes = 4
-
-[[cell]]
-preset = "pusht-d25-flat-h5-r5"
-variant = "flat"
-set = ["offset=2", "low.cem.samples=16", "low.cem.iterations=2", "low.cem.topk=4"]
-"#,
-    )
-    .unwrap();
+    let grid = flat_d2_grid("precision", 4, "");
     let mut files = Vec::new();
     for p in ["f32", "bf16"] {
         let out = s.dir.join(format!("precision-{p}.jsonl"));

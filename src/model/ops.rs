@@ -26,10 +26,6 @@ enum Packed {
 }
 
 impl Linear {
-    pub fn new(w: &Tensor, b: Option<&Tensor>) -> Self {
-        Self::new_with(w, b, Operands::F32)
-    }
-
     pub fn new_with(w: &Tensor, b: Option<&Tensor>, operands: Operands) -> Self {
         let dout = w.shape[0];
         let din = w.data.len() / dout.max(1);

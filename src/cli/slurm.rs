@@ -2,13 +2,13 @@
 //! `hilewm sweep-status` (where such a run stands, from its directory alone).
 use super::data::shipped_models;
 use super::engine::BackendKind;
-use super::sweep::{SweepArgs, SweepCmd};
+use super::sweep::{grid_options, SweepArgs, SweepCmd};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use hilewm::eval::cost::cell_flops;
 use hilewm::eval::slurm::{self, JobOptions, ShardPlan, PLAN_FILE, SCRIPT_FILE};
-use hilewm::eval::sweep::{self, GridOptions};
-use hilewm::eval::{CellConfig, Variant};
+use hilewm::eval::sweep;
+use hilewm::eval::Variant;
 use hilewm::model::config::ModelConfig;
 use hilewm::weights::TensorFile;
 use hilewm::model::load::config_of;
@@ -98,7 +98,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
         SlurmCmd::Slurm { grid, out, shards, partition, time, cpus, gpus, mem, backend, requeue, warn_seconds, sbatch_options, job_name, hilewm, submit, mut sweep_args } => {
             let line: Vec<String> = ["sweep".to_string(), grid.clone()].into_iter().chain(sweep_args.iter().cloned()).collect();
             let parsed = SweepLine::try_parse_from(&line).map_err(|e| anyhow::anyhow!("the sweep arguments after `--`: {}", e.render()))?;
-            let SweepCmd::Sweep(SweepArgs { weights, flat_weights, out: o, shard, plan, episodes, seeds, sets, dry_run, list, .. }) = parsed.cmd else {
+            let SweepCmd::Sweep(SweepArgs { weights, flat_weights, out: o, shard, plan, episodes, seeds, sets, engine, dry_run, list, .. }) = parsed.cmd else {
                 unreachable!("parsed as the sweep subcommand")
             };
             if o.is_some() || shard.is_some() || plan.is_some() || dry_run || list {
@@ -115,8 +115,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             if let (Some(c), false) = (cpus, has_threads) {
                 sweep_args.extend(["--threads".to_string(), c.to_string()]);
             }
-            let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides: CellConfig::parse_sets(&sets)? };
-            let g = sweep::load(&grid, &opts)?;
+            let g = sweep::load(&grid, &grid_options(episodes, seeds, &sets, engine.precision)?)?;
             // The FLOP estimate needs each cell's model config (flat cells: the flat model).
             let (weights, flat_weights) = shipped_models(weights, flat_weights);
             let main = weights.as_deref().map(model_config).transpose()?;

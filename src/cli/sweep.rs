@@ -168,6 +168,18 @@ pub fn run(cmd: SweepCmd) -> Result<()> {
     }
 }
 
+/// The grid options of a sweep's flags (also what `hilewm slurm` plans with, so that its plan
+/// names the grid its tasks load).
+pub fn grid_options(episodes: Option<usize>, seeds: Vec<u64>, sets: &[String], precision: Precision) -> Result<GridOptions> {
+    let mut overrides = CellConfig::parse_sets(sets)?;
+    // A reduced --precision is recorded in every cell (f32, the default, leaves the cells as
+    // they are, so their keys stay those of f32 results).
+    if precision != Precision::F32 {
+        overrides.insert("precision".into(), toml::Value::String(precision.name().into()));
+    }
+    Ok(GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides })
+}
+
 /// `hilewm sweep`: the shard's pending cells, each appended to --out as it finishes.
 fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let SweepArgs { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, engine, dry_run, list } = a;
@@ -177,14 +189,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         }
         return Ok(());
     }
-    let mut overrides = CellConfig::parse_sets(&sets)?;
-    // A reduced --precision is recorded in every cell (f32, the default, leaves the cells as
-    // they are, so their keys stay those of f32 results).
-    if engine.precision != Precision::F32 {
-        overrides.insert("precision".into(), toml::Value::String(engine.precision.name().into()));
-    }
-    let opts = GridOptions { episodes, seeds: (!seeds.is_empty()).then_some(seeds), overrides };
-    let g = sweep::load(&grid, &opts)?;
+    let g = sweep::load(&grid, &grid_options(episodes, seeds, &sets, engine.precision)?)?;
     let (si, sn) = match &shard {
         Some(s) => sweep::parse_shard(s)?,
         None => (0, 1),

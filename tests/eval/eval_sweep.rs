@@ -475,6 +475,14 @@ fn slurm_plans_shards_by_flops_and_sweep_status_reads_the_run_from_its_files() {
     assert!(!ok && text.contains("the plan is for grid"), "{text}");
     let (ok, text) = hilewm(&[&["sweep", &s.grid], &task.iter().map(String::as_str).collect::<Vec<_>>()[..], &["--plan", plan_path.to_str().unwrap(), "--shard", "0/4", "--out", dir.join("x.jsonl").to_str().unwrap()]].concat());
     assert!(!ok && text.contains("the plan has 3 shards"), "{text}");
+    // A reduced --precision after `--` is part of the grid the tasks load (it is recorded in
+    // every cell): the plan is written for that grid, so a task accepts it.
+    let bf = s.dir.join("slurm-bf16");
+    let (ok, text) = hilewm(&[&["slurm", &s.grid, "--out", bf.to_str().unwrap(), "--shards", "2", "--"][..], &task.iter().map(String::as_str).collect::<Vec<_>>(), &["--precision", "bf16"]].concat());
+    assert!(ok, "{text}");
+    let bf_plan = bf.join("plan.json");
+    let (ok, text) = hilewm(&[&["sweep", &s.grid][..], &task.iter().map(String::as_str).collect::<Vec<_>>(), &["--precision", "bf16", "--plan", bf_plan.to_str().unwrap(), "--shard", "1/2", "--dry-run"]].concat());
+    assert!(ok && text.contains("shard 1/2"), "{text}");
 
     // The report merges shards of one grid, and another grid's results of the same model.
     let other = s.dir.join("slurm-other-grid.jsonl");

@@ -29,10 +29,13 @@ impl<'a> Params<'a> {
         let k = self.key(name);
         self.map.get(&k).unwrap_or_else(|| panic!("validated weights lack '{k}'"))
     }
+    /// A tensor the module may lack (a Linear's bias).
+    pub fn get(&self, name: &str) -> Option<&'a Tensor> {
+        self.map.get(&self.key(name))
+    }
     pub fn linear(&self, name: &str) -> Linear {
         let p = self.sub(name);
-        let b = p.map.get(&p.key("bias"));
-        Linear::new_with(p.t("weight"), b, self.operands)
+        Linear::new_with(p.t("weight"), p.get("bias"), self.operands)
     }
     /// A Linear of weights laid out by the caller (convolutions, fused projections), with this
     /// tree's operand type.

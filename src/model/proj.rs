@@ -13,21 +13,25 @@ pub struct ProjMlp {
 
 impl ProjMlp {
     pub fn load(p: &Params) -> Self {
-        let fc1 = p.linear("net.0");
-        let (mut w, mut b) = (fc1.w, fc1.b.unwrap_or_else(|| vec![0.0; fc1.dout]));
+        // The first layer's raw tensors: it is packed once, after the fold.
+        let fc1 = p.sub("net.0");
+        let wt = fc1.t("weight");
+        let (dout, mut w) = (wt.shape[0], wt.data.clone());
+        let din = w.len() / dout.max(1);
+        let mut b = fc1.get("bias").map_or_else(|| vec![0.0; dout], |t| t.data.clone());
         let bn = p.sub("net.1");
         let (g, beta, mean, var) = (bn.t("weight"), bn.t("bias"), bn.t("running_mean"), bn.t("running_var"));
-        for o in 0..fc1.dout {
+        for o in 0..dout {
             // Fold in f64 so the folded weights are the exact f32 rounding of the BN formula.
             let s = g.data[o] as f64 / (var.data[o] as f64 + BN_EPS as f64).sqrt();
-            for w in &mut w[o * fc1.din..(o + 1) * fc1.din] {
+            for w in &mut w[o * din..(o + 1) * din] {
                 *w = (*w as f64 * s) as f32;
             }
             b[o] = (s * (b[o] as f64 - mean.data[o] as f64) + beta.data[o] as f64) as f32;
         }
         // The folded first layer stays f32 whatever the tree's operands: BatchNorm's mean shift
         // makes its outputs small differences of large sums, which bf16 weights would swamp.
-        ProjMlp { fc1: Linear::from_parts(w, Some(b), fc1.din, fc1.dout), fc2: p.linear("net.3") }
+        ProjMlp { fc1: Linear::from_parts(w, Some(b), din, dout), fc2: p.linear("net.3") }
     }
 
     pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {

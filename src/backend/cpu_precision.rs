@@ -12,7 +12,7 @@ pub struct Bf16Support {
     /// AMX-BF16 (cpuid leaf 7, EDX bit 22). Linux also asks a process to request the tile
     /// state (`arch_prctl(ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA)`) before using it.
     pub amx_bf16: bool,
-    /// AVX512-BF16 (`vdpbf16ps`).
+    /// AVX512-BF16 (`vdpbf16ps`), with the AVX512-F and -VL the kernel also uses.
     pub avx512_bf16: bool,
 }
 
@@ -25,7 +25,7 @@ impl Bf16Support {
             // Leaf 7 exists only when the highest basic leaf (leaf 0's EAX) reaches it.
             #[allow(unused_unsafe)]
             let amx_bf16 = unsafe { __cpuid(0).eax >= 7 && (__cpuid_count(7, 0).edx >> 22) & 1 == 1 };
-            Bf16Support { amx_bf16, avx512_bf16: std::arch::is_x86_feature_detected!("avx512bf16") }
+            Bf16Support { amx_bf16, avx512_bf16: gemm_bf16::cpu_has_avx512_bf16() }
         }
         #[cfg(not(target_arch = "x86_64"))]
         {

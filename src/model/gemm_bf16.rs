@@ -28,7 +28,7 @@ pub enum Operands {
 /// refusal on any machine.
 pub const BF16_ENV: &str = "HILEWM_BF16";
 
-/// Whether this process can run the bf16 kernel: x86-64 with AVX512-F and AVX512-BF16, and
+/// Whether this process can run the bf16 kernel: x86-64 with AVX512-F, -VL and -BF16, and
 /// `HILEWM_BF16` is not `off`.
 pub fn available() -> bool {
     static USE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
@@ -39,7 +39,7 @@ pub fn available() -> bool {
 pub fn cpu_has_avx512_bf16() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bf16")
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") && std::is_x86_feature_detected!("avx512bf16")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -104,7 +104,7 @@ pub fn round_rows(x: &[f32], rows: usize, x_stride: usize, k: usize) -> Vec<u32>
         let dst = &mut out[r * kp..(r + 1) * kp];
         #[cfg(target_arch = "x86_64")]
         if available() {
-            // SAFETY: AVX512-BF16 present; src has k floats, dst room for ceil(k / 2) pairs.
+            // SAFETY: AVX512-F, -VL and -BF16 present (available()); src has k floats, dst room for ceil(k / 2) pairs.
             unsafe { avx512::round_row(src, dst) };
             continue;
         }
@@ -207,8 +207,9 @@ mod avx512 {
     }
 
     /// One row of floats to bf16 pairs, 16 floats (8 pairs) per instruction; the tail masked
-    /// (masked-off floats read as 0, which is also the padding of an odd row).
-    #[target_feature(enable = "avx512f,avx512bf16")]
+    /// (masked-off floats read as 0, which is also the padding of an odd row). AVX512-VL for
+    /// the 256-bit masked store: without it the store is a call, not an instruction.
+    #[target_feature(enable = "avx512f,avx512bf16,avx512vl")]
     pub(super) unsafe fn round_row(src: &[f32], dst: &mut [u32]) {
         let k = src.len();
         let mut i = 0;

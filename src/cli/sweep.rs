@@ -67,6 +67,11 @@ pub struct SweepArgs {
     /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
     #[arg(long = "set")]
     pub sets: Vec<String>,
+    /// Run each cell in parts of at most N episodes, each kept in OUT.parts as it finishes:
+    /// an interrupted cell then resumes from its last finished part instead of its start.
+    /// The cell's record goes to --out when its last part ends (docs/sweeps.md).
+    #[arg(long, value_name = "N")]
+    pub chunk: Option<usize>,
     #[command(flatten)]
     pub engine: EngineArgs,
     /// List the cells (with their state in --out) and exit.
@@ -182,7 +187,10 @@ pub fn grid_options(episodes: Option<usize>, seeds: Vec<u64>, sets: &[String], p
 
 /// `hilewm sweep`: the shard's pending cells, each appended to --out as it finishes.
 fn sweep_cmd(a: SweepArgs) -> Result<()> {
-    let SweepArgs { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, engine, dry_run, list } = a;
+    let SweepArgs { grid, weights, flat_weights, data, out, shard, plan, episodes, seeds, sets, chunk, engine, dry_run, list } = a;
+    if chunk == Some(0) {
+        bail!("--chunk 0: a part needs at least one episode");
+    }
     if list {
         for (n, what) in BUILTIN_GRIDS {
             println!("{n}: {what}");
@@ -208,9 +216,18 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         if resume.partial_tail > 0 {
             println!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", resume.partial_tail);
         }
+        let parts = match &out {
+            Some(p) => sweep::read_parts(p)?,
+            None => Vec::new(),
+        };
         for c in &cells {
             let state = if resume.done.contains(&c.key) { "done" } else { "todo" };
-            println!("{state} {} {} {}", c.key, c.preset, report::describe(&c.config));
+            let ran = match (resume.done.contains(&c.key), &out) {
+                (false, Some(p)) => sweep::covered(&parts, &c.key, &sweep::parts_path(p))?,
+                _ => 0,
+            };
+            let ran = if ran > 0 { format!(" ({ran} of {} episodes in parts)", c.config.episodes) } else { String::new() };
+            println!("{state} {} {} {}{ran}", c.key, c.preset, report::describe(&c.config));
         }
         return Ok(());
     }
@@ -244,7 +261,12 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let identity = inputs.identity(&models.backend_kind(), models.precision())?;
     sweep::check_identity(&out, &resume, &identity)?;
     sweep::check_all(&todo, &mut models, &ds)?;
-    let mut app = Appender::open(&out, &Header::of_run(&g, identity), &resume)?;
+    let header = Header::of_run(&g, identity);
+    let mut parts = sweep::Parts::open(&out, &header, &resume.done)?;
+    if chunk.is_none() && !parts.is_empty() {
+        bail!("{} holds finished parts of cells (a run with --chunk): resume with --chunk N, or move the file away to rerun those cells whole", parts.path().display());
+    }
+    let mut app = Appender::open(&out, &header, &resume)?;
     let n = todo.len();
     let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
     let bar = ProgressBar::new(0);
@@ -255,6 +277,10 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         &mut models,
         &ds,
         &mut app,
+        match chunk {
+            Some(chunk) => sweep::Batching::Parts { chunk, parts: &mut parts },
+            None => sweep::Batching::Whole,
+        },
         &mut |i, step, budget, k| {
             watch.step(&todo[i].key, step, budget);
             if step == 1 {

@@ -458,6 +458,12 @@ pub struct Summary {
     /// Candidate macro steps the high level scored per episode.
     #[serde(default)]
     pub high_rollout_steps: u64,
+    /// Env steps the batch ran (summed over parts; 0 in records written before it was kept).
+    #[serde(default)]
+    pub steps: usize,
+    /// Parts the cell ran in (`hilewm sweep --chunk`), absent when it ran as one batch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parts: Option<usize>,
 }
 
 pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
@@ -480,6 +486,8 @@ pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
         high_solves: timing.counts.high_solves,
         low_rollout_steps: timing.counts.low_rollout_steps,
         high_rollout_steps: timing.counts.high_rollout_steps,
+        steps: timing.steps,
+        parts: None,
     }
 }
 

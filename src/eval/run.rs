@@ -173,12 +173,28 @@ pub struct Recorded {
 
 /// [`run_cell`], and the trajectories `record` asks for.
 pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
+    run_episodes(cfg, wm, data, 0..cfg.episodes, record, progress)
+}
+
+/// Runs episodes `range` (positions in the cell's start list) of the cell as one batch: a
+/// part of a cell run in parts (`eval::sweep::parts`). Each episode plans with the random
+/// streams of its position, so it plans as in the whole cell's batch (the backend's sums may
+/// differ in the last bits with the batch size); its record's `episode` is its position.
+pub fn run_cell_part(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, range: std::ops::Range<usize>, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    Ok(run_episodes(cfg, wm, data, range, Record::default(), progress)?.0)
+}
+
+fn run_episodes(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, range: std::ops::Range<usize>, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     if cfg.simulator {
         return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
     }
-    let eps = check_cell(cfg, wm, data)?;
-    let (policy, episodes) = prepare(cfg, wm, data, &eps, (0..eps.len() as u64).collect())?;
+    let all = check_cell(cfg, wm, data)?;
+    if range.is_empty() || range.end > all.len() {
+        return Err(Error::input(format!("episodes {}..{} of a cell of {} episodes", range.start, range.end, all.len())));
+    }
+    let eps = all[range.clone()].to_vec();
+    let (policy, episodes) = prepare(cfg, wm, data, &eps, range.map(|i| i as u64).collect())?;
     execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup, record }, progress)
 }
 
@@ -247,9 +263,9 @@ fn execute(cfg: &CellConfig, wm: &mut dyn WorldModel, p: Prepared, progress: &mu
     let records: Vec<EpisodeRecord> = res
         .into_iter()
         .zip(&eps)
-        .enumerate()
-        .map(|(i, (o, ep))| EpisodeRecord {
-            episode: i,
+        .zip(&episodes.ids)
+        .map(|((o, ep), &id)| EpisodeRecord {
+            episode: id as usize,
             start_row: ep.row,
             success: o.first_success_step.is_some(),
             first_success_step: o.first_success_step,

@@ -551,3 +551,74 @@ fn sigterm_abandons_the_cell_in_flight_and_the_rerun_resumes_without_loss_or_rep
     keys.dedup();
     assert_eq!(keys.len(), 3, "every cell once");
 }
+
+#[test]
+fn a_cell_run_in_parts_resumes_from_its_last_part_and_records_what_a_whole_run_records() {
+    let s = setup();
+    let grid = s.dir.join("parts-grid.toml");
+    let low = r#""low.cem.samples=64", "low.cem.iterations=4", "low.cem.topk=4""#;
+    let high = r#""high.solver.samples=16", "high.solver.iterations=2", "high.solver.topk=4""#;
+    std::fs::write(
+        &grid,
+        format!(
+            "name = \"parts\"\nseeds = [42]\nepisodes = 5\n\n[[cell]]\npreset = \"pusht-d25-flat-h5-r5\"\nvariant = \"flat\"\nset = [{low}]\n\n\
+             [[cell]]\npreset = \"pusht-d25\"\nvariant = \"hilewm-c\"\nset = [{low}, {high}]\noverrides = {{ high = {{ solver = {{ bank_size = 64 }} }} }}\n"
+        ),
+    )
+    .unwrap();
+    let args = |out: &Path, extra: &[&str]| -> Vec<String> {
+        let base = ["sweep", grid.to_str().unwrap(), "--weights", &s.model, "--dataset", &s.dataset, "--threads", "1", "--out", out.to_str().unwrap()];
+        base.iter().chain(extra).map(|a| a.to_string()).collect()
+    };
+    let run = |a: &[String]| hilewm(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let whole = s.dir.join("parts-whole.jsonl");
+    let (ok, text) = run(&args(&whole, &[]));
+    assert!(ok, "{text}");
+
+    // What a run stopped after the flat cell's first part leaves: the results file's header
+    // (format aside) and that part, here the whole run's first two episodes.
+    let out = s.dir.join("parts.jsonl");
+    let parts = s.dir.join("parts.jsonl.parts");
+    let w = lines(&whole);
+    let mut header: serde_json::Value = serde_json::from_str(&w[0]).unwrap();
+    header["format"] = "hilewm-sweep-parts".into();
+    let flat: serde_json::Value = serde_json::from_str(&w[1]).unwrap();
+    assert!(key(&w[1]).starts_with("flat-"));
+    let mut result = flat["result"].clone();
+    result["records"] = serde_json::Value::Array(result["records"].as_array().unwrap()[..2].to_vec());
+    let part = serde_json::json!({ "key": flat["key"], "first": 0, "result": result });
+    std::fs::write(&parts, format!("{header}\n{part}\n")).unwrap();
+    let (ok, text) = run(&args(&out, &["--dry-run"]));
+    assert!(ok && text.contains("(2 of 5 episodes in parts)"), "{text}");
+
+    // Refused: a run without --chunk (it would redo the parts), and parts of another grid.
+    let (ok, text) = run(&args(&out, &[]));
+    assert!(!ok && text.contains("holds finished parts") && text.contains("parts.jsonl.parts"), "{text}");
+    let other = s.dir.join("parts-other.jsonl");
+    std::fs::copy(&parts, s.dir.join("parts-other.jsonl.parts")).unwrap();
+    let (ok, text) = run(&args(&other, &["--chunk", "2", "--episodes", "4"]));
+    assert!(!ok && text.contains("parts of another run"), "{text}");
+
+    // The run resumes the flat cell at episode 2 and runs hilewm-c in two parts.
+    let (ok, text) = run(&args(&out, &["--chunk", "3"]));
+    assert!(ok, "{text}");
+    assert!(!parts.exists(), "the parts go once their cells are recorded");
+    let records = |p: &Path| -> Vec<serde_json::Value> { lines(p)[1..].iter().map(|l| serde_json::from_str(l).unwrap()).collect() };
+    let (a, b) = (records(&whole), records(&out));
+    assert_eq!(b.len(), 2);
+    for (w, c) in a.iter().zip(&b) {
+        assert_eq!(w["key"], c["key"]);
+        let (wr, cr) = (&w["result"], &c["result"]);
+        assert!(wr["summary"]["parts"].is_null() && cr["summary"]["parts"] == 2, "{}", cr["summary"]);
+        let eps = |r: &serde_json::Value| -> Vec<(u64, bool, serde_json::Value, u64)> {
+            r["records"].as_array().unwrap().iter().map(|e| (e["episode"].as_u64().unwrap(), e["success"].as_bool().unwrap(), e["first_success_step"].clone(), e["start_row"].as_u64().unwrap())).collect()
+        };
+        assert_eq!(eps(wr), eps(cr), "{}", c["key"]);
+        assert_eq!(eps(cr).iter().map(|e| e.0).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
+        for (x, y) in wr["records"].as_array().unwrap().iter().zip(cr["records"].as_array().unwrap()) {
+            let (x, y) = (x["final_pos_error"].as_f64().unwrap(), y["final_pos_error"].as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-3 * x.abs().max(1.0), "{x} vs {y}");
+        }
+        assert_eq!(wr["summary"]["successes"], cr["summary"]["successes"]);
+    }
+}

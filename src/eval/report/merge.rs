@@ -135,7 +135,7 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
     for h in &m.grids {
         let have = per_grid.get(&(h.grid.clone(), h.grid_hash.clone())).copied().unwrap_or(0);
         if have < h.cells {
-            m.notes.push(format!("grid {}: {have} of its {} cells are present (unfinished, or shards missing)", h.grid, h.cells));
+            m.notes.push(format!("grid {} ({}): {have} of its {} cells are present (unfinished, or shards missing)", h.grid, h.grid_hash, h.cells));
         }
     }
     m

@@ -72,9 +72,24 @@ fn format_err(path: &Path, detail: String) -> Error {
 /// parse; a last line that is cut short (no newline, or not valid JSON) is reported in
 /// `partial_tail` and left out.
 pub fn read_results(path: &Path) -> Result<ResultsFile> {
+    let f = read_lines(path, RESULTS_FORMAT, "results")?;
+    Ok(ResultsFile { path: path.into(), header: f.header, records: f.items, valid_len: f.valid_len, partial_tail: f.partial_tail })
+}
+
+/// A JSON-lines file of this module's layout: a header of format `format`, then items.
+pub(super) struct Lines<T> {
+    pub header: Option<Header>,
+    pub items: Vec<T>,
+    pub valid_len: u64,
+    pub partial_tail: u64,
+}
+
+/// Reads a file of header `format` and items of type `T` (`what` names them in errors), as
+/// [`read_results`] describes.
+pub(super) fn read_lines<T: serde::de::DeserializeOwned>(path: &Path, format: &str, what: &str) -> Result<Lines<T>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let mut header = None;
-    let mut records = Vec::new();
+    let mut items = Vec::new();
     let mut pos = 0usize;
     let mut line_no = 0usize;
     while pos < bytes.len() {
@@ -90,28 +105,28 @@ pub fn read_results(path: &Path) -> Result<ResultsFile> {
                 continue;
             }
             if is_last {
-                return Ok(ResultsFile { path: path.into(), header, records, valid_len: pos as u64, partial_tail: (bytes.len() - pos) as u64 });
+                return Ok(Lines { header, items, valid_len: pos as u64, partial_tail: (bytes.len() - pos) as u64 });
             }
             return Err(format_err(path, format!("line {line_no} is not a JSON record (only the last line may be cut short)")));
         };
         if header.is_none() && v.get("format").is_none() {
-            return Err(format_err(path, format!("not a hilewm results file: line {line_no} is not a '{RESULTS_FORMAT}' header; give a results file (or a new file name)")));
+            return Err(format_err(path, format!("not a hilewm {what} file: line {line_no} is not a '{format}' header; give a {what} file (or a new file name)")));
         }
         if v.get("format").is_some() {
             if line_no != 1 {
-                return Err(format_err(path, format!("line {line_no}: a header after the first line (two results files concatenated?)")));
+                return Err(format_err(path, format!("line {line_no}: a header after the first line (two {what} files concatenated?)")));
             }
             let h: Header = serde_json::from_value(v).map_err(|e| format_err(path, format!("header: {e}")))?;
-            if h.format != RESULTS_FORMAT || !(1..=RESULTS_VERSION).contains(&h.version) {
-                return Err(format_err(path, format!("header says format '{}' version {}, expected '{RESULTS_FORMAT}' version {RESULTS_VERSION}", h.format, h.version)));
+            if h.format != format || !(1..=RESULTS_VERSION).contains(&h.version) {
+                return Err(format_err(path, format!("header says format '{}' version {}, expected '{format}' version {RESULTS_VERSION}", h.format, h.version)));
             }
             header = Some(h);
         } else {
-            records.push(serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no} is not a results record: {e}")))?);
+            items.push(serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no} is not a {what} record: {e}")))?);
         }
         pos = end.expect("complete line") + 1;
     }
-    Ok(ResultsFile { path: path.into(), header, records, valid_len: pos as u64, partial_tail: 0 })
+    Ok(Lines { header, items, valid_len: pos as u64, partial_tail: 0 })
 }
 
 /// Where a sweep stands against an existing results file.
@@ -209,10 +224,16 @@ impl Appender {
     /// off, and writes `header` to a new file. The caller holds the file's
     /// [`WriterLock`](crate::outfile::WriterLock).
     pub fn open(path: &Path, header: &Header, resume: &Resume) -> Result<Self> {
+        Self::open_at(path, header, resume.valid_len)
+    }
+
+    /// Opens `path` for appending after its first `valid_len` bytes (cutting off what follows),
+    /// writing `header` first when `valid_len` is 0.
+    pub(super) fn open_at(path: &Path, header: &Header, valid_len: u64) -> Result<Self> {
         let io = |e| Error::io(path, e);
         let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path).map_err(io)?;
-        let fresh = resume.valid_len == 0;
-        file.set_len(resume.valid_len).map_err(io)?;
+        let fresh = valid_len == 0;
+        file.set_len(valid_len).map_err(io)?;
         file.seek(SeekFrom::End(0)).map_err(io)?;
         let mut a = Appender { file, path: path.into() };
         if fresh {
@@ -240,7 +261,12 @@ impl Appender {
     }
 
     pub fn append(&mut self, rec: &SweepRecord) -> Result<()> {
-        let text = serde_json::to_string(rec).map_err(|e| Error::input(format!("cannot serialize the record of {}: {e}", rec.key)))?;
+        self.append_item(&rec.key, rec)
+    }
+
+    /// Appends one item (the record or part of cell `key`) as a line.
+    pub(super) fn append_item<T: Serialize>(&mut self, key: &str, item: &T) -> Result<()> {
+        let text = serde_json::to_string(item).map_err(|e| Error::input(format!("cannot serialize the record of {key}: {e}")))?;
         self.line(&text)
     }
 }

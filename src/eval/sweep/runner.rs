@@ -1,11 +1,12 @@
 //! Running a shard: the models of its variants, every cell checked before any runs, then one
-//! cell at a time appended to the results file.
+//! cell at a time appended to the results file (whole, or in parts).
 use super::grid::GridCell;
+use super::parts::{merge, Part, Parts};
 use super::results::{Appender, Resume, SweepRecord};
 use crate::{Error, Result};
 use crate::backend::WorldModel;
 use crate::eval::cell::Variant;
-use crate::eval::run::{check_cell, run_cell, EvalData};
+use crate::eval::run::{check_cell, run_cell, run_cell_part, CellResult, EvalData};
 
 /// The backends of a sweep: the flat cells may run on their own (LeWM) model.
 pub struct Models {
@@ -47,23 +48,64 @@ pub fn check_all(cells: &[GridCell], models: &mut Models, data: &EvalData) -> Re
     Ok(())
 }
 
+/// How a sweep runs its cells: each as one batch, or in parts of at most `chunk` episodes
+/// kept in `parts` as they finish.
+pub enum Batching<'a> {
+    Whole,
+    Parts { chunk: usize, parts: &'a mut Parts },
+}
+
 /// Runs `cells` in order, appending each record as it finishes.
-/// `progress(cell index, step, budget, successes)` after every env step; `done(index, record)`
-/// after each cell.
+/// `progress(cell index, step, budget, successes)` after every env step (successes of the
+/// whole cell so far); `done(index, record)` after each cell.
 pub fn run_cells(
     cells: &[GridCell],
     models: &mut Models,
     data: &EvalData,
     out: &mut Appender,
+    mut batching: Batching,
     progress: &mut dyn FnMut(usize, usize, usize, usize),
     done: &mut dyn FnMut(usize, &SweepRecord),
 ) -> Result<()> {
     for (i, c) in cells.iter().enumerate() {
         let wm = models.for_variant(c.config.variant)?;
-        let result = run_cell(&c.config, wm, data, &mut |s, b, k| progress(i, s, b, k))?;
+        let result = match &mut batching {
+            Batching::Whole => run_cell(&c.config, wm, data, &mut |s, b, k| progress(i, s, b, k))?,
+            Batching::Parts { chunk, parts } => run_in_parts(c, wm, data, *chunk, parts, &mut |s, b, k| progress(i, s, b, k))?,
+        };
         let rec = SweepRecord { key: c.key.clone(), preset: c.preset.clone(), result };
         out.append(&rec)?;
+        if let Batching::Parts { parts, .. } = &mut batching {
+            parts.forget(&c.key)?;
+        }
         done(i, &rec);
     }
     Ok(())
+}
+
+/// Runs the parts of cell `c` that `parts` lacks, keeping each as it ends, and merges them.
+fn run_in_parts(c: &GridCell, wm: &mut dyn WorldModel, data: &EvalData, chunk: usize, parts: &mut Parts, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+    if chunk == 0 {
+        return Err(Error::input("--chunk 0: a part needs at least one episode"));
+    }
+    if let Some(p) = parts.of(&c.key).iter().find(|p| p.result.config != c.config) {
+        return Err(Error::Format {
+            path: parts.path().display().to_string(),
+            detail: format!("the part of cell {} at episode {} was run with another config than the cell's", c.key, p.first),
+        });
+    }
+    let n = c.config.episodes;
+    let mut first = parts.covered(&c.key)?;
+    if first > n {
+        return Err(Error::Format { path: parts.path().display().to_string(), detail: format!("parts of cell {} cover {first} episodes, the cell has {n}", c.key) });
+    }
+    let mut before: usize = parts.of(&c.key).iter().map(|p| p.result.summary.successes).sum();
+    while first < n {
+        let end = (first + chunk).min(n);
+        let result = run_cell_part(&c.config, wm, data, first..end, &mut |s, b, k| progress(s, b, before + k))?;
+        before += result.summary.successes;
+        parts.append(Part { key: c.key.clone(), first, result })?;
+        first = end;
+    }
+    Ok(merge(&c.config, &parts.of(&c.key)))
 }

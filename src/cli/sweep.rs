@@ -268,17 +268,33 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     }
     let mut app = Appender::open(&out, &header, &resume)?;
     let n = todo.len();
-    let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len())?;
+    let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len(), chunk.is_some())?;
     let bar = ProgressBar::new(0);
     bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
     let t0 = std::time::Instant::now();
+    let mut part_done = |i: usize, p: &sweep::Part| {
+        watch.part_finished();
+        let sm = &p.result.summary;
+        let line = format!(
+            "[{}/{n}] {}: episodes {}..{} of {}: success {}/{}, {:.0} s",
+            i + 1,
+            p.key,
+            p.first,
+            p.first + sm.episodes,
+            todo[i].config.episodes,
+            sm.successes,
+            sm.episodes,
+            sm.wall_seconds
+        );
+        bar.suspend(|| println!("{line}"));
+    };
     sweep::run_cells(
         &todo,
         &mut models,
         &ds,
         &mut app,
         match chunk {
-            Some(chunk) => sweep::Batching::Parts { chunk, parts: &mut parts },
+            Some(chunk) => sweep::Batching::Parts { chunk, parts: &mut parts, part_done: &mut part_done },
             None => sweep::Batching::Whole,
         },
         &mut |i, step, budget, k| {

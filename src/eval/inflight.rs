@@ -74,6 +74,8 @@ struct State {
     total: usize,
     last_marker: Option<Instant>,
     host: String,
+    /// Cells run in parts (`--chunk`): an abandoned cell keeps its finished parts.
+    in_parts: bool,
 }
 
 impl State {
@@ -102,6 +104,7 @@ impl State {
         self.remove_marker();
         let name = signal_hook::low_level::signal_name(signal).unwrap_or("signal");
         let what = match &self.cell {
+            Some(c) if !self.writing && self.in_parts => format!("abandoned cell {} at step {}/{} of a part (its finished parts are kept; it resumes after them)", c.key, c.step, c.budget),
             Some(c) if !self.writing => format!("abandoned cell {} at step {}/{} (it reruns on resume)", c.key, c.step, c.budget),
             _ => "no cell in flight".to_string(),
         };
@@ -125,8 +128,8 @@ fn lock(s: &Mutex<State>) -> MutexGuard<'_, State> {
 
 impl Watch {
     /// Starts watching the sweep appending to `out`: `done` of `total` cells of `label`
-    /// (e.g. "shard 1/4") are finished.
-    pub fn start(out: &Path, label: &str, done: usize, total: usize) -> Result<Self> {
+    /// (e.g. "shard 1/4") are finished; `in_parts` when the cells run in parts.
+    pub fn start(out: &Path, label: &str, done: usize, total: usize, in_parts: bool) -> Result<Self> {
         let state = Arc::new(Mutex::new(State {
             out: out.to_path_buf(),
             marker: marker_path(out),
@@ -138,6 +141,7 @@ impl Watch {
             total,
             last_marker: None,
             host: host_name(),
+            in_parts,
         }));
         let mut signals = Signals::new([SIGTERM, SIGINT]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT handler: {e}")))?;
         let handle = signals.handle();
@@ -162,8 +166,21 @@ impl Watch {
         let new = s.cell.as_ref().is_none_or(|c| c.key != key);
         s.cell = Some(Cell { key: key.to_string(), step, budget });
         s.writing = step >= budget;
+        if let (false, Some(code)) = (s.writing, s.exit_after_write) {
+            s.exit(code - 128, code);
+        }
         if new || s.last_marker.is_none_or(|t| t.elapsed() >= MARKER_EVERY) {
             s.write_marker();
+        }
+    }
+
+    /// After a part of the cell in flight is on disk: a signal that came while it was being
+    /// written ends the run now.
+    pub fn part_finished(&self) {
+        let mut s = lock(&self.state);
+        s.writing = false;
+        if let Some(code) = s.exit_after_write {
+            s.exit(code - 128, code);
         }
     }
 

@@ -6,7 +6,7 @@
 //! results file per shard (`shard-{i}.jsonl`, appended to and resumed from like any sweep's),
 //! the marker of each shard's cell in flight (`shard-{i}.jsonl.inflight`) and `logs/`.
 use super::inflight::{read_marker, writer_alive, InFlight};
-use super::sweep::{read_results, Grid, GridCell};
+use super::sweep::{covered, parts_path, read_parts, read_results, Grid, GridCell};
 use crate::outfile::write_atomic;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -234,6 +234,8 @@ pub struct ShardState {
     pub flops_left: f64,
     /// The results file ends in a partial line (a killed write).
     pub partial_tail: u64,
+    /// Episodes of unfinished cells kept in the shard's parts file (`--chunk`), by cell key.
+    pub in_parts: Vec<(String, usize)>,
 }
 
 /// The state of every shard of the run in `dir`, from its plan, results files and markers.
@@ -264,6 +266,14 @@ pub fn status(dir: &Path) -> Result<(ShardPlan, Vec<ShardState>)> {
         // A marker whose writer is known dead is stale (a killed run): its cell is left to do.
         let flying = in_flight.as_ref().filter(|(_, alive)| *alive != Some(false)).map(|(m, _)| m.key.clone());
         let pending: Vec<&PlanCell> = sh.cells.iter().filter(|c| !done.contains(&c.key) && Some(&c.key) != flying.as_ref()).collect();
+        let parts = read_parts(&results)?;
+        let mut in_parts = Vec::new();
+        for c in sh.cells.iter().filter(|c| !done.contains(&c.key)) {
+            let n = covered(&parts, &c.key, &parts_path(&results))?;
+            if n > 0 {
+                in_parts.push((c.key.clone(), n));
+            }
+        }
         out.push(ShardState {
             index: i,
             results,
@@ -273,6 +283,7 @@ pub fn status(dir: &Path) -> Result<(ShardPlan, Vec<ShardState>)> {
             left: pending.len(),
             flops_left: pending.iter().map(|c| c.flops).sum(),
             partial_tail,
+            in_parts,
         });
     }
     Ok((plan, out))
@@ -294,19 +305,32 @@ pub fn status_table(plan: &ShardPlan, states: &[ShardState], now_unix: u64) -> S
     let _ = writeln!(s, "{:>5} {:>5} {:>5} {:>9} {:>5} {:>12}  cell in flight", "shard", "cells", "done", "in flight", "left", "work left");
     let (mut done, mut fly, mut left) = (0, 0, 0);
     for st in states {
+        let kept = |key: &str| st.in_parts.iter().find(|(k, _)| k == key).map(|(_, n)| *n);
         let (n, what) = match &st.in_flight {
             Some((m, alive)) => {
                 let age = now_unix.saturating_sub(m.updated);
-                let who = match alive {
-                    Some(true) => format!("pid {} on {}", m.pid, m.host),
-                    Some(false) => format!("pid {} on {} is gone: stale, the cell reruns", m.pid, m.host),
-                    None => format!("pid {} on {}", m.pid, m.host),
+                let rerun = match kept(&m.key) {
+                    Some(e) => format!("the cell resumes after its {e} episodes in parts"),
+                    None => "the cell reruns".to_string(),
                 };
-                (usize::from(*alive != Some(false)), format!("{} step {}/{}, updated {age} s ago ({who})", m.key, m.step, m.budget))
+                let who = match alive {
+                    Some(false) => format!("pid {} on {} is gone: stale, {rerun}", m.pid, m.host),
+                    _ => format!("pid {} on {}", m.pid, m.host),
+                };
+                let done_eps = match kept(&m.key) {
+                    Some(e) if *alive != Some(false) => format!(", {e} episodes done in parts"),
+                    _ => String::new(),
+                };
+                (usize::from(*alive != Some(false)), format!("{} step {}/{}{done_eps}, updated {age} s ago ({who})", m.key, m.step, m.budget))
             }
             None => (0, "-".to_string()),
         };
-        let tail = if st.partial_tail > 0 { format!("; the file ends in a partial line ({} bytes), cut on resume", st.partial_tail) } else { String::new() };
+        let waiting: Vec<String> =
+            st.in_parts.iter().filter(|(k, _)| st.in_flight.as_ref().is_none_or(|(m, _)| &m.key != k)).map(|(k, e)| format!("{k} has {e} episodes in parts")).collect();
+        let mut tail = if st.partial_tail > 0 { format!("; the file ends in a partial line ({} bytes), cut on resume", st.partial_tail) } else { String::new() };
+        if !waiting.is_empty() {
+            tail.push_str(&format!("; {}", waiting.join(", ")));
+        }
         let _ = writeln!(s, "{:>5} {:>5} {:>5} {:>9} {:>5} {:>12}  {what}{tail}", st.index, st.cells, st.done, n, st.left, flops_text(st.flops_left));
         done += st.done;
         fly += n;

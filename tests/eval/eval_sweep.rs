@@ -470,6 +470,19 @@ fn slurm_plans_shards_by_flops_and_sweep_status_reads_the_run_from_its_files() {
     assert_eq!(row(2), format!("2 {} 0 0 {}", n(2), n(2)), "{text}");
     let total = text.lines().find(|l| l.starts_with("total")).unwrap().split_whitespace().take(5).collect::<Vec<_>>().join(" ");
     assert_eq!(total, format!("total 12 {} 0 {}", n(0) + n(1), n(2)), "{text}");
+    // A cell of shard 2 with episodes in parts (its task was stopped inside it with --chunk).
+    let first2 = shards[2]["cells"][0]["key"].as_str().unwrap();
+    let shard0 = lines(&dir.join("shard-0.jsonl"));
+    let mut header: serde_json::Value = serde_json::from_str(&shard0[0]).unwrap();
+    header["format"] = "hilewm-sweep-parts".into();
+    let rec: serde_json::Value = serde_json::from_str(&shard0[1]).unwrap();
+    let part = serde_json::json!({ "key": first2, "first": 0, "result": rec["result"] });
+    let parts = dir.join("shard-2.jsonl.parts");
+    std::fs::write(&parts, format!("{header}\n{part}\n")).unwrap();
+    let (ok, text) = hilewm(&["sweep-status", d]);
+    let eps = rec["result"]["records"].as_array().unwrap().len();
+    assert!(ok && text.contains(&format!("{first2} has {eps} episodes in parts")), "{text}");
+    std::fs::remove_file(&parts).unwrap();
     // A plan belongs to its grid and shard count.
     let (ok, text) = run(2, &["--seeds", "5"]);
     assert!(!ok && text.contains("the plan is for grid"), "{text}");
@@ -621,4 +634,29 @@ fn a_cell_run_in_parts_resumes_from_its_last_part_and_records_what_a_whole_run_r
         }
         assert_eq!(wr["summary"]["successes"], cr["summary"]["successes"]);
     }
+
+    // SIGTERM inside a part: the run exits at once and keeps the parts before it; the rerun
+    // resumes after them.
+    let cut = s.dir.join("parts-sigterm.jsonl");
+    let cut_parts = s.dir.join("parts-sigterm.jsonl.parts");
+    let slow = args(&cut, &["--chunk", "1", "--shard", "0/2", "--set", "low.cem.samples=256", "--set", "low.cem.iterations=8"]);
+    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&slow).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let t = std::time::Instant::now();
+    while std::fs::read_to_string(&cut_parts).map_or(0, |p| p.lines().count()) < 2 {
+        assert!(t.elapsed().as_secs() < 300, "no part finished");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(143) && err.contains("its finished parts are kept"), "{err}");
+    let kept = lines(&cut_parts).len() - 1;
+    assert!((1..5).contains(&kept) && lines(&cut).len() == 1, "{kept} parts kept");
+    let (ok, text) = run(&slow);
+    assert!(ok && text.contains(&format!("episodes {kept}..{} of 5", kept + 1)), "{text}");
+    assert!(!cut_parts.exists());
+    let rec: serde_json::Value = serde_json::from_str(&lines(&cut)[1]).unwrap();
+    assert_eq!(rec["result"]["summary"]["parts"], 5);
+    let eps: Vec<u64> = rec["result"]["records"].as_array().unwrap().iter().map(|e| e["episode"].as_u64().unwrap()).collect();
+    assert_eq!(eps, vec![0, 1, 2, 3, 4]);
 }

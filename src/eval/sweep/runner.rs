@@ -49,10 +49,10 @@ pub fn check_all(cells: &[GridCell], models: &mut Models, data: &EvalData) -> Re
 }
 
 /// How a sweep runs its cells: each as one batch, or in parts of at most `chunk` episodes
-/// kept in `parts` as they finish.
+/// kept in `parts` as they finish, `part_done(cell index, part)` after each is on disk.
 pub enum Batching<'a> {
     Whole,
-    Parts { chunk: usize, parts: &'a mut Parts },
+    Parts { chunk: usize, parts: &'a mut Parts, part_done: &'a mut dyn FnMut(usize, &Part) },
 }
 
 /// Runs `cells` in order, appending each record as it finishes.
@@ -71,7 +71,7 @@ pub fn run_cells(
         let wm = models.for_variant(c.config.variant)?;
         let result = match &mut batching {
             Batching::Whole => run_cell(&c.config, wm, data, &mut |s, b, k| progress(i, s, b, k))?,
-            Batching::Parts { chunk, parts } => run_in_parts(c, wm, data, *chunk, parts, &mut |s, b, k| progress(i, s, b, k))?,
+            Batching::Parts { chunk, parts, part_done } => run_in_parts(c, wm, data, *chunk, parts, &mut |s, b, k| progress(i, s, b, k), &mut |p| part_done(i, p))?,
         };
         let rec = SweepRecord { key: c.key.clone(), preset: c.preset.clone(), result };
         out.append(&rec)?;
@@ -84,7 +84,15 @@ pub fn run_cells(
 }
 
 /// Runs the parts of cell `c` that `parts` lacks, keeping each as it ends, and merges them.
-fn run_in_parts(c: &GridCell, wm: &mut dyn WorldModel, data: &EvalData, chunk: usize, parts: &mut Parts, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
+fn run_in_parts(
+    c: &GridCell,
+    wm: &mut dyn WorldModel,
+    data: &EvalData,
+    chunk: usize,
+    parts: &mut Parts,
+    progress: &mut dyn FnMut(usize, usize, usize),
+    part_done: &mut dyn FnMut(&Part),
+) -> Result<CellResult> {
     if chunk == 0 {
         return Err(Error::input("--chunk 0: a part needs at least one episode"));
     }
@@ -104,7 +112,9 @@ fn run_in_parts(c: &GridCell, wm: &mut dyn WorldModel, data: &EvalData, chunk: u
         let end = (first + chunk).min(n);
         let result = run_cell_part(&c.config, wm, data, first..end, &mut |s, b, k| progress(s, b, before + k))?;
         before += result.summary.successes;
-        parts.append(Part { key: c.key.clone(), first, result })?;
+        let part = Part { key: c.key.clone(), first, result };
+        parts.append(part.clone())?;
+        part_done(&part);
         first = end;
     }
     Ok(merge(&c.config, &parts.of(&c.key)))

@@ -171,6 +171,28 @@ fn changed_fields_are_listed_and_rows_split_by_config() {
 }
 
 #[test]
+fn a_configuration_run_at_two_episode_counts_is_best_by_its_larger_run() {
+    // Flat d = 50 at 20 episodes (45 %) and at 50 (36 %), and another flat config (40 %): the
+    // 50-episode row stands for its configuration, and the other config beats it.
+    let mut other = record("pusht-d50-flat-h5-r5", Variant::Flat, 42, 50, 20);
+    other.result.config.low.cem.samples = 64;
+    other.key = cell_key(&other.result.config);
+    let recs = vec![record("pusht-d50-flat-h5-r5", Variant::Flat, 42, 20, 9), record("pusht-d50-flat-h5-r5", Variant::Flat, 42, 50, 18), other];
+    let m = merge(&[file("a.jsonl", recs.clone())]);
+    let rs = rows(&m.records);
+    assert_eq!(rs.len(), 3);
+    let b = report::best(&rs);
+    assert_eq!(b.len(), 1);
+    let top = b.values().next().unwrap().0;
+    assert_eq!((top.episodes, top.changes.as_str()), (50, "low.cem.samples=64"));
+    // Without it, the 50-episode row, not the luckier 20-episode one.
+    let m = merge(&[file("a.jsonl", recs[..2].to_vec())]);
+    let rs = rows(&m.records);
+    let top = report::best(&rs).values().next().unwrap().0;
+    assert_eq!((top.episodes, top.successes), (50, 18));
+}
+
+#[test]
 fn merge_drops_duplicate_cells_and_notes_them() {
     let r = record("pusht-d25", Variant::Hilewm, 42, 4, 1);
     let mut other = r.clone();

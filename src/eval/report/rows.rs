@@ -162,13 +162,19 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
     out.into_iter().map(|(_, r)| r).collect()
 }
 
-/// Per method and offset, the row with the highest mean (ties: the first in table order),
-/// and the best paper number among that method's rows at that offset.
+/// Per method and offset, the configuration with the highest mean (ties: the first in table
+/// order), and the best paper number among that method's rows at that offset. A configuration
+/// that ran at several episode counts (rows alike but for the episodes) is its row with the
+/// most episodes: the estimate of the same thing with the least noise, not the luckiest.
 pub fn best(rows: &[Row]) -> BTreeMap<(usize, usize), (&Row, Option<f64>)> {
+    fn fullest<'a>(rows: &'a [Row], r: &'a Row) -> &'a Row {
+        let alike = |a: &Row| (a.rank, a.d, &a.preset, &a.config, &a.changes) == (r.rank, r.d, &r.preset, &r.config, &r.changes);
+        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.episodes > m.episodes { o } else { m })
+    }
     let mut out: BTreeMap<(usize, usize), (&Row, Option<f64>)> = BTreeMap::new();
     for r in rows {
-        let e = out.entry((r.rank, r.d)).or_insert((r, r.paper));
-        if r.mean > e.0.mean {
+        let e = out.entry((r.rank, r.d)).or_insert((fullest(rows, r), r.paper));
+        if r.mean > e.0.mean && std::ptr::eq(fullest(rows, r), r) {
             e.0 = r;
         }
         e.1 = match (e.1, r.paper) {

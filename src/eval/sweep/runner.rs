@@ -107,7 +107,7 @@ fn run_in_parts(
     if first > n {
         return Err(Error::Format { path: parts.path().display().to_string(), detail: format!("parts of cell {} cover {first} episodes, the cell has {n}", c.key) });
     }
-    let mut before: usize = parts.of(&c.key).iter().map(|p| p.result.summary.successes).sum();
+    let mut before = parts.of(&c.key).iter().flat_map(|p| &p.result.records).filter(|r| r.success).count();
     while first < n {
         let end = (first + chunk).min(n);
         let result = run_cell_part(&c.config, wm, data, first..end, &mut |s, b, k| progress(s, b, before + k))?;

@@ -2,7 +2,7 @@
 //! N, each kept as it finishes in a parts file beside the results file (`OUT.parts`, the
 //! results file's layout with its own format name). An interrupted cell therefore resumes
 //! from its last finished part, not from its start, which is what lets a cell longer than a
-//! sitting or a cluster time limit finish. When the last part ends, the merged record is
+//! machine's lease or a cluster time limit finish. When the last part ends, the merged record is
 //! appended to the results file, then the cell's parts are dropped; a run killed between the
 //! two finds the cell done and drops them then.
 //!

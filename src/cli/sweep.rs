@@ -109,6 +109,10 @@ pub struct ReportArgs {
     /// Pixels per side of each GIF panel.
     #[arg(long, default_value_t = 192)]
     pub video_size: usize,
+    /// Keep a --video GIF already in --out-dir (its name holds the cell key, whose hash covers
+    /// the cell's config) when its size is --video-size, instead of re-running the episode.
+    #[arg(long)]
+    pub keep_videos: bool,
     #[command(flatten)]
     pub engine: EngineArgs,
 }
@@ -358,7 +362,7 @@ fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::co
 
 /// `hilewm report`: the report files of merged results files, and GIFs of chosen episodes.
 fn report_cmd(a: ReportArgs) -> Result<()> {
-    let ReportArgs { results, out_dir, video, picture, weights, flat_weights, data, video_size, engine } = a;
+    let ReportArgs { results, out_dir, video, picture, weights, flat_weights, data, video_size, keep_videos, engine } = a;
     let (weights, flat_weights) = shipped_models(weights, flat_weights);
     let files = results.iter().map(|p| sweep::read_results(p)).collect::<hilewm::Result<Vec<_>>>()?;
     report::check_mergeable(&files)?;
@@ -395,6 +399,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
         println!("{}", f.text);
     }
     println!("wrote {} to {}", report_files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), out_dir.display());
+    let picks = if keep_videos { without_kept_videos(&m, picks, &out_dir, video_size) } else { picks };
     if !picks.is_empty() {
         let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
         let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
@@ -434,6 +439,29 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The --video picks whose GIF is not yet in `out_dir` at the panel size `size` (a re-run
+/// episode is several minutes of planning; a kept GIF is named on the output).
+fn without_kept_videos(m: &Merged, picks: Vec<(usize, Vec<usize>)>, out_dir: &Path, size: usize) -> Vec<(usize, Vec<usize>)> {
+    let (w, h) = video::gif_size(size);
+    picks
+        .into_iter()
+        .filter_map(|(i, eps)| {
+            let run: Vec<usize> = eps
+                .into_iter()
+                .filter(|e| {
+                    let p = out_dir.join(format!("{}-ep{e}.gif", m.records[i].key));
+                    let kept = image::image_dimensions(&p).is_ok_and(|d| d == (w as u32, h as u32));
+                    if kept {
+                        println!("{}: kept (already in --out-dir at --video-size {size})", p.display());
+                    }
+                    !kept
+                })
+                .collect();
+            (!run.is_empty()).then_some((i, run))
+        })
+        .collect()
 }
 
 /// `hilewm diagnose`: the high-level forecast errors on dataset trajectories.

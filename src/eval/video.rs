@@ -80,12 +80,20 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
         .collect())
 }
 
+/// The frame around and between a GIF's two panels, in pixels.
+const BORDER: usize = 4;
+
+/// Width and height of the GIF `write_gif` writes for panels of `size` pixels.
+pub fn gif_size(size: usize) -> (usize, usize) {
+    (2 * size + 3 * BORDER, size + 2 * BORDER)
+}
+
 /// Writes a trace as a GIF at 10 frames per second (the env's rate): the scene on the left,
 /// the goal on the right, framed grey until the success test first passes, then green.
 pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
     let r = Renderer::new(size)?;
     let goal = r.render(&trace.goal);
-    let (w, h, border) = (2 * size + 3 * 4, size + 2 * 4, 4usize);
+    let ((w, h), border) = (gif_size(size), BORDER);
     // Encoded in memory (the trailer is written when the encoder drops), then written whole.
     let mut bytes = Vec::new();
     let gif_err = |e: image::ImageError| Error::Format { path: path.display().to_string(), detail: format!("GIF encoding: {e}") };

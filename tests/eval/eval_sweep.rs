@@ -150,6 +150,22 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     assert_eq!(gif_frames(&gifs[0]), 101, "start + budget 2 d = 100 steps");
     let (w, h) = image::image_dimensions(&gifs[0]).unwrap();
     assert_eq!((w, h), (2 * 48 + 12, 48 + 8));
+    // --keep-videos re-runs only the GIFs not there at the asked size.
+    let before = std::fs::read(&gifs[0]).unwrap();
+    let keep = |size: &str| {
+        hilewm(&[
+            "report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "pusht-d50-staged/hilewm-c/123:0,2,1", "--video-size", size,
+            "--weights", &s.model, "--dataset", &s.dataset, "--threads", "2", "--keep-videos",
+        ])
+    };
+    let (ok, text) = keep("48");
+    assert!(ok, "{text}");
+    assert_eq!((text.matches("kept (already in --out-dir").count(), text.matches("(as recorded)").count()), (2, 1), "{text}");
+    assert!(text.contains("-ep1.gif: first success"), "{text}");
+    assert_eq!(std::fs::read(&gifs[0]).unwrap(), before);
+    let (ok, text) = keep("40");
+    assert!(ok && !text.contains("kept (") && text.matches("(as recorded)").count() == 3, "{text}");
+    assert_eq!(image::image_dimensions(&gifs[0]).unwrap(), (2 * 40 + 12, 40 + 8));
     let (ok, text) = hilewm(&["report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "hilewm:0"]);
     assert!(!ok && text.contains("matches"), "{text}");
 }

@@ -380,7 +380,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     let mut media = report::Media::default();
     for (i, eps) in &picks {
         for e in eps {
-            let file = format!("{}-ep{e}.gif", m.records[*i].key);
+            let file = video::gif_name(&m.records[*i].key, *e);
             gifs.push(file.clone());
             media.gifs.push((file, *i, *e));
         }
@@ -420,7 +420,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
             let wm = models.for_variant(rec.result.config.variant)?;
             let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
             for t in traces {
-                let p = out_dir.join(format!("{}-ep{}.gif", rec.key, t.episode));
+                let p = out_dir.join(video::gif_name(&rec.key, t.episode));
                 video::write_gif(&p, &t, video_size)?;
                 let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
                 let same = match was {
@@ -451,7 +451,7 @@ fn without_kept_videos(m: &Merged, picks: Vec<(usize, Vec<usize>)>, out_dir: &Pa
             let run: Vec<usize> = eps
                 .into_iter()
                 .filter(|e| {
-                    let p = out_dir.join(format!("{}-ep{e}.gif", m.records[i].key));
+                    let p = out_dir.join(video::gif_name(&m.records[i].key, *e));
                     let kept = image::image_dimensions(&p).is_ok_and(|d| d == (w as u32, h as u32));
                     if kept {
                         println!("{}: kept (already in --out-dir at --video-size {size})", p.display());

@@ -80,6 +80,12 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
         .collect())
 }
 
+/// The file name of a cell's episode GIF in the report directory: the report links it, and
+/// `--keep-videos` finds it, by this name.
+pub fn gif_name(key: &str, episode: usize) -> String {
+    format!("{key}-ep{episode}.gif")
+}
+
 /// The frame around and between a GIF's two panels, in pixels.
 const BORDER: usize = 4;
 

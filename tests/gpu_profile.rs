@@ -4,13 +4,25 @@ use gpu_support::*;
 use hilewm::backend::gpu::kernels::*;
 use hilewm::backend::gpu::program::ProgramBuilder;
 
+/// True (after a loud SKIPPED line) when the adapter has no timestamp queries; a failure instead
+/// under HILEWM_REQUIRE_GPU=1, where every GPU test must run (lavapipe has them).
+fn no_timestamps(ctx: &hilewm::backend::gpu::GpuContext, test: &str) -> bool {
+    if ctx.dev.has_timestamps() {
+        return false;
+    }
+    let label = ctx.dev.summary.label();
+    assert!(std::env::var(hilewm::backend::gpu::REQUIRE_GPU_ENV).as_deref() != Ok("1"), "{test}: adapter {label} has no timestamp queries");
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "\n*** SKIPPED GPU TEST {test}: adapter {label} has no timestamp queries ***");
+    true
+}
+
 #[test]
 fn profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace() {
     let Some(ctx) = gpu("profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace") else { return };
-    if !ctx.dev.has_timestamps() {
+    if no_timestamps(&ctx, "profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace") {
         let e = ctx.set_profiling(true).unwrap_err().to_string();
         assert!(e.contains("timestamp"), "{e}");
-        eprintln!("*** SKIPPED profiler timing check: {} has no timestamp queries ***", ctx.dev.summary.label());
         return;
     }
     let mut r = rng(1);
@@ -40,7 +52,7 @@ fn profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace() {
 #[test]
 fn profiler_trace_is_chrome_json() {
     let Some(ctx) = gpu("profiler_trace_is_chrome_json") else { return };
-    if !ctx.dev.has_timestamps() {
+    if no_timestamps(&ctx, "profiler_trace_is_chrome_json") {
         return;
     }
     let p = hilewm::backend::gpu::profile::Profiler::new(&ctx.dev.queue);

@@ -48,6 +48,7 @@ pub fn usable_threads(requested: usize) -> (usize, Option<String>) {
 impl CpuBackend {
     /// `threads` 0 = all cores.
     pub fn new(weights: &LoadedWeights, threads: usize) -> Result<Self> {
+        crate::model::cpu_path::check()?;
         Self::from_model(Model::new(weights), threads)
     }
 
@@ -55,6 +56,7 @@ impl CpuBackend {
     /// the refusal of `cpu_precision::check`).
     pub fn with_precision(weights: &LoadedWeights, threads: usize, precision: Precision) -> Result<Self> {
         cpu_precision::check(precision, Bf16Support::detect())?;
+        crate::model::cpu_path::check()?;
         let mut backend = Self::from_model(Model::new_with(weights, cpu_precision::operands(precision)), threads)?;
         backend.precision = precision;
         Ok(backend)

@@ -22,7 +22,8 @@ pub enum Level {
 
 #[derive(Subcommand)]
 pub enum GpuCmd {
-    /// Print every GPU adapter wgpu sees (WGPU_BACKEND filters) and the one hilewm would use.
+    /// Print the CPU backend's kernel path, every GPU adapter wgpu sees (WGPU_BACKEND filters)
+    /// and the one hilewm would use.
     Info {
         /// Force an adapter by name substring of "name (backend)" (else HILEWM_ADAPTER).
         #[arg(long)]
@@ -192,6 +193,11 @@ fn parity(a: ParityArgs) -> Result<()> {
 }
 
 fn info(adapter: Option<String>) -> Result<()> {
+    use hilewm::model::cpu_path;
+    cpu_path::check()?;
+    let how = if std::env::var(cpu_path::PATH_ENV).is_ok() { "forced by HILEWM_CPU_PATH" } else { "the best this CPU runs" };
+    println!("CPU: {}; f32 kernel path {} ({how}: {})", cpu_path::cpu_summary(), cpu_path::path().name(), cpu_path::path().describe());
+    println!("{}", cpu_path::paths_summary());
     let all = list_adapters();
     println!("WGPU_BACKEND={}", std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "(unset: all backends)".into()));
     println!("adapters seen: {}", all.len());

@@ -5,12 +5,20 @@
 //! Why not a library: the predictor's products are short and wide (a few hundred rows,
 //! K = 192 for qkv / fc1 / adaLN), where general-purpose GEMMs spend a tenth of their time
 //! re-packing W on every call and, in matrixmultiply's case, use 256-bit vectors only. Packing
-//! W once at load into column panels and running a 12 x 32 AVX-512 microkernel straight on the
-//! row-major activations removes both. Machines without AVX-512 keep matrixmultiply
-//! (`Linear` decides; see `available`).
+//! W once at load into column panels and running a register-blocked microkernel straight on the
+//! row-major activations removes both.
 //!
 //! Each output element is one FMA chain over k in order, so a row's result does not depend on
-//! how many rows are computed with it (the exact-savings tests rely on that).
+//! how many rows are computed with it (the exact-savings tests rely on that), nor on which
+//! microkernel runs it: the AVX-512, AVX2 + FMA and portable kernels (`cpu_path`) give the same
+//! bits.
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx512;
+mod portable;
+
+use super::cpu_path::{self, CpuPath};
 
 /// Columns per packed panel: two 16-lane vectors.
 pub const NR: usize = 32;
@@ -45,28 +53,9 @@ impl PackedW {
     }
 }
 
-/// Whether linear layers use the packed kernel: the CPU is x86-64 with AVX-512F and the
-/// environment does not say `HILEWM_GEMM=matrixmultiply` (to compare both on one machine).
-/// Decided once per process.
-pub fn available() -> bool {
-    static USE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *USE.get_or_init(|| {
-        let forced_off = std::env::var("HILEWM_GEMM").is_ok_and(|v| v == "matrixmultiply");
-        #[cfg(target_arch = "x86_64")]
-        let cpu = std::is_x86_feature_detected!("avx512f");
-        #[cfg(not(target_arch = "x86_64"))]
-        let cpu = false;
-        cpu && !forced_off
-    })
-}
-
 /// The GEMM the linear layers use, for benchmark reports.
 pub fn library() -> &'static str {
-    if available() {
-        "packed AVX-512 (hilewm)"
-    } else {
-        "matrixmultiply"
-    }
+    cpu_path::path().describe()
 }
 
 /// Calls `kernel::<R>(args)` with R = `rows` (1 to MR): the microkernels are const generic in
@@ -105,14 +94,17 @@ pub(crate) fn blocks(rows: usize, row_bytes: usize, p0: usize, p1: usize, mut f:
     }
 }
 
-/// Output columns of panels `[p0, p1)` for `rows` rows.
+/// Output columns of panels `[p0, p1)` for `rows` rows, on `path` (the process's
+/// `cpu_path::path()`; tests compare the paths in one process).
 ///
 /// # Safety
-/// `available()` is true; `x` holds `rows` rows of `w.k` floats at stride `x_stride`; `out`
-/// holds `rows` rows at stride `out_stride` covering the columns of the panels (clipped at
-/// `w.n`); `bias`, when given, has `w.n` entries; no other thread writes those columns.
+/// `path` is packed and runs on this CPU (`CpuPath::runs_here`); `x` holds `rows` rows of
+/// `w.k` floats at stride `x_stride`; `out` holds `rows` rows at stride `out_stride` covering the
+/// columns of the panels (clipped at `w.n`); `bias`, when given, has `w.n` entries; no other
+/// thread writes those columns.
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn gemm_panels(
+    path: CpuPath,
     x: *const f32,
     rows: usize,
     x_stride: usize,
@@ -124,35 +116,32 @@ pub unsafe fn gemm_panels(
     p0: usize,
     p1: usize,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        debug_assert!(available());
-        let accumulate = beta != 0.0;
-        debug_assert!(beta == 0.0 || beta == 1.0, "beta is 0 (overwrite) or 1 (accumulate)");
-        let k = w.k;
-        // Each weight panel is read once per row chunk (from L3 the first time: a layer's W is
-        // evicted by the other layers') and then from L1/L2.
-        blocks(rows, 4 * k, p0, p1, |p, r0, mr| {
-            let col = p * NR;
-            let a = Args {
-                x: x.add(r0 * x_stride),
-                xs: x_stride,
-                k,
-                b: w.data.as_ptr().add(p * k * NR),
-                bias: bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col)),
-                accumulate,
-                out: out.add(r0 * out_stride + col),
-                os: out_stride,
-                ncols: NR.min(w.n - col),
-            };
-            for_rows!(mr, avx512::kernel, a);
-        });
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (x, rows, x_stride, w, bias, beta, out, out_stride, p0, p1);
-        unreachable!("the packed GEMM is only available on x86-64");
-    }
+    debug_assert!(path.packed() && path.runs_here());
+    debug_assert!(beta == 0.0 || beta == 1.0, "beta is 0 (overwrite) or 1 (accumulate)");
+    let k = w.k;
+    // Each weight panel is read once per row chunk (from L3 the first time: a layer's W is
+    // evicted by the other layers') and then from L1/L2.
+    blocks(rows, 4 * k, p0, p1, |p, r0, mr| {
+        let col = p * NR;
+        let a = Args {
+            x: x.add(r0 * x_stride),
+            xs: x_stride,
+            k,
+            b: w.data.as_ptr().add(p * k * NR),
+            bias: bias.map_or(std::ptr::null(), |v| v.as_ptr().add(col)),
+            accumulate: beta != 0.0,
+            out: out.add(r0 * out_stride + col),
+            os: out_stride,
+            ncols: NR.min(w.n - col),
+        };
+        match path {
+            #[cfg(target_arch = "x86_64")]
+            CpuPath::Avx512 => for_rows!(mr, avx512::kernel, a),
+            #[cfg(target_arch = "x86_64")]
+            CpuPath::Avx2 => avx2::block(a, mr),
+            _ => portable::block(a, mr),
+        }
+    });
 }
 
 /// One microkernel call: `R` rows x one panel.
@@ -169,80 +158,6 @@ struct Args {
     ncols: usize,
 }
 
-#[cfg(target_arch = "x86_64")]
-pub(crate) mod avx512 {
-    use super::{Args, NR};
-    use std::arch::x86_64::*;
-
-    /// The lane masks of the two 16-column halves of a panel with `ncols` live columns.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) fn masks(ncols: usize) -> (__mmask16, __mmask16) {
-        let lo = if ncols >= 16 { 0xffff } else { ((1u32 << ncols) - 1) as __mmask16 };
-        let hi = if ncols >= NR { 0xffff } else if ncols > 16 { ((1u32 << (ncols - 16)) - 1) as __mmask16 } else { 0 };
-        (lo, hi)
-    }
-
-    /// The accumulators' start: the bias (or 0), plus the old output when accumulating.
-    ///
-    /// # Safety
-    /// `bias` (unless null) and `R` rows of `out` at stride `os` cover the masked columns.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) unsafe fn start<const R: usize>(bias: *const f32, accumulate: bool, out: *const f32, os: usize, (lo, hi): (__mmask16, __mmask16)) -> ([__m512; R], [__m512; R]) {
-        let mut acc0 = [_mm512_setzero_ps(); R];
-        let mut acc1 = [_mm512_setzero_ps(); R];
-        if !bias.is_null() {
-            let (b0, b1) = (_mm512_maskz_loadu_ps(lo, bias), _mm512_maskz_loadu_ps(hi, bias.add(16)));
-            for r in 0..R {
-                acc0[r] = b0;
-                acc1[r] = b1;
-            }
-        }
-        if accumulate {
-            for r in 0..R {
-                let o = out.add(r * os);
-                acc0[r] = _mm512_add_ps(acc0[r], _mm512_maskz_loadu_ps(lo, o));
-                acc1[r] = _mm512_add_ps(acc1[r], _mm512_maskz_loadu_ps(hi, o.add(16)));
-            }
-        }
-        (acc0, acc1)
-    }
-
-    /// Writes the accumulators' live columns to `R` rows of `out`.
-    ///
-    /// # Safety
-    /// `R` rows of `out` at stride `os` cover the masked columns.
-    #[target_feature(enable = "avx512f")]
-    #[inline]
-    pub(crate) unsafe fn finish<const R: usize>(acc0: &[__m512; R], acc1: &[__m512; R], out: *mut f32, os: usize, (lo, hi): (__mmask16, __mmask16)) {
-        for r in 0..R {
-            let o = out.add(r * os);
-            _mm512_mask_storeu_ps(o, lo, acc0[r]);
-            _mm512_mask_storeu_ps(o.add(16), hi, acc1[r]);
-        }
-    }
-
-    /// `R` rows x 32 columns, accumulators in registers for the whole K.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn kernel<const R: usize>(a: Args) {
-        let m = masks(a.ncols);
-        let (mut acc0, mut acc1) = start::<R>(a.bias, a.accumulate, a.out, a.os, m);
-        let mut b = a.b;
-        for kk in 0..a.k {
-            let b0 = _mm512_loadu_ps(b);
-            let b1 = _mm512_loadu_ps(b.add(16));
-            for r in 0..R {
-                let v = _mm512_set1_ps(*a.x.add(r * a.xs + kk));
-                acc0[r] = _mm512_fmadd_ps(v, b0, acc0[r]);
-                acc1[r] = _mm512_fmadd_ps(v, b1, acc1[r]);
-            }
-            b = b.add(NR);
-        }
-        finish(&acc0, &acc1, a.out, a.os, m);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -257,29 +172,58 @@ mod tests {
             .collect()
     }
 
+    /// The reference chain written out here, independently of the portable kernel.
+    fn chain(x: &[f32], rows: usize, w: &[f32], n: usize, k: usize, bias: Option<&[f32]>, init: Option<&[f32]>) -> Vec<f32> {
+        (0..rows * n)
+            .map(|i| {
+                let (r, c) = (i / n, i % n);
+                let start = bias.map_or(0.0, |b| b[c]);
+                let start = init.map_or(start, |o| start + o[i]);
+                (0..k).fold(start, |acc, kk| x[r * k + kk].mul_add(w[c * k + kk], acc))
+            })
+            .collect()
+    }
+
+    /// Every packed path this CPU runs, on shapes that are not multiples of the kernels' 6 / 12
+    /// rows or 8 / 16 / 32 columns, with strided rows: within 1e-5 of the f64 sum, bit for bit
+    /// the reference chain, and no write outside the output's columns.
     #[test]
-    fn matches_naive_on_ragged_shapes() {
-        if !available() {
-            return;
-        }
+    fn every_path_is_the_reference_chain_bit_for_bit() {
         let mut seed = 1u32;
         let mut rnd = || {
             seed = seed.wrapping_mul(1664525).wrapping_add(1013904223);
             (seed >> 8) as f32 / (1u32 << 24) as f32 - 0.5
         };
-        for &(rows, k, n) in &[(1, 1, 1), (13, 7, 33), (25, 64, 48), (12, 192, 64), (5, 3, 17), (37, 40, 96)] {
-            let x: Vec<f32> = (0..rows * k).map(|_| rnd()).collect();
+        let paths = cpu_path::testable_paths("the GEMM kernel test");
+        let shapes = [(1, 1, 1), (13, 7, 33), (25, 64, 48), (12, 192, 64), (5, 3, 17), (37, 40, 96), (7, 9, 15), (6, 5, 16), (11, 2, 31), (19, 33, 65), (2, 192, 8)];
+        for &(rows, k, n) in &shapes {
+            let (xs, os) = (k + 3, n + 5);
+            let x: Vec<f32> = (0..rows * xs).map(|_| rnd()).collect();
+            let xd: Vec<f32> = (0..rows * k).map(|i| x[i / k * xs + i % k]).collect();
             let w: Vec<f32> = (0..n * k).map(|_| rnd()).collect();
             let bias: Vec<f32> = (0..n).map(|_| rnd()).collect();
             let init: Vec<f32> = (0..rows * n).map(|_| rnd()).collect();
             let pw = PackedW::pack(&w, n, k);
             for (b, beta) in [(None, 0.0f32), (Some(&bias[..]), 0.0), (Some(&bias[..]), 1.0), (None, 1.0)] {
-                let mut out = init.clone();
-                unsafe { gemm_panels(x.as_ptr(), rows, k, &pw, b, beta, out.as_mut_ptr(), n, 0, pw.panels()) };
+                let acc = (beta == 1.0).then_some(&init[..]);
+                let want = chain(&xd, rows, &w, n, k, b, acc);
                 let zero = vec![0.0; rows * n];
-                let want = naive(&x, rows, &w, n, k, b, if beta == 0.0 { &zero } else { &init });
-                for (g, e) in out.iter().zip(&want) {
-                    assert!((g - e).abs() <= 1e-5 * (1.0 + e.abs()), "{rows}x{k}x{n}: {g} vs {e}");
+                let exact = naive(&xd, rows, &w, n, k, b, acc.unwrap_or(&zero));
+                for &path in &paths {
+                    let sentinel = 7.25f32;
+                    let mut out = vec![sentinel; rows * os];
+                    for i in 0..rows * n {
+                        out[i / n * os + i % n] = init[i];
+                    }
+                    unsafe { gemm_panels(path, x.as_ptr(), rows, xs, &pw, b, beta, out.as_mut_ptr(), os, 0, pw.panels()) };
+                    for i in 0..rows * n {
+                        let (g, e) = (out[i / n * os + i % n], want[i]);
+                        assert_eq!(g.to_bits(), e.to_bits(), "{}: {rows}x{k}x{n} beta {beta} bias {}: element {i} {g} vs {e}", path.name(), b.is_some());
+                        assert!((g - exact[i]).abs() <= 1e-5 * (1.0 + exact[i].abs()), "{rows}x{k}x{n}: {g} vs f64 {}", exact[i]);
+                    }
+                    for r in 0..rows {
+                        assert!(out[r * os + n..(r + 1) * os].iter().all(|v| *v == sentinel), "{}: {rows}x{k}x{n} wrote past column {n}", path.name());
+                    }
                 }
             }
         }

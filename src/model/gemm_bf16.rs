@@ -35,16 +35,20 @@ pub fn available() -> bool {
     *USE.get_or_init(|| cpu_has_avx512_bf16() && !std::env::var(BF16_ENV).is_ok_and(|v| v == "off"))
 }
 
+/// For test suites: whether the bf16 kernel runs in this process; if not, the skip is reported
+/// (or fails under `HILEWM_REQUIRE_CPU_FEATURES=avx512_bf16`, see `cpu_path::skip_unless_required`).
+pub fn test_can_run(what: &str) -> bool {
+    if available() {
+        return true;
+    }
+    let why = if cpu_has_avx512_bf16() { format!("{BF16_ENV}=off turned the kernel off") } else { super::cpu_path::lacking() };
+    super::cpu_path::skip_unless_required("avx512_bf16", what, &why);
+    false
+}
+
 /// The CPU's own answer, whatever the environment says.
 pub fn cpu_has_avx512_bf16() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512vl") && std::is_x86_feature_detected!("avx512bf16")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    ["avx512f", "avx512vl", "avx512bf16"].into_iter().all(super::cpu_path::cpu_has)
 }
 
 /// f32 -> bf16 bits, to nearest with ties to even (what `vcvtneps2bf16` does), NaN kept a NaN.
@@ -274,10 +278,7 @@ mod tests {
 
     #[test]
     fn matches_the_rounded_f64_product_on_ragged_shapes() {
-        if !available() {
-            // Written past the harness's capture: a run without the kernel says so.
-            use std::io::Write;
-            let _ = writeln!(std::io::stderr(), "\n*** SKIPPED bf16 GEMM test: this CPU lacks AVX512-BF16 (or {BF16_ENV}=off) ***");
+        if !test_can_run("the bf16 GEMM kernel test") {
             return;
         }
         let mut seed = 1u32;

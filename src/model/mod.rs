@@ -7,6 +7,7 @@ mod simd;
 pub mod cnn;
 pub mod config;
 pub mod constants;
+pub mod cpu_path;
 pub mod decoder;
 pub mod embedder;
 pub mod gemm;

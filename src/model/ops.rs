@@ -1,6 +1,7 @@
 //! Dense building blocks of the reference math, single-threaded: callers parallelise over
 //! independent row blocks (images, candidate chunks), which keeps every GEMM large and
 //! free of synchronisation.
+use super::cpu_path;
 use super::gemm::{self, PackedW};
 use super::gemm_bf16::{self, Operands, PackedBf16};
 use crate::tensor::Tensor;
@@ -19,7 +20,7 @@ pub struct Linear {
 /// Which GEMM a Linear runs, with W packed for it.
 #[derive(Clone, Debug)]
 enum Packed {
-    /// matrixmultiply on the f32 W (CPUs without AVX-512).
+    /// matrixmultiply on the f32 W (`CpuPath::Matrixmultiply`).
     Library,
     F32(PackedW),
     Bf16(PackedBf16),
@@ -46,7 +47,7 @@ impl Linear {
                 assert!(gemm_bf16::available(), "bf16 operands on a CPU without the bf16 kernel");
                 Packed::Bf16(PackedBf16::pack(&w, dout, din))
             }
-            Operands::F32 if gemm::available() => Packed::F32(PackedW::pack(&w, dout, din)),
+            Operands::F32 if cpu_path::path().packed() => Packed::F32(PackedW::pack(&w, dout, din)),
             Operands::F32 => Packed::Library,
         };
         Linear { w, b, din, dout, packed }
@@ -110,7 +111,7 @@ impl Linear {
             // bf16 Linear exists only where its kernel runs (`from_parts_with`).
             unsafe {
                 match &self.packed {
-                    Packed::F32(p) => gemm::gemm_panels(x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
+                    Packed::F32(p) => gemm::gemm_panels(cpu_path::path(), x.as_ptr(), rows, x_stride, p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
                     Packed::Bf16(p) => gemm_bf16::gemm_panels(pairs.as_ptr(), rows, p.pairs(), p, self.b.as_deref(), beta, out_ptr.0, out_stride, u0, u1),
                     Packed::Library => self.gemm_cols(x, rows, x_stride, out_ptr, out_stride, beta, u0 * unit, (u1 * unit).min(self.dout)),
                 }
@@ -130,7 +131,7 @@ impl Linear {
         }
     }
 
-    /// Output columns `[c0, c1)` with matrixmultiply (CPUs without AVX-512): bias (when beta
+    /// Output columns `[c0, c1)` with matrixmultiply (`CpuPath::Matrixmultiply`): bias (when beta
     /// is 0 it replaces the old values), then sgemm.
     #[allow(clippy::too_many_arguments)]
     unsafe fn gemm_cols(&self, x: &[f32], rows: usize, x_stride: usize, out: SendPtr, out_stride: usize, beta: f32, c0: usize, c1: usize) {

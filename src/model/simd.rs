@@ -1,13 +1,14 @@
-//! Runtime dispatch of the elementwise loops (norms, modulation, GELU, attention) to an
-//! AVX-512 build of the same code. The crate is compiled for baseline x86-64 (SSE2) so that it
-//! runs on any x86-64 machine; these loops then run 4 lanes wide and, beside the AVX-512 GEMM,
-//! took a fifth of a rollout. The body is written once: `multiversion!` compiles it twice and
-//! picks at run time (the same switch as the GEMM, `gemm::available`). Vectorised or not, the
-//! operations and their order are the same, so the results are identical.
+//! Runtime dispatch of the elementwise loops (norms, modulation, GELU, attention) to AVX-512 and
+//! AVX2 builds of the same code. The crate is compiled for baseline x86-64 (SSE2) so that it
+//! runs on any x86-64 machine; these loops then run 4 lanes wide and, beside the packed GEMM,
+//! took a fifth of a rollout. The body is written once: `multiversion!` compiles it three times
+//! and picks the build of this process's CPU path (`cpu_path::isa`). Vectorised or not, the
+//! operations and their order are the same (Rust never fuses or reassociates float operations,
+//! also where FMA is enabled), so the results are identical.
 
-/// `multiversion! { pub fn name(args) -> R { body } }`: `body` is inlined into an
-/// `avx512f` function used when the CPU has it, and into a plain one otherwise. Helpers the
-/// body calls should be `#[inline]` so they are compiled into the fast version too.
+/// `multiversion! { pub fn name(args) -> R { body } }`: `body` is inlined into an `avx512f`
+/// function, an `avx2,fma` one and a plain one. Helpers the body calls should be `#[inline]` so
+/// they are compiled into the fast versions too.
 macro_rules! multiversion {
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$m])*
@@ -17,12 +18,18 @@ macro_rules! multiversion {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx512f")]
-                unsafe fn fast($($arg: $ty),*) $(-> $ret)? {
+                unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
                     body($($arg),*)
                 }
-                if $crate::model::gemm::available() {
-                    // SAFETY: `available` checked that this CPU has AVX-512F.
-                    return unsafe { fast($($arg),*) };
+                #[target_feature(enable = "avx2,fma")]
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
+                    body($($arg),*)
+                }
+                match $crate::model::cpu_path::isa() {
+                    // SAFETY: `isa` names an instruction set this CPU has (`CpuPath::runs_here`).
+                    $crate::model::cpu_path::Isa::Avx512 => return unsafe { avx512($($arg),*) },
+                    $crate::model::cpu_path::Isa::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::model::cpu_path::Isa::Baseline => {}
                 }
             }
             body($($arg),*)

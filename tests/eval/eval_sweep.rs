@@ -227,9 +227,7 @@ fn a_retired_episode_replays_to_its_first_success_as_recorded() {
 
 #[test]
 fn bf16_results_merge_with_f32_ones_as_rows_of_their_own() {
-    if !hilewm::model::gemm_bf16::available() {
-        use std::io::Write;
-        let _ = writeln!(std::io::stderr(), "\n*** SKIPPED bf16_results_merge_with_f32_ones_as_rows_of_their_own: no AVX512-BF16 ***");
+    if !hilewm::model::gemm_bf16::test_can_run("bf16_results_merge_with_f32_ones_as_rows_of_their_own") {
         return;
     }
     let s = setup();

@@ -29,12 +29,7 @@ fn check(what: &str, got: &[f32], want: &[f32]) -> f32 {
 }
 
 fn skipped(test: &str) -> bool {
-    if gemm_bf16::available() {
-        return false;
-    }
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr(), "\n*** SKIPPED {test}: this CPU has no AVX512-BF16 (or {}=off) ***", gemm_bf16::BF16_ENV);
-    true
+    !gemm_bf16::test_can_run(test)
 }
 
 /// Every call of both backends on the same inputs; `images` frames are encoded.

@@ -18,6 +18,7 @@ enum Cmd {
     Env(cli::env::EnvCmd),
     #[command(flatten)]
     Eval(cli::eval::EvalCmd),
+    #[cfg(feature = "gpu")]
     #[command(flatten)]
     Gpu(cli::gpu::GpuCmd),
     #[command(flatten)]
@@ -33,6 +34,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Engine(c) => cli::engine::run(c),
         Cmd::Env(c) => cli::env::run(c),
         Cmd::Eval(c) => cli::eval::run(c),
+        #[cfg(feature = "gpu")]
         Cmd::Gpu(c) => cli::gpu::run(c),
         Cmd::Sweep(c) => cli::sweep::run(c),
         Cmd::Slurm(c) => cli::slurm::run(c),

@@ -1,4 +1,5 @@
 //! Timestamp profiling (its own binary: profiling is a per-device switch) and `hilewm info`.
+#![cfg(feature = "gpu")]
 mod gpu_support;
 use gpu_support::*;
 use hilewm::backend::gpu::kernels::*;

@@ -4,7 +4,10 @@
 pub mod cpu;
 pub mod cpu_precision;
 pub mod forward;
+#[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod gpu_options;
+pub use gpu_options::GpuOptions;
 pub mod precision;
 pub mod select;
 

@@ -1,7 +1,9 @@
 //! Choosing a backend from `--backend cpu|gpu|auto`: `auto` takes the GPU when an adapter
 //! opens and otherwise falls back to the CPU backend, saying why.
 use super::cpu::CpuBackend;
-use super::gpu::{GpuBackend, GpuOptions};
+#[cfg(feature = "gpu")]
+use super::gpu::GpuBackend;
+use super::GpuOptions;
 use super::WorldModel;
 use crate::model::load::LoadedWeights;
 use crate::Result;
@@ -27,15 +29,25 @@ pub fn open(choice: Choice, weights: &LoadedWeights, threads: usize, gpu: GpuOpt
     };
     match choice {
         Choice::Cpu => Ok(Opened { backend: Box::new(cpu(threads)?), note: None }),
-        Choice::Gpu => Ok(Opened { backend: Box::new(GpuBackend::new(weights, gpu.clone())?), note: None }),
-        Choice::Auto => match GpuBackend::new(weights, gpu.clone()) {
-            Ok(g) => Ok(Opened { backend: Box::new(g), note: None }),
+        Choice::Gpu => gpu_backend(weights, &gpu).map(|backend| Opened { backend, note: None }),
+        Choice::Auto => match gpu_backend(weights, &gpu) {
+            Ok(backend) => Ok(Opened { backend, note: None }),
             Err(e) => {
                 let c = cpu(threads).map_err(|c| crate::Error::input(format!("--backend auto: no usable GPU ({e}), and {c}")))?;
                 Ok(Opened { backend: Box::new(c), note: Some(format!("--backend auto: no usable GPU ({e}); using the CPU backend")) })
             }
         },
     }
+}
+
+#[cfg(feature = "gpu")]
+fn gpu_backend(weights: &LoadedWeights, gpu: &GpuOptions) -> Result<Box<dyn WorldModel>> {
+    Ok(Box::new(GpuBackend::new(weights, gpu.clone())?))
+}
+
+#[cfg(not(feature = "gpu"))]
+fn gpu_backend(_: &LoadedWeights, _: &GpuOptions) -> Result<Box<dyn WorldModel>> {
+    Err(crate::Error::input("this hilewm was built without the GPU backend (cargo feature `gpu`, on by default: build without --no-default-features)"))
 }
 
 #[cfg(test)]

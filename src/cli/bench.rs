@@ -111,7 +111,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let mut figs = if a.solves_only {
         Vec::new()
     } else if info.backend == "gpu" {
-        super::gpu::gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops, a.engine.precision)?
+        gpu_gemm_figures(a.samples * 3, &gemm_shapes(&w.config), a.peak_tflops, a.engine.precision)?
     } else {
         bench::gemm_ceiling(a.samples * 3, &gemm_shapes(&w.config), threads, operands)?
     };
@@ -147,4 +147,13 @@ pub fn run(a: BenchArgs) -> Result<()> {
 fn gemm_shapes(c: &ModelConfig) -> Vec<(usize, usize)> {
     let p = &c.predictor;
     vec![(p.dim, 6 * p.dim), (p.dim, 3 * p.inner()), (p.inner(), p.dim), (p.dim, p.mlp_dim), (p.mlp_dim, p.dim)]
+}
+
+#[cfg(feature = "gpu")]
+use super::gpu::gemm_figures as gpu_gemm_figures;
+
+/// Without the GPU backend no GPU is ever opened, so this is never reached.
+#[cfg(not(feature = "gpu"))]
+fn gpu_gemm_figures(_: usize, _: &[(usize, usize)], _: Option<f64>, _: hilewm::backend::Precision) -> anyhow::Result<Vec<Figure>> {
+    anyhow::bail!("this hilewm was built without the GPU backend")
 }

@@ -70,7 +70,7 @@ impl BackendKind {
             BackendKind::Gpu => Choice::Gpu,
             BackendKind::Auto => Choice::Auto,
         };
-        let o = open(c, w, threads, hilewm::backend::gpu::GpuOptions { precision, ..Default::default() })?;
+        let o = open(c, w, threads, hilewm::backend::GpuOptions { precision, ..Default::default() })?;
         if let Some(n) = o.note {
             eprintln!("{n}");
         }

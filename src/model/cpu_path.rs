@@ -149,6 +149,11 @@ pub fn cpu_has(feature: &str) -> bool {
     }
 }
 
+/// Whether the CPU has what the bf16 kernel needs (AVX512-F, -VL and -BF16).
+pub fn has_bf16_kernel_features() -> bool {
+    ["avx512f", "avx512vl", "avx512bf16"].into_iter().all(cpu_has)
+}
+
 /// The vector features the paths depend on, as this CPU has them.
 pub fn cpu_summary() -> String {
     let have: Vec<&str> = ["avx512f", "avx2", "fma"].into_iter().filter(|f| cpu_has(f)).collect();
@@ -226,7 +231,7 @@ pub fn paths_summary() -> String {
     for p in [CpuPath::Avx512, CpuPath::Avx2, CpuPath::Portable] {
         if p.runs_here() { ran.push(p.name()) } else { skipped.push(p.name()) }
     }
-    if super::gemm_bf16::cpu_has_avx512_bf16() { ran.push("bf16") } else { skipped.push("bf16") }
+    if has_bf16_kernel_features() { ran.push("bf16") } else { skipped.push("bf16") }
     let none = if skipped.is_empty() { "none".to_string() } else { skipped.join(", ") };
     format!("CPU kernel paths this CPU runs: {}; not on this CPU (their tests skip): {none}", ran.join(", "))
 }

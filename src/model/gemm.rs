@@ -14,16 +14,15 @@
 //! bits.
 #[cfg(target_arch = "x86_64")]
 mod avx2;
+mod call;
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx512;
 mod portable;
 
 use super::cpu_path::{self, CpuPath};
 
-/// Columns per packed panel: two 16-lane vectors.
-pub const NR: usize = 32;
-/// Rows per microkernel call: 12 x 2 accumulators + 2 weight vectors fit the 32 registers.
-pub const MR: usize = 12;
+pub use call::{MR, NR};
+use call::Args;
 
 /// W `[n, k]` as `ceil(n / NR)` panels, each `k` runs of NR consecutive columns
 /// (`data[(p * k + kk) * NR + j] = W[p * NR + j, kk]`), zero beyond column n.
@@ -142,20 +141,6 @@ pub unsafe fn gemm_panels(
             _ => portable::block(a, mr),
         }
     });
-}
-
-/// One microkernel call: `R` rows x one panel.
-#[derive(Clone, Copy)]
-struct Args {
-    x: *const f32,
-    xs: usize,
-    k: usize,
-    b: *const f32,
-    bias: *const f32,
-    accumulate: bool,
-    out: *mut f32,
-    os: usize,
-    ncols: usize,
 }
 
 #[cfg(test)]

@@ -48,7 +48,7 @@ pub fn test_can_run(what: &str) -> bool {
 
 /// The CPU's own answer, whatever the environment says.
 pub fn cpu_has_avx512_bf16() -> bool {
-    ["avx512f", "avx512vl", "avx512bf16"].into_iter().all(super::cpu_path::cpu_has)
+    super::cpu_path::has_bf16_kernel_features()
 }
 
 /// f32 -> bf16 bits, to nearest with ties to even (what `vcvtneps2bf16` does), NaN kept a NaN.

@@ -2,7 +2,7 @@
 //! two halves of 16 (two 8-lane accumulators per row), at most 6 rows per call, so 12
 //! accumulators, 2 weight vectors and the broadcast fit the 16 registers. Each output is the
 //! same FMA chain over k as in the AVX-512 kernel: the same bits.
-use super::{Args, NR};
+use super::call::{Args, NR};
 use std::arch::x86_64::*;
 
 /// Rows per microkernel call.

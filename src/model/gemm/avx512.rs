@@ -1,5 +1,5 @@
 //! The 12 x 32 AVX-512F microkernel: two 16-lane accumulators per row.
-use super::{Args, NR};
+use super::call::{Args, NR};
 use std::arch::x86_64::*;
 
 /// The lane masks of the two 16-column halves of a panel with `ncols` live columns.

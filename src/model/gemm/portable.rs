@@ -2,7 +2,7 @@
 //! the old output when accumulating, then `mul_add` over k in order. `f32::mul_add` rounds once
 //! (IEEE fusedMultiplyAdd) whether or not the CPU has FMA, so this is what the vector kernels
 //! must equal bit for bit, and what a CPU without them runs.
-use super::{Args, MR, NR};
+use super::call::{Args, MR, NR};
 
 /// `rows` (at most MR) rows x one panel.
 ///

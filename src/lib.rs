@@ -5,6 +5,7 @@ pub mod error;
 pub mod tensor;
 pub mod weights;
 pub mod outfile;
+pub mod memory;
 pub mod model;
 pub mod backend;
 pub mod plan;

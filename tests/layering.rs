@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 /// Layers, each with the top-level modules it holds and the layers it may import.
 const LAYERS: &[(&str, &[&str], &[&str])] = &[
-    ("numbers", &["", "error", "tensor", "weights", "outfile"], &[]),
+    ("numbers", &["", "error", "tensor", "weights", "outfile", "memory"], &[]),
     ("model", &["model"], &["numbers"]),
     ("backend", &["backend"], &["numbers", "model"]),
     ("plan", &["plan"], &["numbers", "model", "backend"]),

@@ -108,6 +108,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     };
     let operands = hilewm::backend::cpu_precision::operands(a.engine.precision);
     let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
+    bench::check_memory(be.as_ref(), &opts)?;
     let mut figs = if a.solves_only {
         Vec::new()
     } else if info.backend == "gpu" {

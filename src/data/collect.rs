@@ -101,11 +101,31 @@ fn bar(opts: &CollectOptions, len: usize) -> indicatif::ProgressBar {
     b
 }
 
+/// What a collection holds at once, at the expert's longest episodes: every episode for a
+/// single file; one shard's episodes plus every episode's actions and states (kept for the
+/// action statistics) for a folder.
+fn needs(opts: &CollectOptions, single: bool) -> Vec<crate::memory::Need> {
+    use crate::memory::Need;
+    let steps = opts.expert.max_steps as u128 + 1;
+    let frame = opts.image_size.map_or(0, |s| 3 * (s as u128).saturating_mul(s as u128));
+    let episode = steps.saturating_mul(frame.saturating_add(7 * 4 + 2 * 4));
+    let sizes = format!("expert max_steps = {}, image size {}", opts.expert.max_steps, opts.image_size.map_or("none".into(), |s| s.to_string()));
+    if single {
+        return vec![Need { what: format!("{} episodes in one file ({sizes})", opts.episodes), bytes: episode.saturating_mul(opts.episodes as u128) }];
+    }
+    vec![
+        Need { what: format!("one shard of {} episodes ({sizes})", opts.shard_episodes), bytes: episode.saturating_mul(opts.shard_episodes as u128) },
+        Need { what: format!("the actions and states of {} episodes", opts.episodes), bytes: steps.saturating_mul(36).saturating_mul(opts.episodes as u128) },
+    ]
+}
+
 /// Collects `opts.episodes` expert episodes into `out`: a single file if it ends in
 /// `.safetensors`, otherwise a folder of shards (resumable).
 pub fn collect(out: &Path, opts: &CollectOptions) -> Result<CollectReport> {
     let p = params(opts)?;
-    if out.extension().is_some_and(|e| e == "safetensors") {
+    let single = out.extension().is_some_and(|e| e == "safetensors");
+    crate::memory::check_needs("this collection", &needs(opts, single), crate::memory::available_bytes())?;
+    if single {
         // Only a dataset is ever replaced (never, say, a model file of the same extension).
         if out.is_file() {
             read_dataset_file(out).map_err(|e| Error::input(format!("{} exists and is not a readable hilewm dataset ({e}): refusing to replace it", out.display())))?;

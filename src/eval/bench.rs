@@ -151,6 +151,7 @@ fn encoder_and_predictor(wm: &mut dyn WorldModel, o: &BenchOptions, cfg: &ModelC
 }
 
 pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figure)) -> Result<Vec<Figure>> {
+    check_memory(wm, o)?;
     let mut figs = Vec::new();
     let mut push = |f: Figure, figs: &mut Vec<Figure>| {
         log(&f);
@@ -203,6 +204,43 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
     Ok(figs)
 }
 
+/// Refuses options whose buffers the machine cannot hold, naming the flag, before any work
+/// (`run` checks too; fronts call it before the GEMM ceiling).
+pub fn check_memory(wm: &dyn WorldModel, o: &BenchOptions) -> Result<()> {
+    super::memory::check_needs("this benchmark", &needs(wm, o), super::memory::available_bytes())
+}
+
+/// What `run` allocates at its largest: per solve the CEM's candidates and costs plus one
+/// backend cost call of that shape, and the encoder's frames.
+fn needs(wm: &dyn WorldModel, o: &BenchOptions) -> Vec<super::memory::Need> {
+    use super::memory::Need;
+    let cfg = wm.config();
+    let bytes = |xs: &[usize]| xs.iter().fold(4u128, |a, &x| a.saturating_mul(x as u128));
+    let solve = |e: usize, n: usize, h: usize, dim: usize, high: bool| {
+        let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim }, high).host;
+        bytes(&[e, n, h, dim]).saturating_add(bytes(&[e, n])).saturating_add(call)
+    };
+    let side = cfg.encoder.image_size();
+    let mut v = vec![
+        Need { what: format!("encoder frames (--images {})", o.images), bytes: bytes(&[o.images, side, side, 3]) },
+        Need { what: format!("predictor call (--samples {}, --horizon {})", o.samples, o.horizon), bytes: solve(1, o.samples, o.horizon, cfg.block_dim(), false) },
+    ];
+    for &e in &o.envs {
+        v.push(Need { what: format!("flat solve (--envs {e}, --samples {})", o.samples), bytes: solve(e, o.samples, o.horizon, cfg.block_dim(), false) });
+    }
+    if let Some(h) = &cfg.high {
+        for &e in &o.high_envs {
+            let what = format!("high-level solve (--high-envs {e}, --high-samples {})", o.high_samples);
+            v.push(Need { what, bytes: solve(e, o.high_samples, o.high_horizon, h.macro_encoder.latent_dim, true) });
+        }
+    }
+    // Solves run one after another: the largest part is what is held at once.
+    let largest = v.iter().map(|n| n.bytes).max().unwrap_or(0);
+    v.retain(|n| n.bytes == largest);
+    v.truncate(1);
+    v
+}
+
 /// The CPU GEMM ceiling at predictor shapes: the same `Linear` (library and packing) as the
 /// CPU backend, into preallocated outputs, on `threads` threads split the faster of two ways
 /// for each shape: by output columns (what the backend does) or by rows (each thread the
@@ -210,6 +248,9 @@ pub fn run(wm: &mut dyn WorldModel, o: &BenchOptions, log: &mut dyn FnMut(&Figur
 /// `operands` the time includes rounding x to bf16, as in the backend.
 pub fn gemm_ceiling(rows: usize, shapes: &[(usize, usize)], threads: usize, operands: crate::model::gemm_bf16::Operands) -> Result<Vec<Figure>> {
     use rayon::prelude::*;
+    let widest = shapes.iter().map(|&(i, o)| (i as u128 + o as u128) * rows as u128 * 4 + i as u128 * o as u128 * 8).max().unwrap_or(0);
+    let need = super::memory::Need { what: format!("GEMM ceiling ({rows} rows, from --samples)"), bytes: widest };
+    super::memory::check_needs("the GEMM ceiling", &[need], super::memory::available_bytes())?;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| crate::Error::input(e.to_string()))?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut figs = Vec::new();

@@ -150,6 +150,8 @@ impl ModelSource {
             }
             None => None,
         };
+        let tensors = file.tensors.len() + low_level.as_ref().map_or(0, |l| l.file.tensors.len());
+        config.check_layer_counts(tensors, &path.display().to_string())?;
         Ok(ModelSource { path: path.to_path_buf(), config, file, shards, low_level })
     }
 

@@ -7,3 +7,4 @@ mod parity;
 mod decoder;
 mod precision;
 mod cpu_paths;
+mod memory_bounds;

@@ -2,11 +2,57 @@
 use super::{EncoderConfig, ModelConfig};
 use crate::{Error, Result};
 
+/// The largest image side a config may name: a real encoder's images are a few hundred pixels,
+/// and pixel counts of larger sides overflow the frame arithmetic long before memory runs out.
+pub const MAX_IMAGE_SIZE: usize = 4096;
+
 impl ModelConfig {
+    /// The repeated layers a config names (what `names::expected_tensors` enumerates once each):
+    /// (field, count).
+    pub fn layer_counts(&self) -> Vec<(&'static str, usize)> {
+        let mut v = match &self.encoder {
+            EncoderConfig::Vit(e) => vec![("encoder.num_hidden_layers", e.layers)],
+            EncoderConfig::Cnn(e) => vec![("encoder.channels", e.channels.len())],
+        };
+        v.push(("predictor.depth", self.predictor.depth));
+        if let Some(h) = &self.high {
+            v.push(("high_predictor.depth", h.predictor.depth));
+            v.push(("latent_action_encoder.num_layers", h.macro_encoder.num_layers));
+        }
+        v
+    }
+
+    /// A weight file of `tensors` tensors can hold this config: every repeated layer has tensors
+    /// of its own, so no layer count can exceed the file's tensor count. Checked before the
+    /// expected tensor list is built, whose size the counts drive (a corrupt depth of 1e9 would
+    /// otherwise allocate gigabytes before any tensor is compared).
+    pub fn check_layer_counts(&self, tensors: usize, file: &str) -> Result<()> {
+        let too_many: Vec<String> = self
+            .layer_counts()
+            .into_iter()
+            .filter(|(_, n)| *n > tensors)
+            .map(|(f, n)| format!("{f} = {n}"))
+            .collect();
+        if too_many.is_empty() {
+            return Ok(());
+        }
+        Err(Error::config(format!(
+            "{file}: config names more layers than the file has tensors ({tensors}): {}; each layer has tensors of its own, so the config does not describe this file",
+            too_many.join(", ")
+        )))
+    }
+
     /// Checks the sizes fit together; every problem is reported at once.
     pub fn validate(&self) -> Result<()> {
         let mut p = Vec::new();
         let d = self.latent_dim();
+        let side = match &self.encoder {
+            EncoderConfig::Vit(e) => e.image_size,
+            EncoderConfig::Cnn(e) => e.image_size,
+        };
+        if side > MAX_IMAGE_SIZE {
+            p.push(format!("encoder image_size {side} is larger than {MAX_IMAGE_SIZE} pixels"));
+        }
         match &self.encoder {
             EncoderConfig::Vit(e) => {
                 if e.patch_size == 0 || !e.image_size.is_multiple_of(e.patch_size) {

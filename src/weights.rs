@@ -122,9 +122,9 @@ impl TensorFile {
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let meta = if self.metadata.is_empty() { None } else { Some(self.metadata.clone()) };
-        let bytes = safetensors::tensor::serialize(self.tensors.iter().map(|(k, v)| (k.clone(), v)), meta)
-            .map_err(|e| Error::Format { path: path.display().to_string(), detail: format!("cannot serialize: {e}") })?;
-        write_atomic(path, &bytes)
+        let fmt = |detail: String| Error::Format { path: path.display().to_string(), detail };
+        let bytes = safetensors::tensor::serialize(self.tensors.iter().map(|(k, v)| (k.clone(), v)), meta).map_err(|e| fmt(format!("cannot serialize: {e}")))?;
+        write_atomic(path, &sorted_header(bytes).map_err(fmt)?)
     }
 
     pub fn insert(&mut self, name: impl Into<String>, e: Entry) {
@@ -142,6 +142,31 @@ impl TensorFile {
     pub fn f32(&self, name: &str) -> Result<Tensor> {
         self.require(name)?.to_f32(name)
     }
+}
+
+/// `bytes` (a serialized safetensors file) with its JSON header's keys in sorted order: the
+/// metadata is a hash map, whose order differs between runs, so the same data would otherwise
+/// give files (and fingerprints) that differ. Data offsets are relative to the data, so only the
+/// header's length changes; it stays padded with spaces to a multiple of 8.
+pub fn sorted_header(bytes: Vec<u8>) -> std::result::Result<Vec<u8>, String> {
+    fn sort(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Object(m) => {
+                let sorted: BTreeMap<String, serde_json::Value> = m.into_iter().map(|(k, v)| (k, sort(v))).collect();
+                serde_json::Value::Object(sorted.into_iter().collect())
+            }
+            other => other,
+        }
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().map_err(|_| "short header".to_string())?) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).map_err(|e| format!("cannot re-read the header: {e}"))?;
+    let mut text = serde_json::to_vec(&sort(header)).map_err(|e| e.to_string())?;
+    text.resize(text.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
 }
 
 /// Metadata key of a sharded model file: its other files, `[{"file": NAME, "sha256": HEX}]`.

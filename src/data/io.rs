@@ -69,7 +69,8 @@ pub fn dataset_bytes(ds: &Dataset, extra: &HashMap<String, String>) -> Result<Ve
         })
         .collect::<std::result::Result<Vec<_>, _>>()
         .map_err(|e| Error::input(format!("dataset tensors: {e}")))?;
-    safetensors::serialize(views, Some(meta)).map_err(|e| Error::input(format!("serialising dataset: {e}")))
+    let bytes = safetensors::serialize(views, Some(meta)).map_err(|e| Error::input(format!("serialising dataset: {e}")))?;
+    crate::weights::sorted_header(bytes).map_err(|e| Error::input(format!("serialising dataset: {e}")))
 }
 
 /// Writes one dataset file atomically.

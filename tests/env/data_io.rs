@@ -146,3 +146,28 @@ fn collect_folder_resumes_and_matches_a_single_file() {
     std::fs::remove_dir_all(&dir).unwrap();
     std::fs::remove_file(&one).unwrap();
 }
+
+/// The same data gives the same bytes (and so the same fingerprint in a results file's
+/// identity): metadata is a hash map, whose order differs from one map to the next, and
+/// writers put it in sorted order.
+#[test]
+fn identical_data_writes_identical_bytes() {
+    let ds = small_dataset(3);
+    let mut meta = HashMap::new();
+    for k in 0..24 {
+        meta.insert(format!("key{k}"), format!("value {k}"));
+    }
+    let (a, b) = (tmp("same-a.safetensors"), tmp("same-b.safetensors"));
+    write_dataset(&a, &ds, &meta).unwrap();
+    write_dataset(&b, &ds, &meta.clone().into_iter().collect()).unwrap();
+    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "two writes of one dataset differ");
+    let mut f = hilewm::weights::TensorFile::new();
+    f.insert("w", hilewm::weights::Entry::from_f32(vec![2], &[1.0, 2.0]));
+    f.metadata = meta.clone();
+    let (c, d) = (tmp("same-c.safetensors"), tmp("same-d.safetensors"));
+    f.write(&c).unwrap();
+    f.metadata = meta.into_iter().collect();
+    f.write(&d).unwrap();
+    assert!(std::fs::read(&c).unwrap() == std::fs::read(&d).unwrap(), "two writes of one tensor file differ");
+    assert_eq!(hilewm::weights::TensorFile::read(&d).unwrap().metadata.len(), 24);
+}

@@ -10,6 +10,7 @@ use hilewm::backend::{CandShape, Frames, Latents, Precision, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::load::LoadedWeights;
+use hilewm::tensor::{compare, Floor};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 
@@ -97,16 +98,10 @@ pub fn run(cmd: GpuCmd) -> Result<()> {
     }
 }
 
-/// max |g - c| / max(|c|, 1% of max |c|).
-fn rel_err(g: &[f32], c: &[f32]) -> f64 {
-    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
-    g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs() / (b.abs() as f64).max(0.01 * scale)).fold(0.0, f64::max)
-}
-
-/// max |g - c| / max |c|: one number per tensor, the reduced-precision contract's measure.
-fn tensor_rel_err(g: &[f32], c: &[f32]) -> f64 {
-    let scale = c.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64)).max(1e-30);
-    g.iter().zip(c).map(|(a, b)| (*a as f64 - *b as f64).abs()).fold(0.0, f64::max) / scale
+/// The error of `g` against `c` (`hilewm::tensor::compare`): a non-finite value in either is an
+/// error naming its position, never a small number.
+fn rel_err(what: &str, g: &[f32], c: &[f32], floor: Floor) -> Result<f64> {
+    compare(g, c, floor).map(|w| w.err).map_err(|e| anyhow::anyhow!("{what}: {e}"))
 }
 
 /// One `WorldModel` call of the parity run, on any backend.
@@ -166,13 +161,15 @@ fn parity(a: ParityArgs) -> Result<()> {
         let (c, tc) = time(call, &mut cpu)?;
         match gpu32.as_mut() {
             None => {
-                let e = rel_err(&g, &c);
+                // max |g - c| / max(|c|, 1% of max |c|).
+                let e = rel_err(what, &g, &c, Floor::OfScale(0.01))?;
                 worst = worst.max(e);
                 println!("{what:<16} rel err {e:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", tg * 1e3, tc * 1e3);
             }
             Some(g32) => {
                 let (f, tf) = time(call, g32)?;
-                let (ef, ec) = (tensor_rel_err(&g, &f), tensor_rel_err(&g, &c));
+                // max |g - c| / max |c|: one number per tensor, the reduced-precision contract's measure.
+                let (ef, ec) = (rel_err(what, &g, &f, Floor::OfScale(1.0))?, rel_err(what, &g, &c, Floor::OfScale(1.0))?);
                 worst = worst.max(ef).max(ec);
                 println!(
                     "{what:<16} {precision} vs gpu f32 {ef:.2e}   vs cpu f32 {ec:.2e}   gpu {precision} {:>8.1} ms   gpu f32 {:>8.1} ms   cpu {:>8.1} ms",

@@ -55,10 +55,12 @@ fn read_f16(ctx: &GpuContext, buf: &wgpu::Buffer, n: usize) -> Vec<f32> {
     halves[..n].iter().map(|&h| half::f16::from_bits(h).to_f32()).collect()
 }
 
-/// max |a - b| / max |b|.
-fn tensor_err(got: &[f32], want: &[f64]) -> f64 {
-    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-30);
-    got.iter().zip(want).map(|(g, w)| (*g as f64 - w).abs()).fold(0.0, f64::max) / scale
+/// max |a - b| / max |b| within the reduced-precision contract, every value finite (a NaN
+/// fails naming its position); printed (`how` says against what) and returned.
+fn within_contract(what: &str, how: &str, got: &[f32], want: &[f64]) -> f64 {
+    let e = hilewm::tensor::assert_close(&format!("{what} {how}"), got, want, hilewm::tensor::Floor::OfScale(1.0), CONTRACT);
+    eprintln!("{what} {how}: {e:.2e} (max |a-b| / max |b|, tolerance {CONTRACT:e})");
+    e
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -81,9 +83,7 @@ fn gemm_case(name: &str, seed: u64, p: GemmParams, act: Act, xlen: usize, olen: 
         let prog = pb.finish();
         let got = ctx.run(&[&prog], Some((&ob, (olen * 4) as u64))).unwrap();
         assert_close(&format!("{name} ({tile:?} tile) vs f64 of f16 operands"), &got, &exact, TOL);
-        let e = tensor_err(&got, &unrounded);
-        eprintln!("{name} ({tile:?} tile) vs f64 of f32 operands: {e:.2e} (max |a-b| / max |b|)");
-        assert!(e <= CONTRACT, "{name}: {e:.3e} > {CONTRACT:e}");
+        within_contract(&format!("{name} ({tile:?} tile)"), "vs f64 of f32 operands", &got, &unrounded);
     }
 }
 
@@ -145,9 +145,7 @@ fn attn_case(name: &str, seed: u64, p: AttnParams, rows: usize, lens: Option<Vec
     let prog = pb.finish();
     let got = ctx.run(&[&prog], Some((&ob, (exact.len() * 4) as u64))).unwrap();
     assert_close(&format!("{name} vs f64 of f16 q/k/v"), &got, &exact, TOL);
-    let e = tensor_err(&got, &unrounded);
-    eprintln!("{name} vs f64 of f32 q/k/v: {e:.2e} (max |a-b| / max |b|)");
-    assert!(e <= CONTRACT, "{name}: {e:.3e} > {CONTRACT:e}");
+    within_contract(name, "vs f64 of f32 q/k/v", &got, &unrounded);
 }
 
 #[test]
@@ -203,9 +201,7 @@ fn contract(test: &str, ctx: Arc<GpuContext>, w: &LoadedWeights, inputs: &Tensor
     let mut errs = Vec::new();
     for (k, e) in &want.tensors {
         let (g, e) = (got.f32(k).unwrap(), e.to_f32(k).unwrap());
-        let err = tensor_err(&g.data, &e.data.iter().map(|v| *v as f64).collect::<Vec<_>>());
-        eprintln!("{test} {k}: f16 vs f32 {err:.2e} (max |a-b| / max |b|, tolerance {CONTRACT:e})");
-        assert!(err <= CONTRACT, "{test} {k}: f16 vs f32 {err:.3e} > {CONTRACT:e}");
+        let err = within_contract(&format!("{test} {k}"), "f16 vs f32", &g.data, &e.data.iter().map(|v| *v as f64).collect::<Vec<_>>());
         errs.push((k.clone(), err));
     }
     errs
@@ -227,9 +223,7 @@ fn f16_world_model_within_contract_on_the_fixtures() {
         let got = forward(&mut be, &inputs).unwrap();
         for (k, t) in &torch.tensors {
             let want: Vec<f64> = t.to_f32(k).unwrap().data.iter().map(|v| *v as f64).collect();
-            let err = tensor_err(&got.f32(k).unwrap().data, &want);
-            eprintln!("{test} {k}: f16 vs PyTorch f64 {err:.2e}");
-            assert!(err <= CONTRACT, "{test} {k}: f16 vs PyTorch {err:.3e} > {CONTRACT:e}");
+            within_contract(&format!("{test} {k}"), "f16 vs PyTorch f64", &got.f32(k).unwrap().data, &want);
         }
     }
 }

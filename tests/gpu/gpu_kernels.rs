@@ -396,7 +396,6 @@ fn gelu_matches_exact_erf_form_across_range() {
     let got = ctx.run(&[&prog], Some((&ob, (m * 4) as u64))).unwrap();
     let want: Vec<f64> = x.iter().map(|v| gelu64(*v as f64)).collect();
     // Pointwise relative error with no floor except for exact zero, down to GELU(-9) ~ 1e-18.
-    let worst = got.iter().zip(&want).map(|(g, w)| (*g as f64 - w).abs() / w.abs().max(1e-30)).fold(0.0, f64::max);
+    let worst = hilewm::tensor::assert_close("GELU pointwise", &got, &want, hilewm::tensor::Floor::Abs(1e-30), TOL);
     eprintln!("gelu pointwise relative error {worst:.3e}");
-    assert!(worst <= TOL, "GELU pointwise relative error {worst:.3e}");
 }

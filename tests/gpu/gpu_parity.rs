@@ -6,11 +6,15 @@ use crate::gpu_support;
 use gpu_support::gpu;
 use hilewm::backend::gpu::{GpuBackend, GpuOptions};
 
+/// f32 kernels whose reduction order differs from PyTorch's, on any adapter (the CPU backend's
+/// tolerance is tighter: tests/model/parity.rs).
+const GPU_TOL: f64 = 1e-4;
+
 fn check(name: &str, max_chunk: Option<usize>) {
     let Some(ctx) = gpu(&format!("gpu_parity {name}")) else { return };
     let w = fixture_support::weights(name);
     let mut be = GpuBackend::with_context(ctx, &w, GpuOptions { max_chunk, ..Default::default() }).unwrap();
-    fixture_support::check("gpu", name, &mut be);
+    fixture_support::check("gpu", name, &mut be, GPU_TOL);
 }
 
 #[test]

@@ -34,17 +34,11 @@ pub fn rng(seed: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(seed)
 }
 
-/// max_i |a_i - b_i| / max(|b_i|, floor_frac * max_j |b_j|): relative error, with a floor so
-/// entries that cancel to ~0 are judged against the data's scale.
-pub fn rel_err(got: &[f32], want: &[f64], floor_frac: f64) -> f64 {
-    assert_eq!(got.len(), want.len(), "length mismatch");
-    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-30);
-    got.iter().zip(want).map(|(g, w)| (*g as f64 - w).abs() / w.abs().max(floor_frac * scale)).fold(0.0, f64::max)
-}
-
+/// max_i |a_i - b_i| / max(|b_i|, 1e-2 * max_j |b_j|) within `tol`: relative error, with a
+/// floor so entries that cancel to ~0 are judged against the data's scale; every value finite
+/// (a NaN fails naming its position).
 pub fn assert_close(what: &str, got: &[f32], want: &[f64], tol: f64) {
-    let e = rel_err(got, want, 1e-2);
-    assert!(e <= tol, "{what}: relative error {e:.3e} > {tol:.0e}");
+    let e = hilewm::tensor::assert_close(what, got, want, hilewm::tensor::Floor::OfScale(1e-2), tol);
     eprintln!("{what}: relative error {e:.3e} (tolerance {tol:.0e})");
 }
 

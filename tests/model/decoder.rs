@@ -1,6 +1,7 @@
 //! The latent decoder probe (src/model/decoder.rs) against PyTorch float64 on the committed
 //! fixture tests/fixtures/tiny-decoder (train/make_fixtures.py), and its file checks.
-use crate::fixture_support::{self, TOL};
+use crate::fixture_support;
+use crate::parity::CPU_TOL;
 use hilewm::model::decoder::Decoder;
 use hilewm::weights::{Entry, TensorFile};
 
@@ -16,9 +17,7 @@ fn decoder_matches_pytorch() {
     let got = dec.forward(&z.data, z.shape[0]).unwrap();
     let s = dec.config.image_size;
     assert_eq!(want.shape, vec![z.shape[0], s, s, 3]);
-    let r = fixture_support::rel(&got, &want.data);
-    eprintln!("cpu tiny-decoder/images: rel err {r:.2e}");
-    assert!(r <= TOL, "rel err {r:.3e} > {TOL:e}");
+    fixture_support::check_close("cpu tiny-decoder/images", &got, &want.data, CPU_TOL);
     assert!(dec.forward(&z.data[1..], z.shape[0]).unwrap_err().to_string().contains("decoder latents: expected shape [3, 32]"));
 }
 

@@ -5,7 +5,7 @@ use hilewm::model::config::{Layout, ModelConfig};
 use hilewm::model::init::random_params;
 use hilewm::model::names::{expected_tensors, param_counts};
 use hilewm::model::predictor::Savings;
-use hilewm::tensor::max_rel_err;
+use hilewm::tensor::{assert_close, Floor};
 use hilewm::weights::{sha256_hex, Entry, TensorFile};
 use hilewm::model::load::{config_of, model_file, LoadedWeights, ModelSource};
 use hilewm::Error;
@@ -99,8 +99,11 @@ fn weights_round_trip_f32_and_f16() {
         let w = LoadedWeights::load(&p).unwrap();
         assert_eq!(w.config, cfg);
         for (k, t) in &params {
-            let tol = if f16 { 1e-3 } else { 0.0 };
-            assert!(max_rel_err(&w.params[k].data, &t.data, 1e-2) <= tol, "{k}");
+            if f16 {
+                assert_close(k, &w.params[k].data, &t.data, Floor::Abs(1e-2), 1e-3);
+            } else {
+                assert_eq!(w.params[k].data, t.data, "{k}: f32 round-trips exactly");
+            }
         }
     }
 }
@@ -174,7 +177,8 @@ fn corrupt_and_truncated_files_are_clear_errors() {
     assert!(e.contains("cut.safetensors") && e.contains("not a valid safetensors"), "{e}");
     let junk = tmp("junk.safetensors");
     std::fs::write(&junk, b"\xff\xff\xff\xff\x00\x00\x00\x00{not json").unwrap();
-    assert!(LoadedWeights::load(&junk).is_err());
+    let e = LoadedWeights::load(&junk).err().unwrap().to_string();
+    assert!(e.contains("junk.safetensors") && e.contains("not a valid safetensors"), "{e}");
     let tiny = tmp("tiny.safetensors");
     std::fs::write(&tiny, b"abc").unwrap();
     assert!(LoadedWeights::load(&tiny).err().unwrap().to_string().contains("too short"));
@@ -206,12 +210,12 @@ fn savings_change_no_number() {
         let a = randn(&mut rng, shape.len());
         let c1 = on.low_costs(&ctx, &goal, &a, shape).unwrap();
         let c0 = off.low_costs(&ctx, &goal, &a, shape).unwrap();
-        assert!(max_rel_err(&c1, &c0, 1e-3) < 1e-5, "low h={h}");
+        assert_close(&format!("low h={h}"), &c1, &c0, Floor::Abs(1e-3), 1e-5);
         let shape = CandShape { envs: 2, cands: 5, horizon: h, dim: 8 };
         let m = randn(&mut rng, shape.len());
         let z1 = on.high_rollout(&ctx, &m, shape).unwrap();
         let z0 = off.high_rollout(&ctx, &m, shape).unwrap();
-        assert!(max_rel_err(&z1.data, &z0.data, 1e-3) < 1e-5, "high h={h}");
+        assert_close(&format!("high h={h}"), &z1.data, &z0.data, Floor::Abs(1e-3), 1e-5);
     }
     // Each saving alone, too.
     for sv in [
@@ -226,7 +230,7 @@ fn savings_change_no_number() {
         let a = randn(&mut rng, shape.len());
         let r = one.low_rollout(&ctx, &a, shape).unwrap();
         let r0 = off.low_rollout(&ctx, &a, shape).unwrap();
-        assert!(max_rel_err(&r.data, &r0.data, 1e-3) < 1e-5, "{sv:?}");
+        assert_close(&format!("{sv:?}"), &r.data, &r0.data, Floor::Abs(1e-3), 1e-5);
     }
 }
 
@@ -250,7 +254,7 @@ fn mlp_row_chunks_change_no_number() {
 }
 
 #[test]
-fn batching_and_threads_change_no_number() {
+fn batching_changes_no_number() {
     let mut a = tiny_backend();
     a.block = 1;
     let mut b = tiny_backend();
@@ -284,7 +288,8 @@ fn bad_calls_are_clear_errors() {
     assert!(be.low_costs(&ctx, &ctx, &nan, ok).unwrap_err().to_string().contains("not finite"));
     let e = be.encode(&Frames { count: 1, height: 20, width: 20, data: vec![0; 1200] }).unwrap_err().to_string();
     assert!(e.contains("frames"), "{e}");
-    assert!(be.encode(&Frames { count: 0, height: 28, width: 28, data: vec![] }).is_err());
+    let e = be.encode(&Frames { count: 0, height: 28, width: 28, data: vec![] }).unwrap_err().to_string();
+    assert!(e.contains("empty batch of frames"), "{e}");
     let cs = ChunkShape { batch: 2, max_len: 3, dim: 10 };
     let e = be.encode_macros(&[0.0; 60], &[1, 4], cs).unwrap_err().to_string();
     assert!(e.contains("length 4"), "{e}");

@@ -1,15 +1,21 @@
 //! Parity with the PyTorch twin (train/hilewm_train): committed fixtures made by
 //! train/make_fixtures.py hold a random model, inputs and float64 PyTorch outputs. The CPU
-//! backend must match every output: relative error <= 1e-4 (max |a-b| / max |b| per output,
-//! the measure the fixtures record for float32 PyTorch: <= 1.1e-6).
+//! backend must match every output within `CPU_TOL` (max |a-b| / max |b| per output, the
+//! measure the fixtures record for float32 PyTorch: <= 1.1e-6), every value finite.
 use crate::fixture_support;
 use hilewm::backend::cpu::CpuBackend;
 use hilewm::model::predictor::Savings;
 
+/// The largest error measured on these fixtures is 8.9e-7 (tiny/high_subgoals; every output of
+/// every fixture is 1.2e-7 to 8.9e-7 with the matrixmultiply GEMM, 2026-12-23), and a float32
+/// PyTorch run's own error is <= 1.1e-6: 4e-6 leaves a margin of 4.5x for another summation
+/// order (a packed GEMM kernel) while a LayerNorm epsilon of 1e-5 instead of 1e-6 fails.
+pub const CPU_TOL: f64 = 4e-6;
+
 fn check(name: &str, savings: Savings) {
     let mut be = CpuBackend::new(&fixture_support::weights(name), 2).unwrap();
     be.savings = savings;
-    fixture_support::check("cpu", name, &mut be);
+    fixture_support::check("cpu", name, &mut be, CPU_TOL);
 }
 
 #[test]

@@ -12,19 +12,15 @@ use hilewm::model::init::random_params;
 use hilewm::model::load::{model_file, LoadedWeights};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use hilewm::tensor::{assert_close, Floor};
 
 const TOL: f32 = 2e-2;
 
-fn rel(got: &[f32], want: &[f32]) -> f32 {
-    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-30);
-    got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max) / scale
-}
-
+/// max |a - b| / max |b| within the contract, every value finite (a NaN fails naming its
+/// position).
 fn check(what: &str, got: &[f32], want: &[f32]) -> f32 {
-    assert_eq!(got.len(), want.len(), "{what}: lengths");
-    let e = rel(got, want);
+    let e = assert_close(&format!("{what}: bf16 vs f32"), got, want, Floor::OfScale(1.0), TOL as f64) as f32;
     eprintln!("{what}: bf16 vs f32 relative error {e:.2e} (tolerance {TOL:.0e})");
-    assert!(e <= TOL, "{what}: bf16 vs f32 relative error {e:.3e} > {TOL:.0e}");
     e
 }
 

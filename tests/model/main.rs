@@ -6,3 +6,4 @@ mod engine;
 mod parity;
 mod decoder;
 mod precision;
+mod threads;

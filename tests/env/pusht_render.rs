@@ -69,16 +69,43 @@ fn bilinear_resize_blends_neighbours() {
     }
 }
 
+/// Whether to rewrite the golden images, from the values of `HILEWM_BLESS` and `CI`: only
+/// `HILEWM_BLESS=1` blesses (a `0` or `false` that blessed would turn the comparison into one with
+/// the file just written), and never under `CI=true`, where a golden must be compared, not made.
+fn bless_mode(bless: Option<&str>, ci: Option<&str>) -> Result<bool, String> {
+    match (bless, ci) {
+        (None, _) => Ok(false),
+        (Some("1"), Some("true")) => Err("HILEWM_BLESS=1 is refused under CI=true: CI compares the golden images, it never rewrites them".into()),
+        (Some("1"), _) => Ok(true),
+        (Some(v), _) => Err(format!("HILEWM_BLESS={v:?}: only HILEWM_BLESS=1 rewrites the golden images (unset it to compare)")),
+    }
+}
+
 fn golden(name: &str, size: usize, s: State) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
     let frame = Renderer::new(size).unwrap().render(&s);
-    if std::env::var_os("HILEWM_BLESS").is_some() {
+    let var = |k: &str| std::env::var(k).ok();
+    if bless_mode(var("HILEWM_BLESS").as_deref(), var("CI").as_deref()).unwrap_or_else(|e| panic!("{e}")) {
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         image::save_buffer(&path, &frame, size as u32, size as u32, image::ExtendedColorType::Rgb8).unwrap();
+        eprintln!("blessed {}: this run compares it with itself; review the new image", path.display());
     }
     let want = image::open(&path).unwrap_or_else(|e| panic!("{}: {e} (bless with HILEWM_BLESS=1)", path.display())).to_rgb8();
     assert_eq!(want.dimensions(), (size as u32, size as u32));
     assert!(want.as_raw() == &frame, "{name}: frame differs from the golden image");
+}
+
+#[test]
+fn only_bless_1_outside_ci_rewrites_the_goldens() {
+    assert_eq!(bless_mode(None, None), Ok(false));
+    assert_eq!(bless_mode(None, Some("true")), Ok(false));
+    assert_eq!(bless_mode(Some("1"), None), Ok(true));
+    assert_eq!(bless_mode(Some("1"), Some("false")), Ok(true));
+    for v in ["0", "", "yes", "true"] {
+        let e = bless_mode(Some(v), None).unwrap_err();
+        assert!(e.contains(&format!("HILEWM_BLESS={v:?}")) && e.contains("only HILEWM_BLESS=1"), "{e}");
+    }
+    assert!(bless_mode(Some("1"), Some("true")).unwrap_err().contains("refused under CI=true"));
 }
 
 #[test]

@@ -39,9 +39,12 @@ fn sampling_is_reproducible_sorted_distinct_and_within_episodes() {
 #[test]
 fn sampling_rejects_impossible_requests() {
     let ds = dataset();
-    assert!(sample_eval_episodes(&ds, 0, 5, 1, false).is_err());
-    assert!(sample_eval_episodes(&ds, 500, 5, 1, false).is_err());
-    assert!(sample_eval_episodes(&ds, 5, ds.rows(), 1, false).is_err());
+    let e = sample_eval_episodes(&ds, 0, 5, 1, false).unwrap_err().to_string();
+    assert!(e.contains("goal offset d must be at least 1"), "{e}");
+    let e = sample_eval_episodes(&ds, 500, 5, 1, false).unwrap_err().to_string();
+    assert!(e.contains("only 0 rows of the dataset can start an episode with goal offset 500; 5 requested"), "{e}");
+    let e = sample_eval_episodes(&ds, 5, ds.rows(), 1, false).unwrap_err().to_string();
+    assert!(e.contains("can start an episode with goal offset 5;") && e.contains(&format!("{} requested", ds.rows())), "{e}");
 }
 
 #[test]

@@ -63,12 +63,37 @@ fn collect_then_replay_and_expert_stats() {
     let gif = tmp("ep.gif");
     let o = hilewm(&["replay", ds.to_str().unwrap(), "--episode", "1", "--size", "32", "--out", gif.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(std::fs::metadata(&gif).unwrap().len() > 100);
+    // One 32 px frame per state of episode 1, each the renderer's frame of that state (up to
+    // the GIF's palette: the scene has few colours, so within a level or two per channel).
+    let data = hilewm::data::read_dataset(&ds).unwrap();
+    let (off, len) = (data.ep_offset[1], data.ep_len[1]);
+    let frames = image::AnimationDecoder::into_frames(image::codecs::gif::GifDecoder::new(std::io::BufReader::new(std::fs::File::open(&gif).unwrap())).unwrap()).collect_frames().unwrap();
+    assert_eq!(frames.len(), len, "one frame per state");
+    let r = hilewm::env::pusht::Renderer::new(32).unwrap();
+    for (i, f) in frames.iter().enumerate() {
+        assert_eq!(f.buffer().dimensions(), (32, 32));
+        let want = r.render(&data.state(off + i));
+        let worst = f.buffer().pixels().flat_map(|p| p.0[..3].to_vec()).zip(&want).map(|(g, w)| (g as i32 - *w as i32).abs()).max().unwrap();
+        assert!(worst <= 8, "frame {i}: a pixel is {worst} levels off the rendered state");
+    }
     let o = hilewm(&["replay", ds.to_str().unwrap(), "--episode", "2", "--out", gif.to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("out of range"));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("episode 2 out of range (the dataset has 2)"), "{e}");
+    // expert-stats: one row per offset, the statistics of the same expert episodes computed by
+    // the library (pairs = every start d rows before an episode's end).
     let o = hilewm(&["expert-stats", "--episodes", "3", "--offsets", "5,10"]);
     assert!(o.status.success());
-    assert!(String::from_utf8_lossy(&o.stdout).contains("| 10 |"));
+    let out = String::from_utf8_lossy(&o.stdout);
+    use hilewm::env::pusht::expert::{expert_episode, offset_stats, ExpertConfig};
+    let eps: Vec<Vec<State>> = (0..3).map(|e| expert_episode(hilewm::data::episode_seed(0, e), &ExpertConfig::default()).unwrap().states).collect();
+    let refs: Vec<&[State]> = eps.iter().map(|e| e.as_slice()).collect();
+    for d in [5, 10] {
+        let st = offset_stats(&refs, d);
+        assert_eq!(st.pairs, eps.iter().map(|e| e.len().saturating_sub(d)).sum::<usize>());
+        assert!(st.disp_median <= st.disp_p90 && st.rot_median_deg <= st.rot_p90_deg);
+        let row = format!("| {d} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |", st.pairs, st.disp_mean, st.disp_median, st.disp_p90, st.rot_mean_deg, st.rot_median_deg, st.rot_p90_deg, 100.0 * st.already_success);
+        assert!(out.lines().any(|l| l == row), "no row {row} in\n{out}");
+    }
     for p in [ds, gif] {
         std::fs::remove_file(p).unwrap();
     }

@@ -335,17 +335,47 @@ fn cem_behind_the_trait_gives_the_free_functions_numbers() {
     let mut r5 = streams(9, Purpose::Low, &[0, 1]);
     assert_eq!(c1, cold);
     assert_eq!(s.solve(&mut r5, &mut cost).unwrap(), cold);
-    // Empirical-macro CEM: the same numbers as the free function.
+    // Empirical-macro CEM behind the trait: it hands the cost its configured batch (iterations
+    // x samples, the shape it was configured with, candidate 0 a pure entry of the bank it was
+    // built with) and returns the best candidate it was shown, and so the free function's
+    // numbers.
     let bank = MacroBank::new(4, 2, 2, (0..16).map(|v| v as f32 * 0.3 - 2.0).collect()).unwrap();
     let ecfg = EmpiricalConfig { samples: 12, iterations: 3, topk: 3, lambda_res: 0.2, bank_size: 4, chunk_len: 5, sampling: BankSampling::Sequence };
     let hshape = PlanShape { envs: 2, horizon: 2, dim: 2 };
     let mut hcost = bowl(centers(2, 4));
     let mut r6 = streams(3, Purpose::High, &[0, 1]);
     let e1 = empirical(&ecfg, &bank, hshape, &mut r6, &mut hcost).unwrap();
-    let mut es = build(&SolverConfig::Empirical(ecfg.clone()), Some(Arc::new(bank))).unwrap();
+    let mut es = build(&SolverConfig::Empirical(ecfg.clone()), Some(Arc::new(bank.clone()))).unwrap();
     es.configure(hshape, None).unwrap();
     let mut r7 = streams(3, Purpose::High, &[0, 1]);
-    assert_eq!(es.solve(&mut r7, &mut hcost).unwrap(), e1);
+    let mut seen: Vec<(Vec<f32>, Vec<f32>, CandShape)> = vec![];
+    let mut logged = |c: &[f32], sh: CandShape| {
+        let costs = hcost(c, sh)?;
+        seen.push((c.to_vec(), costs.clone(), sh));
+        Ok(costs)
+    };
+    let e2 = es.solve(&mut r7, &mut logged).unwrap();
+    assert_eq!(seen.len(), 3, "one cost call per iteration");
+    let per = 4;
+    for (c, _, sh) in &seen {
+        assert_eq!(*sh, CandShape { envs: 2, cands: 12, horizon: 2, dim: 2 });
+        for e in 0..2 {
+            let c0 = &c[e * 12 * per..e * 12 * per + per];
+            assert!((0..4).any(|i| bank.data[i * per..(i + 1) * per] == *c0), "candidate 0 of env {e} is a bank entry: {c0:?}");
+        }
+    }
+    for e in 0..2 {
+        let (mut low, mut at) = (f32::INFINITY, &[][..]);
+        for (c, costs, _) in &seen {
+            for n in 0..12 {
+                if costs[e * 12 + n] < low {
+                    (low, at) = (costs[e * 12 + n], &c[(e * 12 + n) * per..(e * 12 + n + 1) * per]);
+                }
+            }
+        }
+        assert_eq!((e2.best_cost[e], e2.env(e)), (low, at), "env {e}: the best candidate seen");
+    }
+    assert_eq!(e2, e1);
     assert!(build(&SolverConfig::Empirical(ecfg), None).err().unwrap().to_string().contains("needs a macro bank"));
 }
 

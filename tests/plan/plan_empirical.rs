@@ -61,7 +61,23 @@ fn returns_a_bank_entry_when_the_residual_is_useless() {
 fn candidate_zero_is_a_pure_entry_and_sampling_modes_differ() {
     let b = bank();
     let shape = PlanShape { envs: 2, horizon: 2, dim: 3 };
+    // With lambda_res 0.5 too: candidate 0 stays a pure entry while the others carry residuals.
     for mode in [BankSampling::Sequence, BankSampling::Independent] {
+        let mut calls: Vec<Vec<f32>> = vec![];
+        let mut rngs = streams(3, Purpose::High, &[0, 1]);
+        empirical(&cfg(40, 3, 5, 0.5, mode), &b, shape, &mut rngs, |c, _| {
+            calls.push(c.to_vec());
+            Ok(c.chunks(6).map(|x| x.iter().sum()).collect())
+        })
+        .unwrap();
+        for (i, it) in calls.iter().enumerate() {
+            for e in 0..2 {
+                let c0 = &it[e * 240..e * 240 + 6];
+                assert!((0..2).all(|k| (0..6).any(|j| b.stage(j, k) == &c0[k * 3..k * 3 + 3])), "{mode:?} iteration {i} env {e}: candidate 0 {c0:?} is a pure bank entry at lambda_res 0.5");
+                let others = it[e * 240 + 6..(e + 1) * 240].chunks(3).filter(|x| (0..6).any(|j| (0..2).any(|k| b.stage(j, k) == *x))).count();
+                assert_eq!(others, 0, "{mode:?} iteration {i} env {e}: no other candidate is a pure stage");
+            }
+        }
         let mut calls: Vec<Vec<f32>> = vec![];
         let mut rngs = streams(3, Purpose::High, &[0, 1]);
         // lambda 0: the first iteration's candidates are exact anchors.
@@ -101,8 +117,9 @@ fn residual_refit_moves_toward_the_rewarded_offset() {
     let mut first_resid = vec![];
     let mut rngs = streams(5, Purpose::High, &[0]);
     let sol = empirical(&cfg(200, 8, 20, 1.0, BankSampling::Sequence), &b, shape, &mut rngs, |c, s| {
-        // Candidate 0 carries the residual mean's anchor only; candidate 1 shows where the
-        // residual distribution sits.
+        // Candidate 0 takes residual 0 in every iteration, even once the residual mean has moved
+        // to +1: it is the anchor exactly. Candidate 1 shows where the residual distribution sits.
+        assert_eq!(&c[0..3], &b.data[..], "candidate 0 is the pure bank entry");
         first_resid.push(c[3..6].iter().zip(&b.data).map(|(v, a)| v - a).collect::<Vec<f32>>());
         let v: Vec<f32> = c.chunks(3).map(|x| x.iter().zip(&want).map(|(v, w)| (v - w).powi(2)).sum()).collect();
         assert_eq!(v.len(), s.cands);

@@ -67,13 +67,16 @@ fn overrides_by_toml_and_flags_and_bad_configs() {
     assert!(typo.unwrap_err().to_string().contains("sample"));
     let mut flat = find("pusht-d25").unwrap().cell(Variant::Flat).unwrap();
     flat.staged = true;
-    assert!(flat.validate().is_err());
+    let e = flat.validate().unwrap_err().to_string();
+    assert!(e.contains("staged execution needs a hierarchical variant"), "{e}");
     let mut h = c.clone();
     h.variant = Variant::HilewmC;
     assert!(h.validate().unwrap_err().to_string().contains("empirical"));
     h.variant = Variant::Flat;
-    assert!(h.validate().is_err());
-    assert!(CellConfig::parse_sets(&["novalue".into()]).is_err());
+    let e = h.validate().unwrap_err().to_string();
+    assert!(e.contains("the flat variant takes no [high] config"), "{e}");
+    let e = CellConfig::parse_sets(&["novalue".into()]).unwrap_err().to_string();
+    assert!(e.contains("--set 'novalue' is not key=value"), "{e}");
 }
 
 /// E 1-D envs: each moves by its first action component; success once past its goal.
@@ -190,7 +193,7 @@ fn runner_steps_the_budget_and_records_first_success() {
 #[test]
 fn simulator_model_rollouts_are_the_env_itself() {
     use hilewm::backend::{CandShape, Latents, WorldModel};
-    use hilewm::env::pusht::PushT;
+    use hilewm::env::pusht::{PushT, Snapshot, State};
     use hilewm::eval::simulator::{goal_cost, latent, SimulatorModel, SIM_LATENT_DIM};
     let stats = ActionStats { mean: vec![0.1, -0.2], std: vec![0.5, 0.8] };
     let mut sim = SimulatorModel::new(stats.clone()).unwrap();
@@ -209,17 +212,31 @@ fn simulator_model_rollouts_are_the_env_itself() {
     let goal = Latents::new(1, SIM_LATENT_DIM, latent(&PushT::new().snapshot()).to_vec()).unwrap();
     let costs = sim.low_costs(&ctx, &goal, &cands, shape).unwrap();
     let mut moved = false;
+    // The env itself, exactly: restored from the context latent (the f32 state the model is
+    // given) and stepped with the de-normalized candidate actions, it ends where the rollout
+    // does, bit for bit, and the cost is the success-test distance of that end.
+    let z0 = ctx.row(0);
+    let start = Snapshot { state: State(std::array::from_fn(|i| z0[i] as f64)), carried: [z0[7] as f64, z0[8] as f64, z0[9] as f64] };
     for n in 0..3 {
-        let mut e = env.clone();
-        for a in &acts[n * 10..(n + 1) * 10] {
-            e.step(*a);
+        let mut e = PushT::new();
+        e.restore(&start);
+        for c in cands[n * 20..(n + 1) * 20].chunks(2) {
+            e.step([c[0] * stats.std[0] + stats.mean[0], c[1] * stats.std[1] + stats.mean[1]]);
         }
         let want = e.snapshot();
-        moved |= (want.state.0[3] - env.state().0[3]).abs() > 1.0;
-        for (j, (g, w)) in ends.row(n).iter().zip(latent(&want)).enumerate() {
-            assert!((g - w).abs() < 1e-2 * (1.0 + w.abs()), "candidate {n} value {j}: {g} vs {w}");
+        assert_eq!(ends.row(n), &latent(&want)[..], "candidate {n}");
+        assert_eq!(costs[n], goal_cost(goal.row(0), &want), "candidate {n}");
+        // Against the env that was never rounded to f32 (the context latent is): the f32
+        // rounding of the start and of the de-normalized actions moves the end by at most
+        // 6.1e-5 (measured: one f32 step at these coordinates), so 1e-3 px (or rad, px/s).
+        let mut f = env.clone();
+        for a in &acts[n * 10..(n + 1) * 10] {
+            f.step(*a);
         }
-        assert!((costs[n] - goal_cost(goal.row(0), &want)).abs() < 1e-3 * (1.0 + costs[n]));
+        moved |= (f.state().0[3] - env.state().0[3]).abs() > 1.0;
+        for (j, (g, w)) in ends.row(n).iter().zip(latent(&f.snapshot())).enumerate() {
+            assert!((g - w).abs() <= 1e-3, "candidate {n} value {j}: {g} vs {w}");
+        }
     }
     assert!(moved, "the pushes move the block");
     // At the goal the cost is zero; one threshold away in position it is one.

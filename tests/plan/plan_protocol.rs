@@ -7,6 +7,8 @@ use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
 use hilewm::eval::presets::find;
 use hilewm::eval::run::{run_cell, EvalData};
 use hilewm::eval::{CellConfig, Variant};
+use hilewm::env::pusht::{PushT, Renderer};
+use hilewm::model::config::ModelConfig;
 use stub::{Call, Stub};
 
 fn dataset() -> Dataset {
@@ -32,7 +34,9 @@ fn small(variant: Variant, preset: &str) -> CellConfig {
 #[test]
 fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
     let ds = EvalData::new(dataset());
-    let want: Vec<usize> = sample_eval_episodes(&ds.episodes, 25, 4, 42, false).unwrap().iter().map(|e| e.row).collect();
+    let eps = sample_eval_episodes(&ds.episodes, 25, 4, 42, false).unwrap();
+    let want: Vec<usize> = eps.iter().map(|e| e.row).collect();
+    let renderer = Renderer::new(ModelConfig::tiny().encoder.image_size()).unwrap();
     for (v, preset) in [(Variant::Flat, "pusht-d25"), (Variant::Hilewm, "pusht-d25"), (Variant::HilewmC, "pusht-d25-staged"), (Variant::Oracle, "pusht-d25-staged")] {
         let mut wm = Stub::new();
         let cfg = small(v, preset);
@@ -46,10 +50,33 @@ fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
         // Before the first solve: goal frames, the oracle's h_h waypoints, then the start
         // observation, each one encode call of 4 frames; hilewm-c encodes its bank first.
         let before: Vec<&Call> = wm.log.iter().take_while(|c| !matches!(c, Call::Low { .. } | Call::High { .. })).collect();
-        let encodes: Vec<usize> = before.iter().filter_map(|c| if let Call::Encode { count } = c { Some(*count) } else { None }).collect();
+        let encodes: Vec<(usize, &[u8])> = before.iter().filter_map(|c| if let Call::Encode { count, pixels } = c { Some((*count, &pixels[..])) } else { None }).collect();
+        let counts: Vec<usize> = encodes.iter().map(|e| e.0).collect();
         let want_encodes = if v == Variant::Oracle { vec![4; 4] } else { vec![4; 2] };
-        assert_eq!(encodes, want_encodes, "{v:?}");
+        assert_eq!(counts, want_encodes, "{v:?}");
         assert_eq!(matches!(before[0], Call::Macros { .. }), v == Variant::HilewmC);
+        // Which states are encoded: the goal rows first, then (oracle) stage k's waypoint, the
+        // dataset state k stage durations after each start, capped at its goal, and last the
+        // start observations (the env set to each start row, with set_state's extra substep).
+        let (dur, stages) = (cfg.stage_duration(), cfg.stages());
+        let frames = |rows: &[usize]| -> Vec<u8> { rows.iter().flat_map(|&r| renderer.render(&ds.episodes.state(r))).collect() };
+        let mut want = vec![("goals".to_string(), frames(&eps.iter().map(|e| e.goal_row).collect::<Vec<_>>()))];
+        if v == Variant::Oracle {
+            assert!(stages == 2 && dur > 0 && (1..=stages).any(|k| eps.iter().any(|e| e.row + k * dur < e.goal_row)), "some waypoint is not the goal");
+            for k in 1..=stages {
+                let rows: Vec<usize> = eps.iter().map(|e| (e.row + k * dur).min(e.goal_row)).collect();
+                want.push((format!("waypoint {k}: dataset rows {rows:?}"), frames(&rows)));
+            }
+        }
+        let starts = eps.iter().flat_map(|e| {
+            let mut env = PushT::new();
+            env.set_state(&ds.episodes.state(e.row));
+            renderer.render(&env.state())
+        });
+        want.push(("start observations".into(), starts.collect()));
+        for (i, (what, px)) in want.iter().enumerate() {
+            assert!(encodes[i].1 == &px[..], "{v:?}: encode call {i} is not the {what}");
+        }
     }
     let mut wm = Stub::new();
     let mut legacy = small(Variant::Flat, "pusht-d25");

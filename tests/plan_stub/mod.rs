@@ -12,7 +12,8 @@ pub enum Call {
     High { goal: Latents, first: Vec<Vec<f32>>, shape: CandShape },
     Rollout { shape: CandShape, index: usize },
     Macros { shape: ChunkShape },
-    Encode { count: usize },
+    /// An encode call: its frame count and pixels (`[count, S, S, 3]`).
+    Encode { count: usize, pixels: Vec<u8> },
 }
 
 pub struct Stub {
@@ -66,7 +67,7 @@ impl WorldModel for Stub {
     }
     /// Every latent of frame b is the frame's first byte.
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
-        self.log.push(Call::Encode { count: frames.count });
+        self.log.push(Call::Encode { count: frames.count, pixels: frames.data.clone() });
         let per = frames.height * frames.width * 3;
         let d = self.dim();
         let data = (0..frames.count).flat_map(|b| std::iter::repeat_n(frames.data[b * per] as f32, d)).collect();

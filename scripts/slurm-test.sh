@@ -129,6 +129,11 @@ set = $small
 overrides = { high = { solver = { bank_size = 64 } } }
 EOF
 RUN=$W/run
+# The test hold of debug builds (src/eval/inflight.rs): every task stops at the first step of
+# its second cell and writes shard-i.jsonl.held, so the requeue and the scancel below land
+# mid-cell every time instead of racing a cell that may finish first. Touching
+# shard-i.jsonl.release lets a task go on (and a requeued task then runs through).
+export HILEWM_TEST_HOLD=1
 out=$("$HILEWM" slurm "$W/grid.toml" --out "$RUN" --shards 4 --cpus 1 --requeue --submit -- \
   --weights "$W/tiny.safetensors" --flat-weights "$W/tiny.safetensors" --dataset "$W/ds.safetensors")
 echo "$out"
@@ -138,20 +143,16 @@ phase "submitted array job $JOB"
 
 lines() { if [ -f "$1" ]; then grep -c . "$1" || true; else echo 0; fi; }
 state() { scontrol show job "${JOB}_$1" 2>/dev/null | grep -o 'JobState=[A-Z_]*' | head -n 1 | cut -d= -f2; }
-# Prints a shard other than $1 that has a finished cell and another in flight, once there is
-# one. The marker must name a cell that is not in the results file yet: between a record's
-# append and the marker's removal, the marker still names the finished cell.
+# Prints a shard other than $1 that is held mid-cell by the test hold (one cell recorded, the
+# next in flight), once there is one.
 mid_cell_shard() {
-  local key
   for _ in $(seq 1 1500); do
     for i in 0 1 2 3; do
-      [ "$i" != "$1" ] && [ "$(lines "$RUN/shard-$i.jsonl")" -ge 2 ] || continue
-      key=$(grep -o '"key":"[^"]*"' "$RUN/shard-$i.jsonl.inflight" 2>/dev/null) || continue
-      grep -qF "$key" "$RUN/shard-$i.jsonl" || { echo "$i"; return 0; }
+      [ "$i" != "$1" ] && [ -s "$RUN/shard-$i.jsonl.held" ] && { echo "$i"; return 0; }
     done
     sleep 0.1
   done
-  fail "no shard had a second cell in flight"
+  fail "no shard was held with a second cell in flight"
 }
 wait_state() {
   for _ in $(seq 1 600); do
@@ -164,10 +165,10 @@ wait_state() {
 # Preemption: Slurm sends SIGTERM and requeues the task itself.
 P=$(mid_cell_shard none)
 scontrol requeue "${JOB}_$P"
-phase "requeued running task ${JOB}_$P mid-cell: $(cat "$RUN/shard-$P.jsonl.inflight" 2>/dev/null || echo '(cell ended)')"
+phase "requeued running task ${JOB}_$P mid-cell: $(cat "$RUN/shard-$P.jsonl.held")"
 # scancel: the task ends CANCELLED; then it is requeued by hand.
 C=$(mid_cell_shard "$P")
-inflight=$(cat "$RUN/shard-$C.jsonl.inflight" 2>/dev/null || true)
+inflight=$(cat "$RUN/shard-$C.jsonl.held")
 scancel "${JOB}_$C"
 wait_state "$C" CANCELLED
 phase "cancelled task ${JOB}_$C mid-cell: $inflight"
@@ -177,6 +178,8 @@ cp "$RUN/shard-$C.jsonl" "$W/shard-$C.before"
 "$HILEWM" sweep-status "$RUN"
 scontrol requeue "${JOB}_$C"
 phase "requeued cancelled task ${JOB}_$C"
+# Every task goes on from its hold (a requeued one may be held again after its first cell).
+for i in 0 1 2 3; do touch "$RUN/shard-$i.jsonl.release"; done
 
 for _ in $(seq 1 3000); do squeue -h -j "$JOB" 2>/dev/null | grep -q . || break; sleep 0.1; done
 squeue -h -j "$JOB" | grep -q . && fail "the array job did not finish: $(squeue -j "$JOB")"

@@ -18,6 +18,35 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 /// How often the marker is rewritten while a cell runs (and at each cell's first step).
 const MARKER_EVERY: Duration = Duration::from_secs(2);
 
+/// Test builds only (debug assertions; a release build never reads it): `HILEWM_TEST_HOLD=N`
+/// holds the sweep at the first env step after this process has written N records (cells or
+/// parts), with that cell in flight, so a test can signal it there instead of racing a cell
+/// that may finish first. The held process writes `OUT.held` (the marker's content) and waits
+/// until `OUT.release` exists, a signal ends it, or `HOLD_LIMIT` passes; it does not hold when
+/// `OUT.release` is already there (a requeued task runs through).
+pub const TEST_HOLD_ENV: &str = "HILEWM_TEST_HOLD";
+
+/// A held sweep goes on after this long, so a test that never releases it cannot hang CI.
+const HOLD_LIMIT: Duration = Duration::from_secs(600);
+
+/// `path` with `suffix` appended to its file name.
+fn beside(path: &Path, suffix: &str) -> PathBuf {
+    let mut s = path.as_os_str().to_owned();
+    s.push(suffix);
+    PathBuf::from(s)
+}
+
+/// The hold a test asked for with `HILEWM_TEST_HOLD` (None in a release build or when unset).
+fn test_hold() -> Result<Option<usize>> {
+    if !cfg!(debug_assertions) {
+        return Ok(None);
+    }
+    match std::env::var(TEST_HOLD_ENV) {
+        Err(_) => Ok(None),
+        Ok(v) => v.parse().map(Some).map_err(|_| Error::input(format!("{TEST_HOLD_ENV}={v:?}: expected a number of records to hold after"))),
+    }
+}
+
 /// The marker's content.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct InFlight {
@@ -32,9 +61,7 @@ pub struct InFlight {
 
 /// The marker of results file `out`: `out` + `.inflight`.
 pub fn marker_path(out: &Path) -> PathBuf {
-    let mut s = out.as_os_str().to_owned();
-    s.push(".inflight");
-    PathBuf::from(s)
+    beside(out, ".inflight")
 }
 
 /// The marker of `out`, if one is there (None also when it cannot be parsed: a marker is
@@ -76,11 +103,15 @@ struct State {
     host: String,
     /// Cells run in parts (`--chunk`): an abandoned cell keeps its finished parts.
     in_parts: bool,
+    /// Records (cells or parts) this process wrote, and the test hold (`TEST_HOLD_ENV`): hold
+    /// once this many are written, unless it held already.
+    written: usize,
+    hold_after: Option<usize>,
 }
 
 impl State {
-    fn write_marker(&mut self) {
-        let Some(c) = &self.cell else { return };
+    fn marker_text(&self) -> Option<String> {
+        let c = self.cell.as_ref()?;
         let m = InFlight {
             key: c.key.clone(),
             step: c.step,
@@ -89,9 +120,27 @@ impl State {
             host: self.host.clone(),
             updated: SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         };
+        Some(serde_json::to_string(&m).expect("marker serializes") + "\n")
+    }
+
+    fn write_marker(&mut self) {
+        let Some(text) = self.marker_text() else { return };
         // Advisory: a marker that cannot be written costs the status display, not the sweep.
-        let _ = write_atomic(&self.marker, (serde_json::to_string(&m).expect("marker serializes") + "\n").as_bytes());
+        let _ = write_atomic(&self.marker, text.as_bytes());
         self.last_marker = Some(Instant::now());
+    }
+
+    /// The test hold's `OUT.held` file, written when the hold starts now (see `TEST_HOLD_ENV`).
+    fn start_hold(&mut self) -> Option<PathBuf> {
+        let due = self.hold_after.is_some_and(|n| self.written >= n) && !self.writing;
+        let release = beside(&self.out, ".release");
+        if !due || release.exists() {
+            return None;
+        }
+        self.hold_after = None;
+        let held = beside(&self.out, ".held");
+        write_atomic(&held, self.marker_text()?.as_bytes()).ok()?;
+        Some(release)
     }
 
     fn remove_marker(&self) {
@@ -142,6 +191,8 @@ impl Watch {
             last_marker: None,
             host: host_name(),
             in_parts,
+            written: 0,
+            hold_after: test_hold()?,
         }));
         let mut signals = Signals::new([SIGTERM, SIGINT]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT handler: {e}")))?;
         let handle = signals.handle();
@@ -172,6 +223,14 @@ impl Watch {
         if new || s.last_marker.is_none_or(|t| t.elapsed() >= MARKER_EVERY) {
             s.write_marker();
         }
+        if let Some(release) = s.start_hold() {
+            // Unlocked while held, so the signal thread can end the process.
+            drop(s);
+            let t = Instant::now();
+            while !release.exists() && t.elapsed() < HOLD_LIMIT {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        }
     }
 
     /// After a part of the cell in flight is on disk: a signal that came while it was being
@@ -179,6 +238,7 @@ impl Watch {
     pub fn part_finished(&self) {
         let mut s = lock(&self.state);
         s.writing = false;
+        s.written += 1;
         if let Some(code) = s.exit_after_write {
             s.exit(code - 128, code);
         }
@@ -190,6 +250,7 @@ impl Watch {
         s.cell = None;
         s.writing = false;
         s.done += 1;
+        s.written += 1;
         s.remove_marker();
         if let Some(code) = s.exit_after_write {
             s.exit(code - 128, code);

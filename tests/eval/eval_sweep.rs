@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
+use hilewm::eval::inflight::{InFlight, TEST_HOLD_ENV};
+use crate::reliability::without_timings;
 
 fn hilewm(args: &[&str]) -> (bool, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).env("RUST_BACKTRACE", "0").output().unwrap();
@@ -79,6 +81,20 @@ fn lines(p: &Path) -> Vec<String> {
 
 fn key(line: &str) -> String {
     serde_json::from_str::<serde_json::Value>(line).unwrap()["key"].as_str().unwrap().to_string()
+}
+
+/// Waits (bounded) until the sweep writing `out`, started with `TEST_HOLD_ENV`, is held mid-cell;
+/// returns the held cell's marker.
+fn wait_for_hold(out: &Path) -> InFlight {
+    let held = PathBuf::from(format!("{}.held", out.display()));
+    let t = std::time::Instant::now();
+    loop {
+        if let Some(m) = std::fs::read_to_string(&held).ok().and_then(|m| serde_json::from_str(&m).ok()) {
+            return m;
+        }
+        assert!(t.elapsed().as_secs() < 300, "the sweep writing {} never reached its test hold", out.display());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
 }
 
 /// Every cell's key from the dry run.
@@ -541,34 +557,26 @@ fn sigterm_abandons_the_cell_in_flight_and_the_rerun_resumes_without_loss_or_rep
     let s = setup();
     let out = s.dir.join("sigterm.jsonl");
     let marker = s.dir.join("sigterm.jsonl.inflight");
-    // Shard 1/4: three cells; slower CEM so a cell is in flight for a while.
-    let extra = ["--shard", "1/4", "--set", "low.cem.samples=64", "--set", "low.cem.iterations=4", "--threads", "1"];
+    // Shard 1/4: three cells.
+    let extra = ["--shard", "1/4", "--threads", "1"];
     let args = [&["sweep", &s.grid, "--weights", &s.model, "--dataset", &s.dataset, "--out", out.to_str().unwrap()][..], &extra].concat();
-    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    // Wait (bounded) until one cell is recorded and the next is in flight: the marker must name
-    // a cell not yet in the results file (it outlives a record's append by a moment, so a marker
-    // beside one record may still be the finished cell's).
-    let next_in_flight = || {
-        let key = std::fs::read_to_string(&marker).ok().and_then(|m| serde_json::from_str::<serde_json::Value>(&m).ok()).and_then(|v| v["key"].as_str().map(String::from));
-        let recorded = std::fs::read_to_string(&out).unwrap_or_default();
-        key.is_some_and(|k| recorded.lines().count() >= 2 && !recorded.contains(&format!("\"key\":\"{k}\"")))
-    };
-    let t = std::time::Instant::now();
-    while !next_in_flight() {
-        assert!(t.elapsed().as_secs() < 300, "no second cell in flight");
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    // The test hold (debug builds) stops the sweep at the first step of its second cell, after
+    // one record: the signal lands mid-cell every time, with no window in which the cell could
+    // finish first.
+    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&args).env(TEST_HOLD_ENV, "1").stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let held = wait_for_hold(&out);
     let st = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
     assert!(st.success());
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(143), "{err}");
-    assert!(err.contains("SIGTERM: abandoned cell") && err.contains("of shard 1/4"), "{err}");
+    assert!(err.contains(&format!("SIGTERM: abandoned cell {} at step 1/", held.key)) && err.contains("1 of 3 cells of shard 1/4"), "{err}");
     assert!(!marker.exists(), "the marker goes with the abandoned cell");
     let before = std::fs::read(&out).unwrap();
     assert_eq!(before.last(), Some(&b'\n'), "no partial line");
     let done = lines(&out).len() - 1;
-    assert!((1..3).contains(&done), "{done} cells done");
+    assert_eq!(done, 1, "the cell before the hold is recorded, the held one is not");
+    assert!(!String::from_utf8_lossy(&before).contains(&held.key));
     // The rerun resumes: the finished records stay as they were, the rest run once.
     let (ok, text) = hilewm(&args);
     assert!(ok, "{text}");
@@ -644,9 +652,12 @@ fn a_cell_run_in_parts_resumes_from_its_last_part_and_records_what_a_whole_run_r
         };
         assert_eq!(eps(wr), eps(cr), "{}", c["key"]);
         assert_eq!(eps(cr).iter().map(|e| e.0).collect::<Vec<_>>(), vec![0, 1, 2, 3, 4]);
-        for (x, y) in wr["records"].as_array().unwrap().iter().zip(cr["records"].as_array().unwrap()) {
-            let (x, y) = (x["final_pos_error"].as_f64().unwrap(), y["final_pos_error"].as_f64().unwrap());
-            assert!((x - y).abs() <= 1e-3 * x.abs().max(1.0), "{x} vs {y}");
+        // Batching changes no number (docs/sweeps.md): every episode record is the whole run's,
+        // field for field, but for its wall-clock time.
+        let (wx, cx) = (wr["records"].as_array().unwrap(), cr["records"].as_array().unwrap());
+        assert_eq!(wx.len(), cx.len());
+        for (x, y) in wx.iter().zip(cx) {
+            assert_eq!(without_timings(&x.to_string()).0, without_timings(&y.to_string()).0, "{}", c["key"]);
         }
         assert_eq!(wr["summary"]["successes"], cr["summary"]["successes"]);
     }
@@ -655,19 +666,17 @@ fn a_cell_run_in_parts_resumes_from_its_last_part_and_records_what_a_whole_run_r
     // resumes after them.
     let cut = s.dir.join("parts-sigterm.jsonl");
     let cut_parts = s.dir.join("parts-sigterm.jsonl.parts");
-    let slow = args(&cut, &["--chunk", "1", "--shard", "0/2", "--set", "low.cem.samples=256", "--set", "low.cem.iterations=8"]);
-    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&slow).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
-    let t = std::time::Instant::now();
-    while std::fs::read_to_string(&cut_parts).map_or(0, |p| p.lines().count()) < 2 {
-        assert!(t.elapsed().as_secs() < 300, "no part finished");
-        std::thread::sleep(std::time::Duration::from_millis(10));
-    }
+    let slow = args(&cut, &["--chunk", "1", "--shard", "0/2"]);
+    let child = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(&slow).env(TEST_HOLD_ENV, "1").stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    // Held at the first step of the second part (the hold is after one record): SIGTERM lands
+    // inside a part with exactly one part kept.
+    wait_for_hold(&cut);
     assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
     let o = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.code() == Some(143) && err.contains("its finished parts are kept"), "{err}");
     let kept = lines(&cut_parts).len() - 1;
-    assert!((1..5).contains(&kept) && lines(&cut).len() == 1, "{kept} parts kept");
+    assert!(kept == 1 && lines(&cut).len() == 1, "{kept} parts kept");
     let (ok, text) = run(&slow);
     assert!(ok && text.contains(&format!("episodes {kept}..{} of 5", kept + 1)), "{text}");
     assert!(!cut_parts.exists());

@@ -98,7 +98,67 @@ fn more_threads_than_cores_are_capped_with_a_note() {
     let out = fresh("fwd.safetensors");
     let (ok, t) = hilewm(&["forward", "--weights", &s.model, "--inputs", inputs.to_str().unwrap(), "--out", out.to_str().unwrap(), "--threads", "100000"]);
     assert!(ok && t.contains("--threads 100000") && t.contains("cores; using"), "{t}");
-    assert!(TensorFile::read(&out).unwrap().get("low_final").is_some());
+    // The capped run computes what one thread in this process computes, bit for bit.
+    let got = TensorFile::read(&out).unwrap().f32("low_final").unwrap();
+    let w = LoadedWeights::load(&s.model).unwrap();
+    let ctx = Latents::new(1, d, vec![0.1; d]).unwrap();
+    let want = CpuBackend::new(&w, 1).unwrap().low_rollout(&ctx, &vec![0.2; 2 * ModelConfig::tiny().block_dim()], CandShape { envs: 1, cands: 2, horizon: 1, dim: ModelConfig::tiny().block_dim() }).unwrap();
+    assert_eq!(got.shape, vec![1, 2, d]);
+    assert_eq!(got.data, want.data);
+}
+
+/// `text` with the value of every field named `*_seconds` or `*_seconds_per_step` replaced by
+/// 0, and how many there were: wall-clock times, the only fields of a results file that may
+/// differ between two runs of the same cell (they measure the machine, not the plan).
+pub(crate) fn without_timings(text: &str) -> (String, usize) {
+    let (mut out, mut rest, mut n) = (String::new(), text, 0);
+    while let Some(i) = rest.find("_seconds") {
+        let after = &rest[i + "_seconds".len()..];
+        let field_end = if after.starts_with("_per_step\":") { "_per_step\":".len() } else if after.starts_with("\":") { 2 } else { 0 };
+        if field_end == 0 {
+            out.push_str(&rest[..i + 1]);
+            rest = &rest[i + 1..];
+            continue;
+        }
+        let value = &after[field_end..];
+        let len = value.find([',', '}']).unwrap_or(value.len());
+        out.push_str(&rest[..i + "_seconds".len() + field_end]);
+        out.push('0');
+        rest = &value[len..];
+        n += 1;
+    }
+    out.push_str(rest);
+    (out, n)
+}
+
+#[test]
+fn without_timings_blanks_only_wall_clock_fields() {
+    let (t, n) = without_timings(r#"{"plan_seconds":1.25,"wall_seconds_per_step":3e-5,"seconds":7,"setup_seconds":0.5}"#);
+    assert_eq!((t.as_str(), n), (r#"{"plan_seconds":0,"wall_seconds_per_step":0,"seconds":7,"setup_seconds":0}"#, 3));
+}
+
+#[test]
+fn an_eval_at_one_thread_and_at_three_writes_the_same_results_file() {
+    // A hierarchical cell (encoder, macro latents, both levels' rollouts and costs) and a flat
+    // one. On a 2-core machine `--threads 3` runs 2 threads (capped, with a note): the backend's
+    // own test (tests/model/threads.rs) covers 5 threads.
+    let s = setup();
+    let low = ["--set", "low.cem.samples=24", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=4"];
+    let high = ["--set", "high.solver.samples=24", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=4", "--set", "high.solver.bank_size=64"];
+    for (variant, sets) in [("hilewm-c", [&low[..], &high].concat()), ("flat", low.to_vec())] {
+        let run = |threads: &str| -> String {
+            let out = fresh(&format!("threads-{variant}-{threads}.jsonl"));
+            let base = ["eval", "--weights", &s.model, "--dataset", &s.dataset, "--variant", variant, "--preset", "pusht-d25", "--episodes", "3"];
+            let (ok, t) = hilewm(&[&base[..], &sets, &["--threads", threads, "--out", out.to_str().unwrap()]].concat());
+            assert!(ok, "{t}");
+            std::fs::read_to_string(&out).unwrap()
+        };
+        let (one, three) = (run("1"), run("3"));
+        let ((a, n), (b, m)) = (without_timings(&one), without_timings(&three));
+        assert!(n > 0 && n == m, "{variant}: {n} and {m} timing fields");
+        assert_eq!(a, b, "{variant}: the results files differ beyond their wall-clock fields");
+        assert!(one.contains("\"final_pos_error\":"), "{one}");
+    }
 }
 
 // 2. Outputs never clobber inputs or unrelated files; 3. checked before work.

@@ -196,6 +196,12 @@ fn corrupt_and_truncated_files_are_clear_errors() {
     LoadedWeights::load(&nc).unwrap();
 }
 
+/// Bit patterns, so that equality also holds for -0.0 and NaN.
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+/// docs/models.md 1.6: "each saving leaves every number as it is": bit for bit.
 #[test]
 fn savings_change_no_number() {
     let mut on = tiny_backend();
@@ -210,12 +216,12 @@ fn savings_change_no_number() {
         let a = randn(&mut rng, shape.len());
         let c1 = on.low_costs(&ctx, &goal, &a, shape).unwrap();
         let c0 = off.low_costs(&ctx, &goal, &a, shape).unwrap();
-        assert_close(&format!("low h={h}"), &c1, &c0, Floor::Abs(1e-3), 1e-5);
+        assert_eq!(bits(&c1), bits(&c0), "low h={h}");
         let shape = CandShape { envs: 2, cands: 5, horizon: h, dim: 8 };
         let m = randn(&mut rng, shape.len());
         let z1 = on.high_rollout(&ctx, &m, shape).unwrap();
         let z0 = off.high_rollout(&ctx, &m, shape).unwrap();
-        assert_close(&format!("high h={h}"), &z1.data, &z0.data, Floor::Abs(1e-3), 1e-5);
+        assert_eq!(bits(&z1.data), bits(&z0.data), "high h={h}");
     }
     // Each saving alone, too.
     for sv in [
@@ -230,7 +236,7 @@ fn savings_change_no_number() {
         let a = randn(&mut rng, shape.len());
         let r = one.low_rollout(&ctx, &a, shape).unwrap();
         let r0 = off.low_rollout(&ctx, &a, shape).unwrap();
-        assert_close(&format!("{sv:?}"), &r.data, &r0.data, Floor::Abs(1e-3), 1e-5);
+        assert_eq!(bits(&r.data), bits(&r0.data), "{sv:?}");
     }
 }
 

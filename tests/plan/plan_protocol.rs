@@ -89,6 +89,24 @@ fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
 }
 
 #[test]
+fn a_nan_from_the_encoder_a_rollout_or_the_macro_encoder_stops_the_cell_naming_it() {
+    // Backends check only their costs for NaN; every other output is an input of a later call
+    // (context, goal or waypoint latents) or is checked where it is made (the macro bank),
+    // and refused there (the stub makes the backends' shared argument checks).
+    let ds = EvalData::new(dataset());
+    for (v, preset, call, want) in [
+        (Variant::Flat, "pusht-d25", "encode", "latent value 0 is not finite (NaN)"),
+        (Variant::Hilewm, "pusht-d25-staged", "high_rollout", "goal latent value 0 is not finite (NaN)"),
+        (Variant::HilewmC, "pusht-d25-staged", "encode_macros", "macro bank value 0 is not finite"),
+    ] {
+        let mut wm = Stub::new();
+        wm.nan_in = Some(call);
+        let e = run_cell(&small(v, preset), &mut wm, &ds, &mut |_, _, _| {}).unwrap_err().to_string();
+        assert!(e.contains(want) && e.contains("not finite"), "{v:?}, NaN in {call}: {e}");
+    }
+}
+
+#[test]
 fn cell_errors_come_before_any_planning() {
     let ds = EvalData::new(dataset());
     let mut wm = Stub::lewm_only();

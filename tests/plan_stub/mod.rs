@@ -1,7 +1,7 @@
 //! A stub `WorldModel` for planner tests: analytic costs, identifiable rollouts, and a log of
 //! every call so tests can pin which step planned what toward which target.
 #![allow(dead_code)]
-use hilewm::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use hilewm::backend::{check_cands, check_goal, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::{Error, Result};
 
@@ -21,12 +21,15 @@ pub struct Stub {
     pub log: Vec<Call>,
     /// The normalized action value the low-level cost is minimized at.
     pub low_optimum: f32,
+    /// The output ("encode", "high_rollout" or "encode_macros") whose first value is NaN, as
+    /// a diverged model's would be.
+    pub nan_in: Option<&'static str>,
     rollouts: usize,
 }
 
 impl Stub {
     pub fn new() -> Self {
-        Stub { cfg: ModelConfig::tiny(), log: vec![], low_optimum: 1.5, rollouts: 0 }
+        Stub { cfg: ModelConfig::tiny(), log: vec![], low_optimum: 1.5, nan_in: None, rollouts: 0 }
     }
     pub fn lewm_only() -> Self {
         let mut s = Self::new();
@@ -42,6 +45,11 @@ impl Stub {
     /// The value high_rollout fills waypoint k of env e with, in its `index`-th call.
     pub fn waypoint_value(index: usize, k: usize, e: usize) -> f32 {
         (1000 * (index + 1) + 100 * (k + 1) + e) as f32
+    }
+    fn poison(&self, call: &str, v: &mut [f32]) {
+        if self.nan_in == Some(call) {
+            v[0] = f32::NAN;
+        }
     }
     pub fn latents(&self, rows: usize, value: f32) -> Latents {
         Latents::new(rows, self.dim(), vec![value; rows * self.dim()]).unwrap()
@@ -70,11 +78,14 @@ impl WorldModel for Stub {
         self.log.push(Call::Encode { count: frames.count, pixels: frames.data.clone() });
         let per = frames.height * frames.width * 3;
         let d = self.dim();
-        let data = (0..frames.count).flat_map(|b| std::iter::repeat_n(frames.data[b * per] as f32, d)).collect();
+        let mut data: Vec<f32> = (0..frames.count).flat_map(|b| std::iter::repeat_n(frames.data[b * per] as f32, d)).collect();
+        self.poison("encode", &mut data);
         Latents::new(frames.count, d, data)
     }
     fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        // The argument checks both backends make.
         check_cands(&self.cfg, ctx, cands, shape, false)?;
+        check_goal(&self.cfg, goal, shape)?;
         self.log.push(Call::Low { goal: goal.clone(), first: firsts(cands, shape), shape });
         Ok(sq_costs(cands, shape, self.low_optimum))
     }
@@ -83,6 +94,7 @@ impl WorldModel for Stub {
     }
     fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
         check_cands(&self.cfg, ctx, cands, shape, true)?;
+        check_goal(&self.cfg, goal, shape)?;
         self.log.push(Call::High { goal: goal.clone(), first: firsts(cands, shape), shape });
         Ok(sq_costs(cands, shape, 0.5))
     }
@@ -100,6 +112,7 @@ impl WorldModel for Stub {
                 }
             }
         }
+        self.poison("high_rollout", &mut data);
         Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
     }
     /// Macro "latent": [first value, last value, true length, 0, ...] of each chunk.
@@ -115,6 +128,7 @@ impl WorldModel for Stub {
             out[b * dl + 1] = chunks[b * per + len * shape.dim - 1];
             out[b * dl + 2] = len as f32;
         }
+        self.poison("encode_macros", &mut out);
         Ok(out)
     }
 }

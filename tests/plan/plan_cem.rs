@@ -111,8 +111,10 @@ fn refit_by_hand_on_six_candidates() {
     // Ties go to the lower index.
     let t = refit(&rows, &[1.0, 0.0, 0.0, 1.0, 0.0, 2.0], 2, 2, 1).unwrap();
     assert_eq!(t.idx, vec![1, 2]);
-    assert!(refit(&rows, &costs, 2, 1, 1).is_err());
-    assert!(refit(&rows, &[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0], 2, 2, 1).is_err());
+    let e = refit(&rows, &costs, 2, 1, 1).err().unwrap().to_string();
+    assert!(e.contains("cannot refit 1 elites of 6 candidates with ddof 1"), "{e}");
+    let e = refit(&rows, &[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0], 2, 2, 1).err().unwrap().to_string();
+    assert!(e.contains("cost of candidate 1 of env 0 is NaN"), "{e}");
 }
 
 #[test]
@@ -192,8 +194,10 @@ fn bad_costs_and_configs_are_clear_errors() {
     let e = gaussian(&CemConfig::new(10, 1, 11), shape, None, &mut rngs, |_, s| Ok(vec![0.0; s.cands])).unwrap_err();
     assert!(e.to_string().contains("top-k 11 exceeds samples 10"), "{e}");
     assert!(CemConfig::new(10, 1, 1).validate("x").unwrap_err().to_string().contains("ddof"));
-    assert!(CemConfig::new(0, 1, 1).validate("x").is_err());
-    assert!(gaussian(&cfg, shape, Some(&[0.0, 1.0]), &mut rngs, |_, s| Ok(vec![0.0; s.cands])).is_err());
+    let e = CemConfig::new(0, 1, 1).validate("x").err().unwrap().to_string();
+    assert!(e.contains("x: samples (0) and iterations (1) must be >= 1"), "{e}");
+    let e = gaussian(&cfg, shape, Some(&[0.0, 1.0]), &mut rngs, |_, s| Ok(vec![0.0; s.cands])).err().unwrap().to_string();
+    assert!(e.contains("CEM warm start: expected shape [1, 1, 1], got [2]"), "{e}");
     let low = LowConfig::new(2, 3, cfg.clone());
     assert!(low.validate("low").unwrap_err().to_string().contains("receding 3"));
 }
@@ -208,8 +212,10 @@ fn configs_read_from_toml() {
     )
     .unwrap();
     high.validate("high").unwrap();
-    assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 1\nrecede = 2\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
-    assert!(toml::from_str::<HighConfig>("horizon = 2\nreplan_every = 5\n[solver]\nkind = \"gaussian\"\nsamples = 9\niterations = 2\ntopk = 2\nlambda = 1\n").is_err());
+    let e = toml::from_str::<LowConfig>("horizon = 5\nreceding = 1\nrecede = 2\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").err().unwrap().to_string();
+    assert!(e.contains("unknown field `recede`"), "{e}");
+    let e = toml::from_str::<HighConfig>("horizon = 2\nreplan_every = 5\n[solver]\nkind = \"gaussian\"\nsamples = 9\niterations = 2\ntopk = 2\nlambda = 1\n").err().unwrap().to_string();
+    assert!(e.contains("unknown field `lambda`"), "{e}");
 }
 
 // ---- The Solver trait: CEM unchanged behind it, iCEM and MPPI on analytic costs. ----
@@ -544,7 +550,8 @@ fn bad_solver_parameters_are_clear_errors() {
     assert_eq!((t.solver, t.mppi.as_ref().unwrap().lambda, t.mppi.as_ref().unwrap().samples), (LowSolver::Mppi, 0.5, 300));
     let bad = toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n[icem]\nbeta2 = 1\n").unwrap_err();
     assert!(bad.to_string().contains("beta2"), "{bad}");
-    assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\nsolver = \"pso\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
+    let e = toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\nsolver = \"pso\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").err().unwrap().to_string();
+    assert!(e.contains("unknown variant `pso`, expected one of `cem`, `icem`, `mppi`"), "{e}");
     // Protocol misuse.
     let mut s = build(&SolverConfig::Icem(icem(20, 2, 3)), None).unwrap();
     let mut rngs = streams(1, Purpose::Low, &[0]);

@@ -162,7 +162,8 @@ fn horizon_beyond_the_bank_span_is_an_error() {
     assert!(c.validate("x").unwrap_err().to_string().contains("top-k 5"));
     c.topk = 2;
     c.lambda_res = -1.0;
-    assert!(c.validate("x").is_err());
+    let e = c.validate("x").err().unwrap().to_string();
+    assert!(e.contains("lambda_res must be finite and >= 0, got -1"), "{e}");
 }
 
 /// Actions that name their episode and step: [1000 * ep + t, -(1000 * ep + t)].
@@ -225,5 +226,6 @@ fn bank_errors_name_the_problem() {
     assert!(e.to_string().contains("high level"), "{e}");
     let e = build_bank(&mut Stub::new(), &src, BankSpec { stages: 1, chunk_len: 16, ..spec }, &stats, &mut rng).unwrap_err();
     assert!(e.to_string().contains("max_seq_len"), "{e}");
-    assert!(EpisodeActions::new(2, vec![0.0; 6], vec![0, 3]).is_err());
+    let e = EpisodeActions::new(2, vec![0.0; 6], vec![0, 3]).err().unwrap().to_string();
+    assert!(e.contains("episode starts must begin at 0, increase strictly and stay inside the stream"), "{e}");
 }

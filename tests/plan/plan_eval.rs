@@ -249,7 +249,8 @@ fn simulator_model_rollouts_are_the_env_itself() {
     let frames = Frames { count: 1, height: 28, width: 28, data: vec![0; 28 * 28 * 3] };
     assert!(sim.encode(&frames).unwrap_err().to_string().contains("observes states, not frames"));
     assert!(sim.high_costs(&ctx, &goal, &cands, shape).unwrap_err().to_string().contains("no high level"));
-    assert!(SimulatorModel::new(ActionStats { mean: vec![0.0, 0.0], std: vec![0.0, 1.0] }).is_err());
+    let e = SimulatorModel::new(ActionStats { mean: vec![0.0, 0.0], std: vec![0.0, 1.0] }).err().unwrap().to_string();
+    assert!(e.contains("the simulator model needs finite 2-D action stats with std > 0"), "{e}");
 }
 
 #[test]

@@ -312,7 +312,8 @@ fn oracle_uses_the_given_waypoints_with_the_staged_schedule() {
         assert!(goals[0].data.iter().all(|&v| v == want), "step {s}");
     }
     ep.waypoints = Some(vec![wm.latents(1, 11.0)]);
-    assert!(p.reset(&mut wm, &ep).is_err(), "one waypoint row per env");
+    let e = p.reset(&mut wm, &ep).err().unwrap().to_string();
+    assert!(e.contains("oracle waypoints: expected shape [2, 32], got [1, 32]"), "{e}");
 }
 
 fn bank(wm: &Stub, stages: usize) -> Arc<MacroBank> {
@@ -367,8 +368,10 @@ fn bad_use_and_bad_config_are_clear_errors() {
     let obs = wm.latents(ENVS, 0.0);
     assert!(p.act(&mut wm, 1, Some(&obs)).unwrap_err().to_string().contains("expected step 0"));
     let bad_goal = Episodes::new(Latents::new(2, 3, vec![0.0; 6]).unwrap(), vec![0, 1]).unwrap();
-    assert!(p.reset(&mut wm, &bad_goal).is_err());
-    assert!(Episodes::new(wm.latents(2, 0.0), vec![0]).is_err());
+    let e = p.reset(&mut wm, &bad_goal).err().unwrap().to_string();
+    assert!(e.contains("goal latents: expected shape [2, 32], got [2, 3]"), "{e}");
+    let e = Episodes::new(wm.latents(2, 0.0), vec![0]).err().unwrap().to_string();
+    assert!(e.contains("1 episode ids for 2 goal latents"), "{e}");
 
     let lewm = Stub::lewm_only();
     let e = HighLevel::new(&lewm, high_cfg(2, 5), None, 1).err().unwrap();
@@ -380,6 +383,8 @@ fn bad_use_and_bad_config_are_clear_errors() {
     let mut hc = high_cfg(2, 5);
     hc.solver = HighSolver::Gaussian(CemConfig::new(5, 2, 9));
     assert!(HighLevel::new(&wm, hc, None, 1).err().unwrap().to_string().contains("top-k 9 exceeds samples 5"));
-    assert!(LowLevel::new(&wm, low_cfg(2, 1), ActionStats { mean: vec![0.0], std: vec![1.0] }, 1).is_err());
-    assert!(Staged::new(Targets::Oracle, low(&wm, 2, 1), 0).is_err());
+    let e = LowLevel::new(&wm, low_cfg(2, 1), ActionStats { mean: vec![0.0], std: vec![1.0] }, 1).err().unwrap().to_string();
+    assert!(e.contains("action stats have 1 means / 1 stds, the model's actions are 2-D"), "{e}");
+    let e = Staged::new(Targets::Oracle, low(&wm, 2, 1), 0).err().unwrap().to_string();
+    assert!(e.contains("stage_duration must be >= 1 env step"), "{e}");
 }

@@ -72,7 +72,8 @@ fn truncated_and_corrupt_files_are_rejected() {
     assert!(e.to_string().contains("checksum"), "{e}");
 
     std::fs::write(&p, b"definitely not safetensors").unwrap();
-    assert!(read_dataset(&p).is_err());
+    let e = read_dataset(&p).err().unwrap().to_string();
+    assert!(e.contains("bad.safetensors: not a complete safetensors file"), "{e}");
     assert!(matches!(read_dataset(&tmp("missing.safetensors")).unwrap_err(), Error::Io { .. }));
     std::fs::remove_file(&p).unwrap();
 }
@@ -85,7 +86,8 @@ fn wrong_shapes_and_broken_episodes_are_rejected() {
     assert!(e.to_string().contains("not step 3"), "{e}");
     let mut ds = small_dataset(2);
     ds.states.pop();
-    assert!(write_dataset(&tmp("never.safetensors"), &ds, &HashMap::new()).is_err());
+    let e = write_dataset(&tmp("never.safetensors"), &ds, &HashMap::new()).err().unwrap().to_string();
+    assert!(e.contains("column lengths disagree"), "{e}");
 
     // A file with a state tensor of the wrong width.
     let n = 4usize;

@@ -133,7 +133,8 @@ fn step_many_matches_single_steps() {
     for (i, s) in singles.iter_mut().enumerate() {
         assert_eq!(got[i], s.step(acts[i]));
     }
-    assert!(step_many(&mut envs, &acts[..3]).is_err());
+    let e = step_many(&mut envs, &acts[..3]).err().unwrap().to_string();
+    assert!(e.contains("actions for step_many: expected shape [5, 2], got [3, 2]"), "{e}");
 }
 
 /// How far the block's deepest vertex is beyond a wall's inner face (7 or 504), and how deep

@@ -51,7 +51,8 @@ fn resized_frames_match_the_scene_at_full_size_and_are_deterministic() {
     let n = 224 * 224 * 3;
     assert_eq!(&a[..n], &a[n..2 * n]);
     assert_eq!(&a[..n], r.render(&S1).as_slice(), "the scratch canvas is restored between frames");
-    assert!(Renderer::new(0).is_err());
+    let e = Renderer::new(0).err().unwrap().to_string();
+    assert!(e.contains("render size 0 (expected 1..=4096)"), "{e}");
 }
 
 #[test]

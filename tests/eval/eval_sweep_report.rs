@@ -224,7 +224,12 @@ fn the_paper_grid_holds_every_pusht_row_and_shards_partition_it() {
     let mut want: Vec<String> = g.cells.iter().map(|c| c.key.clone()).collect();
     want.sort();
     assert_eq!(all, want);
-    assert!(g.shard(4, 4).is_err() && parse_shard("4/4").is_err() && parse_shard("x").is_err());
+    let e = g.shard(4, 4).err().unwrap().to_string();
+    assert!(e.contains("shard 4/4: need 0 <= i < n"), "{e}");
+    let e = parse_shard("4/4").err().unwrap().to_string();
+    assert!(e.contains("shard 4/4: need 0 <= i < n"), "{e}");
+    let e = parse_shard("x").err().unwrap().to_string();
+    assert!(e.contains("--shard 'x' is not i/n"), "{e}");
     assert_eq!(parse_shard("1/4").unwrap(), (1, 4));
     // Options make a different grid; the same options the same one.
     let o = GridOptions { episodes: Some(10), ..Default::default() };
@@ -260,7 +265,8 @@ fn a_reduced_precision_is_recorded_in_the_cell_and_its_key() {
     // As an override (what `--precision f16` adds to a sweep's grid).
     let set = c.with_overrides(&CellConfig::parse_sets(&["precision=f16".into()]).unwrap()).unwrap();
     assert_eq!(cell_key(&set), cell_key(&f16));
-    assert!(c.with_overrides(&CellConfig::parse_sets(&["precision=f8".into()]).unwrap()).is_err());
+    let e = c.with_overrides(&CellConfig::parse_sets(&["precision=f8".into()]).unwrap()).err().unwrap().to_string();
+    assert!(e.contains("unknown variant `f8`, expected one of `f32`, `bf16`, `f16`"), "{e}");
 }
 
 #[test]

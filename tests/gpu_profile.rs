@@ -30,6 +30,25 @@ fn profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace() {
     let got = ctx.run(&[&prog], Some((&o2, (m * n * 4) as u64))).unwrap();
     assert_eq!(got.len(), m * n);
     let (stages, kernels) = ctx.with_profiler(|p| p.summary()).unwrap();
+    // The Chrome trace, written and read back: one complete event ("X") per dispatch in its
+    // stage's thread, with finite non-negative times, and one thread name per stage.
+    let path = std::env::temp_dir().join(format!("hilewm-profile-{}.json", std::process::id()));
+    ctx.with_profiler(|p| p.write_chrome_trace(&path)).unwrap().unwrap();
+    let trace: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    let events = trace["traceEvents"].as_array().unwrap();
+    let of = |ph: &str| events.iter().filter(|e| e["ph"] == ph).collect::<Vec<_>>();
+    let threads: Vec<&str> = of("M").iter().map(|e| e["args"]["name"].as_str().unwrap()).collect();
+    assert!(threads.contains(&"alpha") && threads.contains(&"beta") && threads.len() == 2, "{threads:?}");
+    let dispatches = of("X");
+    assert_eq!(dispatches.len(), 3, "{trace}");
+    let in_stage = |st: &str| dispatches.iter().filter(|e| e["cat"] == st).count();
+    assert_eq!((in_stage("alpha"), in_stage("beta")), (2, 1), "{trace}");
+    for e in &dispatches {
+        let (ts, dur) = (e["ts"].as_f64().unwrap(), e["dur"].as_f64().unwrap());
+        assert!(ts.is_finite() && dur.is_finite() && ts >= 0.0 && dur >= 0.0, "{e}");
+        assert!(e["name"].as_str().is_some_and(|n| !n.is_empty()), "{e}");
+    }
     ctx.set_profiling(false).unwrap();
     let names: Vec<(&str, usize)> = stages.iter().map(|s| (s.0.as_str(), s.1)).collect();
     assert!(names.contains(&("alpha", 2)) && names.contains(&("beta", 1)), "{names:?}");
@@ -41,6 +60,7 @@ fn profiler_times_every_dispatch_per_stage_and_writes_a_chrome_trace() {
 fn profiler_trace_is_chrome_json() {
     let Some(ctx) = gpu("profiler_trace_is_chrome_json") else { return };
     if !ctx.dev.has_timestamps() {
+        eprintln!("*** SKIPPED profiler_trace_is_chrome_json: {} has no timestamp queries ***", ctx.dev.summary.label());
         return;
     }
     let p = hilewm::backend::gpu::profile::Profiler::new(&ctx.dev.queue);

@@ -56,11 +56,14 @@ fn sweep_report_and_diagnose_run_on_the_gpu_backend() {
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
     };
     let (g, c) = (forecast("gpu"), forecast("cpu"));
+    let values = |v: &serde_json::Value, k: &str| -> Vec<f64> { v[k].as_array().unwrap_or_else(|| panic!("{k}: {v}")).iter().map(|x| x.as_f64().unwrap()).collect() };
     for k in ["teacher_forced", "open_loop_true"] {
-        for (a, b) in g[k].as_array().unwrap().iter().zip(c[k].as_array().unwrap()) {
-            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-            assert!((a - b).abs() <= 1e-3 * b.abs().max(1e-6), "{k}: gpu {a} cpu {b}");
-        }
+        let (a, b) = (values(&g, k), values(&c, k));
+        assert!(!b.is_empty(), "{k}: no values");
+        // compare() fails on a length mismatch or a non-finite value, naming it.
+        let a: Vec<f32> = a.iter().map(|&x| x as f32).collect();
+        hilewm::tensor::assert_close(&format!("{k}: gpu vs cpu"), &a, &b, hilewm::tensor::Floor::Abs(1e-6), 1e-3);
     }
-    assert!(g["open_loop_cem"].as_array().unwrap().iter().all(|v| v.as_f64().unwrap().is_finite()));
+    assert_eq!(values(&g, "open_loop_cem").len(), values(&c, "open_loop_cem").len());
+    assert!(values(&g, "open_loop_cem").iter().all(|v| v.is_finite()));
 }

@@ -8,3 +8,4 @@ mod decoder;
 mod precision;
 mod cpu_paths;
 mod memory_bounds;
+mod threads;

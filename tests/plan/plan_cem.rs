@@ -111,8 +111,10 @@ fn refit_by_hand_on_six_candidates() {
     // Ties go to the lower index.
     let t = refit(&rows, &[1.0, 0.0, 0.0, 1.0, 0.0, 2.0], 2, 2, 1).unwrap();
     assert_eq!(t.idx, vec![1, 2]);
-    assert!(refit(&rows, &costs, 2, 1, 1).is_err());
-    assert!(refit(&rows, &[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0], 2, 2, 1).is_err());
+    let e = refit(&rows, &costs, 2, 1, 1).err().unwrap().to_string();
+    assert!(e.contains("cannot refit 1 elites of 6 candidates with ddof 1"), "{e}");
+    let e = refit(&rows, &[0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0], 2, 2, 1).err().unwrap().to_string();
+    assert!(e.contains("cost of candidate 1 of env 0 is NaN"), "{e}");
 }
 
 #[test]
@@ -192,8 +194,10 @@ fn bad_costs_and_configs_are_clear_errors() {
     let e = gaussian(&CemConfig::new(10, 1, 11), shape, None, &mut rngs, |_, s| Ok(vec![0.0; s.cands])).unwrap_err();
     assert!(e.to_string().contains("top-k 11 exceeds samples 10"), "{e}");
     assert!(CemConfig::new(10, 1, 1).validate("x").unwrap_err().to_string().contains("ddof"));
-    assert!(CemConfig::new(0, 1, 1).validate("x").is_err());
-    assert!(gaussian(&cfg, shape, Some(&[0.0, 1.0]), &mut rngs, |_, s| Ok(vec![0.0; s.cands])).is_err());
+    let e = CemConfig::new(0, 1, 1).validate("x").err().unwrap().to_string();
+    assert!(e.contains("x: samples (0) and iterations (1) must be >= 1"), "{e}");
+    let e = gaussian(&cfg, shape, Some(&[0.0, 1.0]), &mut rngs, |_, s| Ok(vec![0.0; s.cands])).err().unwrap().to_string();
+    assert!(e.contains("CEM warm start: expected shape [1, 1, 1], got [2]"), "{e}");
     let low = LowConfig::new(2, 3, cfg.clone());
     assert!(low.validate("low").unwrap_err().to_string().contains("receding 3"));
 }
@@ -208,8 +212,10 @@ fn configs_read_from_toml() {
     )
     .unwrap();
     high.validate("high").unwrap();
-    assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 1\nrecede = 2\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
-    assert!(toml::from_str::<HighConfig>("horizon = 2\nreplan_every = 5\n[solver]\nkind = \"gaussian\"\nsamples = 9\niterations = 2\ntopk = 2\nlambda = 1\n").is_err());
+    let e = toml::from_str::<LowConfig>("horizon = 5\nreceding = 1\nrecede = 2\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").err().unwrap().to_string();
+    assert!(e.contains("unknown field `recede`"), "{e}");
+    let e = toml::from_str::<HighConfig>("horizon = 2\nreplan_every = 5\n[solver]\nkind = \"gaussian\"\nsamples = 9\niterations = 2\ntopk = 2\nlambda = 1\n").err().unwrap().to_string();
+    assert!(e.contains("unknown field `lambda`"), "{e}");
 }
 
 // ---- The Solver trait: CEM unchanged behind it, iCEM and MPPI on analytic costs. ----
@@ -335,17 +341,47 @@ fn cem_behind_the_trait_gives_the_free_functions_numbers() {
     let mut r5 = streams(9, Purpose::Low, &[0, 1]);
     assert_eq!(c1, cold);
     assert_eq!(s.solve(&mut r5, &mut cost).unwrap(), cold);
-    // Empirical-macro CEM: the same numbers as the free function.
+    // Empirical-macro CEM behind the trait: it hands the cost its configured batch (iterations
+    // x samples, the shape it was configured with, candidate 0 a pure entry of the bank it was
+    // built with) and returns the best candidate it was shown, and so the free function's
+    // numbers.
     let bank = MacroBank::new(4, 2, 2, (0..16).map(|v| v as f32 * 0.3 - 2.0).collect()).unwrap();
     let ecfg = EmpiricalConfig { samples: 12, iterations: 3, topk: 3, lambda_res: 0.2, bank_size: 4, chunk_len: 5, sampling: BankSampling::Sequence };
     let hshape = PlanShape { envs: 2, horizon: 2, dim: 2 };
     let mut hcost = bowl(centers(2, 4));
     let mut r6 = streams(3, Purpose::High, &[0, 1]);
     let e1 = empirical(&ecfg, &bank, hshape, &mut r6, &mut hcost).unwrap();
-    let mut es = build(&SolverConfig::Empirical(ecfg.clone()), Some(Arc::new(bank))).unwrap();
+    let mut es = build(&SolverConfig::Empirical(ecfg.clone()), Some(Arc::new(bank.clone()))).unwrap();
     es.configure(hshape, None).unwrap();
     let mut r7 = streams(3, Purpose::High, &[0, 1]);
-    assert_eq!(es.solve(&mut r7, &mut hcost).unwrap(), e1);
+    let mut seen: Vec<(Vec<f32>, Vec<f32>, CandShape)> = vec![];
+    let mut logged = |c: &[f32], sh: CandShape| {
+        let costs = hcost(c, sh)?;
+        seen.push((c.to_vec(), costs.clone(), sh));
+        Ok(costs)
+    };
+    let e2 = es.solve(&mut r7, &mut logged).unwrap();
+    assert_eq!(seen.len(), 3, "one cost call per iteration");
+    let per = 4;
+    for (c, _, sh) in &seen {
+        assert_eq!(*sh, CandShape { envs: 2, cands: 12, horizon: 2, dim: 2 });
+        for e in 0..2 {
+            let c0 = &c[e * 12 * per..e * 12 * per + per];
+            assert!((0..4).any(|i| bank.data[i * per..(i + 1) * per] == *c0), "candidate 0 of env {e} is a bank entry: {c0:?}");
+        }
+    }
+    for e in 0..2 {
+        let (mut low, mut at) = (f32::INFINITY, &[][..]);
+        for (c, costs, _) in &seen {
+            for n in 0..12 {
+                if costs[e * 12 + n] < low {
+                    (low, at) = (costs[e * 12 + n], &c[(e * 12 + n) * per..(e * 12 + n + 1) * per]);
+                }
+            }
+        }
+        assert_eq!((e2.best_cost[e], e2.env(e)), (low, at), "env {e}: the best candidate seen");
+    }
+    assert_eq!(e2, e1);
     assert!(build(&SolverConfig::Empirical(ecfg), None).err().unwrap().to_string().contains("needs a macro bank"));
 }
 
@@ -514,7 +550,8 @@ fn bad_solver_parameters_are_clear_errors() {
     assert_eq!((t.solver, t.mppi.as_ref().unwrap().lambda, t.mppi.as_ref().unwrap().samples), (LowSolver::Mppi, 0.5, 300));
     let bad = toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n[icem]\nbeta2 = 1\n").unwrap_err();
     assert!(bad.to_string().contains("beta2"), "{bad}");
-    assert!(toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\nsolver = \"pso\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").is_err());
+    let e = toml::from_str::<LowConfig>("horizon = 5\nreceding = 5\nsolver = \"pso\"\n[cem]\nsamples = 3\niterations = 3\ntopk = 2\n").err().unwrap().to_string();
+    assert!(e.contains("unknown variant `pso`, expected one of `cem`, `icem`, `mppi`"), "{e}");
     // Protocol misuse.
     let mut s = build(&SolverConfig::Icem(icem(20, 2, 3)), None).unwrap();
     let mut rngs = streams(1, Purpose::Low, &[0]);

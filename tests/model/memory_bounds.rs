@@ -33,10 +33,10 @@ fn hilewm(args: &[&str]) -> (i32, String) {
 #[test]
 fn layer_counts_beyond_the_files_tensors_are_refused_before_the_tensor_list_is_built() {
     for (field, edit) in [
-        ("predictor.depth = 1000000000", Box::new(|c: &mut serde_json::Value| c["low_predictor"]["depth"] = 1_000_000_000u64.into()) as Box<dyn FnOnce(&mut serde_json::Value)>),
-        ("encoder.num_hidden_layers = 1000000000", Box::new(|c| c["encoder"]["num_hidden_layers"] = 1_000_000_000u64.into())),
-        ("latent_action_encoder.num_layers = 1000000000", Box::new(|c| c["latent_action_encoder"]["num_layers"] = 1_000_000_000u64.into())),
-        ("high_predictor.depth = 1000000000", Box::new(|c| c["high_predictor"]["depth"] = 1_000_000_000u64.into())),
+        ("predictor.depth = 100000", Box::new(|c: &mut serde_json::Value| c["low_predictor"]["depth"] = 100_000u64.into()) as Box<dyn FnOnce(&mut serde_json::Value)>),
+        ("encoder.num_hidden_layers = 100000", Box::new(|c| c["encoder"]["num_hidden_layers"] = 100_000u64.into())),
+        ("latent_action_encoder.num_layers = 100000", Box::new(|c| c["latent_action_encoder"]["num_layers"] = 100_000u64.into())),
+        ("high_predictor.depth = 100000", Box::new(|c| c["high_predictor"]["depth"] = 100_000u64.into())),
     ] {
         let path = with_config(&format!("{}.safetensors", field.split(' ').next().unwrap()), edit);
         let e = LoadedWeights::load(&path).err().expect("refused").to_string();
@@ -50,7 +50,14 @@ fn layer_counts_beyond_the_files_tensors_are_refused_before_the_tensor_list_is_b
 fn an_image_size_past_the_frame_arithmetic_is_refused() {
     let path = with_config("huge-image.safetensors", |c| c["encoder"]["image_size"] = (7u64 << 32).into());
     let e = LoadedWeights::load(&path).err().expect("refused").to_string();
-    assert!(e.contains("image_size 30064771072 is larger than 4096"), "{e}");
+    assert!(e.contains("config sizes larger than 1048576: encoder.image_size = 30064771072"), "{e}");
+    let path = with_config("big-image.safetensors", |c| c["encoder"]["image_size"] = 8190u64.into());
+    let e = LoadedWeights::load(&path).err().expect("refused").to_string();
+    assert!(e.contains("image_size 8190 is larger than 4096"), "{e}");
+    // Any size past 2^20 is refused before shapes are computed from it (they would overflow).
+    let path = with_config("huge-scale.safetensors", |c| c["action_encoder"]["mlp_scale"] = u64::MAX.into());
+    let e = LoadedWeights::load(&path).err().expect("refused").to_string();
+    assert!(e.contains("config sizes larger than 1048576: action_encoder.mlp_scale = 18446744073709551615"), "{e}");
 }
 
 #[test]

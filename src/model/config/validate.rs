@@ -1,6 +1,11 @@
 //! The checks a config passes before any tensor is read: every size fits the others.
-use super::{EncoderConfig, ModelConfig};
+use super::{EncoderConfig, ModelConfig, PredictorConfig, ProjConfig};
 use crate::{Error, Result};
+
+/// The largest any single size of a config may be (a width, a count of heads or layers, a
+/// sequence length): published models stay below 2^13, and with every size below 2^20 no
+/// product of the shapes' arithmetic (a few factors each) can overflow 64 bits.
+pub const MAX_SIZE: usize = 1 << 20;
 
 /// The largest image side a config may name: a real encoder's images are a few hundred pixels,
 /// and pixel counts of larger sides overflow the frame arithmetic long before memory runs out.
@@ -42,8 +47,63 @@ impl ModelConfig {
         )))
     }
 
-    /// Checks the sizes fit together; every problem is reported at once.
+    /// Every size field of the config, by its name in the JSON.
+    fn sizes(&self) -> Vec<(String, usize)> {
+        let mut v: Vec<(String, usize)> = Vec::new();
+        let mut add = |name: &str, x: usize| v.push((name.to_string(), x));
+        match &self.encoder {
+            EncoderConfig::Vit(e) => {
+                for (n, x) in [("image_size", e.image_size), ("patch_size", e.patch_size), ("hidden_size", e.hidden), ("num_hidden_layers", e.layers), ("num_attention_heads", e.heads), ("intermediate_size", e.mlp)] {
+                    add(&format!("encoder.{n}"), x);
+                }
+            }
+            EncoderConfig::Cnn(e) => {
+                add("encoder.image_size", e.image_size);
+                add("encoder.hidden_size", e.hidden);
+                add("encoder.channels (count)", e.channels.len());
+                e.channels.iter().for_each(|&c| add("encoder.channels", c));
+                e.kernels.iter().for_each(|&k| add("encoder.kernel_sizes", k));
+            }
+        }
+        let proj = |v: &mut Vec<(String, usize)>, name: &str, c: &ProjConfig| {
+            for (n, x) in [("input_dim", c.input), ("hidden_dim", c.hidden), ("output_dim", c.output)] {
+                v.push((format!("{name}.{n}"), x));
+            }
+        };
+        let pred = |v: &mut Vec<(String, usize)>, name: &str, c: &PredictorConfig| {
+            for (n, x) in [("num_frames", c.num_frames), ("hidden_dim", c.dim), ("depth", c.depth), ("heads", c.heads), ("dim_head", c.dim_head), ("mlp_dim", c.mlp_dim)] {
+                v.push((format!("{name}.{n}"), x));
+            }
+        };
+        proj(&mut v, "projector", &self.projector);
+        proj(&mut v, "pred_proj", &self.pred_proj);
+        pred(&mut v, "predictor", &self.predictor);
+        let a = &self.action_encoder;
+        for (n, x) in [("input_dim", a.input_dim), ("smoothed_dim", a.smoothed_dim), ("emb_dim", a.emb_dim), ("mlp_scale", a.mlp_scale)] {
+            v.push((format!("action_encoder.{n}"), x));
+        }
+        for (n, x) in [("history_size", self.history), ("frameskip", self.frameskip), ("action_dim", self.action_dim)] {
+            v.push((n.to_string(), x));
+        }
+        if let Some(h) = &self.high {
+            pred(&mut v, "high_predictor", &h.predictor);
+            proj(&mut v, "high_pred_proj", &h.pred_proj);
+            let m = &h.macro_encoder;
+            for (n, x) in [("input_dim", m.input_dim), ("latent_dim", m.latent_dim), ("model_dim", m.model_dim), ("num_layers", m.num_layers), ("num_heads", m.num_heads), ("mlp_dim", m.mlp_dim), ("max_seq_len", m.max_seq_len)] {
+                v.push((format!("latent_action_encoder.{n}"), x));
+            }
+            v.push(("high_history_size".into(), h.history));
+        }
+        v
+    }
+
+    /// Checks the sizes fit together; every problem is reported at once. Sizes beyond
+    /// `MAX_SIZE` are reported before anything is computed from them.
     pub fn validate(&self) -> Result<()> {
+        let huge: Vec<String> = self.sizes().into_iter().filter(|(_, x)| *x > MAX_SIZE).map(|(n, x)| format!("{n} = {x}")).collect();
+        if !huge.is_empty() {
+            return Err(Error::config(format!("config sizes larger than {MAX_SIZE}: {}", huge.join(", "))));
+        }
         let mut p = Vec::new();
         let d = self.latent_dim();
         let side = match &self.encoder {

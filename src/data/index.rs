@@ -39,5 +39,11 @@ pub fn read_index(dir: &Path) -> Result<Index> {
             Error::io(&path, e)
         }
     })?;
-    serde_json::from_str(&text).map_err(|e| Error::Format { path: path.display().to_string(), detail: e.to_string() })
+    let index: Index = serde_json::from_str(&text).map_err(|e| Error::Format { path: path.display().to_string(), detail: e.to_string() })?;
+    // A shard is a visible file of the folder itself (what collect writes): the folder is then
+    // the whole dataset, and its fingerprint (every visible file in it) covers every shard.
+    if let Some(bad) = index.shards.iter().find(|s| s.starts_with('.') || Path::new(s.as_str()).file_name().and_then(|f| f.to_str()) != Some(s.as_str())) {
+        return Err(Error::Format { path: path.display().to_string(), detail: format!("shard {bad:?} is not a file name inside the folder (no paths, no hidden names)") });
+    }
+    Ok(index)
 }

@@ -173,3 +173,33 @@ fn identical_data_writes_identical_bytes() {
     assert!(std::fs::read(&c).unwrap() == std::fs::read(&d).unwrap(), "two writes of one tensor file differ");
     assert_eq!(hilewm::weights::TensorFile::read(&d).unwrap().metadata.len(), 24);
 }
+
+/// A folder's index may name only files of the folder itself: a shard elsewhere would be read
+/// but left out of the folder's fingerprint (so results on other data would look alike).
+#[test]
+fn an_index_naming_shards_outside_its_folder_is_refused() {
+    let dir = tmp("index-outside");
+    data::collect(&dir, &opts(4, 2, None)).unwrap();
+    let index_path = dir.join("index.json");
+    let text = std::fs::read_to_string(&index_path).unwrap();
+    for bad in ["../x.safetensors", "sub/shard-00000.safetensors", ".hidden.safetensors"] {
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["shards"][0] = bad.into();
+        std::fs::write(&index_path, v.to_string()).unwrap();
+        let e = read_dataset(&dir).unwrap_err().to_string();
+        assert!(e.contains(&format!("shard {bad:?} is not a file name inside the folder")), "{bad}: {e}");
+    }
+    std::fs::write(&index_path, text).unwrap();
+    assert_eq!(read_dataset(&dir).unwrap().episodes(), 4);
+}
+
+/// An expert noise beyond f32 is refused instead of recording infinite actions the env ran as
+/// none.
+#[test]
+fn an_expert_noise_beyond_f32_is_refused() {
+    let cfg = ExpertConfig { noise_std: 1e308, ..short() };
+    let e = expert_episode(1, &cfg).unwrap_err().to_string();
+    assert!(e.contains("noise_std 1e308") && e.contains("beyond f32"), "{e}");
+    let e = data::collect(&tmp("huge-noise.safetensors"), &CollectOptions { expert: cfg, ..opts(2, 2, None) }).unwrap_err().to_string();
+    assert!(e.contains("beyond f32"), "{e}");
+}

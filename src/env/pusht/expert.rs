@@ -281,6 +281,11 @@ pub fn expert_episode(seed: u64, cfg: &ExpertConfig) -> crate::Result<Episode> {
             }
         };
         let noisy = [(a.x + noise.sample(&mut rng)) as f32, (a.y + noise.sample(&mut rng)) as f32];
+        // A noise too large for f32 (noise_std 1e308) would be recorded as +-inf while the env
+        // runs it as no action: the episode would not be the data it claims to be.
+        if !noisy.iter().all(|v| v.is_finite()) {
+            return Err(crate::Error::config(format!("expert noise_std {:e} gives an action of {noisy:?}, beyond f32: use a noise of the actions' scale (the default is 0.05)", cfg.noise_std)));
+        }
         s = env.step(noisy);
         actions.push(noisy);
         states.push(s);

@@ -87,6 +87,31 @@ fn model_config(path: &Path) -> Result<ModelConfig> {
     Ok(config_of(&f, path)?)
 }
 
+/// An existing plan in the run directory may be replaced only by the same plan, or while no
+/// shard has a results file yet (nothing of it ran, e.g. a run refused at submission).
+fn check_replaceable(plan_path: &Path, plan: &ShardPlan, dir: &Path) -> Result<()> {
+    if !plan_path.exists() {
+        return Ok(());
+    }
+    let old = ShardPlan::read(plan_path)?;
+    let keys = |p: &ShardPlan| p.shards.iter().map(|s| s.cells.iter().map(|c| c.key.clone()).collect::<Vec<_>>()).collect::<Vec<_>>();
+    let started: Vec<String> = old.shards.iter().map(|s| dir.join(&s.results)).filter(|r| r.exists()).map(|r| r.display().to_string()).collect();
+    if keys(&old) == keys(plan) || started.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs) whose shards have results ({}): use a new --out directory",
+        plan_path.display(),
+        old.grid,
+        old.grid_hash,
+        old.shards.len(),
+        plan.grid,
+        plan.grid_hash,
+        plan.shards.len(),
+        started.join(", ")
+    )
+}
+
 pub fn run(cmd: SlurmCmd) -> Result<()> {
     match cmd {
         SlurmCmd::SweepStatus { dir } => {
@@ -127,26 +152,8 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
                 flops.push(cell_flops(&c.config, m).with_context(|| format!("cell {} (preset {})", c.key, c.preset))?);
             }
             let plan = slurm::balance(&g, &flops, shards)?;
-            std::fs::create_dir_all(out.join("logs")).with_context(|| format!("creating {}", out.join("logs").display()))?;
-            let dir = out.canonicalize().with_context(|| format!("resolving {}", out.display()))?;
-            let plan_path = dir.join(PLAN_FILE);
-            if plan_path.exists() {
-                let old = ShardPlan::read(&plan_path)?;
-                let keys = |p: &ShardPlan| p.shards.iter().map(|s| s.cells.iter().map(|c| c.key.clone()).collect::<Vec<_>>()).collect::<Vec<_>>();
-                if keys(&old) != keys(&plan) {
-                    bail!(
-                        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs): use a new --out directory",
-                        plan_path.display(),
-                        old.grid,
-                        old.grid_hash,
-                        old.shards.len(),
-                        plan.grid,
-                        plan.grid_hash,
-                        plan.shards.len()
-                    );
-                }
-            }
-            plan.write(&plan_path)?;
+            // Everything that can fail is checked and the script composed before a file is
+            // written: a refused run leaves nothing that a corrected rerun would trip over.
             let exe = match hilewm {
                 Some(p) => p.canonicalize().with_context(|| format!("--hilewm {}", p.display()))?,
                 None => std::env::current_exe().context("locating this hilewm binary")?,
@@ -164,10 +171,16 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
                 warn_seconds,
                 extra: sbatch_options,
             };
+            job.validate()?;
+            std::fs::create_dir_all(out.join("logs")).with_context(|| format!("creating {}", out.join("logs").display()))?;
+            let dir = out.canonicalize().with_context(|| format!("resolving {}", out.display()))?;
             // The tasks get the grid first (a grid file by its absolute path), then the rest.
             let grid_arg = if Path::new(&grid).is_file() { Path::new(&grid).canonicalize().with_context(|| format!("resolving {grid}"))?.display().to_string() } else { grid.clone() };
             let task_args: Vec<String> = std::iter::once(grid_arg).chain(sweep_args).collect();
-            let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job);
+            let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job)?;
+            let plan_path = dir.join(PLAN_FILE);
+            check_replaceable(&plan_path, &plan, &dir)?;
+            plan.write(&plan_path)?;
             let script_path = dir.join(SCRIPT_FILE);
             hilewm::outfile::write_atomic(&script_path, script.as_bytes())?;
             let total: f64 = plan.shards.iter().map(|s| s.flops).sum();

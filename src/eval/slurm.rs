@@ -148,32 +148,158 @@ pub struct JobOptions {
     pub extra: Vec<String>,
 }
 
-/// `s` quoted for bash.
+/// Slurm's upper bound on `--signal`'s lead time (`@sig_time`, seconds).
+pub const MAX_WARN_SECONDS: u64 = 65535;
+
+/// `s` quoted for bash, always on one line: plain words as they are, other text in single
+/// quotes, and text with control characters (a newline would start a new command line for
+/// anyone reading the script line by line) in ANSI-C `$'...'` quoting with escapes.
 pub fn shell_quote(s: &str) -> String {
     if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c)) {
         s.to_string()
-    } else {
+    } else if !s.chars().any(char::is_control) {
         format!("'{}'", s.replace('\'', r"'\''"))
+    } else {
+        let mut q = String::from("$'");
+        for c in s.chars() {
+            match c {
+                '\\' | '\'' => q.extend(['\\', c]),
+                '\n' => q.push_str(r"\n"),
+                '\t' => q.push_str(r"\t"),
+                '\r' => q.push_str(r"\r"),
+                c if c.is_control() => q.push_str(&format!(r"\U{:08x}", c as u32)),
+                c => q.push(c),
+            }
+        }
+        q.push('\'');
+        q
+    }
+}
+
+/// A value on an `#SBATCH` line, as sbatch reads it: in double quotes unless a plain word
+/// (sbatch splits those lines at blanks outside quotes and ends them at an unquoted `#`), with
+/// `"` and `\` escaped. Control characters cannot be written on one line, so they are refused
+/// (`what` names the value).
+fn sbatch_value(what: &str, v: &str) -> Result<String> {
+    if v.chars().any(char::is_control) {
+        return Err(Error::input(format!("{what} {v:?} holds a control character (a newline, tab or escape): an #SBATCH line cannot hold it")));
+    }
+    if !v.is_empty() && v.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c)) {
+        return Ok(v.to_string());
+    }
+    Ok(format!("\"{}\"", v.replace('\\', r"\\").replace('"', "\\\"")))
+}
+
+/// Text for a `# ...` comment line: control characters escaped, so the comment stays one line.
+fn comment_text(v: &str) -> String {
+    v.chars().flat_map(|c| if c.is_control() { c.escape_default().collect::<Vec<_>>() } else { vec![c] }).collect()
+}
+
+/// Seconds of a Slurm time limit ("minutes", "minutes:seconds", "hours:minutes:seconds",
+/// "days-hours", "days-hours:minutes", "days-hours:minutes:seconds"); None for "infinite" /
+/// "unlimited"; an error for anything else.
+pub fn slurm_seconds(t: &str) -> Result<Option<u64>> {
+    let bad = || Error::input(format!("--time {t:?}: not a Slurm time limit (give minutes, MM:SS, HH:MM:SS, D-HH, D-HH:MM or D-HH:MM:SS, e.g. 4:00:00 or 2-00:00:00)"));
+    if t.eq_ignore_ascii_case("infinite") || t.eq_ignore_ascii_case("unlimited") {
+        return Ok(None);
+    }
+    let num = |s: &str| -> Result<u64> {
+        if s.is_empty() || s.len() > 9 || !s.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(bad());
+        }
+        s.parse().map_err(|_| bad())
+    };
+    let (days, rest) = match t.split_once('-') {
+        Some((d, r)) => (Some(num(d)?), r),
+        None => (None, t),
+    };
+    let parts = rest.split(':').map(num).collect::<Result<Vec<u64>>>()?;
+    let secs = match (days, parts.as_slice()) {
+        (None, [m]) => m * 60,
+        (None, [m, s]) => m * 60 + s,
+        (None, [h, m, s]) | (Some(_), [h, m, s]) => h * 3600 + m * 60 + s,
+        (Some(_), [h]) => h * 3600,
+        (Some(_), [h, m]) => h * 3600 + m * 60,
+        _ => return Err(bad()),
+    } + days.unwrap_or(0) * 86400;
+    if secs == 0 {
+        return Err(Error::input(format!("--time {t:?}: a time limit of zero (Slurm reads 0 as no limit; give none for that)")));
+    }
+    Ok(Some(secs))
+}
+
+impl JobOptions {
+    /// Checks every option against what sbatch accepts, before anything is written.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::input(m));
+        if self.job_name.is_empty() || self.job_name.len() > 200 || !self.job_name.chars().all(|c| c.is_ascii_graphic() && c != '"' && c != '\\' && c != '#') {
+            return bad(format!("--job-name {:?}: give 1 to 200 printable ASCII characters without blanks, quotes, '\\' or '#'", self.job_name));
+        }
+        if let Some(p) = &self.partition {
+            if p.is_empty() || !p.split(',').all(|x| !x.is_empty() && x.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))) {
+                return bad(format!("--partition {p:?}: give a partition name (or several, comma separated) of letters, digits, '-', '_' and '.'"));
+            }
+        }
+        if let Some(m) = &self.mem {
+            let digits = m.trim_end_matches(['K', 'M', 'G', 'T', 'k', 'm', 'g', 't']);
+            if digits.is_empty() || digits.len() > 12 || !digits.bytes().all(|b| b.is_ascii_digit()) || m.len() - digits.len() > 1 {
+                return bad(format!("--mem {m:?}: give Slurm's memory format, a whole number with an optional unit K, M, G or T (e.g. 16G)"));
+            }
+        }
+        for (flag, v) in [("--cpus", self.cpus), ("--gpus", self.gpus)] {
+            if v == Some(0) {
+                return bad(format!("{flag} 0: give at least 1 (or leave it out)"));
+            }
+        }
+        let limit = self.time.as_deref().map(slurm_seconds).transpose()?.flatten();
+        if self.time.is_some() {
+            if self.warn_seconds > MAX_WARN_SECONDS {
+                return bad(format!("--warn-seconds {}: Slurm signals at most {MAX_WARN_SECONDS} s before the time limit", self.warn_seconds));
+            }
+            if let Some(l) = limit.filter(|l| self.warn_seconds >= *l) {
+                return bad(format!("--warn-seconds {} is not before the --time limit of {l} s: the task would be told to stop as it starts", self.warn_seconds));
+            }
+        }
+        for e in &self.extra {
+            if !e.starts_with('-') || e.chars().any(char::is_control) {
+                return bad(format!("--sbatch {e:?}: give one sbatch option on one line, starting with '-' (e.g. --sbatch=--account=abc)"));
+            }
+        }
+        Ok(())
     }
 }
 
 /// The sbatch script: array task i runs `hilewm sweep ... --plan PLAN --shard i/n --out
 /// DIR/shard-i.jsonl`. `sweep_args` are the sweep's own arguments after the subcommand
 /// (grid, model, data, grid options, engine); `workdir` is where it runs (relative paths in
-/// the arguments are relative to it).
-pub fn sbatch_script(plan: &ShardPlan, dir: &Path, hilewm: &Path, sweep_args: &[String], workdir: &Path, o: &JobOptions) -> String {
+/// the arguments are relative to it). Every value is validated ([`JobOptions::validate`]) or
+/// quoted: each `#SBATCH` line holds one option and they all come before the first command,
+/// and each command is one line.
+pub fn sbatch_script(plan: &ShardPlan, dir: &Path, hilewm: &Path, sweep_args: &[String], workdir: &Path, o: &JobOptions) -> Result<String> {
+    o.validate()?;
     let n = plan.shards.len();
+    if n == 0 {
+        return Err(Error::input("a shard plan without shards"));
+    }
     let q = |p: &Path| shell_quote(&p.display().to_string());
+    // sbatch expands `%` patterns in --output: the folder's own `%` are doubled.
+    let logs = dir.join("logs").display().to_string();
+    let output = sbatch_value("--out directory", &format!("{}/shard-%a.log", logs.replace('%', "%%")))?;
+    let chdir = sbatch_value("working directory", &workdir.display().to_string())?;
+    for (what, p) in [("--hilewm binary", hilewm), ("--out directory", dir)] {
+        // Quoted on command lines, but a control character there is no path anyone meant.
+        sbatch_value(what, &p.display().to_string())?;
+    }
     let mut s = String::new();
     let _ = writeln!(s, "#!/bin/bash");
-    let _ = writeln!(s, "# Written by `hilewm slurm`: grid '{}' (hash {}), {} cells in {n} shards balanced by", plan.grid, plan.grid_hash, plan.cells);
-    let _ = writeln!(s, "# estimated model FLOPs ({}). Submit: sbatch {}", dir.join(PLAN_FILE).display(), dir.join(SCRIPT_FILE).display());
+    let _ = writeln!(s, "# Written by `hilewm slurm`: grid '{}' (hash {}), {} cells in {n} shards balanced by", comment_text(&plan.grid), comment_text(&plan.grid_hash), plan.cells);
+    let _ = writeln!(s, "# estimated model FLOPs ({}). Submit: sbatch {}", comment_text(&dir.join(PLAN_FILE).display().to_string()), comment_text(&q(&dir.join(SCRIPT_FILE))));
     let _ = writeln!(s, "# One array task per shard, each appending to its own results file; a rerun or requeue resumes.");
     let _ = writeln!(s, "#SBATCH --job-name={}", o.job_name);
     let _ = writeln!(s, "#SBATCH --array=0-{}", n - 1);
-    let _ = writeln!(s, "#SBATCH --output={}", dir.join("logs").join("shard-%a.log").display());
+    let _ = writeln!(s, "#SBATCH --output={output}");
     let _ = writeln!(s, "#SBATCH --open-mode=append");
-    let _ = writeln!(s, "#SBATCH --chdir={}", workdir.display());
+    let _ = writeln!(s, "#SBATCH --chdir={chdir}");
     let _ = writeln!(s, "#SBATCH --ntasks=1");
     if let Some(c) = o.cpus {
         let _ = writeln!(s, "#SBATCH --cpus-per-task={c}");
@@ -202,7 +328,7 @@ pub fn sbatch_script(plan: &ShardPlan, dir: &Path, hilewm: &Path, sweep_args: &[
     let _ = writeln!(s, "echo \"hilewm shard $shard/{n}: job ${{SLURM_JOB_ID:-?}} on $(hostname), restart ${{SLURM_RESTART_COUNT:-0}}, $(date -u +%FT%TZ)\"");
     let _ = writeln!(s, "child=0; time_up=0");
     let _ = writeln!(s, "stop() {{ [ \"$child\" -ne 0 ] && kill -TERM \"$child\" 2>/dev/null; }}");
-    let _ = writeln!(s, "trap stop TERM INT");
+    let _ = writeln!(s, "trap stop TERM INT HUP");
     let _ = writeln!(s, "trap 'time_up=1; stop' USR1");
     let args: Vec<String> = sweep_args.iter().map(|a| shell_quote(a)).collect();
     let _ = writeln!(s, "{} sweep {} --plan {} --shard \"$shard/{n}\" --out \"$out\" &", q(hilewm), args.join(" "), q(&dir.join(PLAN_FILE)));
@@ -217,7 +343,7 @@ pub fn sbatch_script(plan: &ShardPlan, dir: &Path, hilewm: &Path, sweep_args: &[
         let _ = writeln!(s, "fi");
     }
     let _ = writeln!(s, "exit \"$rc\"");
-    s
+    Ok(s)
 }
 
 /// Where one shard stands.
@@ -392,7 +518,7 @@ mod tests {
         let p = balance(&g, &[1.0; 9], 4).unwrap();
         let o = JobOptions { job_name: "hilewm-t".into(), time: Some("1:00:00".into()), cpus: Some(4), gpus: Some(1), requeue: true, warn_seconds: 120, ..Default::default() };
         let args: Vec<String> = ["t.toml", "--set", "low.cem.samples=64", "--weights", "my model.safetensors"].iter().map(|s| s.to_string()).collect();
-        let s = sbatch_script(&p, Path::new("/runs/t"), Path::new("/opt/hilewm"), &args, Path::new("/home/u"), &o);
+        let s = sbatch_script(&p, Path::new("/runs/t"), Path::new("/opt/hilewm"), &args, Path::new("/home/u"), &o).unwrap();
         for want in [
             "#SBATCH --array=0-3",
             "#SBATCH --cpus-per-task=4",
@@ -407,10 +533,57 @@ mod tests {
             assert!(s.contains(want), "missing {want:?} in\n{s}");
         }
         let o = JobOptions { requeue: false, ..o };
-        let s = sbatch_script(&p, Path::new("/runs/t"), Path::new("/opt/hilewm"), &args, Path::new("/home/u"), &o);
+        let s = sbatch_script(&p, Path::new("/runs/t"), Path::new("/opt/hilewm"), &args, Path::new("/home/u"), &o).unwrap();
         assert!(s.contains("#SBATCH --no-requeue") && !s.contains("scontrol requeue"), "{s}");
         assert_eq!(shell_quote("it's"), r"'it'\''s'");
+        assert_eq!(shell_quote("a\nb'c"), r"$'a\nb\'c'");
+        assert_eq!(sbatch_value("x", "run 5/a\"b").unwrap(), r#""run 5/a\"b""#);
         assert_eq!(flops_text(0.0), "0 FLOP");
         assert_eq!(flops_text(1.234e15), "1.2 PFLOP");
+    }
+
+    #[test]
+    fn job_options_sbatch_would_misread_are_refused() {
+        let ok = JobOptions { job_name: "hilewm-t".into(), time: Some("2-00:00:00".into()), warn_seconds: 300, ..Default::default() };
+        ok.validate().unwrap();
+        let cases: Vec<(JobOptions, &str)> = vec![
+            (JobOptions { job_name: "x\nid".into(), ..ok.clone() }, "--job-name"),
+            (JobOptions { job_name: "a b".into(), ..ok.clone() }, "--job-name"),
+            (JobOptions { cpus: Some(0), ..ok.clone() }, "--cpus 0"),
+            (JobOptions { gpus: Some(0), ..ok.clone() }, "--gpus 0"),
+            (JobOptions { mem: Some(String::new()), ..ok.clone() }, "--mem"),
+            (JobOptions { mem: Some("16GB".into()), ..ok.clone() }, "--mem"),
+            (JobOptions { partition: Some(String::new()), ..ok.clone() }, "--partition"),
+            (JobOptions { partition: Some("gpu;id".into()), ..ok.clone() }, "--partition"),
+            (JobOptions { time: Some("banana".into()), ..ok.clone() }, "not a Slurm time limit"),
+            (JobOptions { time: Some("1:2:3:4".into()), ..ok.clone() }, "not a Slurm time limit"),
+            (JobOptions { warn_seconds: 99_999_999, ..ok.clone() }, "at most 65535"),
+            (JobOptions { time: Some("5".into()), warn_seconds: 300, ..ok.clone() }, "not before the --time limit"),
+            (JobOptions { extra: vec!["--account=a\ntouch X".into()], ..ok.clone() }, "--sbatch"),
+            (JobOptions { extra: vec!["touch X".into()], ..ok.clone() }, "--sbatch"),
+        ];
+        for (o, want) in cases {
+            let e = o.validate().unwrap_err().to_string();
+            assert!(e.contains(want), "{o:?}: {e}");
+        }
+        for (t, secs) in [("90", 5400), ("1:30", 90), ("4:00:00", 14400), ("2-3", 183600), ("1-0:01", 86460), ("1-00:00:01", 86401)] {
+            assert_eq!(slurm_seconds(t).unwrap(), Some(secs), "{t}");
+        }
+        assert_eq!(slurm_seconds("UNLIMITED").unwrap(), None);
+    }
+
+    #[test]
+    fn hostile_paths_and_arguments_stay_quoted_on_their_lines() {
+        let g = grid();
+        let p = balance(&g, &[1.0; 9], 2).unwrap();
+        let o = JobOptions { job_name: "j".into(), ..Default::default() };
+        let args: Vec<String> = ["a\ntouch INJECTED #", "$(touch X)", "`id`", "it's"].iter().map(|s| s.to_string()).collect();
+        let s = sbatch_script(&p, Path::new("/runs/run 5 \"%x\""), Path::new("/opt/my hilewm"), &args, Path::new("/home/u v"), &o).unwrap();
+        assert!(s.contains(r#"#SBATCH --output="/runs/run 5 \"%%x\"/logs/shard-%a.log""#), "{s}");
+        assert!(s.contains(r#"#SBATCH --chdir="/home/u v""#), "{s}");
+        assert!(s.contains(r"'/opt/my hilewm' sweep $'a\ntouch INJECTED #' '$(touch X)' '`id`' 'it'\''s'"), "{s}");
+        assert!(!s.lines().any(|l| l.starts_with("touch")), "{s}");
+        let e = sbatch_script(&p, Path::new("/runs/a\nb"), Path::new("/opt/h"), &[], Path::new("/w"), &o).unwrap_err().to_string();
+        assert!(e.contains("control character"), "{e}");
     }
 }

@@ -236,8 +236,9 @@ struct GridEntry {
 
 /// A grid from TOML text; `default_name` when the file names none.
 pub fn from_toml(text: &str, default_name: &str, opts: &GridOptions) -> Result<Grid> {
-    let f: GridFile = toml::from_str(text).map_err(|e| Error::config(format!("grid file: {}", e.message())))?;
+    let f: GridFile = toml::from_str(text).map_err(|e| Error::config(format!("grid file{}: {}", at_line(text, e.span()), e.message().trim_end())))?;
     let name = f.name.unwrap_or_else(|| default_name.to_string());
+    check_name(&name)?;
     if f.cells.is_empty() {
         return Err(Error::config(format!("grid '{name}' lists no [[cell]] entries")));
     }
@@ -266,6 +267,25 @@ pub fn from_toml(text: &str, default_name: &str, opts: &GridOptions) -> Result<G
         }
     }
     Ok(Grid { name, cells })
+}
+
+/// " line L, column C" of the byte span's start in `text` (1-based; "" without a span).
+fn at_line(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    let Some(start) = span.map(|s| s.start.min(text.len())) else { return String::new() };
+    let before = &text[..text.floor_char_boundary(start)];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!(" line {line}, column {column}")
+}
+
+/// A grid's name goes into results headers, job names and script comments: printable text on
+/// one line only, so it can never end a line early (a name with a newline could put a command
+/// into a generated script).
+fn check_name(name: &str) -> Result<()> {
+    if name.is_empty() || name.chars().any(char::is_control) || name.len() > 200 {
+        return Err(Error::config(format!("grid name {name:?}: give 1 to 200 bytes of text without control characters (newlines, tabs, escapes)")));
+    }
+    Ok(())
 }
 
 impl OneOrMany {

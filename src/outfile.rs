@@ -12,10 +12,47 @@ use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
-/// `.NAME.SUFFIX` beside `path`.
+/// FNV-1a over 8-byte words (then the tail): cheap, stable across platforms and Rust versions,
+/// enough to catch flipped or zeroed bytes.
+pub fn checksum(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut words = bytes.chunks_exact(8);
+    for w in &mut words {
+        h ^= u64::from_le_bytes(w.try_into().unwrap());
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    for b in words.remainder() {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The longest file name most filesystems take (ext4, xfs, btrfs, tmpfs: 255 bytes).
+const NAME_MAX: usize = 255;
+
+/// `.NAME.SUFFIX` beside `path`. A name so long that this would pass the file system's limit
+/// (a legal 250-byte output name) is shortened to a prefix and a hash of the whole name
+/// (`.PREFIX~HASH.SUFFIX`), so a file the user may create never fails for its helper's name.
 fn sibling(path: &Path, suffix: &str) -> Result<PathBuf> {
     let name = path.file_name().ok_or_else(|| Error::input(format!("output path {} has no file name", path.display())))?;
-    Ok(path.with_file_name(format!(".{}.{suffix}", name.to_string_lossy())))
+    let name = name.to_string_lossy();
+    let full = format!(".{name}.{suffix}");
+    if full.len() <= NAME_MAX {
+        return Ok(path.with_file_name(full));
+    }
+    let hash = format!("{:016x}", checksum(name.as_bytes()));
+    let mut keep = NAME_MAX - (hash.len() + suffix.len() + 3);
+    while !name.is_char_boundary(keep) {
+        keep -= 1;
+    }
+    Ok(path.with_file_name(format!(".{}~{hash}.{suffix}", &name[..keep])))
+}
+
+/// An error writing `path` through its temporary `tmp`: named by the user's file.
+fn write_err(path: &Path, tmp: &Path, e: std::io::Error) -> Error {
+    let name = tmp.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    Error::io(path, std::io::Error::new(e.kind(), format!("{e} (writing its temporary {name}; nothing was replaced)")))
 }
 
 /// Whether two paths name the same existing file (or folder).
@@ -123,8 +160,13 @@ impl AtomicFile {
     /// the same output is refused; a temporary left by a killed run is unlocked and reused.
     pub fn create(path: &Path) -> Result<Self> {
         let tmp = sibling(path, "partial")?;
-        let f = open_locked(&tmp)?.ok_or_else(|| Error::input(format!("{} is being written by another process (its temporary {} is locked)", path.display(), tmp.display())))?;
-        f.set_len(0).map_err(|e| Error::io(&tmp, e))?;
+        let f = open_locked(&tmp)
+            .map_err(|e| match e {
+                Error::Io { source, .. } => write_err(path, &tmp, source),
+                e => e,
+            })?
+            .ok_or_else(|| Error::input(format!("{} is being written by another process (its temporary {} is locked)", path.display(), tmp.display())))?;
+        f.set_len(0).map_err(|e| write_err(path, &tmp, e))?;
         Ok(AtomicFile { path: path.into(), tmp, file: Some(std::io::BufWriter::new(f)) })
     }
 
@@ -132,16 +174,18 @@ impl AtomicFile {
         &self.path
     }
 
-    /// Makes the written bytes the target file, durably.
+    /// Makes the written bytes the target file, durably: the buffered bytes are flushed and
+    /// fsync'd while the temporary is still this writer's, so a failure there (a full disk)
+    /// removes the temporary (on drop) and names the user's file; only then is it renamed.
     pub fn commit(mut self) -> Result<()> {
-        let w = self.file.take().expect("not committed yet");
-        let tmp = self.tmp.clone();
-        let f = w.into_inner().map_err(|e| Error::io(&tmp, e.into_error()))?;
-        f.sync_all().map_err(|e| Error::io(&tmp, e))?;
-        if let Err(e) = std::fs::rename(&tmp, &self.path) {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(Error::io(&self.path, e));
+        let w = self.file.as_mut().expect("not committed yet");
+        w.flush().map_err(|e| write_err(&self.path, &self.tmp, e))?;
+        w.get_ref().sync_all().map_err(|e| write_err(&self.path, &self.tmp, e))?;
+        if let Err(e) = std::fs::rename(&self.tmp, &self.path) {
+            return Err(write_err(&self.path, &self.tmp, e));
         }
+        // Renamed: nothing is left for drop to remove.
+        self.file = None;
         // The new directory entry, durable too (best effort: not every filesystem allows it).
         if let Ok(d) = File::open(folder_of(&self.path)) {
             let _ = d.sync_all();
@@ -171,7 +215,7 @@ impl Drop for AtomicFile {
 /// Writes `bytes` to `path` so that readers see either the old file or the complete new one.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut f = AtomicFile::create(path)?;
-    f.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    f.write_all(bytes).map_err(|e| write_err(path, &f.tmp, e))?;
     f.commit()
 }
 

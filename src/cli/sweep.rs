@@ -246,8 +246,9 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let resume = sweep::inspect(&out, &g)?;
     let todo = sweep::pending(&cells, &resume);
     print_plan(&g, (si, sn), cells.len(), todo.len());
+    // Also ends a whole last record that lacks its newline (kept, never rerun).
+    sweep::cut_tail(&out, &resume)?;
     if resume.partial_tail > 0 {
-        sweep::cut_tail(&out, &resume)?;
         println!("cut off a partial line ({} bytes, the last a killed run wrote) from {}: its cell reruns", resume.partial_tail, out.display());
     }
     if todo.is_empty() {
@@ -391,14 +392,6 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     for name in report_files.iter().map(|f| f.name).chain(gifs.iter().map(String::as_str)) {
         hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
     }
-    for f in &report_files {
-        hilewm::outfile::write_atomic(&out_dir.join(f.name), f.text.as_bytes())?;
-    }
-    // The table, then the ceiling table when there is one.
-    for f in report_files.iter().filter(|f| f.name.ends_with(".md")) {
-        println!("{}", f.text);
-    }
-    println!("wrote {} to {}", report_files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), out_dir.display());
     let picks = if keep_videos { without_kept_videos(&m, picks, &out_dir, video_size) } else { picks };
     if !picks.is_empty() {
         let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
@@ -438,6 +431,16 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
             }
         }
     }
+    // Last, once every GIF it links exists: a failed or stopped re-run leaves no report.md
+    // with dangling links (the report of an earlier run, if any, stays as it was).
+    for f in &report_files {
+        hilewm::outfile::write_atomic(&out_dir.join(f.name), f.text.as_bytes())?;
+    }
+    // The table, then the ceiling table when there is one.
+    for f in report_files.iter().filter(|f| f.name.ends_with(".md")) {
+        println!("{}", f.text);
+    }
+    println!("wrote {} to {}", report_files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), out_dir.display());
     Ok(())
 }
 

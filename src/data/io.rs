@@ -11,23 +11,7 @@ use crate::{Error, Result};
 pub const FORMAT: &str = "hilewm-pusht-dataset";
 pub const VERSION: &str = "1";
 
-/// FNV-1a over 8-byte words (then the tail): cheap, stable across platforms and Rust versions,
-/// enough to catch flipped or zeroed bytes.
-pub fn checksum(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut words = bytes.chunks_exact(8);
-    for w in &mut words {
-        h ^= u64::from_le_bytes(w.try_into().unwrap());
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    for b in words.remainder() {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
-pub use crate::outfile::write_atomic;
+pub use crate::outfile::{checksum, write_atomic};
 
 fn i64_bytes(v: &[usize]) -> Vec<u8> {
     v.iter().flat_map(|x| (*x as i64).to_le_bytes()).collect()

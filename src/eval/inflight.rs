@@ -1,5 +1,6 @@
 //! The cell a running sweep has in flight: a small marker file beside the results file (what
-//! `hilewm sweep-status` reads), and a clean stop on SIGTERM / SIGINT.
+//! `hilewm sweep-status` reads), and a clean stop on SIGTERM / SIGINT / SIGHUP (a closed
+//! terminal or ssh session stops a sweep as cleanly as scancel does).
 //!
 //! A cluster stops a task with SIGTERM (scancel, preemption, the warning before a time limit)
 //! and kills it a grace period later. A cell can take far longer than that, so the cell in
@@ -9,7 +10,7 @@
 use crate::outfile::write_atomic;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
-use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use signal_hook::iterator::{Handle, Signals};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -115,7 +116,7 @@ impl State {
 }
 
 /// Watches a running sweep: feed it the sweep's progress; it keeps the marker and handles
-/// SIGTERM / SIGINT (exit code 128 + the signal). Dropping it removes the marker.
+/// SIGTERM / SIGINT / SIGHUP (exit code 128 + the signal). Dropping it removes the marker.
 pub struct Watch {
     state: Arc<Mutex<State>>,
     handle: Handle,
@@ -143,7 +144,7 @@ impl Watch {
             host: host_name(),
             in_parts,
         }));
-        let mut signals = Signals::new([SIGTERM, SIGINT]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT handler: {e}")))?;
+        let mut signals = Signals::new([SIGTERM, SIGINT, SIGHUP]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT / SIGHUP handler: {e}")))?;
         let handle = signals.handle();
         let st = state.clone();
         let thread = std::thread::spawn(move || {

@@ -8,7 +8,7 @@ use crate::eval::identity::Identity;
 use crate::eval::run::CellResult;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-use std::io::{Seek, SeekFrom, Write};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 pub const RESULTS_FORMAT: &str = "hilewm-sweep-results";
@@ -99,32 +99,49 @@ pub(super) fn read_lines<T: serde::de::DeserializeOwned>(path: &Path, format: &s
         let is_last = end.is_none_or(|e| e + 1 >= bytes.len());
         let text = std::str::from_utf8(line).ok().map(str::trim);
         let parsed: Option<serde_json::Value> = text.and_then(|t| serde_json::from_str(t).ok());
-        let Some(v) = parsed.filter(|_| end.is_some()) else {
+        // What follows the last good line, when it is no whole line: a killed run's tail.
+        let tail = Lines { header: header.clone(), items: Vec::new(), valid_len: pos as u64, partial_tail: (bytes.len() - pos) as u64 };
+        let Some(v) = parsed else {
             if let (Some(e), Some("")) = (end, text) {
                 pos = e + 1;
                 continue;
             }
             if is_last {
-                return Ok(Lines { header, items, valid_len: pos as u64, partial_tail: (bytes.len() - pos) as u64 });
+                return Ok(Lines { items, ..tail });
             }
             return Err(format_err(path, format!("line {line_no} is not a JSON record (only the last line may be cut short)")));
         };
+        // A last line without its newline that parses as a whole header or record is kept
+        // (its run was stopped between the two writes); the newline is added by the next
+        // append or cut (see `end_line`). One that does not parse as one is a partial tail.
+        let unended = end.is_none();
         if header.is_none() && v.get("format").is_none() {
+            if unended {
+                return Ok(Lines { items, ..tail });
+            }
             return Err(format_err(path, format!("not a hilewm {what} file: line {line_no} is not a '{format}' header; give a {what} file (or a new file name)")));
         }
         if v.get("format").is_some() {
             if line_no != 1 {
                 return Err(format_err(path, format!("line {line_no}: a header after the first line (two {what} files concatenated?)")));
             }
-            let h: Header = serde_json::from_value(v).map_err(|e| format_err(path, format!("header: {e}")))?;
+            let h: Header = match serde_json::from_value(v) {
+                Ok(h) => h,
+                Err(_) if unended => return Ok(Lines { items, ..tail }),
+                Err(e) => return Err(format_err(path, format!("header: {e}"))),
+            };
             if h.format != format || !(1..=RESULTS_VERSION).contains(&h.version) {
                 return Err(format_err(path, format!("header says format '{}' version {}, expected '{format}' version {RESULTS_VERSION}", h.format, h.version)));
             }
             header = Some(h);
         } else {
-            items.push(serde_json::from_value(v).map_err(|e| format_err(path, format!("line {line_no} is not a {what} record: {e}")))?);
+            match serde_json::from_value(v) {
+                Ok(item) => items.push(item),
+                Err(_) if unended => return Ok(Lines { items, ..tail }),
+                Err(e) => return Err(format_err(path, format!("line {line_no} is not a {what} record: {e}"))),
+            }
         }
-        pos = end.expect("complete line") + 1;
+        pos = end.map_or(bytes.len(), |e| e + 1);
     }
     Ok(Lines { header, items, valid_len: pos as u64, partial_tail: 0 })
 }
@@ -203,14 +220,38 @@ pub fn check_identity(path: &Path, resume: &Resume, identity: &Identity) -> Resu
     Err(format_err(path, format!("cannot resume: {detail}; use another --out file")))
 }
 
-/// Cuts a partial last line (a killed run's) off the file, so it is never read again.
+/// Cuts a partial last line (a killed run's) off the file, so it is never read again, and
+/// ends a whole last record that lacks its newline.
 pub fn cut_tail(path: &Path, resume: &Resume) -> Result<()> {
-    if resume.partial_tail == 0 {
+    if !resume.exists || resume.valid_len == 0 {
         return Ok(());
     }
-    let f = std::fs::OpenOptions::new().write(true).open(path).map_err(|e| Error::io(path, e))?;
-    f.set_len(resume.valid_len).map_err(|e| Error::io(path, e))?;
-    file_sync(&f, path)
+    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(|e| Error::io(path, e))?;
+    if resume.partial_tail > 0 {
+        f.set_len(resume.valid_len).map_err(|e| Error::io(path, e))?;
+    }
+    if end_line(&mut f, path)? || resume.partial_tail > 0 {
+        file_sync(&f, path)?;
+    }
+    Ok(())
+}
+
+/// Adds the newline a file's last line lacks (a whole record whose run stopped before it);
+/// true when it wrote one. Leaves the file positioned at its end.
+fn end_line(f: &mut std::fs::File, path: &Path) -> Result<bool> {
+    let io = |e| Error::io(path, e);
+    let len = f.seek(SeekFrom::End(0)).map_err(io)?;
+    if len == 0 {
+        return Ok(false);
+    }
+    f.seek(SeekFrom::End(-1)).map_err(io)?;
+    let mut last = [0u8];
+    f.read_exact(&mut last).map_err(io)?;
+    if last[0] == b'\n' {
+        return Ok(false);
+    }
+    f.write_all(b"\n").map_err(io)?;
+    Ok(true)
 }
 
 /// Appends records to a results file, one fsync'd line each.
@@ -234,7 +275,7 @@ impl Appender {
         let mut file = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path).map_err(io)?;
         let fresh = valid_len == 0;
         file.set_len(valid_len).map_err(io)?;
-        file.seek(SeekFrom::End(0)).map_err(io)?;
+        end_line(&mut file, path)?;
         let mut a = Appender { file, path: path.into() };
         if fresh {
             let h = serde_json::to_string(header).expect("header serializes");

@@ -3,6 +3,7 @@ use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use super::engine::EngineArgs;
 use super::data::{weights_for, DataArgs, RunInputs};
+use super::recording::Recording;
 use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell_on_simulator_recording, run_cell_recording, Record};
 use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
@@ -156,7 +157,6 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         (true, n) if n > 0 => Some(hilewm::env::pusht::Renderer::new(n).context("--record-image-size")?),
         _ => None,
     };
-    let (mut recorded, mut probed) = (hilewm::data::Dataset::default(), hilewm::data::Dataset::default());
     let results = match &out {
         Some(path) => {
             inputs.check_output(path).context("--out")?;
@@ -187,14 +187,18 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         appender = Some(Appender::open(path, &Header::of_run(&grid, identity), resume)?);
     }
     let out_name = out.as_ref().map_or(String::new(), |p| p.display().to_string());
+    // Each recording is written as each seed finishes; a rerun resumes the ones it holds.
+    let done: Vec<String> = results.as_ref().map_or(Vec::new(), |(_, _, r)| grid.cells.iter().filter(|c| r.done.contains(&c.key)).map(|c| c.key.clone()).collect());
+    let mut recordings = Vec::new();
+    for (path, what) in [(&record_episodes, "executed episodes".to_string()), (&record_probes, format!("probe plans ({probes} per solve besides its plan)"))] {
+        recordings.push(path.as_ref().map(|p| Recording::open(p, what, &done, renderer.as_ref(), &out_name)).transpose()?);
+    }
+    let source = format!("hilewm eval --variant {} --preset {preset}, seeds {:?}", variant.name(), seeds);
     let mut rates = Vec::new();
     for cell in &grid.cells {
         let (c, s) = (&cell.config, cell.config.seed);
         let done = results.as_ref().and_then(|(_, _, r)| r.records.iter().find(|r| r.key == cell.key));
         let r = match done {
-            Some(_) if recording => {
-                bail!("seed {s} is already in {out_name} and would not run again, so it cannot be recorded: give another --out (or none) with --record-episodes / --record-probes");
-            }
             Some(rec) => {
                 println!("seed {s}: already in {out_name} (delete the file or give another --out to run it again)");
                 rec.result.clone()
@@ -216,15 +220,14 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                         run_cell_on_simulator_recording(c, &ds, encoder, record, &mut tick)?
                     }
                 };
-                for (ds, eps) in [(&mut recorded, &kept.executed), (&mut probed, &kept.probes)] {
-                    let first = ds.episodes();
-                    for (i, ep) in eps.iter().enumerate() {
-                        ds.push_episode(first + i, ep);
-                    }
-                }
                 bar.finish_and_clear();
                 if let Some(a) = appender.as_mut() {
                     a.append(&SweepRecord { key: cell.key.clone(), preset: preset.clone(), result: r.clone() })?;
+                }
+                for (rec, eps) in recordings.iter_mut().zip([&kept.executed, &kept.probes]) {
+                    if let Some(rec) = rec {
+                        rec.add(&cell.key, eps, renderer.as_ref(), &source)?;
+                    }
                 }
                 r
             }
@@ -244,17 +247,6 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
             sm.low_rollout_steps + sm.high_rollout_steps
         );
         rates.push(sm.success_rate);
-    }
-    let source = format!("hilewm eval --variant {} --preset {preset}, seeds {:?}", variant.name(), seeds);
-    for (path, ds, what) in [(&record_episodes, &mut recorded, "executed episodes".to_string()), (&record_probes, &mut probed, format!("probe plans ({probes} per solve besides its plan)"))] {
-        let Some(path) = path else { continue };
-        if let Some(r) = &renderer {
-            let states: Vec<_> = (0..ds.rows()).map(|i| ds.state(i)).collect();
-            ds.frames = Some(hilewm::data::Frames { size: r.size(), data: r.render_batch(&states) });
-        }
-        let extra = std::collections::HashMap::from([("source".to_string(), format!("{source}: {what}"))]);
-        hilewm::data::write_dataset(path, ds, &extra)?;
-        println!("{} {what}, {} rows -> {}", ds.episodes(), ds.rows(), path.display());
     }
     let (m, sd) = mean_std(&rates);
     let paper = p.paper(variant).map(|v| format!(" (paper {v:.1})")).unwrap_or_default();

@@ -5,6 +5,7 @@ pub mod data;
 pub mod engine;
 pub mod env;
 pub mod eval;
+pub mod recording;
 pub mod gpu;
 pub mod shipped;
 pub mod slurm;

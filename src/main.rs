@@ -28,7 +28,7 @@ enum Cmd {
     Bench(cli::bench::BenchArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Engine(c) => cli::engine::run(c),
         Cmd::Env(c) => cli::env::run(c),
@@ -37,5 +37,36 @@ fn main() -> anyhow::Result<()> {
         Cmd::Sweep(c) => cli::sweep::run(c),
         Cmd::Slurm(c) => cli::slurm::run(c),
         Cmd::Bench(a) => cli::bench::run(a),
+    }
+}
+
+/// Whether a panic is `print!`'s on a closed stdout (`hilewm ... | head`).
+fn is_closed_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
+    let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied()).unwrap_or("");
+    text.starts_with("failed printing to std") && text.contains("Broken pipe")
+}
+
+/// Exit code for output cut off by its reader: what a process killed by SIGPIPE reports.
+const CLOSED_PIPE_EXIT: u8 = 128 + 13;
+
+/// A reader that stops early (`| head -1`) closes the pipe, and `println!` panics. That panic
+/// is silenced and unwinds to here (so temporaries and markers are removed on the way), and
+/// the run ends quietly with 141, like any program its reader stopped; other panics stay as
+/// they are.
+fn main() -> std::process::ExitCode {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_closed_pipe(info.payload()) {
+            default(info)
+        }
+    }));
+    match std::panic::catch_unwind(run) {
+        Ok(Ok(())) => std::process::ExitCode::SUCCESS,
+        Ok(Err(e)) => {
+            eprintln!("Error: {e:?}");
+            std::process::ExitCode::FAILURE
+        }
+        Err(p) if is_closed_pipe(&*p) => std::process::ExitCode::from(CLOSED_PIPE_EXIT),
+        Err(p) => std::panic::resume_unwind(p),
     }
 }

@@ -83,7 +83,16 @@ pub enum EnvCmd {
 fn expert_config(path: Option<&std::path::Path>) -> anyhow::Result<ExpertConfig> {
     let Some(path) = path else { return Ok(ExpertConfig::default()) };
     let text = std::fs::read_to_string(path).with_context(|| format!("--expert {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("--expert {}: not a scripted-expert config", path.display()))
+    let bad = || format!("--expert {}: not a scripted-expert config", path.display());
+    // Read by field names only: serde would also take a JSON array positionally, and a
+    // reordered or shortened array would silently set other knobs.
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(bad)?;
+    if !v.is_object() {
+        anyhow::bail!("{}: give a JSON object of named fields (e.g. {{\"noise_std\": 0.1}}), not {}", bad(), if v.is_array() { "an array" } else { "a single value" });
+    }
+    let cfg: ExpertConfig = serde_json::from_value(v).with_context(bad)?;
+    cfg.validate().with_context(bad)?;
+    Ok(cfg)
 }
 
 fn parse_state(s: &str) -> anyhow::Result<State> {
@@ -91,8 +100,12 @@ fn parse_state(s: &str) -> anyhow::Result<State> {
         .split(',')
         .map(|x| x.trim().parse::<f64>().with_context(|| format!("--state: {x:?} is not a number")))
         .collect::<anyhow::Result<_>>()?;
-    if v.len() != 7 || v.iter().any(|x| !x.is_finite()) {
-        bail!("--state needs 7 finite comma-separated values (agent_x,agent_y,block_x,block_y,angle,agent_vx,agent_vy), got {}", v.len());
+    const NAMES: [&str; 7] = ["agent_x", "agent_y", "block_x", "block_y", "angle", "agent_vx", "agent_vy"];
+    if v.len() != 7 {
+        bail!("--state needs 7 finite comma-separated values ({}), got {}", NAMES.join(","), v.len());
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        bail!("--state value {} ({}) is {}: every value must be finite", i + 1, NAMES[i], v[i]);
     }
     Ok(State(v.try_into().unwrap()))
 }

@@ -221,6 +221,10 @@ impl CellConfig {
             let (k, v) = s.split_once('=').ok_or_else(|| Error::config(format!("--set '{s}' is not key=value")))?;
             let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {v}")) {
                 Ok(mut t) => t.remove("v").expect("parsed key"),
+                // A number too large for TOML's 64-bit integers is no string to pass on.
+                Err(_) if looks_numeric(v) => {
+                    return Err(Error::config(format!("--set '{s}': {} is out of range (integers are from {} to {})", v.trim(), i64::MIN, i64::MAX)));
+                }
                 Err(_) => toml::Value::String(v.to_string()),
             };
             let mut path: Vec<&str> = k.trim().split('.').collect();
@@ -233,6 +237,13 @@ impl CellConfig {
         }
         Ok(out)
     }
+}
+
+/// Whether `v` is written as a number (digits with an optional sign, `_`, `.` or exponent),
+/// so that failing to parse it means it is out of range, not text.
+fn looks_numeric(v: &str) -> bool {
+    let v = v.trim().trim_start_matches(['+', '-']);
+    v.starts_with(|c: char| c.is_ascii_digit()) && v.chars().all(|c| c.is_ascii_digit() || "_.eE+-".contains(c))
 }
 
 /// `prefix.key.subkey` of every non-table value of `t`.

@@ -60,6 +60,38 @@ impl Default for ExpertConfig {
     }
 }
 
+/// A range of steps `[first, last]` (`name` in errors): at least one step, not reversed.
+fn check_steps(name: &str, [first, last]: [usize; 2]) -> crate::Result<()> {
+    if first == 0 || first > last {
+        return Err(crate::Error::config(format!("expert {name} range [{first}, {last}] is {}: give [first, last] with 1 <= first <= last", if first > last { "reversed" } else { "zero" })));
+    }
+    Ok(())
+}
+
+impl ExpertConfig {
+    /// Checks every knob: each range is non-empty and in order (one rule for all of them),
+    /// each number finite and in its domain.
+    pub fn validate(&self) -> crate::Result<()> {
+        check_steps("episode length (min_steps, max_steps)", [self.min_steps, self.max_steps])?;
+        check_steps("push_steps", self.push_steps)?;
+        check_steps("explore_steps", self.explore_steps)?;
+        let [a, b] = self.push_lead_px;
+        if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
+            return Err(crate::Error::config(format!("expert push_lead_px range [{a}, {b}] is reversed, negative or not finite: give [first, last] with 0 <= first <= last")));
+        }
+        if !(self.noise_std.is_finite() && self.noise_std >= 0.0 && self.approach_speed.is_finite() && self.approach_speed > 0.0) {
+            return Err(crate::Error::config(format!("expert noise_std must be finite and >= 0 and approach_speed finite and > 0 (got {} and {})", self.noise_std, self.approach_speed)));
+        }
+        if !(self.max_lateral_px.is_finite() && self.max_lateral_px >= 0.0) {
+            return Err(crate::Error::config(format!("expert max_lateral_px must be finite and >= 0, got {}", self.max_lateral_px)));
+        }
+        if !(0.0..=1.0).contains(&self.explore) {
+            return Err(crate::Error::config(format!("expert explore must be a probability in [0, 1], got {}", self.explore)));
+        }
+        Ok(())
+    }
+}
+
 /// One episode: `states[t]` is the state before `actions[t]`; `states.len() = actions.len() + 1`.
 #[derive(Clone, Debug)]
 pub struct Episode {
@@ -144,8 +176,8 @@ fn new_plan(rng: &mut ChaCha8Rng, cfg: &ExpertConfig, s: &State) -> (Plan, DVec2
             dir,
             lateral,
             goal_com: goal,
-            lead: rng.random_range(cfg.push_lead_px[0]..=cfg.push_lead_px[1].max(cfg.push_lead_px[0])),
-            steps: rng.random_range(cfg.push_steps[0]..=cfg.push_steps[1].max(cfg.push_steps[0])),
+            lead: rng.random_range(cfg.push_lead_px[0]..=cfg.push_lead_px[1]),
+            steps: rng.random_range(cfg.push_steps[0]..=cfg.push_steps[1]),
         };
         let at = standoff(&plan, s).or_else(|| standoff(&Plan { lateral: 0.0, ..plan }, s));
         if let Some(p) = at {
@@ -197,24 +229,7 @@ fn toward(agent: DVec2, w: DVec2, max: f64) -> DVec2 {
 
 /// One scripted episode from a seed: a random reset, then `min_steps..=max_steps` steps.
 pub fn expert_episode(seed: u64, cfg: &ExpertConfig) -> crate::Result<Episode> {
-    if cfg.min_steps == 0 || cfg.min_steps > cfg.max_steps {
-        return Err(crate::Error::config(format!(
-            "expert episode length range [{}, {}] is empty or zero",
-            cfg.min_steps, cfg.max_steps
-        )));
-    }
-    if !(cfg.noise_std >= 0.0 && cfg.approach_speed > 0.0) {
-        return Err(crate::Error::config("expert noise_std must be >= 0 and approach_speed > 0".to_string()));
-    }
-    if !(0.0..=1.0).contains(&cfg.explore) {
-        return Err(crate::Error::config(format!("expert explore must be a probability in [0, 1], got {}", cfg.explore)));
-    }
-    if cfg.explore_steps[0] == 0 || cfg.explore_steps[0] > cfg.explore_steps[1] {
-        return Err(crate::Error::config(format!(
-            "expert explore_steps range [{}, {}] is empty or zero",
-            cfg.explore_steps[0], cfg.explore_steps[1]
-        )));
-    }
+    cfg.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let noise = Normal::new(0.0, cfg.noise_std).map_err(|e| crate::Error::config(format!("expert noise: {e}")))?;
     let steps = rng.random_range(cfg.min_steps..=cfg.max_steps);

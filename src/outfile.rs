@@ -219,6 +219,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     f.commit()
 }
 
+/// The lock file of `path` that [`WriterLock`] holds (`.NAME.lock`, shortened like every
+/// helper's name).
+pub fn lock_path(path: &Path) -> Result<PathBuf> {
+    sibling(path, "lock")
+}
+
 /// The advisory lock of one writer on `path` (a results file): `.NAME.lock` beside it, holding
 /// the holder's pid. Released when dropped or when the process dies.
 pub struct WriterLock {
@@ -230,7 +236,7 @@ pub struct WriterLock {
 impl WriterLock {
     /// Takes the lock of `path`, or says which process holds it.
     pub fn acquire(path: &Path) -> Result<Self> {
-        let lock = sibling(path, "lock")?;
+        let lock = lock_path(path)?;
         let Some(mut f) = open_locked(&lock)? else {
             let mut holder = String::new();
             let _ = File::open(&lock).and_then(|mut f| f.read_to_string(&mut holder));

@@ -100,9 +100,13 @@ impl State {
     }
 
     /// Leaves the process with `code`, the cell in flight abandoned. Called with the lock
-    /// held, so the sweep cannot start a write meanwhile.
+    /// held, so the sweep cannot start a write meanwhile. The sweep holds the results file's
+    /// writer lock, whose drop will not run: its file is removed here, as that drop would.
     fn exit(&self, signal: i32, code: i32) -> ! {
         self.remove_marker();
+        if let Ok(lock) = crate::outfile::lock_path(&self.out) {
+            let _ = std::fs::remove_file(lock);
+        }
         let name = signal_hook::low_level::signal_name(signal).unwrap_or("signal");
         let what = match &self.cell {
             Some(c) if !self.writing && self.in_parts => format!("abandoned cell {} at step {}/{} of a part (its finished parts are kept; it resumes after them)", c.key, c.step, c.budget),

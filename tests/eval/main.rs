@@ -3,3 +3,4 @@
 mod eval_sweep;
 mod eval_sweep_report;
 mod reliability;
+mod reliability_round2;

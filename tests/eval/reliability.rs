@@ -12,21 +12,21 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-fn hilewm(args: &[&str]) -> (bool, String) {
+pub(super) fn hilewm(args: &[&str]) -> (bool, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).env("RUST_BACKTRACE", "0").output().unwrap();
     (o.status.success(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
 }
 
-struct Setup {
-    dir: PathBuf,
-    model: String,
-    other_model: String,
-    dataset: String,
-    grid: String,
+pub(super) struct Setup {
+    pub(super) dir: PathBuf,
+    pub(super) model: String,
+    pub(super) other_model: String,
+    pub(super) dataset: String,
+    pub(super) grid: String,
 }
 
 /// Two tiny random models, a small dataset and a one-cell grid, shared by every test here.
-fn setup() -> &'static Setup {
+pub(super) fn setup() -> &'static Setup {
     static S: OnceLock<Setup> = OnceLock::new();
     S.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("hilewm-reliability-{}", std::process::id()));
@@ -48,20 +48,20 @@ fn setup() -> &'static Setup {
     })
 }
 
-fn sweep(out: &Path, weights: &str, extra: &[&str]) -> (bool, String) {
+pub(super) fn sweep(out: &Path, weights: &str, extra: &[&str]) -> (bool, String) {
     let s = setup();
     let mut args = vec!["sweep", &s.grid, "--weights", weights, "--dataset", &s.dataset, "--threads", "1", "--out", out.to_str().unwrap()];
     args.extend_from_slice(extra);
     hilewm(&args)
 }
 
-fn eval(extra: &[&str]) -> (bool, String) {
+pub(super) fn eval(extra: &[&str]) -> (bool, String) {
     let s = setup();
     let base = ["eval", "--weights", &s.model, "--dataset", &s.dataset, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "2", "--threads", "1"];
     hilewm(&[&base[..], extra].concat())
 }
 
-fn fresh(name: &str) -> PathBuf {
+pub(super) fn fresh(name: &str) -> PathBuf {
     let p = setup().dir.join(name);
     let _ = std::fs::remove_file(&p);
     let _ = std::fs::remove_dir_all(&p);

@@ -5,6 +5,9 @@
 # (scancel) and requeued, and another is requeued while it runs (what preemption does); both
 # must abandon their cell in flight cleanly and resume from their results files. The merged
 # report must then hold every cell of the grid exactly once, and no shard file a partial line.
+# The run directory's name holds a blank, a `%` and a command substitution: sbatch must read
+# the quoted #SBATCH --output / --chdir as one value each (the logs land in that directory),
+# and nothing in a generated script may run as a command (no INJECTED file appears).
 # Debian's slurmctld, slurmd, slurm-client and munge are installed when missing. The daemons
 # this script started are stopped by process id on exit.
 #
@@ -47,7 +50,7 @@ cleanup() {
     for _ in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
   done
   if [ "$rc" -ne 0 ]; then
-    for f in "$S/slurmctld.log" "$S/slurmd.log" "$W"/run/logs/*.log; do
+    for f in "$S/slurmctld.log" "$S/slurmd.log" "${RUN:-$W/run}"/logs/*.log; do
       [ -f "$f" ] && { echo "--- $f (last 30 lines)"; tail -n 30 "$f"; }
     done
   fi
@@ -128,7 +131,7 @@ variant = "hilewm-c"
 set = $small
 overrides = { high = { solver = { bank_size = 64 } } }
 EOF
-RUN=$W/run
+RUN=$W/'run 5 %x $(touch INJECTED)'
 out=$("$HILEWM" slurm "$W/grid.toml" --out "$RUN" --shards 4 --cpus 1 --requeue --submit -- \
   --weights "$W/tiny.safetensors" --flat-weights "$W/tiny.safetensors" --dataset "$W/ds.safetensors")
 echo "$out"
@@ -203,4 +206,6 @@ keys=$(tail -n +2 "$W/report/cells.csv" | cut -d, -f1)
 [ "$(echo "$keys" | wc -l)" -eq 8 ] || fail "the report has $(echo "$keys" | wc -l) cells, expected 8"
 [ "$(echo "$keys" | sort -u | wc -l)" -eq 8 ] || fail "the report repeats a cell"
 grep -q "appears in" "$W/report/report.md" && fail "the report found a cell in two files"
+[ -z "$(find "$W" -name INJECTED; find "$PWD" / -maxdepth 1 -name INJECTED 2>/dev/null)" ] || fail "a generated script ran an injected command"
+[ "$(ls "$RUN"/logs/shard-*.log | wc -l)" -eq 4 ] || fail "the logs are not in the quoted --output directory: $(ls -R "$W")"
 phase "passed: 8 cells, each exactly once, after a scancel + requeue and a requeue of a running task"

@@ -311,6 +311,24 @@ mod tests {
     }
 
     #[test]
+    fn helper_names_of_a_250_byte_name_stay_within_the_limit() {
+        let d = dir("long");
+        let name = format!("{}.bin", "x".repeat(246));
+        assert_eq!(name.len(), 250);
+        let p = d.join(&name);
+        for suffix in ["partial", "lock"] {
+            let s = sibling(&p, suffix).unwrap();
+            let n = s.file_name().unwrap().to_string_lossy().into_owned();
+            assert!(n.len() <= NAME_MAX && n.starts_with(".xxx") && n.ends_with(&format!(".{suffix}")), "{n}");
+            assert_eq!(sibling(&p, suffix).unwrap(), s, "the same name every time (a killed run's is reused)");
+        }
+        assert_eq!(sibling(&d.join("short.bin"), "partial").unwrap(), d.join(".short.bin.partial"));
+        write_atomic(&p, b"x").unwrap();
+        let _lock = WriterLock::acquire(&p).unwrap();
+        assert_eq!(names(&d).len(), 2);
+    }
+
+    #[test]
     fn a_second_writer_lock_names_the_holder() {
         let d = dir("lock");
         let p = d.join("results.jsonl");

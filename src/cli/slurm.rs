@@ -87,28 +87,26 @@ fn model_config(path: &Path) -> Result<ModelConfig> {
     Ok(config_of(&f, path)?)
 }
 
-/// An existing plan in the run directory may be replaced only by the same plan, or while no
-/// shard has a results file yet (nothing of it ran, e.g. a run refused at submission).
-fn check_replaceable(plan_path: &Path, plan: &ShardPlan, dir: &Path) -> Result<()> {
+/// An existing plan in the run directory may be replaced only by the same plan: tasks of it
+/// may be queued or running, and read it when they start.
+fn check_replaceable(plan_path: &Path, plan: &ShardPlan) -> Result<()> {
     if !plan_path.exists() {
         return Ok(());
     }
     let old = ShardPlan::read(plan_path)?;
     let keys = |p: &ShardPlan| p.shards.iter().map(|s| s.cells.iter().map(|c| c.key.clone()).collect::<Vec<_>>()).collect::<Vec<_>>();
-    let started: Vec<String> = old.shards.iter().map(|s| dir.join(&s.results)).filter(|r| r.exists()).map(|r| r.display().to_string()).collect();
-    if keys(&old) == keys(plan) || started.is_empty() {
+    if keys(&old) == keys(plan) {
         return Ok(());
     }
     bail!(
-        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs) whose shards have results ({}): use a new --out directory",
+        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs): use a new --out directory",
         plan_path.display(),
         old.grid,
         old.grid_hash,
         old.shards.len(),
         plan.grid,
         plan.grid_hash,
-        plan.shards.len(),
-        started.join(", ")
+        plan.shards.len()
     )
 }
 
@@ -179,7 +177,8 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             let task_args: Vec<String> = std::iter::once(grid_arg).chain(sweep_args).collect();
             let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job)?;
             let plan_path = dir.join(PLAN_FILE);
-            check_replaceable(&plan_path, &plan, &dir)?;
+            check_replaceable(&plan_path, &plan)?;
+            let fresh = !plan_path.exists();
             plan.write(&plan_path)?;
             let script_path = dir.join(SCRIPT_FILE);
             hilewm::outfile::write_atomic(&script_path, script.as_bytes())?;
@@ -198,10 +197,21 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             );
             println!("wrote {} and {}", plan_path.display(), script_path.display());
             if submit {
-                let o = std::process::Command::new("sbatch").arg("--parsable").arg(&script_path).output().context("running sbatch (is this a Slurm submit host?)")?;
-                if !o.status.success() {
-                    bail!("sbatch failed ({}): {}", o.status, String::from_utf8_lossy(&o.stderr).trim());
+                let o = std::process::Command::new("sbatch").arg("--parsable").arg(&script_path).output();
+                let failed = match &o {
+                    Err(e) => Some(format!("running sbatch (is this a Slurm submit host?): {e}")),
+                    Ok(o) if !o.status.success() => Some(format!("sbatch failed ({}): {}", o.status, String::from_utf8_lossy(&o.stderr).trim())),
+                    Ok(_) => None,
+                };
+                if let Some(why) = failed {
+                    // Nothing was submitted: a plan this run wrote would only block a corrected rerun.
+                    if fresh {
+                        let _ = std::fs::remove_file(&plan_path);
+                        let _ = std::fs::remove_file(&script_path);
+                    }
+                    bail!("{why}");
                 }
+                let o = o.expect("checked above");
                 let id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or_default().to_string();
                 println!("submitted job {id} (array 0-{}); `hilewm sweep-status {}` shows progress", shards - 1, dir.display());
             } else {

@@ -117,20 +117,25 @@ fn hostile_values_never_reach_a_generated_script_as_commands() {
 }
 
 #[test]
-fn a_plan_no_shard_used_never_blocks_the_next_slurm_run() {
+fn a_failed_submission_leaves_no_plan_to_block_the_corrected_rerun() {
     let s = setup();
-    let out = fresh("slurm-replan");
-    let run = |extra: &[&str]| slurm(&[&[&s.grid, "--out", out.to_str().unwrap(), "--shards", "1"][..], extra, &["--", "--weights", &s.model, "--dataset", &s.dataset]].concat());
-    let (ok, t) = run(&[]);
+    let out = fresh("slurm-resubmit");
+    // An sbatch that refuses the job (a wrong partition, say), first on PATH.
+    let bin = folder("slurm-fake-bin");
+    std::fs::write(bin.join("sbatch"), "#!/bin/sh\necho 'sbatch: error: invalid partition specified' >&2\nexit 1\n").unwrap();
+    Command::new("chmod").arg("755").arg(bin.join("sbatch")).status().unwrap();
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    let o = Command::new(BIN)
+        .args(["slurm", &s.grid, "--out", out.to_str().unwrap(), "--shards", "1", "--partition", "nope", "--submit", "--", "--weights", &s.model, "--dataset", &s.dataset])
+        .env("PATH", &path)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("invalid partition"), "{err}");
+    assert!(!out.join("plan.json").exists() && !out.join("sweep.sbatch").exists(), "{:?}", names(&out));
+    // The corrected run, with other options and so another plan, is not blocked.
+    let (ok, t) = slurm(&[&s.grid, "--out", out.to_str().unwrap(), "--shards", "1", "--", "--weights", &s.other_model, "--dataset", &s.dataset, "--set", "low.cem.samples=16"]);
     assert!(ok, "{t}");
-    // Another plan (other FLOPs: another model) replaces it while no shard has results ...
-    let other = ["--", "--weights", &s.other_model, "--dataset", &s.dataset, "--set", "low.cem.samples=16"];
-    let (ok, t) = slurm(&[&[&s.grid, "--out", out.to_str().unwrap(), "--shards", "1"][..], &other].concat());
-    assert!(ok, "{t}");
-    // ... and is refused once a shard has begun.
-    std::fs::write(out.join("shard-0.jsonl"), "").unwrap();
-    let (ok, t) = run(&[]);
-    assert!(!ok && t.contains("holds the plan of another run") && t.contains("shard-0.jsonl"), "{t}");
 }
 
 // 3. Finished work is never lost.

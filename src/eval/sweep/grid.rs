@@ -271,8 +271,11 @@ pub fn from_toml(text: &str, default_name: &str, opts: &GridOptions) -> Result<G
 
 /// " line L, column C" of the byte span's start in `text` (1-based; "" without a span).
 fn at_line(text: &str, span: Option<std::ops::Range<usize>>) -> String {
-    let Some(start) = span.map(|s| s.start.min(text.len())) else { return String::new() };
-    let before = &text[..text.floor_char_boundary(start)];
+    let Some(mut start) = span.map(|s| s.start.min(text.len())) else { return String::new() };
+    while !text.is_char_boundary(start) {
+        start -= 1;
+    }
+    let before = &text[..start];
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
     format!(" line {line}, column {column}")

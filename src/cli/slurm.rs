@@ -87,6 +87,29 @@ fn model_config(path: &Path) -> Result<ModelConfig> {
     Ok(config_of(&f, path)?)
 }
 
+/// An existing plan in the run directory may be replaced only by the same plan: tasks of it
+/// may be queued or running, and read it when they start.
+fn check_replaceable(plan_path: &Path, plan: &ShardPlan) -> Result<()> {
+    if !plan_path.exists() {
+        return Ok(());
+    }
+    let old = ShardPlan::read(plan_path)?;
+    let keys = |p: &ShardPlan| p.shards.iter().map(|s| s.cells.iter().map(|c| c.key.clone()).collect::<Vec<_>>()).collect::<Vec<_>>();
+    if keys(&old) == keys(plan) {
+        return Ok(());
+    }
+    bail!(
+        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs): use a new --out directory",
+        plan_path.display(),
+        old.grid,
+        old.grid_hash,
+        old.shards.len(),
+        plan.grid,
+        plan.grid_hash,
+        plan.shards.len()
+    )
+}
+
 pub fn run(cmd: SlurmCmd) -> Result<()> {
     match cmd {
         SlurmCmd::SweepStatus { dir } => {
@@ -127,26 +150,8 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
                 flops.push(cell_flops(&c.config, m).with_context(|| format!("cell {} (preset {})", c.key, c.preset))?);
             }
             let plan = slurm::balance(&g, &flops, shards)?;
-            std::fs::create_dir_all(out.join("logs")).with_context(|| format!("creating {}", out.join("logs").display()))?;
-            let dir = out.canonicalize().with_context(|| format!("resolving {}", out.display()))?;
-            let plan_path = dir.join(PLAN_FILE);
-            if plan_path.exists() {
-                let old = ShardPlan::read(&plan_path)?;
-                let keys = |p: &ShardPlan| p.shards.iter().map(|s| s.cells.iter().map(|c| c.key.clone()).collect::<Vec<_>>()).collect::<Vec<_>>();
-                if keys(&old) != keys(&plan) {
-                    bail!(
-                        "{} holds the plan of another run (grid '{}', hash {}, {} shards; this one is grid '{}', hash {}, {} shards, or a model with other FLOPs): use a new --out directory",
-                        plan_path.display(),
-                        old.grid,
-                        old.grid_hash,
-                        old.shards.len(),
-                        plan.grid,
-                        plan.grid_hash,
-                        plan.shards.len()
-                    );
-                }
-            }
-            plan.write(&plan_path)?;
+            // Everything that can fail is checked and the script composed before a file is
+            // written: a refused run leaves nothing that a corrected rerun would trip over.
             let exe = match hilewm {
                 Some(p) => p.canonicalize().with_context(|| format!("--hilewm {}", p.display()))?,
                 None => std::env::current_exe().context("locating this hilewm binary")?,
@@ -164,10 +169,17 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
                 warn_seconds,
                 extra: sbatch_options,
             };
+            job.validate()?;
+            std::fs::create_dir_all(out.join("logs")).with_context(|| format!("creating {}", out.join("logs").display()))?;
+            let dir = out.canonicalize().with_context(|| format!("resolving {}", out.display()))?;
             // The tasks get the grid first (a grid file by its absolute path), then the rest.
             let grid_arg = if Path::new(&grid).is_file() { Path::new(&grid).canonicalize().with_context(|| format!("resolving {grid}"))?.display().to_string() } else { grid.clone() };
             let task_args: Vec<String> = std::iter::once(grid_arg).chain(sweep_args).collect();
-            let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job);
+            let script = slurm::sbatch_script(&plan, &dir, &exe, &task_args, &workdir, &job)?;
+            let plan_path = dir.join(PLAN_FILE);
+            check_replaceable(&plan_path, &plan)?;
+            let fresh = !plan_path.exists();
+            plan.write(&plan_path)?;
             let script_path = dir.join(SCRIPT_FILE);
             hilewm::outfile::write_atomic(&script_path, script.as_bytes())?;
             let total: f64 = plan.shards.iter().map(|s| s.flops).sum();
@@ -185,10 +197,21 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             );
             println!("wrote {} and {}", plan_path.display(), script_path.display());
             if submit {
-                let o = std::process::Command::new("sbatch").arg("--parsable").arg(&script_path).output().context("running sbatch (is this a Slurm submit host?)")?;
-                if !o.status.success() {
-                    bail!("sbatch failed ({}): {}", o.status, String::from_utf8_lossy(&o.stderr).trim());
+                let o = std::process::Command::new("sbatch").arg("--parsable").arg(&script_path).output();
+                let failed = match &o {
+                    Err(e) => Some(format!("running sbatch (is this a Slurm submit host?): {e}")),
+                    Ok(o) if !o.status.success() => Some(format!("sbatch failed ({}): {}", o.status, String::from_utf8_lossy(&o.stderr).trim())),
+                    Ok(_) => None,
+                };
+                if let Some(why) = failed {
+                    // Nothing was submitted: a plan this run wrote would only block a corrected rerun.
+                    if fresh {
+                        let _ = std::fs::remove_file(&plan_path);
+                        let _ = std::fs::remove_file(&script_path);
+                    }
+                    bail!("{why}");
                 }
+                let o = o.expect("checked above");
                 let id = String::from_utf8_lossy(&o.stdout).trim().split(';').next().unwrap_or_default().to_string();
                 println!("submitted job {id} (array 0-{}); `hilewm sweep-status {}` shows progress", shards - 1, dir.display());
             } else {

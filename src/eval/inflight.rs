@@ -1,5 +1,6 @@
 //! The cell a running sweep has in flight: a small marker file beside the results file (what
-//! `hilewm sweep-status` reads), and a clean stop on SIGTERM / SIGINT.
+//! `hilewm sweep-status` reads), and a clean stop on SIGTERM / SIGINT / SIGHUP (a closed
+//! terminal or ssh session stops a sweep as cleanly as scancel does).
 //!
 //! A cluster stops a task with SIGTERM (scancel, preemption, the warning before a time limit)
 //! and kills it a grace period later. A cell can take far longer than that, so the cell in
@@ -9,7 +10,7 @@
 use crate::outfile::write_atomic;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
-use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
 use signal_hook::iterator::{Handle, Signals};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -148,9 +149,13 @@ impl State {
     }
 
     /// Leaves the process with `code`, the cell in flight abandoned. Called with the lock
-    /// held, so the sweep cannot start a write meanwhile.
+    /// held, so the sweep cannot start a write meanwhile. The sweep holds the results file's
+    /// writer lock, whose drop will not run: its file is removed here, as that drop would.
     fn exit(&self, signal: i32, code: i32) -> ! {
         self.remove_marker();
+        if let Ok(lock) = crate::outfile::lock_path(&self.out) {
+            let _ = std::fs::remove_file(lock);
+        }
         let name = signal_hook::low_level::signal_name(signal).unwrap_or("signal");
         let what = match &self.cell {
             Some(c) if !self.writing && self.in_parts => format!("abandoned cell {} at step {}/{} of a part (its finished parts are kept; it resumes after them)", c.key, c.step, c.budget),
@@ -164,7 +169,7 @@ impl State {
 }
 
 /// Watches a running sweep: feed it the sweep's progress; it keeps the marker and handles
-/// SIGTERM / SIGINT (exit code 128 + the signal). Dropping it removes the marker.
+/// SIGTERM / SIGINT / SIGHUP (exit code 128 + the signal). Dropping it removes the marker.
 pub struct Watch {
     state: Arc<Mutex<State>>,
     handle: Handle,
@@ -194,7 +199,7 @@ impl Watch {
             written: 0,
             hold_after: test_hold()?,
         }));
-        let mut signals = Signals::new([SIGTERM, SIGINT]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT handler: {e}")))?;
+        let mut signals = Signals::new([SIGTERM, SIGINT, SIGHUP]).map_err(|e| Error::input(format!("cannot install the SIGTERM / SIGINT / SIGHUP handler: {e}")))?;
         let handle = signals.handle();
         let st = state.clone();
         let thread = std::thread::spawn(move || {

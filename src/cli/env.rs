@@ -210,6 +210,9 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             println!("episode {episode}: {len} frames -> {}", out.display());
         }
         EnvCmd::ExpertStats { episodes, seed, offsets, expert } => {
+            if episodes == 0 {
+                bail!("--episodes 0: expert-stats needs at least one episode");
+            }
             let cfg = expert_config(expert.as_deref())?;
             let eps: Vec<_> = {
                 use rayon::prelude::*;
@@ -229,7 +232,7 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             println!("|---|---|---|---|---|");
             let refs: Vec<&[State]> = eps.iter().map(|e| e.states.as_slice()).collect();
             for d in offsets {
-                let s = offset_stats(&refs, d);
+                let s = offset_stats(&refs, d)?;
                 println!(
                     "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |",
                     d, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success

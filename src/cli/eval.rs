@@ -121,7 +121,11 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     let seeds = if seeds.is_empty() { vec![cfg.seed] } else { seeds };
     hilewm::eval::sweep::check_seeds(&seeds).context("--seeds")?;
     if dry_run {
-        println!("{}", toml::to_string(&cfg)?);
+        // One resolved cell per seed, each with its own seed and key.
+        for &s in &seeds {
+            let c = CellConfig { seed: s, ..cfg.clone() };
+            println!("# cell {}\n{}", hilewm::eval::sweep::cell_key(&c), toml::to_string(&c)?);
+        }
         return Ok(());
     }
     let weights = match (simulator, latent_cost) {

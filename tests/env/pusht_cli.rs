@@ -88,12 +88,19 @@ fn collect_then_replay_and_expert_stats() {
     let eps: Vec<Vec<State>> = (0..3).map(|e| expert_episode(hilewm::data::episode_seed(0, e), &ExpertConfig::default()).unwrap().states).collect();
     let refs: Vec<&[State]> = eps.iter().map(|e| e.as_slice()).collect();
     for d in [5, 10] {
-        let st = offset_stats(&refs, d);
+        let st = offset_stats(&refs, d).unwrap();
         assert_eq!(st.pairs, eps.iter().map(|e| e.len().saturating_sub(d)).sum::<usize>());
         assert!(st.disp_median <= st.disp_p90 && st.rot_median_deg <= st.rot_p90_deg);
         let row = format!("| {d} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |", st.pairs, st.disp_mean, st.disp_median, st.disp_p90, st.rot_mean_deg, st.rot_median_deg, st.rot_p90_deg, 100.0 * st.already_success);
         assert!(out.lines().any(|l| l == row), "no row {row} in\n{out}");
     }
+    // No episode, or an offset longer than every episode: an error, not a table of NaN.
+    let o = hilewm(&["expert-stats", "--episodes", "0"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--episodes 0: expert-stats needs at least one episode"), "{e}");
+    let o = hilewm(&["expert-stats", "--episodes", "1", "--offsets", "100000"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("offset 100000: no start has a state 100000 steps after it"), "{e}");
     for p in [ds, gif] {
         std::fs::remove_file(p).unwrap();
     }

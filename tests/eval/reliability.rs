@@ -369,3 +369,13 @@ fn small_errors_name_their_cause() {
     let s_img = ModelConfig::tiny().encoder.image_size();
     assert!(!ok && t.contains(&format!("expected shape [2, {s_img}, {s_img}, 3], got [2, 8, 8, 3]")), "{t}");
 }
+
+/// `eval --dry-run` shows the cells that would run: one per --seeds value, each with its own
+/// seed and key (it showed the preset's seed 42 whatever --seeds said).
+#[test]
+fn a_dry_run_shows_each_seed_it_would_run() {
+    let (ok, t) = eval(&["--seeds", "7,9", "--dry-run"]);
+    assert!(ok, "{t}");
+    assert!(t.contains("seed = 7") && t.contains("seed = 9") && !t.contains("seed = 42"), "{t}");
+    assert_eq!(t.matches("# cell flat-d25-s7-e2-").count() + t.matches("# cell flat-d25-s9-e2-").count(), 2, "{t}");
+}

@@ -331,7 +331,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 }
 
 /// Statistics of block displacement (body origin, px) and rotation (wrapped, degrees).
-pub fn offset_stats(episodes: &[&[State]], offset: usize) -> OffsetStats {
+pub fn offset_stats(episodes: &[&[State]], offset: usize) -> crate::Result<OffsetStats> {
     let (mut disp, mut rot, mut ok) = (Vec::new(), Vec::new(), 0usize);
     for ep in episodes {
         for t in 0..ep.len().saturating_sub(offset) {
@@ -341,10 +341,16 @@ pub fn offset_stats(episodes: &[&[State]], offset: usize) -> OffsetStats {
             ok += super::state::is_success(b, a) as usize;
         }
     }
+    if disp.is_empty() {
+        return Err(crate::Error::input(format!(
+            "offset {offset}: no start has a state {offset} steps after it in the {} episodes given (none, or all shorter): no statistics",
+            episodes.len()
+        )));
+    }
     disp.sort_by(f64::total_cmp);
     rot.sort_by(f64::total_cmp);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    OffsetStats {
+    Ok(OffsetStats {
         offset,
         pairs: disp.len(),
         disp_mean: mean(&disp),
@@ -354,5 +360,5 @@ pub fn offset_stats(episodes: &[&[State]], offset: usize) -> OffsetStats {
         rot_median_deg: quantile(&rot, 0.5),
         rot_p90_deg: quantile(&rot, 0.9),
         already_success: ok as f64 / disp.len().max(1) as f64,
-    }
+    })
 }

@@ -10,7 +10,7 @@ use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, Swee
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{mean_std, CellConfig, Variant};
 use hilewm::model::load::LoadedWeights;
-use indicatif::{ProgressBar, ProgressStyle};
+use super::progress::Progress;
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -208,14 +208,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                 rec.result.clone()
             }
             None => {
-                let bar = ProgressBar::new(c.budget() as u64);
-                bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
-                bar.set_prefix(format!("{} {} seed {s}", variant.name(), preset));
+                let bar = Progress::new()?;
+                bar.start(&format!("{} {} seed {s}", variant.name(), preset), c.budget() as u64);
                 let n = c.episodes;
-                let mut tick = |step: usize, _budget: usize, k: usize| {
-                    bar.set_position(step as u64);
-                    bar.set_message(format!("success {k}/{n}"));
-                };
+                let mut tick = |step: usize, _budget: usize, k: usize| bar.update(step as u64, format!("success {k}/{n}"));
                 let record = Record { executed: record_episodes.is_some(), probes: if record_probes.is_some() { probes as usize } else { 0 } };
                 let (r, kept) = match be.as_mut() {
                     Some(be) => run_cell_recording(c, be.as_mut(), &ds, record, &mut tick)?,
@@ -224,7 +220,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                         run_cell_on_simulator_recording(c, &ds, encoder, record, &mut tick)?
                     }
                 };
-                bar.finish_and_clear();
+                bar.finish();
                 if let Some(a) = appender.as_mut() {
                     a.append(&SweepRecord { key: cell.key.clone(), preset: preset.clone(), result: r.clone() })?;
                 }

@@ -5,6 +5,7 @@ pub mod data;
 pub mod engine;
 pub mod env;
 pub mod eval;
+pub mod progress;
 pub mod recording;
 #[cfg(feature = "gpu")]
 pub mod gpu;

@@ -16,7 +16,7 @@ use hilewm::outfile::WriterLock;
 use hilewm::eval::{presets, video, CellConfig, Variant};
 use hilewm::backend::Precision;
 use hilewm::model::load::LoadedWeights;
-use indicatif::{ProgressBar, ProgressStyle};
+use super::progress::Progress;
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand)]
@@ -274,8 +274,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let mut app = Appender::open(&out, &header, &resume)?;
     let n = todo.len();
     let watch = Watch::start(&out, &if sn > 1 { format!("shard {si}/{sn}") } else { String::new() }, cells.len() - n, cells.len(), chunk.is_some())?;
-    let bar = ProgressBar::new(0);
-    bar.set_style(ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} steps, {msg}, eta {eta}").expect("static template"));
+    let bar = Progress::new()?;
     let t0 = std::time::Instant::now();
     let mut part_done = |i: usize, p: &sweep::Part| {
         watch.part_finished();
@@ -291,7 +290,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
             sm.episodes,
             sm.wall_seconds
         );
-        bar.suspend(|| println!("{line}"));
+        bar.println(&line);
     };
     sweep::run_cells(
         &todo,
@@ -305,12 +304,9 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         &mut |i, step, budget, k| {
             watch.step(&todo[i].key, step, budget);
             if step == 1 {
-                bar.reset();
-                bar.set_length(budget as u64);
-                bar.set_prefix(format!("[{}/{n}] {}", i + 1, todo[i].key));
+                bar.start(&format!("[{}/{n}] {}", i + 1, todo[i].key), budget as u64);
             }
-            bar.set_position(step as u64);
-            bar.set_message(format!("success {k}/{}", todo[i].config.episodes));
+            bar.update(step as u64, format!("success {k}/{}", todo[i].config.episodes));
         },
         &mut |i, rec| {
             watch.finished();
@@ -327,10 +323,10 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
                 sm.wall_seconds,
                 t0.elapsed().as_secs_f64()
             );
-            bar.suspend(|| println!("{line}"));
+            bar.println(&line);
         },
     )?;
-    bar.finish_and_clear();
+    bar.finish();
     println!("{n} cells appended to {}", out.display());
     Ok(())
 }

@@ -13,7 +13,12 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 pub(super) fn hilewm(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).env("RUST_BACKTRACE", "0").output().unwrap();
+    hilewm_env(args, &[])
+}
+
+/// `hilewm` with extra environment variables.
+pub(super) fn hilewm_env(args: &[&str], env: &[(&str, &str)]) -> (bool, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_hilewm")).args(args).env("RUST_BACKTRACE", "0").envs(env.iter().copied()).output().unwrap();
     (o.status.success(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
 }
 

@@ -132,6 +132,67 @@ class LatentClips:
         return torch.from_numpy(np.stack(z)), torch.from_numpy(np.stack(a))
 
 
+def clip_sets(lat: dict, data, episodes, stats, phases, skip: int):
+    """Training and held-out clips over a run's cached latents, actions z-scored by `stats`."""
+    acts = {e.id: normalize_actions(data.actions(e), stats.mean, stats.std) for e in episodes}
+    return LatentClips(lat["train"], acts, phases, skip), LatentClips(lat["heldout"], acts, phases, skip)
+
+
+def make_tau_for(waypoints: str):
+    """The waypoint sampler of a run: (batch size, torch generator) -> waypoint indices."""
+    def tau_for(b, g):
+        if waypoints == "random_sorted":
+            return sample_waypoints_random_sorted(b, g)
+        return fixed_stride_waypoints(b)
+    return tau_for
+
+
+def eval_indices(held_s: LatentClips, seed: int, clips: int) -> np.ndarray:
+    """The held-out clips a run evaluates on (fixed by its seed, so runs and models compare)."""
+    return np.sort(np.random.default_rng(seed + 99).choice(len(held_s), min(clips, len(held_s)), replace=False))
+
+
+def recalibrated(model, train_s: LatentClips, tau_for, batch: int, seed: int, n_batches: int, device):
+    """A copy of `model` whose high_pred_proj BatchNorm statistics are recomputed over
+    `n_batches` training batches (the model itself when 0)."""
+    if not n_batches:
+        return model
+    m = copy.deepcopy(model)
+    rng = np.random.default_rng(seed + 555)
+    g = torch.Generator().manual_seed(seed + 556)
+    batches = []
+    for _ in range(n_batches):
+        z, act = train_s.batch(rng.integers(0, len(train_s), batch))
+        batches.append((z.to(device), act.to(device), tau_for(batch, g).to(device)))
+
+    def fwd():
+        for z, act, tau in batches:
+            high_loss(m, z, act, tau)
+
+    recalibrate_bn(m, [(m.high_pred_proj, fwd)])
+    return m
+
+
+@torch.no_grad()
+def heldout_error(model, held_s: LatentClips, eval_idx, tau_for, batch: int, device) -> dict:
+    """Next-waypoint MSE on the held-out clips (eval mode), beside predicting "no change"."""
+    set_train(model, False)
+    g = torch.Generator().manual_seed(4321)
+    tot = {"val_loss": 0.0, "val_copy": 0.0}
+    for i in range(0, len(eval_idx), batch):
+        idx = eval_idx[i:i + batch]
+        z, act = held_s.batch(idx)
+        z, act = z.to(device), act.to(device)
+        tau = tau_for(len(idx), g).to(device)
+        w = len(idx) / len(eval_idx)
+        tot["val_loss"] += high_loss(model, z, act, tau).item() * w
+        zw = torch.gather(z, 1, tau[..., None].expand(-1, -1, z.shape[-1]))
+        tot["val_copy"] += torch.mean((zw[:, :-1] - zw[:, 1:]) ** 2).item() * w
+    set_train(model, True)
+    tot["val_loss_over_copy"] = tot["val_loss"] / max(tot["val_copy"], 1e-12)
+    return tot
+
+
 def precompute(model, data, episodes, phases, skip, device, log):
     """Latents of every row a clip with a start in `phases` can touch, per episode (NaN elsewhere)."""
     out = {}
@@ -185,11 +246,8 @@ def main(argv=None):
         atomic_torch_save(lat, lat_path)
         log.write(step=0, event="latents_done", frames=n1 + n2, s=round(time.time() - t0, 1))
     freeze_low(model)  # encode() above leaves the modules in train mode
-    mean, std = cfg.action_stats.mean, cfg.action_stats.std
-    acts = {e.id: normalize_actions(data.actions(e), mean, std) for e in train_eps + held_eps}
-    train_s = LatentClips(lat["train"], acts, a.phases, skip)
-    held_s = LatentClips(lat["heldout"], acts, a.phases, skip)
-    eval_idx = np.sort(np.random.default_rng(a.seed + 99).choice(len(held_s), min(a.eval_clips, len(held_s)), replace=False))
+    train_s, held_s = clip_sets(lat, data, train_eps + held_eps, cfg.action_stats, a.phases, skip)
+    eval_idx = eval_indices(held_s, a.seed, a.eval_clips)
 
     params = list(model.high_parameters())
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
@@ -203,48 +261,14 @@ def main(argv=None):
         log.write(step=0, event="start", trainable=sum(p.numel() for p in params), train_clips=len(train_s),
                   heldout_clips=len(held_s), config=model.config.to_json())
 
-    def tau_for(b, g):
-        if a.waypoints == "random_sorted":
-            return sample_waypoints_random_sorted(b, g)
-        return fixed_stride_waypoints(b)
-
+    tau_for = make_tau_for(a.waypoints)
     n_recal = getattr(a, "bn_recal_batches", 0)
 
     def deployed():
-        if not n_recal:
-            return model
-        m = copy.deepcopy(model)
-        rng = np.random.default_rng(a.seed + 555)
-        g = torch.Generator().manual_seed(a.seed + 556)
-        batches = []
-        for _ in range(n_recal):
-            z, act = train_s.batch(rng.integers(0, len(train_s), a.batch))
-            batches.append((z.to(device), act.to(device), tau_for(a.batch, g).to(device)))
+        return recalibrated(model, train_s, tau_for, a.batch, a.seed, n_recal, device)
 
-        def fwd():
-            for z, act, tau in batches:
-                high_loss(m, z, act, tau)
-
-        recalibrate_bn(m, [(m.high_pred_proj, fwd)])
-        return m
-
-    @torch.no_grad()
     def evaluate(model):
-        set_train(model, False)
-        g = torch.Generator().manual_seed(4321)
-        tot = {"val_loss": 0.0, "val_copy": 0.0}
-        for i in range(0, len(eval_idx), a.batch):
-            idx = eval_idx[i:i + a.batch]
-            z, act = held_s.batch(idx)
-            z, act = z.to(device), act.to(device)
-            tau = tau_for(len(idx), g).to(device)
-            w = len(idx) / len(eval_idx)
-            tot["val_loss"] += high_loss(model, z, act, tau).item() * w
-            zw = torch.gather(z, 1, tau[..., None].expand(-1, -1, z.shape[-1]))
-            tot["val_copy"] += torch.mean((zw[:, :-1] - zw[:, 1:]) ** 2).item() * w
-        set_train(model, True)
-        tot["val_loss_over_copy"] = tot["val_loss"] / max(tot["val_copy"], 1e-12)
-        return tot
+        return heldout_error(model, held_s, eval_idx, tau_for, a.batch, device)
 
     def save_ckpt():
         atomic_torch_save({"high": {n: getattr(model, n).state_dict() for n in HiJEPA.HIGH_MODULES},

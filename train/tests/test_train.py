@@ -1,6 +1,8 @@
 """Training scripts on tiny configs: data windows, loss decrease, resume identity, exports."""
 from __future__ import annotations
 
+import contextlib
+import io
 import sys
 from pathlib import Path
 
@@ -236,6 +238,26 @@ def test_high_resume_identical_and_export(dataset, tmp_path, waypoints):
     for (k, v) in whole["high"]["high_predictor"].items():
         assert torch.equal(hi.high_predictor.state_dict()[k], v), k
     assert torch.equal(hi.high_pred_proj.net[0].weight, whole["high"]["high_pred_proj"]["net.0.weight"])
+    check_eval_high(tmp_path / "h1", lewm)
+
+
+def check_eval_high(run, lewm):
+    """eval_high.py on a run's final export reproduces the run's last held-out evaluation (the
+    export is the deployed model, its BatchNorm statistics already recomputed); a file without
+    a high level is refused."""
+    import json
+
+    import eval_high
+
+    last = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines() if '"eval"' in line][-1]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        eval_high.main(["--run", str(run), "--weights", str(run / "hilewm.safetensors")])
+    got = json.loads(out.getvalue())
+    for k in ("val_loss", "val_copy", "val_loss_over_copy"):
+        assert got[k] == pytest.approx(last[k], rel=1e-6), k
+    with pytest.raises(SystemExit, match="no high level"):
+        eval_high.main(["--run", str(run), "--weights", str(lewm)])
 
 
 def test_probe_r2_linear_and_noise():

@@ -22,7 +22,8 @@ pub enum EvalCmd {
         #[arg(long)]
         weights: Option<PathBuf>,
         /// Plan with PushT's own simulator as the world model (true states as latents): the
-        /// planner's ceiling. The flat variant only; no model (but see --latent-cost).
+        /// planner's ceiling. The flat and oracle variants (the oracle's waypoints are the
+        /// dataset's states); no model (but see --latent-cost).
         #[arg(long)]
         simulator: bool,
         /// With --simulator: score its end states by the LeWM's (--weights, default the shipped

@@ -47,6 +47,11 @@ impl Variant {
     pub fn hierarchical(&self) -> bool {
         !matches!(self, Variant::Flat)
     }
+    /// Whether the variant plans with a high level (p_hi and g): the oracle's subgoals come
+    /// from the dataset, so it needs the low level only.
+    pub fn needs_high_level(&self) -> bool {
+        matches!(self, Variant::Hilewm | Variant::HilewmC)
+    }
 }
 
 fn fifty() -> usize {

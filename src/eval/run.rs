@@ -6,7 +6,7 @@ use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
 use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
 use crate::env::pusht::expert::Episode;
-use crate::env::pusht::{Renderer, Snapshot};
+use crate::env::pusht::{Renderer, Snapshot, State};
 use crate::model::config::ActionStats;
 use crate::plan::config::HighSolver;
 use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
@@ -62,7 +62,7 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Res
             cfg.precision
         )));
     }
-    if cfg.variant.hierarchical() && wm.config().high.is_none() {
+    if cfg.variant.needs_high_level() && wm.config().high.is_none() {
         return Err(Error::input(format!(
             "variant {} needs high-level weights (p_hi and g): the model file holds a LeWM only; load a Hi-LeWM file",
             cfg.variant.name()
@@ -135,16 +135,18 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
     let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
     let mut episodes = Episodes::new(goal_z, ids)?;
     if cfg.variant == Variant::Oracle {
-        // Stage k's target: the dataset state k stage durations after the start, capped at the goal.
-        let dur = cfg.stage_duration();
-        let mut w = Vec::new();
-        for k in 1..=cfg.stages() {
-            let states: Vec<_> = eps.iter().map(|e| ds.state((e.row + k * dur).min(e.goal_row))).collect();
-            w.push(wm.encode(&PushtBatch::render(&renderer, &states))?);
-        }
+        let w = oracle_states(cfg, ds, eps).iter().map(|states| wm.encode(&PushtBatch::render(&renderer, states))).collect::<Result<_>>()?;
         episodes.waypoints = Some(w);
     }
     Ok((policy(cfg, wm, stats, bank)?, episodes))
+}
+
+/// The oracle's stage targets as dataset states, one list per stage: stage k's target is the
+/// state k stage durations after the start along the episode's own trajectory, capped at the
+/// goal (so the last stage of a schedule that spans d aims at the goal itself).
+pub fn oracle_states(cfg: &CellConfig, ds: &Dataset, eps: &[EvalEpisode]) -> Vec<Vec<State>> {
+    let dur = cfg.stage_duration();
+    (1..=cfg.stages()).map(|k| eps.iter().map(|e| ds.state((e.row + k * dur).min(e.goal_row))).collect()).collect()
 }
 
 /// Runs the cell. `progress(step, budget, successes)` after every env step.
@@ -199,8 +201,10 @@ fn run_episodes(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, rang
 }
 
 /// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
-/// latents are the true states, goals included, and actions are z-scored
-/// with the episodes' dataset statistics. Flat only (the simulator has no p_hi).
+/// latents are the true states, goals and oracle waypoints included, and actions are z-scored
+/// with the episodes' dataset statistics. Flat or oracle (the simulator has no p_hi): the
+/// oracle's waypoints are the dataset's states (`oracle_states`), so it is staged execution
+/// with perfect subgoals and perfect dynamics.
 pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
     Ok(run_cell_on_simulator_recording(cfg, data, None, Record::default(), progress)?.0)
 }
@@ -211,9 +215,9 @@ pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut d
 pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encoder: Option<Box<dyn WorldModel>>, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
-    if cfg.variant != Variant::Flat {
+    if cfg.variant.needs_high_level() {
         return Err(Error::config(format!(
-            "the simulator model has no high level (no p_hi, no macro encoder): variant {} cannot run on it; use flat",
+            "the simulator model has no high level (no p_hi, no macro encoder): variant {} cannot run on it; use flat, or oracle for staged execution toward the dataset's own states",
             cfg.variant.name()
         )));
     }
@@ -228,7 +232,12 @@ pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encode
     };
     let eps = check_cell(cfg, &sim, data)?;
     let ids = (0..eps.len() as u64).collect();
-    let episodes = Episodes::new(latents(eps.iter().map(|e| Snapshot { state: e.goal, carried: [0.0; 3] }))?, ids)?;
+    // Targets are states at rest: a dataset row records no carried block motion.
+    let at_rest = |states: &[State]| latents(states.iter().map(|&state| Snapshot { state, carried: [0.0; 3] }));
+    let mut episodes = Episodes::new(at_rest(&eps.iter().map(|e| e.goal).collect::<Vec<_>>())?, ids)?;
+    if cfg.variant == Variant::Oracle {
+        episodes.waypoints = Some(oracle_states(cfg, ds, &eps).iter().map(|s| at_rest(s)).collect::<Result<_>>()?);
+    }
     let pol = policy(cfg, &sim, stats, None)?;
     execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup, record }, progress)
 }

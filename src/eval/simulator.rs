@@ -18,7 +18,8 @@
 //! It lives in `eval`, not in `backend`: it needs the env, and the backend layer (models) must
 //! not know the env, nor the plan layer rapier. Observations reach it as states, not frames:
 //! the eval loop (see `cell::Observe::States`) hands it the envs' snapshots as latents and
-//! `encode` refuses frames. It has no high level, so it runs the flat variant only.
+//! `encode` refuses frames. It has no high level, so it runs the flat variant, and the oracle,
+//! whose stage targets are the dataset's states (`eval::run::oracle_states`) given as latents.
 use crate::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::env::pusht::geometry::{angle_distance, SUCCESS_ANGLE_RAD, SUCCESS_POS_PX};
 use crate::env::pusht::{PushT, Renderer, Snapshot, State};

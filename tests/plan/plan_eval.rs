@@ -278,6 +278,57 @@ fn simulator_latent_cost_is_the_encoders_distance_of_the_rendered_end_states() {
 }
 
 #[test]
+fn oracle_on_the_simulator_aims_at_the_datasets_own_states() {
+    use hilewm::data::{sample_eval_episodes, Dataset};
+    use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
+    use hilewm::env::pusht::Snapshot;
+    use hilewm::eval::run::{oracle_states, run_cell_on_simulator, EvalData};
+    use hilewm::eval::simulator::{goal_cost, latent};
+    let mut ds = Dataset::default();
+    for e in 0..4 {
+        ds.push_episode(e, &expert_episode(200 + e as u64, &ExpertConfig::default()).unwrap());
+    }
+    // d = 10 in h_h = 2 stages of 5 env steps: waypoint 1 is the dataset's state 5 steps after
+    // the start, waypoint 2 the goal itself (10 steps on).
+    let base = find("pusht-d25-staged").unwrap().cell(Variant::Oracle).unwrap();
+    let sets: Vec<String> = ["offset=10", "episodes=3", "low.cem.samples=64", "low.cem.iterations=4", "low.cem.topk=8"].map(String::from).to_vec();
+    let c = base.with_overrides(&CellConfig::parse_sets(&sets).unwrap()).unwrap();
+    assert_eq!((c.stages(), c.stage_duration(), c.low.horizon, c.low.receding), (2, 5, 2, 1));
+    let eps = sample_eval_episodes(&ds, 10, 3, c.seed, false).unwrap();
+    let w = oracle_states(&c, &ds, &eps);
+    assert_eq!((w.len(), w[0].len()), (2, 3));
+    // The episode's own row `step` steps after its start, found by (episode, step) in the dataset.
+    let along = |e: &hilewm::data::EvalEpisode, step: usize| {
+        let row = (0..ds.rows()).find(|&r| ds.episode_idx[r] == e.episode && ds.step_idx[r] == e.step + step).unwrap();
+        ds.state(row)
+    };
+    for (i, e) in eps.iter().enumerate() {
+        assert_eq!(w[0][i], along(e, 5), "episode {i}: stage 1 aims 5 steps along its trajectory");
+        assert_eq!(w[1][i], e.goal, "episode {i}: the last stage aims at the goal");
+        assert_eq!(w[1][i], along(e, 10));
+    }
+    // A stage schedule longer than d stops at the goal rather than running past it.
+    let long = c.with_overrides(&CellConfig::parse_sets(&["stage_duration=8".into()]).unwrap()).unwrap();
+    assert!(oracle_states(&long, &ds, &eps)[1].iter().zip(&eps).all(|(s, e)| *s == e.goal));
+    // Perfect subgoals on perfect dynamics: these short expert stretches are reached.
+    let data = EvalData::new(ds.clone());
+    let r = run_cell_on_simulator(&c, &data, &mut |_, _, _| {}).unwrap();
+    assert!(r.config.simulator && r.config.variant == Variant::Oracle && r.config.staged);
+    let at_rest = |s| Snapshot { state: s, carried: [0.0; 3] };
+    assert!(eps.iter().any(|e| goal_cost(&latent(&at_rest(e.goal)), &at_rest(e.start)) > 1.0), "some start is outside the success region");
+    assert_eq!(r.summary.successes, 3, "{:?}", r.records);
+    // 20 env steps at one 5-step block per solve, a solve restarting at the stage change (step 5
+    // is also a block boundary): 4 solves of 4 iterations x 64 candidates x 2 blocks.
+    assert_eq!(r.summary.low_rollout_steps, 4 * 4 * 64 * 2);
+    // Variants that need a high level are refused, naming what the simulator can run.
+    for v in [Variant::Hilewm, Variant::HilewmC] {
+        let c = find("pusht-d25-staged").unwrap().cell(v).unwrap();
+        let err = run_cell_on_simulator(&c, &data, &mut |_, _, _| {}).unwrap_err().to_string();
+        assert!(err.contains("no high level") && err.contains("oracle"), "{err}");
+    }
+}
+
+#[test]
 fn solver_presets_resolve_and_swap_only_the_low_solver() {
     use hilewm::eval::presets::solver_names;
     use hilewm::plan::config::LowSolver;

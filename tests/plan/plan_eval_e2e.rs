@@ -134,6 +134,9 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
         (sim, "flat", "pusht-d25", cem.to_vec(), Some(2 * 2 * 16 * 5)),
         (sim, "flat", "pusht-d25-icem", icem.to_vec(), None),
         (sim, "flat", "pusht-d25-mppi", mppi.to_vec(), Some(2 * 3 * 16 * 5)),
+        // The oracle on the simulator: d = 25 in 2 stages of 13 steps, h_l 2 / r_l 1, so a solve
+        // every 5 steps and one at the stage change: steps 0, 5, 10, 13, 18, ..., 48.
+        (sim, "oracle", "pusht-d25-staged", cem.to_vec(), Some(11 * 2 * 16 * 2)),
     ];
     for (i, (w, variant, preset, extra, steps)) in cases.iter().enumerate() {
         let out = dir.join(format!("s{i}.jsonl"));

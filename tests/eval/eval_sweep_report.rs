@@ -282,3 +282,56 @@ fn a_cut_last_line_is_reported_and_left_out() {
     std::fs::write(&p, format!("{header}\n{{oops\n{line}\n")).unwrap();
     assert!(read_results(&p).unwrap_err().to_string().contains("line 2"));
 }
+
+/// A record of `preset` / `variant` planned with the simulator (`latent_cost` as given), its
+/// low level a CEM of `samples` x 10 (top 10).
+fn simulator_record(preset: &str, variant: Variant, n: usize, successes: usize, samples: usize, latent_cost: bool) -> SweepRecord {
+    let mut r = record(preset, variant, 42, n, successes);
+    let c = &mut r.result.config;
+    (c.simulator, c.latent_cost) = (true, latent_cost);
+    c.low.cem = hilewm::plan::CemConfig::new(samples, 10, 10);
+    r.key = cell_key(c);
+    r
+}
+
+#[test]
+fn every_learned_row_stands_beside_its_ceiling_on_the_simulator() {
+    let mut low_alone = simulator_record("pusht-d50", Variant::Flat, 20, 9, 100, false);
+    (low_alone.result.config.low.horizon, low_alone.result.config.low.receding) = (2, 1);
+    low_alone.key = cell_key(&low_alone.result.config);
+    let recs = vec![
+        record("pusht-d50", Variant::Flat, 42, 20, 8),
+        record("pusht-d50-staged", Variant::HilewmC, 42, 20, 2),
+        record("pusht-d50", Variant::Hilewm, 42, 20, 3),
+        record("pusht-d50-staged", Variant::Oracle, 42, 20, 6),
+        // Flat on the simulator twice: the 20 episodes of the learned rows' starts are chosen
+        // over 50 other ones, whatever the larger run's rate.
+        simulator_record("pusht-d50", Variant::Flat, 20, 10, 100, false),
+        simulator_record("pusht-d50", Variant::Flat, 50, 40, 100, false),
+        simulator_record("pusht-d50-staged", Variant::Oracle, 20, 13, 100, false),
+        simulator_record("pusht-d50-staged", Variant::Oracle, 20, 11, 100, true),
+        low_alone,
+    ];
+    let m = merge(&[file("a.jsonl", recs)]);
+    let rs = rows(&m.records);
+    let names: Vec<&str> = rs.iter().map(|r| r.method.as_str()).collect();
+    assert!(names.contains(&"Simulator, oracle subgoals (ceiling)") && names.contains(&"Simulator, oracle subgoals, model's latent cost"), "{names:?}");
+    let md = report::markdown(&m, &rs);
+    let section = &md[md.find("## Beside the planner's ceiling").unwrap_or_else(|| panic!("{md}"))..];
+    let line = |start: &str| section.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line {start}: {md}")).to_string();
+    // Flat: itself on the simulator, same starts; no low level apart from itself.
+    assert_eq!(line("| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) |"), "| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) | 50.0 (10 / 20; cem 100x10 k10) | - | - |");
+    // A staged generating row: the oracle of its schedule (state and latent cost), and its low level alone.
+    assert_eq!(
+        line("| 50 | Hi-LeWM-C staged |"),
+        "| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | 10.0 (2 / 20) | 65.0 (13 / 20; cem 100x10 k10) | 55.0 (11 / 20; cem 100x10 k10) | 45.0 (9 / 20; cem 100x10 k10) |"
+    );
+    // An online row has no oracle of its schedule, only its low level alone.
+    assert_eq!(line("| 50 | Hi-LeWM | "), "| 50 | Hi-LeWM | h_h=1 h_replan=5 h_l=2 r_l=1 | 15.0 (3 / 20) | - | - | 45.0 (9 / 20; cem 100x10 k10) |");
+    assert!(line("| 50 | Oracle subgoals | ").contains("| 30.0 (6 / 20) | 65.0 (13 / 20; cem 100x10 k10) |"), "{section}");
+    // Without simulator rows there is no such section; nor with simulator rows alone.
+    let learned = merge(&[file("a.jsonl", m.records[..4].to_vec())]);
+    assert!(!report::markdown(&learned, &rows(&learned.records)).contains("planner's ceiling"));
+    let sim = merge(&[file("a.jsonl", m.records[4..].to_vec())]);
+    assert!(!report::markdown(&sim, &rows(&sim.records)).contains("planner's ceiling"));
+}

@@ -100,7 +100,8 @@ impl ComputePoint {
     }
 }
 
-fn solver_of(c: &CellConfig) -> (&'static str, String) {
+/// The low level's solver and its budget, e.g. ("cem", "300x30 k30").
+pub(super) fn solver_of(c: &CellConfig) -> (&'static str, String) {
     let l = &c.low;
     match l.solver {
         LowSolver::Cem => ("cem", format!("{}x{} k{}", l.cem.samples, l.cem.iterations, l.cem.topk)),

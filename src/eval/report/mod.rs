@@ -5,6 +5,7 @@
 //! sample std over seeds of the per-seed success rates, as the paper reports. The 95 %
 //! interval is Student's t over the seeds, or Wilson's score interval on the episodes when
 //! there is only one seed. The paper's findings are tested on the rows that ran (`findings`).
+mod ceiling;
 pub mod compute;
 mod files;
 mod findings;

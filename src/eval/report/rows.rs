@@ -14,10 +14,22 @@ pub const HILEWM_C_STAGED: usize = 4;
 pub const ORACLE: usize = 5;
 pub const SIMULATOR: usize = 6;
 pub const SIMULATOR_LATENT_COST: usize = 7;
+pub const SIMULATOR_ORACLE: usize = 8;
+pub const SIMULATOR_ORACLE_LATENT_COST: usize = 9;
 
 /// Each method's name, by rank.
-const METHOD_NAMES: [&str; 8] =
-    ["LeWM", "Hi-LeWM", "Hi-LeWM-C", "Hi-LeWM staged", "Hi-LeWM-C staged", "Oracle subgoals", "Simulator (ceiling)", "Simulator, model's latent cost"];
+const METHOD_NAMES: [&str; 10] = [
+    "LeWM",
+    "Hi-LeWM",
+    "Hi-LeWM-C",
+    "Hi-LeWM staged",
+    "Hi-LeWM-C staged",
+    "Oracle subgoals",
+    "Simulator (ceiling)",
+    "Simulator, model's latent cost",
+    "Simulator, oracle subgoals (ceiling)",
+    "Simulator, oracle subgoals, model's latent cost",
+];
 
 /// The name of the method of rank `rank` (one of the constants above).
 pub fn method_name(rank: usize) -> &'static str {
@@ -26,9 +38,10 @@ pub fn method_name(rank: usize) -> &'static str {
 
 /// The method a config belongs to: its name and its place in tables and plots.
 pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
+    let oracle = cfg.variant == Variant::Oracle;
     let rank = match (cfg.variant, cfg.staged) {
-        _ if cfg.simulator && cfg.latent_cost => SIMULATOR_LATENT_COST,
-        _ if cfg.simulator => SIMULATOR,
+        _ if cfg.simulator && cfg.latent_cost => if oracle { SIMULATOR_ORACLE_LATENT_COST } else { SIMULATOR_LATENT_COST },
+        _ if cfg.simulator => if oracle { SIMULATOR_ORACLE } else { SIMULATOR },
         (Variant::Flat, _) => FLAT,
         (Variant::Hilewm, false) => HILEWM,
         (Variant::HilewmC, false) => HILEWM_C,
@@ -110,6 +123,8 @@ pub struct Row {
     pub paper: Option<f64>,
     pub wall_seconds_per_step: f64,
     pub keys: Vec<String>,
+    /// The configuration of its first seed's cell.
+    pub cell: CellConfig,
 }
 
 /// Groups records into rows (configuration without the seed), sorted by offset, method, the
@@ -153,6 +168,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
                 paper,
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / g.len() as f64,
                 keys: g.iter().map(|r| r.key.clone()).collect(),
+                cell: cfg.clone(),
                 rates,
             };
             (order.get(&row.preset).copied().unwrap_or(usize::MAX), row)

@@ -71,6 +71,9 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
             .collect();
         let _ = writeln!(s, "| {name} | {} |", cells.join(" | "));
     }
+    if let Some(c) = super::ceiling::markdown(rows) {
+        let _ = write!(s, "\n{c}");
+    }
     if !m.notes.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
         for n in &m.notes {

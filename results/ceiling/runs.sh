@@ -24,4 +24,18 @@ mkdir -p "$DIR"
 EVAL_ARGS="--simulator --latent-cost --weights weights/pusht/lewm.safetensors"
 run d25-mppi-100x5 --preset pusht-d25-mppi $M100
 run d25-cem-300x30 --preset pusht-d25 --set retire_solved=true
+# The hierarchy's ceiling at d = 50 (CEM 100 x 10 screening budget, 20 episodes: the start states
+# of the model's d = 50 rows in results/pusht/d50-s42.toml): flat h 5 / r 5, the oracle staged
+# (h_h 2 stages of 25 steps toward the dataset's own states, then the goal; h_l 2, r_l 1), and
+# the hierarchical low level alone (flat with h_l 2, r_l 1 and the same 2 d budget).
+DIR=results/ceiling/hier
+mkdir -p "$DIR"
+EVAL_ARGS=--simulator
+C100="--set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10"
+EPISODES=20 run d50-flat-cem-100x10-e20 --preset pusht-d50 $C100
+EPISODES=20 VARIANT=oracle run d50-oracle-staged-cem-100x10-e20 --preset pusht-d50-staged $C100
+EPISODES=20 run d50-low-alone-h2-r1-cem-100x10-e20 --preset pusht-d50 --set low.horizon=2 --set low.receding=1 $C100
+# The same oracle cell scored by the shipped LeWM's latent cost (its encoder's ceiling)
+EVAL_ARGS="--simulator --latent-cost --weights weights/pusht/lewm.safetensors"
+EPISODES=20 VARIANT=oracle run d50-oracle-staged-cem-100x10-e20-latent-cost --preset pusht-d50-staged $C100
 echo "== $(date -u +%H:%M:%S) all done"

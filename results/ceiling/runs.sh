@@ -38,4 +38,9 @@ EPISODES=20 run d50-low-alone-h2-r1-cem-100x10-e20 --preset pusht-d50 --set low.
 # The same oracle cell scored by the shipped LeWM's latent cost (its encoder's ceiling)
 EVAL_ARGS="--simulator --latent-cost --weights weights/pusht/lewm.safetensors"
 EPISODES=20 VARIANT=oracle run d50-oracle-staged-cem-100x10-e20-latent-cost --preset pusht-d50-staged $C100
+# d = 25 on the 50 starts of the model's d = 25 rows (results/pusht/best-s42.jsonl; flat CEM 100 x
+# 10 on them is cells/d25-cem-100x10): the oracle staged (2 stages of 13 steps) and the low level alone
+EVAL_ARGS=--simulator
+VARIANT=oracle run d25-oracle-staged-cem-100x10 --preset pusht-d25-staged $C100
+run d25-low-alone-h2-r1-cem-100x10 --preset pusht-d25 --set low.horizon=2 --set low.receding=1 $C100
 echo "== $(date -u +%H:%M:%S) all done"

@@ -477,16 +477,43 @@ pub struct Summary {
     pub parts: Option<usize>,
 }
 
+/// What a cell's episode records say of its outcome: the numbers a report shows, computed
+/// from the records themselves (a summary is only their copy, and may have been edited).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Outcome {
+    pub episodes: usize,
+    pub successes: usize,
+    /// Percent.
+    pub success_rate: f64,
+    pub mean_first_success_step: Option<f64>,
+    pub mean_final_pos_error: f64,
+}
+
+impl Outcome {
+    pub fn of(records: &[EpisodeRecord]) -> Self {
+        let n = records.len();
+        // An episode succeeded when its success test passed at some step (`success` is set
+        // from the same, and the results reader refuses a record where the two disagree).
+        let succ: Vec<usize> = records.iter().filter_map(|r| r.first_success_step).collect();
+        Outcome {
+            episodes: n,
+            successes: succ.len(),
+            success_rate: if n == 0 { 0.0 } else { 100.0 * succ.len() as f64 / n as f64 },
+            mean_first_success_step: (!succ.is_empty()).then(|| succ.iter().sum::<usize>() as f64 / succ.len() as f64),
+            mean_final_pos_error: if n == 0 { 0.0 } else { records.iter().map(|r| r.final_pos_error).sum::<f64>() / n as f64 },
+        }
+    }
+}
+
 pub fn summarize(records: &[EpisodeRecord], timing: &BatchTiming) -> Summary {
-    let n = records.len();
     let per_step = |t: f64| if timing.steps == 0 { 0.0 } else { t / timing.steps as f64 };
-    let succ: Vec<usize> = records.iter().filter_map(|r| r.first_success_step).collect();
+    let o = Outcome::of(records);
     Summary {
-        episodes: n,
-        successes: succ.len(),
-        success_rate: if n == 0 { 0.0 } else { 100.0 * succ.len() as f64 / n as f64 },
-        mean_first_success_step: (!succ.is_empty()).then(|| succ.iter().sum::<usize>() as f64 / succ.len() as f64),
-        mean_final_pos_error: if n == 0 { 0.0 } else { records.iter().map(|r| r.final_pos_error).sum::<f64>() / n as f64 },
+        episodes: o.episodes,
+        successes: o.successes,
+        success_rate: o.success_rate,
+        mean_first_success_step: o.mean_first_success_step,
+        mean_final_pos_error: o.mean_final_pos_error,
         plan_seconds: timing.plan_seconds + timing.encode_seconds,
         encode_seconds: timing.encode_seconds,
         env_seconds: timing.env_seconds,

@@ -1,6 +1,6 @@
 //! Runs one cell on PushT: sample the episodes, encode goals (and oracle waypoints), build the
 //! bank and the policy, run the batch, and collect records.
-use super::cell::{run_batch_with, summarize, CellConfig, EpisodeRecord, Observe, RunOptions, Summary, Variant};
+use super::cell::{run_batch_with, summarize, CellConfig, EpisodeRecord, Observe, Outcome, RunOptions, Summary, Variant};
 use super::pusht::{DatasetActions, PushtBatch};
 use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
@@ -23,6 +23,27 @@ pub struct CellResult {
     pub summary: Summary,
     /// Building the bank and encoding goals / waypoints, before the first env step.
     pub setup_seconds: f64,
+}
+
+impl CellResult {
+    /// The outcome its episode records hold (what reports show; never the summary's copy).
+    pub fn outcome(&self) -> Outcome {
+        Outcome::of(&self.records)
+    }
+
+    /// Why its summary does not describe its records (episode count, successes), or why a
+    /// record contradicts itself (`success` without a first success step, or the reverse):
+    /// an edited or corrupted line, which a reader refuses rather than reports.
+    pub fn disagreement(&self) -> Option<String> {
+        if let Some(r) = self.records.iter().find(|r| r.success != r.first_success_step.is_some()) {
+            return Some(format!("episode {} says success = {} but its first success step is {:?}", r.episode, r.success, r.first_success_step));
+        }
+        let (o, s) = (self.outcome(), &self.summary);
+        if s.episodes != o.episodes {
+            return Some(format!("its summary says {} episodes, its per-episode records are {}", s.episodes, o.episodes));
+        }
+        (s.successes != o.successes).then(|| format!("its summary says {} successes, its per-episode records hold {}", s.successes, o.successes))
+    }
 }
 
 /// What a cell reads: the trajectories its episodes come from (starts, goals, oracle

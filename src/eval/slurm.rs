@@ -105,6 +105,57 @@ impl ShardPlan {
         Ok(p)
     }
 
+    /// Checks the shards split the plan's grid: every shard has cells and its own results
+    /// file, and no cell is in two shards (it would run twice, in two files). With `grid` (a
+    /// run) every cell of the grid must be in a shard and every key be the grid's; without it
+    /// (`sweep-status`, which has the run directory alone) the shards must hold as many
+    /// cells as the plan's grid has. An edited plan would otherwise run a cell twice or never.
+    pub fn check_cover(&self, grid: Option<&Grid>, path: &Path) -> Result<()> {
+        let bad = |detail: String| Error::Format { path: path.display().to_string(), detail };
+        let mut shards_of: HashMap<&str, Vec<usize>> = HashMap::new();
+        let mut files: HashMap<&str, usize> = HashMap::new();
+        for (i, sh) in self.shards.iter().enumerate() {
+            if let Some(j) = files.insert(sh.results.as_str(), i) {
+                return Err(bad(format!("shards {j} and {i} both write '{}': the plan was edited; write it again with `hilewm slurm`", sh.results)));
+            }
+            for c in &sh.cells {
+                shards_of.entry(c.key.as_str()).or_default().push(i);
+            }
+        }
+        let empty: Vec<usize> = self.shards.iter().enumerate().filter(|(_, sh)| sh.cells.is_empty()).map(|(i, _)| i).collect();
+        let mut problems = Vec::new();
+        if !empty.is_empty() {
+            problems.push(format!("shards {empty:?} have no cells (tasks with nothing to do)"));
+        }
+        let mut twice: Vec<_> = shards_of.iter().filter(|(_, s)| s.len() > 1).collect();
+        twice.sort();
+        if !twice.is_empty() {
+            problems.push(format!("cells in more than one shard (they would run twice): {}", twice.iter().map(|(k, s)| format!("'{k}' (shards {s:?})")).collect::<Vec<_>>().join(", ")));
+        }
+        match grid {
+            Some(g) => {
+                let keys: HashSet<&str> = g.cells.iter().map(|c| c.key.as_str()).collect();
+                let mut unknown: Vec<&str> = shards_of.keys().copied().filter(|k| !keys.contains(k)).collect();
+                unknown.sort_unstable();
+                let missing: Vec<&str> = g.cells.iter().map(|c| c.key.as_str()).filter(|k| !shards_of.contains_key(k)).collect();
+                if !missing.is_empty() {
+                    problems.push(format!("cells in no shard (they would never run): {}", quoted(&missing)));
+                }
+                if !unknown.is_empty() {
+                    problems.push(format!("keys that are not cells of grid '{}': {}", g.name, quoted(&unknown)));
+                }
+            }
+            None if shards_of.len() != self.cells => {
+                problems.push(format!("the shards hold {} distinct cells, the plan's grid has {}", shards_of.len(), self.cells));
+            }
+            None => {}
+        }
+        if problems.is_empty() {
+            return Ok(());
+        }
+        Err(bad(format!("the plan does not split its grid into shards, each cell once: {}; write it again with `hilewm slurm`", problems.join("; "))))
+    }
+
     /// The cells of shard `index` of `count`, checked against `grid`.
     pub fn cells(&self, grid: &Grid, index: usize, count: usize, path: &Path) -> Result<Vec<GridCell>> {
         let bad = |detail: String| Error::Format { path: path.display().to_string(), detail };
@@ -117,6 +168,7 @@ impl ShardPlan {
                 grid.hash()
             )));
         }
+        self.check_cover(Some(grid), path)?;
         if count != self.shards.len() || index >= count {
             return Err(bad(format!("--shard {index}/{count}: the plan has {} shards (0/{n} to {}/{n})", self.shards.len(), self.shards.len().saturating_sub(1), n = self.shards.len())));
         }
@@ -127,6 +179,11 @@ impl ShardPlan {
             .map(|c| by_key.get(c.key.as_str()).map(|g| (*g).clone()).ok_or_else(|| bad(format!("cell '{}' is not in grid '{}'", c.key, grid.name))))
             .collect()
     }
+}
+
+/// Keys in single quotes, comma-separated, for messages.
+fn quoted(keys: &[&str]) -> String {
+    keys.iter().map(|k| format!("'{k}'")).collect::<Vec<_>>().join(", ")
 }
 
 /// The resources and behaviour of the array job.
@@ -368,16 +425,19 @@ pub struct ShardState {
 pub fn status(dir: &Path) -> Result<(ShardPlan, Vec<ShardState>)> {
     let plan_path = dir.join(PLAN_FILE);
     let plan = ShardPlan::read(&plan_path)?;
+    plan.check_cover(None, &plan_path)?;
     let mut out = Vec::new();
     for (i, sh) in plan.shards.iter().enumerate() {
         let results = dir.join(&sh.results);
         let (done, partial_tail) = if results.exists() {
             let f = read_results(&results)?;
             if let Some(h) = &f.header {
-                if h.grid != plan.grid || h.grid_hash != plan.grid_hash {
+                // The header's cell count is the grid's own (the sweep wrote it from the grid):
+                // it catches a plan whose count was edited along with its shards.
+                if h.grid != plan.grid || h.grid_hash != plan.grid_hash || h.cells != plan.cells {
                     return Err(Error::Format {
                         path: results.display().to_string(),
-                        detail: format!("results of grid '{}' (hash {}), the plan is grid '{}' (hash {})", h.grid, h.grid_hash, plan.grid, plan.grid_hash),
+                        detail: format!("results of grid '{}' (hash {}, {} cells), the plan is grid '{}' (hash {}, {} cells)", h.grid, h.grid_hash, h.cells, plan.grid, plan.grid_hash, plan.cells),
                     });
                 }
             }

@@ -128,8 +128,9 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
             g.sort_by_key(|r| r.result.config.seed);
             let c = &g[0].result.config;
             let (solver, budget) = solver_of(c);
-            let successes = g.iter().map(|r| r.result.summary.successes).sum();
-            let episodes = g.iter().map(|r| r.result.summary.episodes).sum();
+            let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
+            let successes = outcomes.iter().map(|o| o.successes).sum();
+            let episodes = outcomes.iter().map(|o| o.episodes).sum();
             let n = g.len() as f64;
             ComputePoint {
                 d: c.offset,
@@ -148,9 +149,9 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
                 // Flat LeWM and the simulator act in blocks of 5 env steps (PushT's frameskip).
                 frameskip: crate::eval::simulator::SIM_FRAMESKIP,
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / n,
-                wall_seconds_per_episode: g.iter().map(|r| r.result.summary.wall_seconds / r.result.summary.episodes.max(1) as f64).sum::<f64>() / n,
+                wall_seconds_per_episode: g.iter().zip(&outcomes).map(|(r, o)| r.result.summary.wall_seconds / o.episodes.max(1) as f64).sum::<f64>() / n,
                 gflop: g.iter().map(|r| gflop_per_episode(r, models)).sum::<Option<f64>>().map(|t| t / n),
-                final_pos_error: g.iter().map(|r| r.result.summary.mean_final_pos_error).sum::<f64>() / n,
+                final_pos_error: outcomes.iter().map(|o| o.mean_final_pos_error).sum::<f64>() / n,
             }
         })
         .collect();

@@ -126,10 +126,12 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
             g.sort_by_key(|r| r.result.config.seed);
             let cfg = &g[0].result.config;
             let (name, rank) = method(cfg);
-            let rates: Vec<f64> = g.iter().map(|r| r.result.summary.success_rate).collect();
+            // From the episode records, not the summaries (the reader checks they agree).
+            let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
+            let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
             let (mean, std) = mean_std(&rates);
-            let successes = g.iter().map(|r| r.result.summary.successes).sum();
-            let episodes = g.iter().map(|r| r.result.summary.episodes).sum();
+            let successes = outcomes.iter().map(|o| o.successes).sum();
+            let episodes = outcomes.iter().map(|o| o.episodes).sum();
             let (ci, ci_kind) = interval(&rates, successes, episodes);
             let preset = g[0].preset.clone();
             let paper = preset_of(&preset).and_then(|p| p.paper(cfg.variant));

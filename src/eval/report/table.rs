@@ -125,7 +125,7 @@ pub fn cells_csv(records: &[SweepRecord]) -> String {
     let mut recs: Vec<&SweepRecord> = records.iter().collect();
     recs.sort_by(|a, b| (a.result.config.offset, method(&a.result.config).1, &a.key).cmp(&(b.result.config.offset, method(&b.result.config).1, &b.key)));
     for r in recs {
-        let (c, sm) = (&r.result.config, &r.result.summary);
+        let (c, sm, o) = (&r.result.config, &r.result.summary, r.result.outcome());
         let fields = [
             r.key.clone(),
             r.preset.clone(),
@@ -133,11 +133,11 @@ pub fn cells_csv(records: &[SweepRecord]) -> String {
             describe(c),
             c.offset.to_string(),
             c.seed.to_string(),
-            sm.episodes.to_string(),
-            sm.successes.to_string(),
-            format!("{:.4}", sm.success_rate),
-            sm.mean_first_success_step.map(|v| format!("{v:.2}")).unwrap_or_default(),
-            format!("{:.4}", sm.mean_final_pos_error),
+            o.episodes.to_string(),
+            o.successes.to_string(),
+            format!("{:.4}", o.success_rate),
+            o.mean_first_success_step.map(|v| format!("{v:.2}")).unwrap_or_default(),
+            format!("{:.4}", o.mean_final_pos_error),
             format!("{:.6}", sm.wall_seconds_per_step),
         ];
         let _ = writeln!(s, "{}", fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));

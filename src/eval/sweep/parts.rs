@@ -9,7 +9,7 @@
 //! Every episode plans with the random streams of its position in the cell, so a part plans
 //! its episodes as the whole batch would (up to the last bits of the backend's sums, which
 //! depend on the batch size): the merged record is a record of the same cell.
-use super::results::{read_lines, Appender, Header};
+use super::results::{check_record, read_lines, Appender, Header};
 use crate::eval::cell::{summarize, BatchTiming, CellConfig};
 use crate::eval::run::CellResult;
 use crate::plan::policy::PlanCounts;
@@ -48,7 +48,16 @@ pub fn read_parts(out: &Path) -> Result<Vec<Part>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
-    Ok(read_lines(&path, PARTS_FORMAT, "parts")?.items)
+    Ok(read_checked(&path)?.items)
+}
+
+/// Reads a parts file, refusing a part whose summary disagrees with its episode records.
+fn read_checked(path: &Path) -> Result<super::results::Lines<Part>> {
+    let f = read_lines::<Part>(path, PARTS_FORMAT, "parts")?;
+    for p in &f.items {
+        check_record(path, &p.key, &p.result)?;
+    }
+    Ok(f)
 }
 
 /// The episodes of cell `key` that `parts` cover, from the first: an error when they do not
@@ -84,7 +93,7 @@ impl Parts {
         let path = parts_path(out);
         let header = Header { format: PARTS_FORMAT.into(), ..results_header.clone() };
         let (mut parts, valid_len) = if path.exists() {
-            let f = read_lines::<Part>(&path, PARTS_FORMAT, "parts")?;
+            let f = read_checked(&path)?;
             match &f.header {
                 Some(h) if *h != header => {
                     return Err(Error::Format {

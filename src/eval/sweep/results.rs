@@ -72,8 +72,19 @@ fn format_err(path: &Path, detail: String) -> Error {
 /// parse; a last line that is cut short (no newline, or not valid JSON) is reported in
 /// `partial_tail` and left out.
 pub fn read_results(path: &Path) -> Result<ResultsFile> {
-    let f = read_lines(path, RESULTS_FORMAT, "results")?;
+    let f = read_lines::<SweepRecord>(path, RESULTS_FORMAT, "results")?;
+    for r in &f.items {
+        check_record(path, &r.key, &r.result)?;
+    }
     Ok(ResultsFile { path: path.into(), header: f.header, records: f.items, valid_len: f.valid_len, partial_tail: f.partial_tail })
+}
+
+/// Refuses a record whose summary disagrees with its per-episode records, naming the cell.
+pub(super) fn check_record(path: &Path, key: &str, result: &CellResult) -> Result<()> {
+    match result.disagreement() {
+        Some(why) => Err(format_err(path, format!("record '{key}': {why}; the line was edited or corrupted (reports count the per-episode records): fix or remove it"))),
+        None => Ok(()),
+    }
 }
 
 /// A JSON-lines file of this module's layout: a header of format `format`, then items.

@@ -377,11 +377,17 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     // No output may replace a results file being reported (or a model or dataset read).
     let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
     inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
+    // Every re-run is checked against what its records came from before anything is written.
+    let rerun_data = if picks.is_empty() { None } else { Some(data.paths()?) };
+    let tags: Vec<String> = match &rerun_data {
+        Some((dataset, bank)) => picks.iter().map(|(i, _)| rerun_tag(&m, *i, [weights.as_deref(), flat_weights.as_deref()], dataset, bank.as_deref())).collect::<Result<_>>()?,
+        None => Vec::new(),
+    };
     let mut gifs = Vec::new();
     let mut media = report::Media::default();
-    for (i, eps) in &picks {
+    for ((i, eps), tag) in picks.iter().zip(&tags) {
         for e in eps {
-            let file = video::gif_name(&m.records[*i].key, *e);
+            let file = video::gif_name(&m.records[*i].key, tag, *e);
             gifs.push(file.clone());
             media.gifs.push((file, *i, *e));
         }
@@ -392,17 +398,18 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     for name in report_files.iter().map(|f| f.name).chain(gifs.iter().map(String::as_str)) {
         hilewm::outfile::check_output(&out_dir.join(name), &inputs).context("--out-dir")?;
     }
+    let picks: Vec<_> = picks.into_iter().zip(tags).collect();
     let picks = if keep_videos { without_kept_videos(&m, picks, &out_dir, video_size) } else { picks };
     if !picks.is_empty() {
-        let need_main = picks.iter().any(|(i, _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
-        let need_flat = flat_weights.is_some() && picks.iter().any(|(i, _)| m.records[*i].result.config.variant == Variant::Flat);
+        let need_main = picks.iter().any(|((i, _), _)| m.records[*i].result.config.variant != Variant::Flat || flat_weights.is_none());
+        let need_flat = flat_weights.is_some() && picks.iter().any(|((i, _), _)| m.records[*i].result.config.variant == Variant::Flat);
         if need_main && weights.is_none() {
             bail!("--video needs --weights (the model the cell ran with)");
         }
         // A cell re-runs at the precision it ran in: the models are opened once per precision.
         let mut opened: Vec<(hilewm::backend::Precision, Models)> = Vec::new();
         let ds = data.load()?;
-        for (i, eps) in picks {
+        for ((i, eps), tag) in picks {
             let rec = &m.records[i];
             let precision = rec.result.config.precision;
             if !opened.iter().any(|(p, _)| *p == precision) {
@@ -413,7 +420,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
             let wm = models.for_variant(rec.result.config.variant)?;
             let traces = video::replay(&rec.result.config, wm, &ds, &eps)?;
             for t in traces {
-                let p = out_dir.join(video::gif_name(&rec.key, t.episode));
+                let p = out_dir.join(video::gif_name(&rec.key, &tag, t.episode));
                 video::write_gif(&p, &t, video_size)?;
                 let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
                 let same = match was {
@@ -446,15 +453,15 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
 
 /// The --video picks whose GIF is not yet in `out_dir` at the panel size `size` (a re-run
 /// episode is several minutes of planning; a kept GIF is named on the output).
-fn without_kept_videos(m: &Merged, picks: Vec<(usize, Vec<usize>)>, out_dir: &Path, size: usize) -> Vec<(usize, Vec<usize>)> {
+fn without_kept_videos(m: &Merged, picks: Vec<((usize, Vec<usize>), String)>, out_dir: &Path, size: usize) -> Vec<((usize, Vec<usize>), String)> {
     let (w, h) = video::gif_size(size);
     picks
         .into_iter()
-        .filter_map(|(i, eps)| {
+        .filter_map(|((i, eps), tag)| {
             let run: Vec<usize> = eps
                 .into_iter()
                 .filter(|e| {
-                    let p = out_dir.join(video::gif_name(&m.records[i].key, *e));
+                    let p = out_dir.join(video::gif_name(&m.records[i].key, &tag, *e));
                     let kept = image::image_dimensions(&p).is_ok_and(|d| d == (w as u32, h as u32));
                     if kept {
                         println!("{}: kept (already in --out-dir at --video-size {size})", p.display());
@@ -462,9 +469,23 @@ fn without_kept_videos(m: &Merged, picks: Vec<(usize, Vec<usize>)>, out_dir: &Pa
                     !kept
                 })
                 .collect();
-            (!run.is_empty()).then_some((i, run))
+            (!run.is_empty()).then_some(((i, run), tag))
         })
         .collect()
+}
+
+/// The tag of what a re-run of record `i` is drawn from, once its model (of `models`: main,
+/// flat), dataset and bank are shown to be the files the record's results header names.
+fn rerun_tag(m: &Merged, i: usize, models: [Option<&Path>; 2], dataset: &Path, bank: Option<&Path>) -> Result<String> {
+    let rec = &m.records[i];
+    let Some(id) = m.origins[i].and_then(|g| m.grids[g].identity.as_ref()) else {
+        bail!("--video {}: its results file records no identity (no header, or a version 1 file), so no re-run can be shown to use the model and data of its records", rec.key);
+    };
+    let c = &rec.result.config;
+    let flat = c.variant == Variant::Flat;
+    let model = if flat { models[1].or(models[0]) } else { models[0] };
+    let files = hilewm::eval::identity::RerunFiles { model, dataset, bank };
+    id.check_rerun(flat, c.simulator, files).with_context(|| format!("--video {}", rec.key))
 }
 
 /// `hilewm diagnose`: the high-level forecast errors on dataset trajectories.

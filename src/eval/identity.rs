@@ -42,6 +42,52 @@ impl Identity {
     }
 }
 
+/// The files a re-run of one recorded cell reads (`report --video`).
+#[derive(Clone, Copy, Debug)]
+pub struct RerunFiles<'a> {
+    /// The model file the cell's variant is planned with (None: none was given or shipped).
+    pub model: Option<&'a Path>,
+    pub dataset: &'a Path,
+    pub bank: Option<&'a Path>,
+}
+
+impl Identity {
+    /// Checks a re-run of a cell of this identity reads the files its records came from (the
+    /// model of its kind, `flat` or hierarchical, unless it is a `simulator` cell; the
+    /// dataset; the bank), so it shows that cell and not another model's episode. Refuses
+    /// naming the file that differs and the fingerprint the header recorded. On success,
+    /// returns a tag of those fingerprints, which names what the re-run was drawn from.
+    pub fn check_rerun(&self, flat: bool, simulator: bool, files: RerunFiles) -> Result<String> {
+        let mut used = Vec::new();
+        if !simulator {
+            let (recorded, flag) = if flat { (self.flat_model(), "--flat-weights (or --weights)") } else { (self.weights.as_ref(), "--weights") };
+            let recorded = recorded.ok_or_else(|| Error::input(format!("the results header records no model file for this {} cell, so no re-run can be shown to be its", if flat { "flat" } else { "hierarchical" })))?;
+            let file = files.model.ok_or_else(|| Error::input(format!("the re-run needs the model the cell ran with: give {flag}, the file of fingerprint {recorded} (the results header's)")))?;
+            used.push(same_file("model file", file, recorded)?);
+        }
+        used.push(same_file("dataset", files.dataset, &self.dataset)?);
+        match (files.bank, &self.bank) {
+            (Some(b), Some(fp)) => used.push(same_file("bank dataset", b, fp)?),
+            (None, None) => {}
+            (Some(b), None) => return Err(Error::input(format!("bank dataset {}: the results header records no bank (it was built from the dataset); give the --dataset / --bank the cell ran with", b.display()))),
+            (None, Some(fp)) => return Err(Error::input(format!("the results header records a bank dataset of fingerprint {fp}, and this re-run builds its bank from the dataset: give --bank (the file the cell ran with)"))),
+        }
+        Ok(format!("{:08x}", checksum(used.join("\n").as_bytes()) as u32))
+    }
+}
+
+/// The fingerprint of `file` when it is `recorded`, else an error naming both.
+fn same_file(what: &str, file: &Path, recorded: &str) -> Result<String> {
+    let fp = fingerprint(file)?;
+    if fp != recorded {
+        return Err(Error::input(format!(
+            "{what} {} (fingerprint {fp}) is not the one the results header records ({recorded}): a re-run on it would show another model's or data's episode; give the file the cell ran with",
+            file.display()
+        )));
+    }
+    Ok(fp)
+}
+
 fn show(v: &serde_json::Value) -> String {
     match v {
         serde_json::Value::Null => "none".into(),

@@ -81,9 +81,11 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
 }
 
 /// The file name of a cell's episode GIF in the report directory: the report links it, and
-/// `--keep-videos` finds it, by this name.
-pub fn gif_name(key: &str, episode: usize) -> String {
-    format!("{key}-ep{episode}.gif")
+/// `--keep-videos` finds it, by this name. `drawn_from` is the tag of the model and data
+/// files of the re-run ([`Identity::check_rerun`](super::identity::Identity::check_rerun)):
+/// one cell key run with another model is another GIF, never kept in place of this one.
+pub fn gif_name(key: &str, drawn_from: &str, episode: usize) -> String {
+    format!("{key}-{drawn_from}-ep{episode}.gif")
 }
 
 /// The frame around and between a GIF's two panels, in pixels.

@@ -5,3 +5,4 @@ mod eval_sweep_report;
 mod reliability;
 mod golden_keys;
 mod reliability_round2;
+mod reliability_round2_results;

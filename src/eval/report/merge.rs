@@ -9,6 +9,8 @@ use std::collections::HashMap;
 pub struct Merged {
     pub records: Vec<SweepRecord>,
     pub grids: Vec<Header>,
+    /// For each record, its file's header in `grids` (None for a file without one).
+    pub origins: Vec<Option<usize>>,
     pub notes: Vec<String>,
 }
 
@@ -115,6 +117,7 @@ pub fn merge(files: &[ResultsFile]) -> Merged {
                     if let Some(h) = &f.header {
                         *per_grid.entry((h.grid.clone(), h.grid_hash.clone())).or_default() += 1;
                     }
+                    m.origins.push(f.header.as_ref().and_then(|h| m.grids.iter().position(|g| g == h)));
                     m.records.push(SweepRecord { key, ..r.clone() });
                 }
             }

@@ -621,6 +621,10 @@ fn a_cell_run_in_parts_resumes_from_its_last_part_and_records_what_a_whole_run_r
     assert!(key(&w[1]).starts_with("flat-"));
     let mut result = flat["result"].clone();
     result["records"] = serde_json::Value::Array(result["records"].as_array().unwrap()[..2].to_vec());
+    // A part's summary counts its own records (a reader refuses one that does not).
+    let successes = result["records"].as_array().unwrap().iter().filter(|e| e["success"] == true).count();
+    result["summary"]["episodes"] = 2.into();
+    result["summary"]["successes"] = successes.into();
     let part = serde_json::json!({ "key": flat["key"], "first": 0, "result": result });
     std::fs::write(&parts, format!("{header}\n{part}\n")).unwrap();
     let (ok, text) = run(&args(&out, &["--dry-run"]));

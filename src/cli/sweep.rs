@@ -110,7 +110,8 @@ pub struct ReportArgs {
     #[arg(long, default_value_t = 192)]
     pub video_size: usize,
     /// Keep a --video GIF already in --out-dir (its name holds the cell key, whose hash covers
-    /// the cell's config) when its size is --video-size, instead of re-running the episode.
+    /// the cell's config, and a tag of the model and data files) when its size is
+    /// --video-size, instead of re-running the episode.
     #[arg(long)]
     pub keep_videos: bool,
     #[command(flatten)]

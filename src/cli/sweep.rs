@@ -11,6 +11,7 @@ use hilewm::model::decoder::Decoder;
 use hilewm::eval::report::{self, Merged};
 use hilewm::eval::sweep::{self, Appender, GridOptions, Header, Models, BUILTIN_GRIDS};
 use hilewm::eval::inflight::Watch;
+use hilewm::eval::identity::Fingerprinted;
 use hilewm::eval::slurm::ShardPlan;
 use hilewm::outfile::WriterLock;
 use hilewm::eval::{presets, video, CellConfig, Variant};
@@ -379,10 +380,14 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     let mut inputs: Vec<(&str, &Path)> = results.iter().map(|p| ("results file", p.as_path())).collect();
     inputs.extend(weights.iter().map(|p| ("weights file", p.as_path())).chain(flat_weights.iter().map(|p| ("flat weights file", p.as_path()))));
     // Every re-run is checked against what its records came from before anything is written.
-    let rerun_data = if picks.is_empty() { None } else { Some(data.paths()?) };
-    let tags: Vec<String> = match &rerun_data {
-        Some((dataset, bank)) => picks.iter().map(|(i, _)| rerun_tag(&m, *i, [weights.as_deref(), flat_weights.as_deref()], dataset, bank.as_deref())).collect::<Result<_>>()?,
-        None => Vec::new(),
+    let tags: Vec<String> = if picks.is_empty() {
+        Vec::new()
+    } else {
+        let (dataset, bank) = data.paths()?;
+        let fp = |p: Option<&Path>| p.map(Fingerprinted::of).transpose();
+        let (dataset, bank) = (Fingerprinted::of(&dataset)?, fp(bank.as_deref())?);
+        let models = [fp(weights.as_deref())?, fp(flat_weights.as_deref())?];
+        picks.iter().map(|(i, _)| rerun_tag(&m, *i, &models, &dataset, bank.as_ref())).collect::<Result<_>>()?
     };
     let mut gifs = Vec::new();
     let mut media = report::Media::default();
@@ -477,14 +482,14 @@ fn without_kept_videos(m: &Merged, picks: Vec<((usize, Vec<usize>), String)>, ou
 
 /// The tag of what a re-run of record `i` is drawn from, once its model (of `models`: main,
 /// flat), dataset and bank are shown to be the files the record's results header names.
-fn rerun_tag(m: &Merged, i: usize, models: [Option<&Path>; 2], dataset: &Path, bank: Option<&Path>) -> Result<String> {
+fn rerun_tag(m: &Merged, i: usize, models: &[Option<Fingerprinted>; 2], dataset: &Fingerprinted, bank: Option<&Fingerprinted>) -> Result<String> {
     let rec = &m.records[i];
     let Some(id) = m.origins[i].and_then(|g| m.grids[g].identity.as_ref()) else {
         bail!("--video {}: its results file records no identity (no header, or a version 1 file), so no re-run can be shown to use the model and data of its records", rec.key);
     };
     let c = &rec.result.config;
     let flat = c.variant == Variant::Flat;
-    let model = if flat { models[1].or(models[0]) } else { models[0] };
+    let model = if flat { models[1].as_ref().or(models[0].as_ref()) } else { models[0].as_ref() };
     let files = hilewm::eval::identity::RerunFiles { model, dataset, bank };
     id.check_rerun(flat, c.simulator, files).with_context(|| format!("--video {}", rec.key))
 }

@@ -42,13 +42,26 @@ impl Identity {
     }
 }
 
+/// A file and its [`fingerprint`], taken once however many re-runs read it.
+#[derive(Clone, Debug)]
+pub struct Fingerprinted {
+    pub path: std::path::PathBuf,
+    pub fingerprint: String,
+}
+
+impl Fingerprinted {
+    pub fn of(path: &Path) -> Result<Self> {
+        Ok(Fingerprinted { path: path.into(), fingerprint: fingerprint(path)? })
+    }
+}
+
 /// The files a re-run of one recorded cell reads (`report --video`).
 #[derive(Clone, Copy, Debug)]
 pub struct RerunFiles<'a> {
     /// The model file the cell's variant is planned with (None: none was given or shipped).
-    pub model: Option<&'a Path>,
-    pub dataset: &'a Path,
-    pub bank: Option<&'a Path>,
+    pub model: Option<&'a Fingerprinted>,
+    pub dataset: &'a Fingerprinted,
+    pub bank: Option<&'a Fingerprinted>,
 }
 
 impl Identity {
@@ -69,7 +82,7 @@ impl Identity {
         match (files.bank, &self.bank) {
             (Some(b), Some(fp)) => used.push(same_file("bank dataset", b, fp)?),
             (None, None) => {}
-            (Some(b), None) => return Err(Error::input(format!("bank dataset {}: the results header records no bank (it was built from the dataset); give the --dataset / --bank the cell ran with", b.display()))),
+            (Some(b), None) => return Err(Error::input(format!("bank dataset {}: the results header records no bank (it was built from the dataset); give the --dataset / --bank the cell ran with", b.path.display()))),
             (None, Some(fp)) => return Err(Error::input(format!("the results header records a bank dataset of fingerprint {fp}, and this re-run builds its bank from the dataset: give --bank (the file the cell ran with)"))),
         }
         Ok(format!("{:08x}", checksum(used.join("\n").as_bytes()) as u32))
@@ -77,15 +90,15 @@ impl Identity {
 }
 
 /// The fingerprint of `file` when it is `recorded`, else an error naming both.
-fn same_file(what: &str, file: &Path, recorded: &str) -> Result<String> {
-    let fp = fingerprint(file)?;
-    if fp != recorded {
+fn same_file(what: &str, file: &Fingerprinted, recorded: &str) -> Result<String> {
+    if file.fingerprint != recorded {
         return Err(Error::input(format!(
-            "{what} {} (fingerprint {fp}) is not the one the results header records ({recorded}): a re-run on it would show another model's or data's episode; give the file the cell ran with",
-            file.display()
+            "{what} {} (fingerprint {}) is not the one the results header records ({recorded}): a re-run on it would show another model's or data's episode; give the file the cell ran with",
+            file.path.display(),
+            file.fingerprint
         )));
     }
-    Ok(fp)
+    Ok(file.fingerprint.clone())
 }
 
 fn show(v: &serde_json::Value) -> String {
@@ -138,5 +151,32 @@ mod tests {
         let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
         assert!(id.differences(&id).is_empty());
         assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);
+    }
+
+    #[test]
+    fn a_rerun_reads_the_recorded_files_or_is_refused() {
+        let d = std::env::temp_dir().join(format!("hilewm-identity-rerun-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let file = |n: &str, bytes: &[u8]| {
+            std::fs::write(d.join(n), bytes).unwrap();
+            Fingerprinted::of(&d.join(n)).unwrap()
+        };
+        let (m, other, ds, bank) = (file("m", b"model"), file("o", b"other"), file("ds", b"data"), file("bank", b"bank"));
+        let id = Identity { weights: Some(m.fingerprint.clone()), flat_weights: None, dataset: ds.fingerprint.clone(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into() };
+        let files = RerunFiles { model: Some(&m), dataset: &ds, bank: None };
+        let tag = id.check_rerun(false, false, files).unwrap();
+        assert_eq!(id.check_rerun(true, false, files).unwrap(), tag, "flat cells fall back to the main model");
+        let e = id.check_rerun(false, false, RerunFiles { model: Some(&other), ..files }).unwrap_err().to_string();
+        assert!(e.contains("model file") && e.contains(&other.fingerprint) && e.contains(&m.fingerprint), "{e}");
+        assert!(id.check_rerun(false, false, RerunFiles { model: None, ..files }).unwrap_err().to_string().contains("give --weights"));
+        assert!(id.check_rerun(false, false, RerunFiles { dataset: &other, ..files }).unwrap_err().to_string().contains("dataset"));
+        assert!(id.check_rerun(false, false, RerunFiles { bank: Some(&bank), ..files }).unwrap_err().to_string().contains("records no bank"));
+        // A simulator cell reads no model, so it tags only its data.
+        let sim = id.check_rerun(false, true, RerunFiles { model: None, ..files }).unwrap();
+        assert_ne!(sim, tag);
+        let with_bank = Identity { bank: Some(bank.fingerprint.clone()), ..id.clone() };
+        assert!(with_bank.check_rerun(false, false, files).unwrap_err().to_string().contains("give --bank"));
+        assert_ne!(with_bank.check_rerun(false, false, RerunFiles { bank: Some(&bank), ..files }).unwrap(), tag);
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

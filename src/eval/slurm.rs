@@ -573,6 +573,32 @@ mod tests {
     }
 
     #[test]
+    fn a_plan_must_hold_each_cell_of_its_grid_once() {
+        let g = grid();
+        let path = Path::new("plan.json");
+        let p = balance(&g, &[1.0; 9], 2).unwrap();
+        assert!(p.check_cover(Some(&g), path).is_ok() && p.check_cover(None, path).is_ok());
+        let (k0, k1) = (p.shards[0].cells[0].key.clone(), p.shards[1].cells[0].key.clone());
+        let mut twice = p.clone();
+        let c0 = twice.shards[0].cells[0].clone();
+        twice.shards[1].cells.push(c0);
+        for e in [twice.cells(&g, 1, 2, path).unwrap_err(), twice.check_cover(None, path).unwrap_err()] {
+            assert!(e.to_string().contains(&format!("'{k0}' (shards [0, 1])")), "{e}");
+        }
+        let mut moved = p.clone();
+        let c = moved.shards[1].cells.remove(0);
+        assert!(moved.cells(&g, 0, 2, path).unwrap_err().to_string().contains(&format!("in no shard (they would never run): '{k1}'")));
+        assert!(moved.check_cover(None, path).unwrap_err().to_string().contains("hold 8 distinct cells, the plan's grid has 9"));
+        moved.shards[1].cells.insert(0, PlanCell { key: "stranger".into(), ..c });
+        let e = moved.cells(&g, 0, 2, path).unwrap_err().to_string();
+        assert!(e.contains("not cells of grid 't': 'stranger'") && e.contains(&k1), "{e}");
+        let mut empty = p.clone();
+        let all = std::mem::take(&mut empty.shards[1].cells);
+        empty.shards[0].cells.extend(all);
+        assert!(empty.cells(&g, 0, 2, path).unwrap_err().to_string().contains("shards [1] have no cells"));
+    }
+
+    #[test]
     fn the_script_runs_one_shard_per_array_task() {
         let g = grid();
         let p = balance(&g, &[1.0; 9], 4).unwrap();

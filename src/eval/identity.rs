@@ -42,6 +42,65 @@ impl Identity {
     }
 }
 
+/// A file and its [`fingerprint`], taken once however many re-runs read it.
+#[derive(Clone, Debug)]
+pub struct Fingerprinted {
+    pub path: std::path::PathBuf,
+    pub fingerprint: String,
+}
+
+impl Fingerprinted {
+    pub fn of(path: &Path) -> Result<Self> {
+        Ok(Fingerprinted { path: path.into(), fingerprint: fingerprint(path)? })
+    }
+}
+
+/// The files a re-run of one recorded cell reads (`report --video`).
+#[derive(Clone, Copy, Debug)]
+pub struct RerunFiles<'a> {
+    /// The model file the cell's variant is planned with (None: none was given or shipped).
+    pub model: Option<&'a Fingerprinted>,
+    pub dataset: &'a Fingerprinted,
+    pub bank: Option<&'a Fingerprinted>,
+}
+
+impl Identity {
+    /// Checks a re-run of a cell of this identity reads the files its records came from (the
+    /// model of its kind, `flat` or hierarchical, unless it is a `simulator` cell; the
+    /// dataset; the bank), so it shows that cell and not another model's episode. Refuses
+    /// naming the file that differs and the fingerprint the header recorded. On success,
+    /// returns a tag of those fingerprints, which names what the re-run was drawn from.
+    pub fn check_rerun(&self, flat: bool, simulator: bool, files: RerunFiles) -> Result<String> {
+        let mut used = Vec::new();
+        if !simulator {
+            let (recorded, flag) = if flat { (self.flat_model(), "--flat-weights (or --weights)") } else { (self.weights.as_ref(), "--weights") };
+            let recorded = recorded.ok_or_else(|| Error::input(format!("the results header records no model file for this {} cell, so no re-run can be shown to be its", if flat { "flat" } else { "hierarchical" })))?;
+            let file = files.model.ok_or_else(|| Error::input(format!("the re-run needs the model the cell ran with: give {flag}, the file of fingerprint {recorded} (the results header's)")))?;
+            used.push(same_file("model file", file, recorded)?);
+        }
+        used.push(same_file("dataset", files.dataset, &self.dataset)?);
+        match (files.bank, &self.bank) {
+            (Some(b), Some(fp)) => used.push(same_file("bank dataset", b, fp)?),
+            (None, None) => {}
+            (Some(b), None) => return Err(Error::input(format!("bank dataset {}: the results header records no bank (it was built from the dataset); give the --dataset / --bank the cell ran with", b.path.display()))),
+            (None, Some(fp)) => return Err(Error::input(format!("the results header records a bank dataset of fingerprint {fp}, and this re-run builds its bank from the dataset: give --bank (the file the cell ran with)"))),
+        }
+        Ok(format!("{:08x}", checksum(used.join("\n").as_bytes()) as u32))
+    }
+}
+
+/// The fingerprint of `file` when it is `recorded`, else an error naming both.
+fn same_file(what: &str, file: &Fingerprinted, recorded: &str) -> Result<String> {
+    if file.fingerprint != recorded {
+        return Err(Error::input(format!(
+            "{what} {} (fingerprint {}) is not the one the results header records ({recorded}): a re-run on it would show another model's or data's episode; give the file the cell ran with",
+            file.path.display(),
+            file.fingerprint
+        )));
+    }
+    Ok(file.fingerprint.clone())
+}
+
 fn show(v: &serde_json::Value) -> String {
     match v {
         serde_json::Value::Null => "none".into(),
@@ -92,5 +151,32 @@ mod tests {
         let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
         assert!(id.differences(&id).is_empty());
         assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);
+    }
+
+    #[test]
+    fn a_rerun_reads_the_recorded_files_or_is_refused() {
+        let d = std::env::temp_dir().join(format!("hilewm-identity-rerun-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let file = |n: &str, bytes: &[u8]| {
+            std::fs::write(d.join(n), bytes).unwrap();
+            Fingerprinted::of(&d.join(n)).unwrap()
+        };
+        let (m, other, ds, bank) = (file("m", b"model"), file("o", b"other"), file("ds", b"data"), file("bank", b"bank"));
+        let id = Identity { weights: Some(m.fingerprint.clone()), flat_weights: None, dataset: ds.fingerprint.clone(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into() };
+        let files = RerunFiles { model: Some(&m), dataset: &ds, bank: None };
+        let tag = id.check_rerun(false, false, files).unwrap();
+        assert_eq!(id.check_rerun(true, false, files).unwrap(), tag, "flat cells fall back to the main model");
+        let e = id.check_rerun(false, false, RerunFiles { model: Some(&other), ..files }).unwrap_err().to_string();
+        assert!(e.contains("model file") && e.contains(&other.fingerprint) && e.contains(&m.fingerprint), "{e}");
+        assert!(id.check_rerun(false, false, RerunFiles { model: None, ..files }).unwrap_err().to_string().contains("give --weights"));
+        assert!(id.check_rerun(false, false, RerunFiles { dataset: &other, ..files }).unwrap_err().to_string().contains("dataset"));
+        assert!(id.check_rerun(false, false, RerunFiles { bank: Some(&bank), ..files }).unwrap_err().to_string().contains("records no bank"));
+        // A simulator cell reads no model, so it tags only its data.
+        let sim = id.check_rerun(false, true, RerunFiles { model: None, ..files }).unwrap();
+        assert_ne!(sim, tag);
+        let with_bank = Identity { bank: Some(bank.fingerprint.clone()), ..id.clone() };
+        assert!(with_bank.check_rerun(false, false, files).unwrap_err().to_string().contains("give --bank"));
+        assert_ne!(with_bank.check_rerun(false, false, RerunFiles { bank: Some(&bank), ..files }).unwrap(), tag);
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

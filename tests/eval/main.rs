@@ -6,3 +6,4 @@ mod reliability;
 mod golden_keys;
 mod reliability_round2;
 mod progress;
+mod reliability_round2_results;

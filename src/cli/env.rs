@@ -181,8 +181,8 @@ pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
             let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert, progress: true };
             let r = data::collect(&out, &opts)?;
             println!(
-                "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean {:?} std {:?}",
-                r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean, r.action_stats.std
+                "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean [{:.6}, {:.6}] std [{:.6}, {:.6}]",
+                r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean[0], r.action_stats.mean[1], r.action_stats.std[0], r.action_stats.std[1]
             );
         }
         EnvCmd::Replay { dataset, episode, size, out } => {

@@ -427,13 +427,13 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
                 let was = rec.result.records.get(t.episode).map(|r| (r.first_success_step, r.final_pos_error));
                 let same = match was {
                     Some((f, e)) if f == t.first_success_step && (e - t.final_pos_error).abs() <= 1e-6 * e.abs().max(1.0) => "as recorded".to_string(),
-                    Some((f, e)) => format!("recorded: first success {f:?}, final pos error {e:.3}; the re-run differs"),
+                    Some((f, e)) => format!("recorded: first success {}, final pos error {e:.3}; the re-run differs", step_text(f)),
                     None => "no record".to_string(),
                 };
                 println!(
-                    "{}: first success {:?}, final pos error {:.3} ({same}), {} frames",
+                    "{}: first success {}, final pos error {:.3} ({same}), {} frames",
                     p.display(),
-                    t.first_success_step,
+                    step_text(t.first_success_step),
                     t.final_pos_error,
                     t.states.len()
                 );
@@ -641,4 +641,9 @@ fn resolve_video(m: &Merged, spec: &str) -> Result<(usize, Vec<usize>)> {
             if many.len() > 4 { ", ..." } else { "" }
         ),
     }
+}
+
+/// A first-success step for people: the step, or "none".
+fn step_text(step: Option<usize>) -> String {
+    step.map_or_else(|| "none".to_string(), |s| format!("at step {s}"))
 }

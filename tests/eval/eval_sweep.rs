@@ -178,6 +178,8 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     assert!(ok, "{text}");
     assert_eq!((text.matches("kept (already in --out-dir").count(), text.matches("(as recorded)").count()), (2, 1), "{text}");
     assert!(text.contains("-ep1.gif: first success"), "{text}");
+    // People's words, not Rust's debug formatting of an Option.
+    assert!(!text.contains("Some(") && !text.contains("None"), "{text}");
     assert_eq!(std::fs::read(&gifs[0]).unwrap(), before);
     let (ok, text) = keep("40");
     assert!(ok && !text.contains("kept (") && text.matches("(as recorded)").count() == 3, "{text}");

@@ -43,8 +43,9 @@ pub struct SweepArgs {
     /// --flat-weights). Default: the shipped Hi-LeWM, when there is one.
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// Model file for the flat cells (a LeWM file). Default: the shipped LeWM, when
-    /// there is one.
+    /// Model file for the flat cells (a LeWM file). Default: the shipped LeWM when
+    /// --weights is not given either; with --weights and no --flat-weights, flat cells run
+    /// on --weights.
     #[arg(long)]
     pub flat_weights: Option<PathBuf>,
     #[command(flatten)]

@@ -66,6 +66,14 @@ pub(super) fn eval(extra: &[&str]) -> (bool, String) {
     hilewm(&[&base[..], extra].concat())
 }
 
+/// A fresh results file `name` with the one-cell grid swept into it on the tiny model.
+pub(super) fn swept(name: &str) -> PathBuf {
+    let out = fresh(name);
+    let (ok, t) = sweep(&out, &setup().model, &[]);
+    assert!(ok, "{t}");
+    out
+}
+
 pub(super) fn fresh(name: &str) -> PathBuf {
     let p = setup().dir.join(name);
     let _ = std::fs::remove_file(&p);
@@ -295,9 +303,7 @@ fn non_finite_latents_and_costs_are_errors() {
 #[test]
 fn a_results_file_records_its_producer_and_refuses_another() {
     let s = setup();
-    let out = fresh("ident.jsonl");
-    let (ok, t) = sweep(&out, &s.model, &[]);
-    assert!(ok, "{t}");
+    let out = swept("ident.jsonl");
     let header: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&out).unwrap().lines().next().unwrap()).unwrap();
     let id = &header["identity"];
     assert_eq!(id["precision"], "f32");
@@ -340,9 +346,7 @@ fn a_second_writer_is_told_who_holds_the_file() {
 #[test]
 fn a_garbage_tail_is_cut_even_when_nothing_is_left_to_run() {
     let s = setup();
-    let out = fresh("tail.jsonl");
-    let (ok, t) = sweep(&out, &s.model, &[]);
-    assert!(ok, "{t}");
+    let out = swept("tail.jsonl");
     let clean = std::fs::read(&out).unwrap();
     let mut dirty = clean.clone();
     dirty.extend_from_slice(b"{\"key\": \"garb");

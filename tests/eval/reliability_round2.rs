@@ -2,7 +2,7 @@
 //! every value that reaches a generated script is validated or quoted; finished work survives
 //! a missing newline, a stop between seeds and SIGHUP; outputs stay atomic when the disk fills
 //! up or a name is long; messages name the value at fault, and a closed pipe ends a run quietly.
-use super::reliability::{eval, fresh, hilewm, setup, sweep};
+use super::reliability::{eval, fresh, hilewm, setup, sweep, swept};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -146,9 +146,7 @@ const FAST: [&str; 6] = ["--set", "low.cem.samples=8", "--set", "low.cem.iterati
 #[test]
 fn a_whole_last_record_without_its_newline_is_kept_not_rerun() {
     let s = setup();
-    let out = fresh("unended.jsonl");
-    let (ok, t) = sweep(&out, &s.model, &[]);
-    assert!(ok, "{t}");
+    let out = swept("unended.jsonl");
     let whole = std::fs::read(&out).unwrap();
     std::fs::write(&out, &whole[..whole.len() - 1]).unwrap();
     let (ok, t) = sweep(&out, &s.model, &[]);
@@ -272,9 +270,7 @@ fn a_legal_250_byte_name_works_and_leaves_only_itself() {
 #[test]
 fn report_md_is_written_only_after_its_gifs() {
     let s = setup();
-    let r = fresh("video.jsonl");
-    let (ok, t) = sweep(&r, &s.model, &[]);
-    assert!(ok, "{t}");
+    let r = swept("video.jsonl");
     let rec: serde_json::Value = serde_json::from_str(&lines(&r)[1]).unwrap();
     let video = format!("{}:0", rec["key"].as_str().unwrap());
     let d = folder("video-report");

@@ -2,7 +2,7 @@
 //! uses the very files its records came from (or is refused), a shard plan splits its grid
 //! into shards each cell once (or is refused), and a report counts the per-episode records,
 //! refusing a record whose summary disagrees with them.
-use super::reliability::{fresh, hilewm, setup, sweep};
+use super::reliability::{fresh, hilewm, setup, sweep, swept};
 use std::path::{Path, PathBuf};
 
 fn folder(name: &str) -> PathBuf {
@@ -34,9 +34,7 @@ fn gifs(dir: &Path) -> Vec<String> {
 #[test]
 fn a_rerun_must_use_the_files_its_records_came_from() {
     let s = setup();
-    let r = fresh("rerun.jsonl");
-    let (ok, t) = sweep(&r, &s.model, &[]);
-    assert!(ok, "{t}");
+    let r = swept("rerun.jsonl");
     let video = format!("{}:0", first_key(&r));
     let d = folder("rerun-report");
     // Another model, another dataset (same name length, other bytes), or the model left out:
@@ -135,9 +133,7 @@ fn a_plan_must_hold_every_cell_of_its_grid_once() {
 #[test]
 fn a_report_counts_the_episode_records_and_refuses_a_summary_that_disagrees() {
     let s = setup();
-    let r = fresh("summary.jsonl");
-    let (ok, t) = sweep(&r, &s.model, &[]);
-    assert!(ok, "{t}");
+    let r = swept("summary.jsonl");
     let d = folder("summary-report");
     let (ok, t) = report(&r, &d, &[]);
     assert!(ok, "{t}");

@@ -206,35 +206,32 @@ fn grid_toml() {
         .unwrap();
 }
 
+/// Mutants of the file `src` (a number replaced, bytes flipped or cut) written to `out` and
+/// read by `read`: the numbers are the first `numbers` digit runs, flips focus on the first
+/// `focus` bytes.
+fn file_mutants<T>(what: &str, src: &Path, out: &Path, numbers: usize, focus: usize, read: impl Fn(&Path) -> hilewm::Result<T>) {
+    let text = std::fs::read_to_string(src).unwrap();
+    runner()
+        .run(&(0usize..numbers, extreme(), byte_edit(text.len(), focus)), |(k, v, e)| {
+            std::fs::write(out, replace_number(&text, k, &v)).unwrap();
+            holds(&format!("{what} number {k} = {v}"), || read(out))?;
+            std::fs::write(out, apply(text.as_bytes(), &e)).unwrap();
+            holds(&format!("mutated {what}"), || read(out))
+        })
+        .unwrap();
+}
+
 #[test]
 fn results_lines() {
     let _serial = serial();
-    let src = fixture("results/pusht/d50-s42.jsonl");
-    let text = std::fs::read_to_string(&src).unwrap();
-    let out = tmp("r.jsonl");
-    runner()
-        .run(&(0usize..5000, extreme(), byte_edit(text.len(), 4000)), |(k, v, e)| {
-            std::fs::write(&out, replace_number(&text, k, &v)).unwrap();
-            holds(&format!("results number {k} = {v}"), || hilewm::eval::sweep::read_results(&out))?;
-            std::fs::write(&out, apply(text.as_bytes(), &e)).unwrap();
-            holds("mutated results", || hilewm::eval::sweep::read_results(&out))
-        })
-        .unwrap();
+    file_mutants("results", &fixture("results/pusht/d50-s42.jsonl"), &tmp("r.jsonl"), 5000, 4000, hilewm::eval::sweep::read_results);
 }
 
 #[test]
 fn slurm_plans() {
     let _serial = serial();
     let src = fixture("results/pusht/d50-s42-bf16.plan.json");
-    let text = std::fs::read_to_string(&src).unwrap();
     hilewm::eval::slurm::ShardPlan::read(&src).unwrap();
-    let out = tmp("plan.json");
-    runner()
-        .run(&(0usize..200, extreme(), byte_edit(text.len(), text.len())), |(k, v, e)| {
-            std::fs::write(&out, replace_number(&text, k, &v)).unwrap();
-            holds(&format!("plan number {k} = {v}"), || hilewm::eval::slurm::ShardPlan::read(&out))?;
-            std::fs::write(&out, apply(text.as_bytes(), &e)).unwrap();
-            holds("mutated plan", || hilewm::eval::slurm::ShardPlan::read(&out))
-        })
-        .unwrap();
+    let len = std::fs::metadata(&src).unwrap().len() as usize;
+    file_mutants("plan", &src, &tmp("plan.json"), 200, len, hilewm::eval::slurm::ShardPlan::read);
 }

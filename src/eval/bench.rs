@@ -235,10 +235,7 @@ fn needs(wm: &dyn WorldModel, o: &BenchOptions) -> Vec<super::memory::Need> {
         }
     }
     // Solves run one after another: the largest part is what is held at once.
-    let largest = v.iter().map(|n| n.bytes).max().unwrap_or(0);
-    v.retain(|n| n.bytes == largest);
-    v.truncate(1);
-    v
+    v.into_iter().max_by_key(|n| n.bytes).into_iter().collect()
 }
 
 /// The CPU GEMM ceiling at predictor shapes: the same `Linear` (library and packing) as the

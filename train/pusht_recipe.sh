@@ -13,7 +13,7 @@
 # (restat_actions.py) -> four rounds of DAgger: the LeWM plans the training split (`hilewm eval
 # --record-episodes / --record-probes`) and the rollout objective continues on the exploration
 # data mixed with every recording so far (about 3 hours of planning and 4 of training on 2
-# cores) -> the Hi-LeWM high level on the first LeWM (train_high.py), moved onto the last one ->
+# cores) -> the Hi-LeWM high level on the last LeWM and the exploration collection (train_high.py) ->
 # the f16 files in OUT_DIR (lewm.safetensors, and hilewm.safetensors holding the high level only,
 # completed by lewm.safetensors), each checked with `hilewm forward`. The evaluation trajectories
 # are the default expert's (no exploration).
@@ -28,7 +28,7 @@ ENC_STEPS=${ENC_STEPS:-2500}
 PRED_STEPS=${PRED_STEPS:-3000}
 ROLL_STEPS=${ROLL_STEPS:-2000}
 CAL_STEPS=${CAL_STEPS:-0}     # the shipped files: 0 (the moved statistics only); > 0 continues the rollout objective on the new data
-HIGH_STEPS=${HIGH_STEPS:-250}
+HIGH_STEPS=${HIGH_STEPS:-2000}   # the shipped run: a 3,000-step schedule cut to 2,000 at step 200
 HIGH_DEPTH=${HIGH_DEPTH:-3}   # 6 (published) does not fit weights/'s 50 MiB beside the LeWM in f16
 PY=${PYTHON:-python3}
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -156,16 +156,15 @@ dagger_stage e5 "$WORK/e3/lewm.safetensors" 11 5000 "--bf16 --extra-fraction 0.5
     p1 p2m p2c p3c p3m p4 p4b q1-probes q1-probes q1-probes r6 r6 r6-probes r6-probes
 "$PY" "$HERE/ship_weights.py" --src "$WORK/e5/lewm.safetensors" --out "$OUT/lewm.safetensors" --max-file-mib 19 \
     --hilewm "$BIN" --data "$WORK/data-explore" --threads "$THREADS"
-# The high level learns on the first LeWM's latents (the encoder is frozen throughout, so they are
-# the calibrated LeWM's too); it then takes the calibrated LeWM's statistics and low level.
-run_stage "$WORK/high" "$WORK/high/done" train_high.py \
-    --lewm "$WORK/rollout/lewm.safetensors" --data "$WORK/data" --waypoints random_sorted \
+# The high level learns where it is used: on the shipped LeWM (E5, which already carries the
+# exploration data's action statistics) and the exploration collection the bank and the goals'
+# expert share (weights/pusht/README.md, section 6, "Retraining where it is used").
+run_stage "$WORK/high-x" "$WORK/high-x/done" train_high.py \
+    --lewm "$WORK/e5/lewm.safetensors" --data "$WORK/data-explore" --waypoints random_sorted \
     --steps "$HIGH_STEPS" --batch 128 --lr 3e-4 --warmup 0.02 --high-depth "$HIGH_DEPTH" --phases 0 \
     --eval-every 100 --eval-clips 512 --ckpt-every 25 --export-every 100 --device "$DEVICE" \
     --threads "$THREADS" --seed 0 --hilewm "$BIN"
-grep -q '"event": "done"' "$WORK/high/log.jsonl" && touch "$WORK/high/done"
-"$PY" "$HERE/restat_actions.py" --src "$WORK/high/hilewm.safetensors" --low-level "$WORK/e5/lewm.safetensors" \
-    --out "$WORK/high/hilewm-calibrated.safetensors"
-"$PY" "$HERE/ship_weights.py" --src "$WORK/high/hilewm-calibrated.safetensors" --out "$OUT/hilewm.safetensors" \
+grep -q '"event": "done"' "$WORK/high-x/log.jsonl" && touch "$WORK/high-x/done"
+"$PY" "$HERE/ship_weights.py" --src "$WORK/high-x/hilewm.safetensors" --out "$OUT/hilewm.safetensors" \
     --low-level "$OUT/lewm.safetensors" --hilewm "$BIN" --data "$WORK/data-explore" --threads "$THREADS"
 ls -l "$OUT"

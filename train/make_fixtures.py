@@ -52,6 +52,27 @@ def tiny_cnn_config() -> cfg.ModelConfig:
     return c
 
 
+def tiny_vq_config() -> cfg.ModelConfig:
+    """The tiny Hi-LeWM with a VQ macro encoder: 16 codes of d_l = 8 after output_proj."""
+    c = cfg.tiny()
+    c.high.macro_encoder.vq = cfg.VqConfig(codebook_size=16, code_dim=8)
+    c.validate()
+    return c
+
+
+def code_margins(model, inputs) -> list:
+    """Per chunk, the gap between the second-nearest and the nearest code's squared distance
+    over the nearest one's, in float64: a fixture whose gaps are large against f32 rounding
+    (~1e-6) picks the same codes on every backend."""
+    with torch.no_grad():
+        from hilewm_train.modules import lengths_to_mask
+        mask = lengths_to_mask(inputs["chunk_lens"], inputs["chunks"].shape[1])
+        z = model.latent_action_encoder(inputs["chunks"].double(), mask)
+        d = ((z[:, None, :] - model.latent_action_encoder.codebook.weight[None]) ** 2).sum(-1)
+        two = d.sort(-1).values[:, :2]
+    return ((two[:, 1] - two[:, 0]) / two[:, 0]).tolist()
+
+
 # name -> (config, seed, storage dtype, ViT key names, input shapes)
 FIXTURES = {
     "tiny": (cfg.tiny, 1, "f32", 4, dict(pixels_b=3, e=2, n=3, h_low=5, h_high=3, chunk_lens=(1, 11, 4, 9, 6))),
@@ -62,7 +83,12 @@ FIXTURES = {
                                                    chunk_lens=(3, 5), chunk_len=5)),
     "tiny-bf16": (cfg.tiny, 4, "bf16", 4, dict(pixels_b=1, e=2, n=2, h_low=4, h_high=2,
                                                chunk_lens=(3, 1, 5, 2), chunk_len=5)),
+    "tiny-vq": (tiny_vq_config, 7, "f32", 4, dict(pixels_b=1, e=2, n=2, h_low=3, h_high=2,
+                                                 chunk_lens=(5, 1, 3, 5, 2, 4, 5, 1, 3), chunk_len=5)),
 }
+
+# A VQ fixture's chosen codes must not sit on a near-tie (see code_margins).
+MIN_CODE_MARGIN = 1e-3
 
 
 # The latent decoder probe (hilewm_train/decoder.py): name -> (config, seed, latents). Its
@@ -110,6 +136,14 @@ def make(name: str, out_root: Path) -> dict:
     errs = {k: rel_err(f32[k], ref[k]) for k in ref}
     meta = {"f32_torch_rel_err": json.dumps(errs), "computed_in": "float64",
             "made_by": "train/make_fixtures.py"}
+    if "macro_codes" in ref:
+        if not torch.equal(f32["macro_codes"], ref["macro_codes"]):
+            raise SystemExit(f"{name}: float32 PyTorch picks other codes than float64; change the seed")
+        margins = code_margins(load_model(out / "model.safetensors", dtype=torch.float64), inputs)
+        if min(margins) < MIN_CODE_MARGIN:
+            raise SystemExit(f"{name}: a chunk's two nearest codes are {min(margins):.1e} apart; change the seed")
+        meta["min_code_margin"] = f"{min(margins):.3e}"
+        meta["codes_used"] = str(len(set(ref["macro_codes"].tolist())))
     save_file(ref, str(out / "expected.safetensors"), metadata=meta)
     return {"dir": str(out), "inputs": {k: (str(v.dtype), list(v.shape)) for k, v in inputs.items()},
             "expected": {k: list(v.shape) for k, v in ref.items()}, "f32_rel_err": errs}

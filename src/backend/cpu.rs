@@ -1,7 +1,7 @@
 //! CPU backend: the reference math of `model`, batched over envs x candidates and run on a
 //! rayon pool. Rollouts are split into blocks of candidates, each a single-threaded rollout
 //! with large GEMMs on one core, so threads never synchronise inside a forward pass.
-use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Codebook, Frames, Latents, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
@@ -222,6 +222,10 @@ impl WorldModel for CpuBackend {
 
     fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
         CallBytes { host: self.rollout_bytes(shape, high), device: 0 }
+    }
+
+    fn macro_codebook(&self) -> Option<Codebook> {
+        self.model.high.as_ref().and_then(|h| h.macro_encoder.codebook.clone())
     }
 
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {

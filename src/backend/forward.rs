@@ -3,7 +3,8 @@
 //! `pixels` u8 [B,H,W,3] -> `emb` [B,D]; `context` [E,D] + `actions` [E,N,h,A] -> `low_final`
 //! [E,N,D] (+ `goal` [E,D] -> `low_cost` [E,N]); `context` + `macros` [E,N,h,d_l] ->
 //! `high_subgoals` [E,N,h,D] (+ `goal` -> `high_cost` [E,N]); `chunks` [B,L,A] + `chunk_lens`
-//! i64 [B] -> `macro_latents` [B,d_l].
+//! i64 [B] -> `macro_latents` [B,d_l] (+ for a VQ encoder `macro_codes` i64 [B], the chosen
+//! code of each chunk; `macro_latents` are then those codes' rows).
 use super::{CandShape, ChunkShape, Frames, Latents, WorldModel};
 use crate::weights::{Entry, TensorFile};
 use crate::{Error, Result};
@@ -70,8 +71,16 @@ pub fn forward(be: &mut dyn WorldModel, inp: &TensorFile) -> Result<TensorFile> 
             .map(|&l| u32::try_from(l).map_err(|_| Error::input(format!("chunk length {l} is negative or too large"))))
             .collect::<Result<_>>()?;
         let shape = ChunkShape { batch: c.shape[0], max_len: c.shape[1], dim: c.shape[2] };
-        let l = be.encode_macros(&c.to_f32("chunks")?.data, &lens, shape)?;
-        out.insert("macro_latents", Entry::from_f32(vec![shape.batch, l.len() / shape.batch], &l));
+        let chunks = c.to_f32("chunks")?.data;
+        if be.macro_codebook().is_some() {
+            let q = be.encode_macro_codes(&chunks, &lens, shape)?;
+            out.insert("macro_latents", Entry::from_f32(vec![shape.batch, q.latents.len() / shape.batch], &q.latents));
+            let codes: Vec<i64> = q.codes.iter().map(|&c| c as i64).collect();
+            out.insert("macro_codes", Entry::from_i64(vec![shape.batch], &codes));
+        } else {
+            let l = be.encode_macros(&chunks, &lens, shape)?;
+            out.insert("macro_latents", Entry::from_f32(vec![shape.batch, l.len() / shape.batch], &l));
+        }
     }
     if out.tensors.is_empty() {
         return Err(Error::input("inputs give nothing to compute: provide pixels, context+actions, context+macros or chunks+chunk_lens"));

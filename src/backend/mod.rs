@@ -14,6 +14,7 @@ pub mod select;
 pub use precision::Precision;
 
 use crate::model::config::ModelConfig;
+pub use crate::model::vq::Codebook;
 use crate::{Error, Result};
 
 /// Uint8 RGB frames `[count, height, width, 3]`.
@@ -72,6 +73,13 @@ pub struct ChunkShape {
     pub dim: usize,
 }
 
+/// What `encode_macro_codes` returns: quantized latents `[B, d_l]` and code indices `[B]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MacroCodes {
+    pub latents: Vec<f32>,
+    pub codes: Vec<u32>,
+}
+
 /// Memory one batched rollout call takes beyond the resident weights, bytes (estimates,
 /// for checking a budget before it is run; u128 so absurd budgets do not wrap).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -115,8 +123,19 @@ pub trait WorldModel {
     fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>>;
     /// Every predicted waypoint `[E*N*h, D]` (row (e*N + n)*h + k is z_{k+1}^).
     fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents>;
-    /// Macro latents `[B, d_l]` of normalized action chunks.
+    /// Macro latents `[B, d_l]` of normalized action chunks (for a VQ encoder the chosen codes).
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>>;
+    /// The codebook `[K, d_l]` of a VQ macro encoder (`None` for a continuous one).
+    fn macro_codebook(&self) -> Option<Codebook> {
+        None
+    }
+    /// A VQ encoder's quantized latents with the index of each chunk's code. By default the
+    /// codes are looked up from `encode_macros`' output, which holds codebook rows exactly.
+    fn encode_macro_codes(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<MacroCodes> {
+        let cb = self.macro_codebook().ok_or_else(|| Error::input("this model's macro encoder has no VQ codebook"))?;
+        let q = cb.quantize(&self.encode_macros(chunks, lens, shape)?);
+        Ok(MacroCodes { latents: q.latents, codes: q.codes })
+    }
     /// What a rollout call of `shape` (high level when `high`) would take (see [`CallBytes`]);
     /// by default its output, held on the host.
     fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {

@@ -141,6 +141,9 @@ fn inspect(path: &PathBuf) -> Result<()> {
         println!("low level: {} (sha256 {}, as recorded)", low.path.display(), low.sha256);
     }
     println!("layout: {:?}", cfg.layout);
+    if let Some(q) = cfg.high.as_ref().and_then(|h| h.macro_encoder.vq.as_ref()) {
+        println!("macro codebook (VQ): {} codes x {}", q.codebook_size, q.code_dim);
+    }
     println!("config: {}", serde_json::to_string_pretty(&cfg.to_json())?);
     let specs = expected_tensors(&cfg);
     let counts = param_counts(&specs);

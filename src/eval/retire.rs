@@ -99,6 +99,9 @@ impl WorldModel for Retiring<'_> {
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         self.inner.encode_macros(chunks, lens, shape)
     }
+    fn macro_codebook(&self) -> Option<crate::backend::Codebook> {
+        self.inner.macro_codebook()
+    }
     fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
         self.inner.call_bytes(shape, high)
     }

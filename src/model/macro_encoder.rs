@@ -1,9 +1,11 @@
 //! Macro-action encoder g (`latent_action_encoder`): input projection, CLS, learned positions,
-//! post-norm `nn.TransformerEncoderLayer`s with a key padding mask, output projection of CLS.
+//! post-norm `nn.TransformerEncoderLayer`s with a key padding mask, output projection of CLS;
+//! for a VQ encoder then the nearest code of the codebook (`vq`).
 use super::config::MacroEncoderConfig;
 use super::constants::MACRO_LN_EPS;
 use super::ops::{attention, gelu_in_place, LayerNorm, Linear};
 use super::params::Params;
+use super::vq::{Codebook, MacroOut};
 
 #[derive(Clone, Debug)]
 pub struct MacroLayer {
@@ -23,6 +25,8 @@ pub struct MacroEncoder {
     pub pos: Vec<f32>,
     pub layers: Vec<MacroLayer>,
     pub output: Linear,
+    /// The VQ codebook `latent_action_encoder.codebook.weight` (a VQ config only).
+    pub codebook: Option<Codebook>,
 }
 
 impl MacroEncoder {
@@ -48,10 +52,24 @@ impl MacroEncoder {
             pos: p.t("pos_embedding").data.clone(),
             layers,
             output: p.linear("output_proj"),
+            codebook: cfg.vq.as_ref().map(|q| Codebook::new(q.codebook_size, q.code_dim, p.t("codebook.weight").data.clone())),
         }
     }
 
-    /// Latents `[b, latent_dim]` of chunks `[b, max_len, input_dim]` with true lengths `lens`
+    /// What the encoder hands the high predictor: the latents of `forward`, or for a VQ
+    /// encoder their nearest codes' rows with the code indices.
+    pub fn encode(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> MacroOut {
+        let z = self.forward(chunks, lens, b, max_len);
+        match &self.codebook {
+            None => MacroOut { latents: z, codes: None },
+            Some(cb) => {
+                let q = cb.quantize(&z);
+                MacroOut { latents: q.latents, codes: Some(q.codes) }
+            }
+        }
+    }
+
+    /// Continuous latents (before any codebook) `[b, latent_dim]` of chunks `[b, max_len, input_dim]` with true lengths `lens`
     /// (validated by the caller: 1 <= len <= max_len <= max_seq_len).
     pub fn forward(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> Vec<f32> {
         let md = self.cfg.model_dim;

@@ -22,6 +22,7 @@ pub mod predictor;
 pub mod proj;
 pub mod schedule;
 pub mod vit;
+pub mod vq;
 
 use load::LoadedWeights;
 use cnn::Cnn;
@@ -130,8 +131,14 @@ impl Model {
         hl.predictor.rollout(z0, &conds, b, h, &hl.pred_proj, sv, scratch)
     }
 
+    /// Macro latents `[b, d_l]`: for a VQ encoder the chosen codes' rows.
     pub fn encode_macros(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> Vec<f32> {
-        self.high.as_ref().expect("high level present").macro_encoder.forward(chunks, lens, b, max_len)
+        self.encode_macro_codes(chunks, lens, b, max_len).latents
+    }
+
+    /// As `encode_macros`, with the chosen code per chunk for a VQ encoder (else no codes).
+    pub fn encode_macro_codes(&self, chunks: &[f32], lens: &[u32], b: usize, max_len: usize) -> vq::MacroOut {
+        self.high.as_ref().expect("high level present").macro_encoder.encode(chunks, lens, b, max_len)
     }
 }
 

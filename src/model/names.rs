@@ -90,6 +90,9 @@ pub fn expected_tensors(c: &ModelConfig) -> Vec<ParamSpec> {
             s.norm(&format!("{l}.norm2"), g.model_dim);
         }
         s.linear("latent_action_encoder.output_proj", g.latent_dim, g.model_dim, true);
+        if let Some(q) = &g.vq {
+            s.add("latent_action_encoder.codebook.weight".into(), &[q.codebook_size, q.code_dim]);
+        }
         s.linear("macro_to_condition", h.predictor.dim, g.latent_dim, true);
     }
     s.0

@@ -32,6 +32,13 @@ pub fn check(label: &str, name: &str, be: &mut dyn WorldModel, tol: f64) {
     let got = forward(be, &inp).unwrap();
     assert_eq!(got.tensors.keys().collect::<Vec<_>>(), exp.tensors.keys().collect::<Vec<_>>(), "{label} {name}: output set");
     for (k, e) in &exp.tensors {
+        if !e.is_float() {
+            // Integer outputs (a VQ encoder's chosen codes) match exactly.
+            let g = got.get(k).unwrap().to_i64(k).unwrap();
+            assert_eq!(g, e.to_i64(k).unwrap(), "{label} {name}/{k}");
+            eprintln!("{label} {name}/{k}: {} values equal", g.len());
+            continue;
+        }
         let (g, e) = (got.f32(k).unwrap(), e.to_f32(k).unwrap());
         assert_eq!(g.shape, e.shape, "{label} {name}/{k} shape");
         check_close(&format!("{label} {name}/{k}"), &g.data, &e.data, tol);

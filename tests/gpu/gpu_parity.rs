@@ -43,3 +43,16 @@ fn gpu_matches_pytorch_conv_encoder() {
     check("tiny-cnn", None);
     check("tiny-cnn", Some(2));
 }
+
+/// The VQ macro encoder's nearest-code kernel: the same codes as the float64 twin and their
+/// rows within the 1e-5 (the rows are copied, so only the chosen index could differ),
+/// in one chunk and in chunks of 2 (the kernel's output offsets).
+#[test]
+fn gpu_matches_pytorch_vq_macro_encoder() {
+    for max_chunk in [None, Some(2)] {
+        let Some(ctx) = gpu("gpu_parity tiny-vq") else { return };
+        let w = fixture_support::weights("tiny-vq");
+        let mut be = GpuBackend::with_context(ctx, &w, GpuOptions { max_chunk, ..Default::default() }).unwrap();
+        fixture_support::check("gpu", "tiny-vq", &mut be, 1e-5);
+    }
+}

@@ -9,3 +9,4 @@ mod precision;
 mod cpu_paths;
 mod memory_bounds;
 mod threads;
+mod vq;

@@ -53,3 +53,14 @@ fn conv_config_json_matches_the_twin() {
     let stored: serde_json::Value = serde_json::from_str(&file.metadata["config"]).unwrap();
     assert_eq!(w.config.to_json(), stored);
 }
+
+/// The VQ macro encoder (`tiny-vq`: 16 codes of d_l = 8): the chosen codes equal the float64
+/// twin's exactly and the quantized latents are those codes' rows; the issue asks <= 1e-5.
+#[test]
+fn vq_macro_encoder() {
+    check("tiny-vq", Savings::ALL);
+    let w = fixture_support::weights("tiny-vq");
+    let file = hilewm::weights::TensorFile::read(fixture_support::dir("tiny-vq").join("model.safetensors")).unwrap();
+    let stored: serde_json::Value = serde_json::from_str(&file.metadata["config"]).unwrap();
+    assert_eq!(w.config.to_json(), stored);
+}

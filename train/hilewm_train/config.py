@@ -93,6 +93,16 @@ class MacroEncoderConfig:
     mlp_dim: int
     max_seq_len: int
     dropout: float = 0.1
+    # A VQ codebook after output_proj (the paper's VQ macro-actions), None: continuous.
+    vq: "VqConfig | None" = None
+
+
+@dataclass
+class VqConfig:
+    """`latent_action_encoder.vq`: each latent is replaced by its nearest of `codebook_size`
+    codes, `code_dim` (= latent_dim) wide."""
+    codebook_size: int
+    code_dim: int
 
 
 @dataclass
@@ -201,6 +211,12 @@ class ModelConfig:
                 p.append(f"latent_action_encoder model_dim {m.model_dim} not divisible by {m.num_heads} heads")
             if h.pred_proj.input != d or h.pred_proj.output != d:
                 p.append("high_pred_proj must map D -> D")
+            if m.vq is not None:
+                if m.vq.codebook_size < 1:
+                    p.append("latent_action_encoder.vq.codebook_size must be >= 1")
+                if m.vq.code_dim != m.latent_dim:
+                    p.append(f"latent_action_encoder.vq.code_dim {m.vq.code_dim} != latent_dim {m.latent_dim} "
+                             "(the nearest code replaces the latent)")
         if p:
             raise ConfigError("; ".join(p))
 
@@ -253,6 +269,8 @@ class ModelConfig:
                                           "model_dim": g.model_dim, "num_layers": g.num_layers,
                                           "num_heads": g.num_heads, "mlp_dim": g.mlp_dim,
                                           "dropout": g.dropout, "max_seq_len": g.max_seq_len}
+            if g.vq is not None:
+                v["latent_action_encoder"]["vq"] = {"codebook_size": g.vq.codebook_size, "code_dim": g.vq.code_dim}
             v["macro_to_condition"] = {"in_features": g.latent_dim, "out_features": h.predictor.dim}
             v["high_history_size"] = h.history
         if self.action_stats is not None:
@@ -291,6 +309,9 @@ class ModelConfig:
             me = MacroEncoderConfig(g.int("input_dim"), g.int("latent_dim"), g.int("model_dim"),
                                     g.int("num_layers"), g.int("num_heads"), g.int("mlp_dim"),
                                     g.opt_int("max_seq_len", 15), g.opt_float("dropout", 0.1))
+            if g.has("vq"):
+                q = g.child("vq")
+                me.vq = VqConfig(q.int("codebook_size"), q.int("code_dim"))
             if root.has("macro_to_condition"):
                 inf = root.child("macro_to_condition").opt_int("in_features", me.latent_dim)
                 if inf != me.latent_dim:

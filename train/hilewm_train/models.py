@@ -104,10 +104,27 @@ class HiJEPA(_WorldModel):
         for name in self.HIGH_MODULES:
             yield from getattr(self, name).parameters()
 
+    @property
+    def is_vq(self) -> bool:
+        return self.config.high.macro_encoder.vq is not None
+
     def encode_macros(self, chunks: torch.Tensor, lens: torch.Tensor) -> torch.Tensor:
-        """chunks [B,L,A] right-padded, lens i64 [B] -> macro latents l [B,d_l]."""
+        """chunks [B,L,A] right-padded, lens i64 [B] -> macro latents l [B,d_l]: for a VQ
+        encoder the straight-through quantized latent (the code's row forward, the gradient
+        handed to the continuous latent backward)."""
+        return self.encode_macros_vq(chunks, lens)["macros"]
+
+    def encode_macros_vq(self, chunks: torch.Tensor, lens: torch.Tensor) -> dict:
+        """{"macros": what the high predictor reads, "z_e": the continuous latent, and for a
+        VQ encoder "z_q": the chosen codes' rows, "codes": their indices i64 [B]}."""
         mask = lengths_to_mask(lens, chunks.shape[1])
-        return self.latent_action_encoder(chunks, mask)
+        z_e = self.latent_action_encoder(chunks, mask)
+        if not self.is_vq:
+            return {"macros": z_e, "z_e": z_e}
+        codes, z_q = self.latent_action_encoder.quantize(z_e)
+        # Straight through, spelled so the value is the code's row bit for bit (z_e - sg(z_e)
+        # is exactly 0; z_e + sg(z_q - z_e) rounds) and only z_e receives the gradient.
+        return {"macros": z_q.detach() + (z_e - z_e.detach()), "z_e": z_e, "z_q": z_q, "codes": codes}
 
     def high_predict(self, emb: torch.Tensor, macros: torch.Tensor) -> torch.Tensor:
         """Teacher-forced: waypoint latents [B,T,D], macros [B,T,d_l] -> next waypoints [B,T,D]."""

@@ -329,6 +329,10 @@ class LatentActionEncoder(nn.Module):
         self.output_proj = nn.Linear(c.model_dim, c.latent_dim)
         nn.init.normal_(self.cls_token, std=0.02)
         nn.init.normal_(self.pos_embedding, std=0.02)
+        if c.vq is not None:
+            # `latent_action_encoder.codebook.weight` [K, d_l].
+            self.codebook = nn.Embedding(c.vq.codebook_size, c.vq.code_dim)
+            nn.init.uniform_(self.codebook.weight, -1.0 / c.vq.codebook_size, 1.0 / c.vq.codebook_size)
 
     def forward(self, chunks, mask=None):
         """chunks [B, L, input_dim]; mask [B, L] bool, True for valid tokens -> [B, latent_dim]."""
@@ -343,6 +347,15 @@ class LatentActionEncoder(nn.Module):
             pad = ~valid
         h = self.encoder(x, src_key_padding_mask=pad)
         return self.output_proj(h[:, 0])
+
+    def quantize(self, z: torch.Tensor):
+        """Continuous latents z [B, d_l] -> (codes i64 [B], their rows z_q [B, d_l]): the nearest
+        code by squared distance summed directly (not expanded), ties to the lower index
+        (torch.argmin), as both Rust backends compute it."""
+        cb = self.codebook.weight
+        dist = ((z[:, None, :] - cb[None, :, :]) ** 2).sum(-1)
+        codes = dist.argmin(-1)
+        return codes, cb[codes]
 
 
 def lengths_to_mask(lens: torch.Tensor, length: int) -> torch.Tensor:

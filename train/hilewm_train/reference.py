@@ -3,7 +3,8 @@
 Inputs (f32 unless said): `pixels` u8 [B,H,W,3] -> `emb` [B,D];
 `context` [E,D] + `actions` [E,N,h,A] -> `low_final` [E,N,D], with `goal` [E,D] also `low_cost` [E,N];
 `context` + `macros` [E,N,h,d_l] -> `high_subgoals` [E,N,h,D], with `goal` also `high_cost` [E,N];
-`chunks` [B,L,A] + `chunk_lens` i64 [B] -> `macro_latents` [B,d_l].
+`chunks` [B,L,A] + `chunk_lens` i64 [B] -> `macro_latents` [B,d_l] (+ for a VQ encoder
+`macro_codes` i64 [B], the chosen codes, whose rows `macro_latents` then are).
 """
 from __future__ import annotations
 
@@ -37,8 +38,11 @@ def forward_all(model, inputs: dict, dtype=None) -> dict:
             if "goal" in inputs:
                 out["high_cost"] = terminal_cost(sub[:, :, -1], f("goal"))
         if "chunks" in inputs and "chunk_lens" in inputs:
-            out["macro_latents"] = model.encode_macros(f("chunks"), inputs["chunk_lens"])
-    return {k: v.to(torch.float32).contiguous() for k, v in out.items()}
+            enc = model.encode_macros_vq(f("chunks"), inputs["chunk_lens"])
+            out["macro_latents"] = enc["macros"]
+            if "codes" in enc:
+                out["macro_codes"] = enc["codes"]
+    return {k: (v if k == "macro_codes" else v.to(torch.float32)).contiguous() for k, v in out.items()}
 
 
 def rel_err(a: torch.Tensor, ref: torch.Tensor) -> float:

@@ -87,5 +87,7 @@ def expected_tensors(c):
             norm(f"{l}.norm1", g.model_dim)
             norm(f"{l}.norm2", g.model_dim)
         linear("latent_action_encoder.output_proj", g.latent_dim, g.model_dim)
+        if g.vq is not None:
+            add("latent_action_encoder.codebook.weight", (g.vq.codebook_size, g.vq.code_dim))
         linear("macro_to_condition", h.predictor.dim, g.latent_dim)
     return out

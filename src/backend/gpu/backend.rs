@@ -7,9 +7,10 @@ use super::rollout::{self, Conditioner, Output, RolloutArena, RolloutIo};
 use super::weights::{GEncoder, GModel};
 use super::program::Program;
 use super::kernels::Elem;
+use super::vq;
 use super::GpuContext;
 use crate::backend::precision::Precision;
-use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Codebook, Frames, Latents, MacroCodes, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::load::LoadedWeights;
 use crate::model::schedule::{Savings, Schedule};
@@ -327,6 +328,26 @@ impl WorldModel for GpuBackend {
     }
 
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
+        let (latents, _) = self.run_macro_encoder(chunks, lens, shape)?;
+        Ok(latents)
+    }
+
+    fn macro_codebook(&self) -> Option<Codebook> {
+        self.model.high.as_ref().and_then(|h| h.macro_encoder.codebook.as_ref()).map(|(_, cb)| cb.clone())
+    }
+
+    /// The indices come from the device's nearest-code kernel, not from a host lookup.
+    fn encode_macro_codes(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<MacroCodes> {
+        match self.run_macro_encoder(chunks, lens, shape)? {
+            (latents, Some(codes)) => Ok(MacroCodes { latents, codes }),
+            (_, None) => Err(Error::input("this model's macro encoder has no VQ codebook")),
+        }
+    }
+}
+
+impl GpuBackend {
+    /// g on the device: latents `[B, d_l]` and, for a VQ encoder, the chosen codes.
+    fn run_macro_encoder(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<(Vec<f32>, Option<Vec<u32>>)> {
         check_chunks(&self.model.config, chunks, lens, shape)?;
         let g = &self.model.high.as_ref().ok_or_else(|| Error::input("this model has no macro encoder (load a Hi-LeWM file)"))?.macro_encoder;
         let dl = g.cfg.latent_dim;
@@ -340,10 +361,18 @@ impl WorldModel for GpuBackend {
         let keys: Vec<u32> = lens.iter().map(|l| l + 1).collect();
         let ib = lv.buffer(c, INPUT, "chunks", (chunks.len() * 4) as u64);
         let kb = lv.buffer(c, KEYS, "chunk keys", (keys.len() * 4) as u64);
-        let ob = lv.buffer(c, LATENTS, "macro latents", (shape.batch * dl * 4) as u64);
+        // A VQ encoder writes each chunk's code index after the latents.
+        let width = if g.codebook.is_some() { dl + 1 } else { dl };
+        let ob = lv.buffer(c, LATENTS, "macro latents", (shape.batch * width * 4) as u64);
         c.write(&ib, 0, bytemuck::cast_slice(chunks));
         c.write(&kb, 0, bytemuck::cast_slice(&keys));
         let prog = lv.program((shape.batch, shape.max_len), "macro encoder", |arena| encoders::build_macro(c, g, arena, &ib, &kb, &ob, shape.batch, shape.max_len))?;
-        c.run(&[prog], Some((&ob, (shape.batch * dl * 4) as u64)))
+        let out = c.run(&[prog], Some((&ob, (shape.batch * width * 4) as u64)))?;
+        Ok(if g.codebook.is_some() {
+            let (latents, codes) = vq::split(out, shape.batch, dl);
+            (latents, Some(codes))
+        } else {
+            (out, None)
+        })
     }
 }

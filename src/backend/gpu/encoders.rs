@@ -3,6 +3,7 @@
 use super::kernels::*;
 use super::program::{Program, ProgramBuilder};
 use super::weights::{GCnn, GLinear, GMacro, GProj, GVit};
+use super::vq::VqParams;
 use super::GpuContext;
 
 fn lin(pb: &mut ProgramBuilder, l: &GLinear, rows: usize, act: Act, res: Residual, x: &wgpu::Buffer, out: &wgpu::Buffer) {
@@ -169,7 +170,8 @@ pub fn build_cnn(ctx: &GpuContext, v: &GCnn, proj: &GProj, a: &EncoderArena, pix
     pb.finish()
 }
 
-/// Chunks `[count, max_len, A]` with key counts `keys[i] = len_i + 1` (CLS + tokens) -> `[count, d_l]`.
+/// Chunks `[count, max_len, A]` with key counts `keys[i] = len_i + 1` (CLS + tokens) -> `[count, d_l]`;
+/// for a VQ encoder the nearest codes' rows, followed by the `count` code indices (`super::vq`).
 #[allow(clippy::too_many_arguments)]
 pub fn build_macro(ctx: &GpuContext, g: &GMacro, a: &EncoderArena, chunks: &wgpu::Buffer, keys: &wgpu::Buffer, out: &wgpu::Buffer, count: usize, max_len: usize) -> Program {
     let c = &g.cfg;
@@ -205,7 +207,10 @@ pub fn build_macro(ctx: &GpuContext, g: &GMacro, a: &EncoderArena, chunks: &wgpu
         let mut op = GemmParams::new(b, dl, md).with_flags(g.output.b.is_some(), Act::None, Residual::None);
         op.xmap = RowMap::affine(t, 0);
         pb.gemm(op, &a.x, &g.output.w, g.output.b.as_ref(), None, &a.outc);
-        pb.copy(&a.outc, 0, out, (i0 * dl * 4) as u64, (b * dl * 4) as u64);
+        match (&g.codebook, &c.vq) {
+            (Some((cb, _)), Some(q)) => pb.vq(VqParams::new(b, q.codebook_size, dl, i0, count), &a.outc, cb, out),
+            _ => pb.copy(&a.outc, 0, out, (i0 * dl * 4) as u64, (b * dl * 4) as u64),
+        }
         i0 += b;
     }
     pb.finish()

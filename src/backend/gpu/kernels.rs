@@ -39,6 +39,8 @@ pub enum Kernel {
     Cost,
     Patch,
     ConvCols,
+    /// Nearest codebook row per latent (the VQ macro encoder, `super::vq`).
+    Vq,
 }
 
 impl Kernel {
@@ -57,6 +59,7 @@ impl Kernel {
             (Kernel::Cost, _) => "cost",
             (Kernel::Patch, _) => "patch_embed",
             (Kernel::ConvCols, _) => "conv_cols",
+            (Kernel::Vq, _) => "vq",
         }
     }
 
@@ -87,6 +90,7 @@ impl Kernel {
             Kernel::Cost => include_str!("../../../shaders/cost.wgsl").to_string(),
             Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
             Kernel::ConvCols => include_str!("../../../shaders/conv_cols.wgsl").to_string(),
+            Kernel::Vq => include_str!("../../../shaders/vq.wgsl").to_string(),
         };
         let mut src = format!("{COMMON}\n{body}");
         for (alias, elem) in self.aliases() {

@@ -10,6 +10,7 @@ pub mod profile;
 pub mod program;
 pub mod rollout;
 pub mod submit;
+pub mod vq;
 pub mod weights;
 
 pub use backend::{GpuBackend, GpuOptions};

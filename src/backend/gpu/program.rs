@@ -99,7 +99,7 @@ impl<'a> ProgramBuilder<'a> {
         self
     }
 
-    fn push<P: Pod>(&mut self, kernel: Kernel, params: &P, buffers: Vec<wgpu::Buffer>, groups: [u32; 3]) {
+    pub(super) fn push<P: Pod>(&mut self, kernel: Kernel, params: &P, buffers: Vec<wgpu::Buffer>, groups: [u32; 3]) {
         let off = self.params.len().div_ceil(self.align) * self.align;
         self.params.resize(off, 0);
         self.params.extend_from_slice(bytemuck::bytes_of(params));

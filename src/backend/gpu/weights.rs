@@ -13,6 +13,7 @@ use crate::model::params::Params;
 use crate::model::predictor::Predictor;
 use crate::model::proj::ProjMlp;
 use crate::model::vit::Vit;
+use crate::model::vq::Codebook;
 use crate::tensor::Tensor;
 use std::cell::Cell;
 use std::collections::HashMap;
@@ -174,6 +175,9 @@ pub struct GMacro {
     pub pos: wgpu::Buffer,
     pub layers: Vec<GMacroLayer>,
     pub output: GLinear,
+    /// A VQ encoder's codebook `[K, d_l]`: always f32 on the device (the chosen rows are handed
+    /// on as they are), and on the host for the planners that search over codes.
+    pub codebook: Option<(wgpu::Buffer, Codebook)>,
 }
 
 pub struct GHigh {
@@ -279,5 +283,6 @@ fn upload_macro(u: &Upload, g: &MacroEncoder) -> GMacro {
         pos: u.f32s("pos", &g.pos),
         layers,
         output: GLinear::up(u, &g.output),
+        codebook: g.codebook.as_ref().map(|cb| (u.f32s("codebook", &cb.codes), cb.clone())),
     }
 }

@@ -1,5 +1,5 @@
 //! The on-disk form: the upstream hydra model tree as JSON, plus hilewm's optional keys.
-use super::{ActionStats, CnnConfig, EmbedderConfig, EncoderConfig, HighConfig, Layout, MacroEncoderConfig, ModelConfig, PredictorConfig, ProjConfig, VitConfig};
+use super::{ActionStats, CnnConfig, EmbedderConfig, EncoderConfig, HighConfig, Layout, MacroEncoderConfig, ModelConfig, PredictorConfig, ProjConfig, VitConfig, VqConfig};
 use crate::{Error, Result};
 use serde_json::{json, Value};
 
@@ -39,12 +39,13 @@ impl ModelConfig {
                 m.insert("high_predictor".into(), pred(&h.predictor));
                 m.insert("high_pred_proj".into(), proj(&h.pred_proj));
                 let g = &h.macro_encoder;
-                m.insert(
-                    "latent_action_encoder".into(),
-                    json!({"input_dim": g.input_dim, "latent_dim": g.latent_dim, "model_dim": g.model_dim,
+                let mut enc = json!({"input_dim": g.input_dim, "latent_dim": g.latent_dim, "model_dim": g.model_dim,
                            "num_layers": g.num_layers, "num_heads": g.num_heads, "mlp_dim": g.mlp_dim,
-                           "dropout": 0.1, "max_seq_len": g.max_seq_len}),
-                );
+                           "dropout": 0.1, "max_seq_len": g.max_seq_len});
+                if let Some(q) = &g.vq {
+                    enc["vq"] = json!({"codebook_size": q.codebook_size, "code_dim": q.code_dim});
+                }
+                m.insert("latent_action_encoder".into(), enc);
                 m.insert("macro_to_condition".into(), json!({"in_features": g.latent_dim, "out_features": h.predictor.dim}));
                 m.insert("high_history_size".into(), json!(h.history));
             }
@@ -92,6 +93,12 @@ impl ModelConfig {
                 num_heads: g.usize("num_heads")?,
                 mlp_dim: g.usize("mlp_dim")?,
                 max_seq_len: g.usize_or("max_seq_len", 15)?,
+                vq: if g.has("vq") {
+                    let q = g.child("vq")?;
+                    Some(VqConfig { codebook_size: q.usize("codebook_size")?, code_dim: q.usize("code_dim")? })
+                } else {
+                    None
+                },
             };
             if let Ok(m2c) = root.child("macro_to_condition") {
                 let inf = m2c.usize_or("in_features", macro_encoder.latent_dim)?;

@@ -155,6 +155,18 @@ pub struct MacroEncoderConfig {
     pub num_heads: usize,
     pub mlp_dim: usize,
     pub max_seq_len: usize,
+    /// A VQ codebook after the output projection (the paper's VQ macro-actions); `None` for
+    /// the continuous encoder.
+    pub vq: Option<VqConfig>,
+}
+
+/// The codebook of a VQ macro encoder (`latent_action_encoder.vq` in the JSON): each latent
+/// is replaced by its nearest of `codebook_size` codes, `code_dim` wide (= `latent_dim`,
+/// since the code stands where the latent stood).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VqConfig {
+    pub codebook_size: usize,
+    pub code_dim: usize,
 }
 
 #[derive(Clone, Debug, PartialEq)]

@@ -35,6 +35,7 @@ impl ModelConfig {
                 num_heads: 4,
                 mlp_dim: 768,
                 max_seq_len: 15,
+                vq: None,
             },
             history: 4,
         });
@@ -65,6 +66,7 @@ impl ModelConfig {
                     num_heads: 2,
                     mlp_dim: 64,
                     max_seq_len: 15,
+                    vq: None,
                 },
                 history: 4,
             }),

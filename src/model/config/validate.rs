@@ -92,6 +92,10 @@ impl ModelConfig {
             for (n, x) in [("input_dim", m.input_dim), ("latent_dim", m.latent_dim), ("model_dim", m.model_dim), ("num_layers", m.num_layers), ("num_heads", m.num_heads), ("mlp_dim", m.mlp_dim), ("max_seq_len", m.max_seq_len)] {
                 v.push((format!("latent_action_encoder.{n}"), x));
             }
+            if let Some(q) = &m.vq {
+                v.push(("latent_action_encoder.vq.codebook_size".into(), q.codebook_size));
+                v.push(("latent_action_encoder.vq.code_dim".into(), q.code_dim));
+            }
             v.push(("high_history_size".into(), h.history));
         }
         v
@@ -179,6 +183,17 @@ impl ModelConfig {
             }
             if h.pred_proj.input != d || h.pred_proj.output != d {
                 p.push("high_pred_proj must map D -> D".into());
+            }
+            if let Some(q) = &m.vq {
+                if q.codebook_size == 0 {
+                    p.push("latent_action_encoder.vq.codebook_size must be >= 1".into());
+                }
+                if q.code_dim != m.latent_dim {
+                    p.push(format!(
+                        "latent_action_encoder.vq.code_dim {} != latent_dim {} (the nearest code replaces the latent)",
+                        q.code_dim, m.latent_dim
+                    ));
+                }
             }
         }
         if p.is_empty() {

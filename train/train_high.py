@@ -13,6 +13,13 @@ grad clip 1.0, 1 % warmup then cosine.
     python train/train_high.py --lewm RUN/lewm.safetensors --data DATA --run /work/runs/high --steps 500
     python train/train_high.py --run /work/runs/high --resume
 Writes RUN/ckpt.pt, RUN/log.jsonl, RUN/latents.pt and RUN/hilewm.safetensors (the whole HiJEPA).
+
+The paper's representation variants (its appendix): the reference (`random_sorted`, d_l 32),
+fixed stride (`--waypoints fixed_stride`: N = 4, every 5 tokens), the same with
+`--macro-dim 8`, and VQ macro-actions (`--codebook-size 16` or `128`: g's latent is replaced by
+its nearest code, straight through, and the loss adds an action-chunk reconstruction term
+through a training-only decoder, a codebook term and `--vq-beta` times a commitment term;
+held-out evaluations then report codebook perplexity and dead codes).
 """
 from __future__ import annotations
 
@@ -29,16 +36,48 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from hilewm_train.config import HighConfig, MacroEncoderConfig  # noqa: E402
+from hilewm_train.config import HighConfig, MacroEncoderConfig, VqConfig  # noqa: E402
 from hilewm_train.data import PushTData, normalize_actions  # noqa: E402
 from hilewm_train.export import load_model, save_model  # noqa: E402
-from hilewm_train.losses import fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
+from hilewm_train.losses import chunks_between, fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
+from hilewm_train.vq import ChunkDecoder, code_usage, vq_high_loss  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
                                    recalibrate_bn, restore_schedule, select_device, warmup_cosine)
 
 CLIP_FRAMES = 18  # history 3 + max span 15
+
+# The paper's representation sweep (its appendix table): waypoint sampling, d_l, codebook size.
+VARIANTS = {
+    "reference": {"waypoints": "random_sorted", "macro_dim": 32, "codebook_size": 0},
+    "stride": {"waypoints": "fixed_stride", "macro_dim": 32, "codebook_size": 0},
+    "stride-d8": {"waypoints": "fixed_stride", "macro_dim": 8, "codebook_size": 0},
+    "vq16": {"waypoints": "random_sorted", "macro_dim": 32, "codebook_size": 16},
+    "vq128": {"waypoints": "random_sorted", "macro_dim": 32, "codebook_size": 128},
+}
+
+
+def apply_variant(a, argv=None):
+    """Sets the fields a `--variant` names; one also given explicitly with another value is
+    a conflict, not silently overridden."""
+    if not getattr(a, "variant", None):
+        return a
+    fields = VARIANTS[a.variant]
+    q = parser()
+    q.set_defaults(**{k: None for k in fields})  # to tell explicit flags from defaults
+    given = vars(q.parse_args(sys.argv[1:] if argv is None else argv))
+    for k, v in fields.items():
+        if given[k] is not None and given[k] != v:
+            raise SystemExit(f"--variant {a.variant} sets --{k.replace('_', '-')} {v}, but {given[k]} was given")
+        setattr(a, k, v)
+    return a
+    for k, v in VARIANTS[a.variant].items():
+        now, default = getattr(a, k), p.get_default(k)
+        if now != default and now != v:
+            raise SystemExit(f"--variant {a.variant} sets --{k.replace('_', '-')} {v}, but {now} was given")
+        setattr(a, k, v)
+    return a
 
 
 def parser() -> argparse.ArgumentParser:
@@ -60,6 +99,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--high-dim-head", type=int, default=64)
     p.add_argument("--high-mlp", type=int, default=2048)
     p.add_argument("--macro-dim", type=int, default=32)
+    p.add_argument("--codebook-size", type=int, default=0,
+                   help="VQ macro-actions: a codebook of this many codes after g (0: continuous latents)")
+    p.add_argument("--vq-beta", type=float, default=0.25, help="weight of the VQ commitment term")
+    p.add_argument("--vq-rec-weight", type=float, default=1.0,
+                   help="weight of the action-chunk reconstruction term (a decoder used only in training)")
+    p.add_argument("--vq-code-weight", type=float, default=1.0, help="weight of the VQ codebook term")
+    p.add_argument("--variant", choices=sorted(VARIANTS),
+                   help="one of the paper's representation variants: sets --waypoints, --macro-dim and "
+                        "--codebook-size (an explicit different value is an error)")
     p.add_argument("--dropout", type=float, default=0.1)
     p.add_argument("--phases", type=int, nargs="+", default=[0, 1, 2, 3, 4],
                    help="clip starts (row mod 5) to use; fewer phases = fewer frames to encode")
@@ -77,7 +125,8 @@ def hilewm_config(lewm_cfg, a):
         predictor=replace(c.predictor, num_frames=4, depth=a.high_depth, heads=a.high_heads,
                           dim_head=a.high_dim_head, mlp_dim=a.high_mlp, dropout=a.dropout),
         pred_proj=replace(c.pred_proj),
-        macro_encoder=MacroEncoderConfig(c.block_dim, a.macro_dim, c.latent_dim, 2, 4, 768, 15, dropout=a.dropout),
+        macro_encoder=MacroEncoderConfig(c.block_dim, a.macro_dim, c.latent_dim, 2, 4, 768, 15, dropout=a.dropout,
+                                         vq=VqConfig(a.codebook_size, a.macro_dim) if getattr(a, "codebook_size", 0) else None),
         history=4,
     )
     c.validate()
@@ -179,6 +228,7 @@ def heldout_error(model, held_s: LatentClips, eval_idx, tau_for, batch: int, dev
     set_train(model, False)
     g = torch.Generator().manual_seed(4321)
     tot = {"val_loss": 0.0, "val_copy": 0.0}
+    codes = []
     for i in range(0, len(eval_idx), batch):
         idx = eval_idx[i:i + batch]
         z, act = held_s.batch(idx)
@@ -188,9 +238,33 @@ def heldout_error(model, held_s: LatentClips, eval_idx, tau_for, batch: int, dev
         tot["val_loss"] += high_loss(model, z, act, tau).item() * w
         zw = torch.gather(z, 1, tau[..., None].expand(-1, -1, z.shape[-1]))
         tot["val_copy"] += torch.mean((zw[:, :-1] - zw[:, 1:]) ** 2).item() * w
+        if model.is_vq:
+            codes.append(chosen_codes(model, act, tau))
     set_train(model, True)
+    if codes:
+        tot.update(code_usage(torch.cat(codes), model.config.high.macro_encoder.vq.codebook_size))
     tot["val_loss_over_copy"] = tot["val_loss"] / max(tot["val_copy"], 1e-12)
     return tot
+
+
+def chosen_codes(model, act, tau) -> torch.Tensor:
+    """The code each chunk between consecutive waypoints picks (a VQ encoder), flattened."""
+    chunks, lens = chunks_between(act, tau, model.latent_action_encoder.config.max_seq_len)
+    return model.encode_macros_vq(chunks.flatten(0, 1), lens.flatten())["codes"]
+
+
+def make_loss(model, a, device):
+    """The training objective and the modules it trains beyond the high level: for a VQ
+    encoder the chunk decoder of the reconstruction term (kept in the checkpoint only)."""
+    if not model.is_vq:
+        return (lambda z, act, tau: high_loss(model, z, act, tau)), {}
+    g = model.latent_action_encoder.config
+    decoder = ChunkDecoder(g.latent_dim, g.max_seq_len, g.input_dim).to(device)
+
+    def loss(z, act, tau):
+        return vq_high_loss(model, decoder, z, act, tau, beta=a.vq_beta, rec_weight=a.vq_rec_weight,
+                            code_weight=a.vq_code_weight)["loss"]
+    return loss, {"decoder": decoder}
 
 
 def precompute(model, data, episodes, phases, skip, device, log):
@@ -212,7 +286,7 @@ def precompute(model, data, episodes, phases, skip, device, log):
 
 
 def main(argv=None):
-    a = parser().parse_args(argv)
+    a = apply_variant(parser().parse_args(argv), argv)
     run = Path(a.run)
     ckpt_path = run / "ckpt.pt"
     a, state = resume_args(a, parser, run, ckpt_path)
@@ -249,13 +323,16 @@ def main(argv=None):
     train_s, held_s = clip_sets(lat, data, train_eps + held_eps, cfg.action_stats, a.phases, skip)
     eval_idx = eval_indices(held_s, a.seed, a.eval_clips)
 
-    params = list(model.high_parameters())
+    loss_fn, extra = make_loss(model, a, device)
+    params = list(model.high_parameters()) + [p for m in extra.values() for p in m.parameters()]
     opt = torch.optim.AdamW(params, lr=a.lr, weight_decay=a.wd)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, warmup_cosine(a.steps, a.warmup))
     step, wall = 0, 0.0
     if state is not None:
         for name in HiJEPA.HIGH_MODULES:
             getattr(model, name).load_state_dict(state["high"][name])
+        for name, m in extra.items():
+            m.load_state_dict(state["extra"][name])
         step, wall = restore_schedule(state, opt, sched, run, log, steps=a.steps, rescheduled=a.reschedule_steps is not None)
     else:
         log.write(step=0, event="start", trainable=sum(p.numel() for p in params), train_clips=len(train_s),
@@ -272,6 +349,7 @@ def main(argv=None):
 
     def save_ckpt():
         atomic_torch_save({"high": {n: getattr(model, n).state_dict() for n in HiJEPA.HIGH_MODULES},
+                           "extra": {n: m.state_dict() for n, m in extra.items()},
                            "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step,
                            "args": vars(a), "wall_s": wall}, ckpt_path)
 
@@ -292,7 +370,7 @@ def main(argv=None):
         z, act = train_s.batch(rng.integers(0, len(train_s), a.batch))
         torch.manual_seed(seed)
         tau = tau_for(a.batch, torch.Generator().manual_seed(seed + 1))
-        loss = high_loss(model, z.to(device), act.to(device), tau.to(device))
+        loss = loss_fn(z.to(device), act.to(device), tau.to(device))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         gnorm = torch.nn.utils.clip_grad_norm_(params, a.clip)

@@ -69,6 +69,7 @@ fn candidates(s: &SolverConfig) -> f64 {
         SolverConfig::Gaussian(c) => c.samples * c.iterations,
         SolverConfig::Empirical(e) => e.samples * e.iterations,
         SolverConfig::Mppi(m) => m.samples * m.iterations,
+        SolverConfig::Discrete(d) => d.samples * d.iterations,
         SolverConfig::Icem(c) => (0..c.iterations).map(|i| c.population(i) + if i > 0 { c.kept() } else { 0 }).sum(),
     };
     n as f64

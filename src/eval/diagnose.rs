@@ -163,6 +163,7 @@ pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, bank: &Dataset, s
             HighSolver::Empirical(_) => "empirical".into(),
             HighSolver::Icem(_) => "icem".into(),
             HighSolver::Mppi(_) => "mppi".into(),
+            HighSolver::Discrete(_) => "discrete".into(),
         },
         teacher_forced,
         open_loop_true,

@@ -11,7 +11,7 @@
 use super::cell::CellConfig;
 use crate::backend::{CandShape, WorldModel};
 use crate::model::config::ModelConfig;
-use crate::plan::config::{HighConfig, HighSolver};
+use crate::plan::config::{CodeSource, HighConfig, HighSolver};
 use crate::Result;
 pub use crate::memory::{available_bytes, check_needs, human, Need};
 
@@ -40,14 +40,20 @@ pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
     let mc: &ModelConfig = wm.config();
     let dl = mc.high.as_ref().map_or(0, |h| h.macro_encoder.latent_dim);
     let h = high.horizon;
+    let bank_bytes = |size: usize, chunk_len: usize| {
+        let span = mul(&[h, chunk_len, mc.frameskip, mc.action_dim]);
+        4 * (mul(&[size, h, dl]).saturating_add((size as u128).saturating_mul(span)))
+    };
     let (n, bank, field) = match &high.solver {
         HighSolver::Gaussian(c) => (c.samples, 0, "high.solver.samples"),
         HighSolver::Icem(c) => (c.samples, 0, "high.solver.samples"),
         HighSolver::Mppi(c) => (c.samples, 0, "high.solver.samples"),
-        HighSolver::Empirical(c) => {
-            let span = mul(&[h, c.chunk_len, mc.frameskip, mc.action_dim]);
-            (c.samples, 4 * (mul(&[c.bank_size, h, dl]).saturating_add((c.bank_size as u128).saturating_mul(span))), "high.solver.samples")
-        }
+        HighSolver::Empirical(c) => (c.samples, bank_bytes(c.bank_size, c.chunk_len), "high.solver.samples"),
+        // Candidates are codebook rows; the bank source also holds its bank, as empirical CEM does.
+        HighSolver::Discrete(c) => match c.source {
+            CodeSource::Bank => (c.samples, bank_bytes(c.bank_size, c.chunk_len), "high.solver.samples"),
+            CodeSource::Codebook => (c.samples, 0, "high.solver.samples"),
+        },
     };
     let copies = if matches!(high.solver, HighSolver::Empirical(_)) { 2 } else { 1 };
     let cem = 4 * (copies * mul(&[envs, n, h, dl]) + mul(&[envs, n]) + 3 * mul(&[envs, h, dl]));

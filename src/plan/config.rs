@@ -1,6 +1,7 @@
 //! Planner configs: plain serde structs (TOML / JSON) with validation that names the bad field.
 //! Model-independent checks live here; checks against a model (widths, the macro encoder's
 //! maximum chunk length, a bank's span) happen when a policy is built.
+pub use super::discrete::{CodeSource, DiscreteConfig};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -351,6 +352,8 @@ pub enum SolverConfig {
     Empirical(EmpiricalConfig),
     Icem(IcemConfig),
     Mppi(MppiConfig),
+    /// CEM over a VQ codebook's codes (`super::discrete`).
+    Discrete(DiscreteConfig),
 }
 
 impl SolverConfig {
@@ -360,6 +363,7 @@ impl SolverConfig {
             SolverConfig::Empirical(c) => c.validate(what),
             SolverConfig::Icem(c) => c.validate(what),
             SolverConfig::Mppi(c) => c.validate(what),
+            SolverConfig::Discrete(c) => c.validate(what),
         }
     }
 }
@@ -436,6 +440,8 @@ pub enum HighSolver {
     Empirical(EmpiricalConfig),
     Icem(IcemConfig),
     Mppi(MppiConfig),
+    /// A VQ model's codes (`super::discrete`).
+    Discrete(DiscreteConfig),
 }
 
 impl HighSolver {
@@ -445,6 +451,7 @@ impl HighSolver {
             HighSolver::Empirical(c) => SolverConfig::Empirical(c.clone()),
             HighSolver::Icem(c) => SolverConfig::Icem(c.clone()),
             HighSolver::Mppi(c) => SolverConfig::Mppi(c.clone()),
+            HighSolver::Discrete(c) => SolverConfig::Discrete(c.clone()),
         }
     }
 }

@@ -13,6 +13,7 @@
 //!   `min_std` (Gaussian CEM), `follow_new_subgoal` (online Hi-LeWM), `warm_shift`.
 pub mod cem;
 pub mod config;
+pub mod discrete;
 pub mod empirical;
 pub mod icem;
 pub mod mppi;

@@ -21,6 +21,9 @@ pub fn build(cfg: &SolverConfig, bank: Option<Arc<MacroBank>>) -> Result<Box<dyn
         }
         SolverConfig::Icem(c) => Box::new(Icem::new(c.clone())),
         SolverConfig::Mppi(c) => Box::new(Mppi::new(c.clone())),
+        SolverConfig::Discrete(_) => {
+            return Err(Error::input("the discrete solver plans over a VQ model's codebook: it is a high-level solver, built by the high level from its model"))
+        }
     })
 }
 

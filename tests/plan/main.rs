@@ -9,3 +9,4 @@ mod plan_eval;
 mod plan_eval_e2e;
 mod plan_policy;
 mod plan_protocol;
+mod plan_discrete;

@@ -1,8 +1,9 @@
 //! The high level of Hi-LeWM: a solve over h_h macro latents toward the goal (Gaussian CEM,
-//! iCEM, MPPI or empirical-macro CEM) and the p_hi rollout of a plan into waypoint targets.
+//! iCEM, MPPI, empirical-macro CEM, or CEM over a VQ model's codes) and the p_hi rollout of a plan into waypoint targets.
 use crate::backend::{CandShape, Latents, WorldModel};
 use crate::plan::cem::PlanShape;
 use crate::plan::config::{HighConfig, HighSolver};
+use crate::plan::discrete;
 use crate::plan::empirical::MacroBank;
 use crate::plan::rng::{streams, Purpose};
 use crate::plan::select::build;
@@ -42,7 +43,10 @@ impl HighLevel {
                 return Err(Error::config(format!("chunk_len {} exceeds the macro encoder's max_seq_len {}", e.chunk_len, high.macro_encoder.max_seq_len)));
             }
         }
-        let solver = build(&cfg.solver.solver_config(), bank)?;
+        let solver = match &cfg.solver {
+            HighSolver::Discrete(d) => discrete::build(d, wm.macro_codebook(), bank)?,
+            _ => build(&cfg.solver.solver_config(), bank)?,
+        };
         Ok(HighLevel { cfg, seed, macro_dim, solver, rngs: Vec::new(), solves: 0, rollout_steps: 0 })
     }
 

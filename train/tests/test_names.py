@@ -3,11 +3,11 @@ import pytest
 import torch
 
 import hilewm_train as h
-from make_fixtures import tiny_cnn_config, tiny_lewm_config
+from make_fixtures import tiny_cnn_config, tiny_lewm_config, tiny_vq_config
 from rust_names import expected_tensors
 
 CONFIGS = {"lewm-pusht": h.lewm_pusht, "hilewm-pusht": h.hilewm_pusht, "tiny": h.tiny,
-           "tiny-lewm": tiny_lewm_config, "tiny-cnn": tiny_cnn_config}
+           "tiny-lewm": tiny_lewm_config, "tiny-cnn": tiny_cnn_config, "tiny-vq": tiny_vq_config}
 
 
 def _state(model):

@@ -1,5 +1,6 @@
 //! The high level of Hi-LeWM: a solve over h_h macro latents toward the goal (Gaussian CEM,
-//! iCEM, MPPI, empirical-macro CEM, or CEM over a VQ model's codes) and the p_hi rollout of a plan into waypoint targets.
+//! iCEM, MPPI, empirical-macro CEM, or CEM over a VQ model's codes) and the p_hi rollout of a
+//! plan into waypoint targets.
 use crate::backend::{CandShape, Latents, WorldModel};
 use crate::plan::cem::PlanShape;
 use crate::plan::config::{HighConfig, HighSolver};

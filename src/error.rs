@@ -25,6 +25,10 @@ pub enum Error {
     Data { path: String, detail: String },
     #[error("GPU: {0}")]
     Gpu(String),
+    /// `source` while handling `what` (a request field such as `--out`, a file): shown as
+    /// `what`, with `source` as its cause, so a front prints both.
+    #[error("{what}")]
+    Context { what: String, source: Box<Error> },
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -38,5 +42,16 @@ impl Error {
     }
     pub fn config(msg: impl Into<String>) -> Self {
         Error::Config(msg.into())
+    }
+}
+
+/// `.within(what)` on a library result: its error becomes the cause of [`Error::Context`].
+pub trait Within<T> {
+    fn within(self, what: impl Into<String>) -> Result<T>;
+}
+
+impl<T> Within<T> for Result<T> {
+    fn within(self, what: impl Into<String>) -> Result<T> {
+        self.map_err(|source| Error::Context { what: what.into(), source: Box::new(source) })
     }
 }

@@ -13,4 +13,4 @@ pub mod env;
 pub mod data;
 pub mod eval;
 
-pub use error::{Error, Result};
+pub use error::{Error, Result, Within};

@@ -360,3 +360,21 @@ mod tests {
         assert_eq!(names(&d), vec!["model.safetensors"]);
     }
 }
+
+/// Refuses an output whose name does not end in `.ext` (`what` writes that format only).
+pub fn require_extension(out: &Path, ext: &str, what: &str) -> Result<()> {
+    if !out.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
+        return Err(Error::input(format!("--out {}: {what} writes {} only; give a .{ext} file name", out.display(), ext.to_uppercase())));
+    }
+    Ok(())
+}
+
+/// Writes an RGB picture (`w` x `h`, 3 bytes a pixel) as a PNG, atomically.
+pub fn write_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> Result<()> {
+    use image::ImageEncoder;
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
+        .map_err(|e| Error::Format { path: path.display().to_string(), detail: format!("encoding a PNG: {e}") })?;
+    write_atomic(path, &bytes)
+}

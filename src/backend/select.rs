@@ -40,6 +40,39 @@ pub fn open(choice: Choice, weights: &LoadedWeights, threads: usize, gpu: GpuOpt
     }
 }
 
+/// How to open a model: which backend, its CPU threads (0 = all cores) and its precision. What
+/// every job that runs a model takes (`eval`, `sweep`, `report --video`, `diagnose`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Engine {
+    pub choice: Choice,
+    pub threads: usize,
+    pub precision: super::Precision,
+}
+
+impl Default for Engine {
+    fn default() -> Self {
+        Engine { choice: Choice::Cpu, threads: 0, precision: super::Precision::F32 }
+    }
+}
+
+impl Engine {
+    /// The thread count made usable (0 = all cores; more than the cores is capped), with the
+    /// note to show when it was capped.
+    pub fn threads(&self) -> (usize, Option<String>) {
+        super::cpu::usable_threads(self.threads)
+    }
+
+    /// Opens `weights` on this engine; `note` receives what the user should read (a capped
+    /// thread count, `auto`'s fallback to the CPU).
+    pub fn open(&self, weights: &LoadedWeights, note: &mut dyn FnMut(String)) -> Result<Box<dyn WorldModel>> {
+        let (threads, capped) = self.threads();
+        capped.into_iter().for_each(&mut *note);
+        let o = open(self.choice, weights, threads, GpuOptions { precision: self.precision, ..Default::default() })?;
+        o.note.into_iter().for_each(note);
+        Ok(o.backend)
+    }
+}
+
 #[cfg(feature = "gpu")]
 fn gpu_backend(weights: &LoadedWeights, gpu: &GpuOptions) -> Result<Box<dyn WorldModel>> {
     Ok(Box::new(GpuBackend::new(weights, gpu.clone())?))

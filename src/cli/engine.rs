@@ -3,6 +3,7 @@ use anyhow::{bail, Context, Result};
 use hilewm::outfile::check_output;
 use clap::{Args, Subcommand, ValueEnum};
 use hilewm::backend::forward::forward;
+use hilewm::backend::select::{Choice, Engine};
 use hilewm::backend::Precision;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
@@ -42,13 +43,19 @@ pub fn parse_precision(s: &str) -> std::result::Result<Precision, String> {
 }
 
 impl EngineArgs {
-    pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
-        self.backend.open(w, self.threads(), self.precision)
+    /// The library's description of these flags.
+    pub fn engine(self) -> Engine {
+        let choice = match self.backend {
+            BackendKind::Cpu => Choice::Cpu,
+            BackendKind::Gpu => Choice::Gpu,
+            BackendKind::Auto => Choice::Auto,
+        };
+        Engine { choice, threads: self.threads, precision: self.precision }
     }
 
-    /// `--threads` made usable (0 = all cores; more than the cores is capped, saying so).
-    pub fn threads(self) -> usize {
-        cpu_threads(self.threads)
+    /// Opens `w`, printing the engine's notes (a capped thread count, `auto`'s fallback).
+    pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
+        Ok(self.engine().open(w, &mut |n| eprintln!("{n}"))?)
     }
 }
 
@@ -59,23 +66,6 @@ pub fn cpu_threads(requested: usize) -> usize {
         eprintln!("{n}");
     }
     t
-}
-
-impl BackendKind {
-    /// Opens the backend at `precision`; `auto`'s fallback note is printed.
-    pub fn open(self, w: &LoadedWeights, threads: usize, precision: Precision) -> Result<Box<dyn hilewm::backend::WorldModel>> {
-        use hilewm::backend::select::{open, Choice};
-        let c = match self {
-            BackendKind::Cpu => Choice::Cpu,
-            BackendKind::Gpu => Choice::Gpu,
-            BackendKind::Auto => Choice::Auto,
-        };
-        let o = open(c, w, threads, hilewm::backend::GpuOptions { precision, ..Default::default() })?;
-        if let Some(n) = o.note {
-            eprintln!("{n}");
-        }
-        Ok(o.backend)
-    }
 }
 
 #[derive(Subcommand)]

@@ -6,8 +6,7 @@ use anyhow::{bail, Context};
 use hilewm::data::{self, CollectOptions};
 use hilewm::env::pusht::expert::{expert_episode, offset_stats, ExpertConfig};
 use hilewm::env::pusht::{PushT, Renderer, State};
-use hilewm::outfile::check_output;
-use image::ImageEncoder;
+use hilewm::outfile::{check_output, require_extension, write_png as save_png};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 #[derive(clap::Subcommand)]
@@ -127,21 +126,6 @@ fn read_actions(path: &Path) -> anyhow::Result<Vec<[f32; 2]>> {
 
 /// Refuses an output whose extension is not `ext` (the one format the writer produces),
 /// before anything is computed or written.
-pub(super) fn require_extension(out: &Path, ext: &str, what: &str) -> anyhow::Result<()> {
-    if !out.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
-        bail!("--out {}: {what} writes {} only; give a .{ext} file name", out.display(), ext.to_uppercase());
-    }
-    Ok(())
-}
-
-pub(super) fn save_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> anyhow::Result<()> {
-    let mut bytes = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut bytes)
-        .write_image(rgb, w as u32, h as u32, image::ExtendedColorType::Rgb8)
-        .with_context(|| format!("encoding {}", path.display()))?;
-    Ok(data::write_atomic(path, &bytes)?)
-}
-
 pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
     match cmd {
         EnvCmd::Sim { state, actions, out, frames } => {

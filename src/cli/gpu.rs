@@ -3,10 +3,8 @@
 use anyhow::{bail, Result};
 use clap::{Subcommand, ValueEnum};
 use hilewm::backend::gpu::device::{choose, forced_adapter, gl_asked};
-use hilewm::backend::gpu::bench::{gemm_gflops, known_fp32_peak_tflops};
 use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuContext};
 use hilewm::backend::GpuOptions;
-use hilewm::eval::bench::Figure;
 use hilewm::backend::{CandShape, Frames, Latents, Precision, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
@@ -280,29 +278,4 @@ fn profile(a: ProfileArgs) -> Result<()> {
         None => bail!("profiling was not active"),
     }
     Ok(())
-}
-
-/// The GEMM kernel alone at predictor shapes on the chosen adapter (for `bench --backend
-/// gpu`): one figure per shape, `gemm-ceiling` (their FLOP-weighted mean) and, where the
-/// adapter's fp32 peak is known or given, the fraction of it.
-pub fn gemm_figures(rows: usize, shapes: &[(usize, usize)], peak_tflops: Option<f64>, precision: Precision) -> Result<Vec<Figure>> {
-    let ctx = GpuContext::open(None)?;
-    let name = ctx.dev.summary.label();
-    let elem = ctx.dev.operands(precision)?;
-    let mut figs = Vec::new();
-    let mut mean = f64::NAN;
-    for (shape, g) in gemm_gflops(&ctx, rows, shapes, elem)? {
-        match shape {
-            Some((r, i, o)) => figs.push(Figure { name: format!("gpu-gemm-{r}x{i}x{o}"), value: g, unit: "GFLOP/s".into(), note: format!("WGSL register-tiled GEMM, {precision} operands") }),
-            None => {
-                mean = g;
-                figs.push(Figure { name: "gemm-ceiling".into(), value: g, unit: "GFLOP/s".into(), note: format!("GPU GEMM kernel ({precision} operands, f32 accumulation), FLOP-weighted over the predictor's shapes") });
-            }
-        }
-    }
-    match peak_tflops.or_else(|| known_fp32_peak_tflops(&name)) {
-        Some(p) => figs.push(Figure { name: "gemm-fp32-peak-fraction".into(), value: 100.0 * mean / (p * 1e3), unit: "%".into(), note: format!("of {p} TFLOP/s fp32 ({name})") }),
-        None => println!("fp32 peak of {name} unknown: pass --peak-tflops for the fraction of peak"),
-    }
-    Ok(figs)
 }

@@ -6,9 +6,7 @@ pub mod engine;
 pub mod env;
 pub mod eval;
 pub mod progress;
-pub mod recording;
 #[cfg(feature = "gpu")]
 pub mod gpu;
-pub mod shipped;
 pub mod slurm;
 pub mod sweep;

@@ -2,6 +2,7 @@
 //! Slurm log) the bar would draw nothing, so a plain line with the elapsed time and an ETA is
 //! written every `HILEWM_PROGRESS_SECONDS` seconds (30 by default) instead.
 use anyhow::{bail, Result};
+use hilewm::eval::jobs::Event;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::cell::RefCell;
 use std::io::IsTerminal;
@@ -21,6 +22,8 @@ pub struct Progress {
 struct State {
     prefix: String,
     len: u64,
+    /// Episodes of the running cell (the "success k/n" of each update).
+    episodes: usize,
     started: Option<Instant>,
     last_line: Option<Instant>,
 }
@@ -38,7 +41,7 @@ impl Progress {
         self.bar.reset();
         self.bar.set_length(len);
         self.bar.set_prefix(prefix.to_string());
-        *self.state.borrow_mut() = State { prefix: prefix.to_string(), len, started: Some(Instant::now()), last_line: None };
+        *self.state.borrow_mut() = State { prefix: prefix.to_string(), len, episodes: 0, started: Some(Instant::now()), last_line: None };
     }
 
     /// At step `pos` of the stretch, with `msg` (e.g. the successes so far).
@@ -65,6 +68,25 @@ impl Progress {
 
     pub fn finish(&self) {
         self.bar.finish_and_clear();
+    }
+
+    /// Draws a job's progress: `CellStart` starts a stretch named `prefix(index, of, label)`,
+    /// `Step` moves it, a `Note` goes to stderr. Every other event is the command's to show,
+    /// and is handed back.
+    pub fn show<'a>(&self, ev: Event<'a>, prefix: &dyn Fn(usize, usize, &str) -> String) -> Option<Event<'a>> {
+        match ev {
+            Event::CellStart { index, of, label, budget, episodes } => {
+                self.start(&prefix(index, of, label), budget as u64);
+                self.state.borrow_mut().episodes = episodes;
+            }
+            Event::Step { step, successes, .. } => {
+                let n = self.state.borrow().episodes;
+                self.update(step as u64, format!("success {successes}/{n}"));
+            }
+            Event::Note(n) => self.bar.suspend(|| eprintln!("{n}")),
+            other => return Some(other),
+        }
+        None
     }
 }
 

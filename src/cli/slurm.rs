@@ -1,8 +1,9 @@
 //! `hilewm slurm` (a sweep as an sbatch job array, shards balanced by FLOPs) and
 //! `hilewm sweep-status` (where such a run stands, from its directory alone).
-use super::data::shipped_models;
+use hilewm::eval::jobs::inputs::shipped_models;
 use super::engine::BackendKind;
-use super::sweep::{grid_options, SweepArgs, SweepCmd};
+use super::sweep::{SweepArgs, SweepCmd};
+use hilewm::eval::jobs::sweep::grid_options;
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use hilewm::eval::cost::cell_flops;

@@ -1,7 +1,7 @@
 //! The PushT side of a cell: a batch of envs set to the sampled starts, observations rendered
 //! at the model's image size, the success test against each goal, and the dataset's actions
 //! as the empirical bank's source.
-use super::cell::{EnvBatch, GoalStatus};
+use super::batch::{EnvBatch, GoalStatus};
 use crate::backend::{Frames, Latents};
 use crate::data::{Dataset, EvalEpisode};
 use crate::env::pusht::geometry::angle_distance;

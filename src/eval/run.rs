@@ -1,6 +1,9 @@
 //! Runs one cell on PushT: sample the episodes, encode goals (and oracle waypoints), build the
-//! bank and the policy, run the batch, and collect records.
-use super::cell::{run_batch_with, summarize, CellConfig, EpisodeRecord, Observe, Outcome, RunOptions, Summary, Variant};
+//! bank and the policy, run the batch, and collect records. One entry, [`run_cell`], with a
+//! [`Planner`] (a model or the simulator) and a [`RunSpec`] (which episodes, what to record).
+use super::batch::{run_batch_with, Observe, RunOptions};
+use super::cell::{CellConfig, Variant};
+use super::records::{summarize, CellResult, EpisodeRecord};
 use super::pusht::{DatasetActions, PushtBatch};
 use super::simulator::{latents, SimulatorModel};
 use crate::backend::WorldModel;
@@ -13,38 +16,7 @@ use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
 use crate::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
 use crate::plan::rng::{stream, Purpose};
 use crate::{Error, Result};
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct CellResult {
-    pub config: CellConfig,
-    pub records: Vec<EpisodeRecord>,
-    pub summary: Summary,
-    /// Building the bank and encoding goals / waypoints, before the first env step.
-    pub setup_seconds: f64,
-}
-
-impl CellResult {
-    /// The outcome its episode records hold (what reports show; never the summary's copy).
-    pub fn outcome(&self) -> Outcome {
-        Outcome::of(&self.records)
-    }
-
-    /// Why its summary does not describe its records (episode count, successes), or why a
-    /// record contradicts itself (`success` without a first success step, or the reverse):
-    /// an edited or corrupted line, which a reader refuses rather than reports.
-    pub fn disagreement(&self) -> Option<String> {
-        if let Some(r) = self.records.iter().find(|r| r.success != r.first_success_step.is_some()) {
-            return Some(format!("episode {} says success = {} but its first success step is {:?}", r.episode, r.success, r.first_success_step));
-        }
-        let (o, s) = (self.outcome(), &self.summary);
-        if s.episodes != o.episodes {
-            return Some(format!("its summary says {} episodes, its per-episode records are {}", s.episodes, o.episodes));
-        }
-        (s.successes != o.successes).then(|| format!("its summary says {} successes, its per-episode records hold {}", s.successes, o.successes))
-    }
-}
 
 /// What a cell reads: the trajectories its episodes come from (starts, goals, oracle
 /// waypoints) and those its empirical macro bank is built from. Held-out evaluation draws
@@ -170,9 +142,46 @@ pub fn oracle_states(cfg: &CellConfig, ds: &Dataset, eps: &[EvalEpisode]) -> Vec
     (1..=cfg.stages()).map(|k| eps.iter().map(|e| ds.state((e.row + k * dur).min(e.goal_row))).collect()).collect()
 }
 
-/// Runs the cell. `progress(step, budget, successes)` after every env step.
-pub fn run_cell(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_cell_recording(cfg, wm, data, Record::default(), progress)?.0)
+/// What plans a cell: a learned model, or PushT's own simulator (the planner's ceiling: the
+/// latents are the true states, goals and oracle waypoints included, and actions are z-scored
+/// with the episodes' dataset statistics), its end states scored by `scorer`'s latent distance
+/// when the cell has `latent_cost`. The simulator has no p_hi: flat or oracle only (the
+/// oracle's waypoints are the dataset's states, `oracle_states`).
+pub enum Planner<'a> {
+    Model(&'a mut dyn WorldModel),
+    Simulator { scorer: Option<Box<dyn WorldModel>> },
+}
+
+/// How a cell runs: which of its episodes, and what it records besides its results.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunSpec {
+    /// Positions in the cell's start list; None: all of them. A part of a cell (`sweep
+    /// --chunk`) plans each episode with the random streams of its position, so as in the
+    /// whole cell's batch (the backend's sums may differ in the last bits with the batch
+    /// size); its record's `episode` is its position.
+    pub episodes: Option<std::ops::Range<usize>>,
+    pub record: Record,
+}
+
+impl RunSpec {
+    /// Episodes `range` of the cell, recording nothing.
+    pub fn part(range: std::ops::Range<usize>) -> Self {
+        RunSpec { episodes: Some(range), record: Record::default() }
+    }
+
+    /// The whole cell, recording what `record` asks for.
+    pub fn recording(record: Record) -> Self {
+        RunSpec { episodes: None, record }
+    }
+
+    /// The episodes of `all` (the cell's start list) this run takes, with their positions.
+    fn pick(&self, all: &[EvalEpisode]) -> Result<(Vec<EvalEpisode>, Vec<u64>)> {
+        let range = self.episodes.clone().unwrap_or(0..all.len());
+        if range.is_empty() || range.end > all.len() {
+            return Err(Error::input(format!("episodes {}..{} of a cell of {} episodes", range.start, range.end, all.len())));
+        }
+        Ok((all[range.clone()].to_vec(), range.map(|i| i as u64).collect()))
+    }
 }
 
 /// What a run keeps besides its results.
@@ -194,46 +203,26 @@ pub struct Recorded {
     pub probes: Vec<Episode>,
 }
 
-/// [`run_cell`], and the trajectories `record` asks for.
-pub fn run_cell_recording(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
-    run_episodes(cfg, wm, data, 0..cfg.episodes, record, progress)
+/// Runs the cell's episodes that `spec` names on `planner` as one batch, and the trajectories
+/// it asks for. `progress(step, budget, successes)` after every env step.
+pub fn run_cell(cfg: &CellConfig, planner: Planner, data: &EvalData, spec: &RunSpec, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
+    match planner {
+        Planner::Model(wm) => on_model(cfg, wm, data, spec, progress),
+        Planner::Simulator { scorer } => on_simulator(cfg, scorer, data, spec, progress),
+    }
 }
 
-/// Runs episodes `range` (positions in the cell's start list) of the cell as one batch: a
-/// part of a cell run in parts (`eval::sweep::parts`). Each episode plans with the random
-/// streams of its position, so it plans as in the whole cell's batch (the backend's sums may
-/// differ in the last bits with the batch size); its record's `episode` is its position.
-pub fn run_cell_part(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, range: std::ops::Range<usize>, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_episodes(cfg, wm, data, range, Record::default(), progress)?.0)
-}
-
-fn run_episodes(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, range: std::ops::Range<usize>, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
+fn on_model(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, spec: &RunSpec, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     if cfg.simulator {
-        return Err(Error::config("this cell plans with the simulator model (simulator = true): run it with run_cell_on_simulator (hilewm eval --simulator)"));
+        return Err(Error::config("this cell plans with the simulator model (simulator = true): run it on Planner::Simulator (hilewm eval --simulator)"));
     }
-    let all = check_cell(cfg, wm, data)?;
-    if range.is_empty() || range.end > all.len() {
-        return Err(Error::input(format!("episodes {}..{} of a cell of {} episodes", range.start, range.end, all.len())));
-    }
-    let eps = all[range.clone()].to_vec();
-    let (policy, episodes) = prepare(cfg, wm, data, &eps, range.map(|i| i as u64).collect())?;
-    execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup, record }, progress)
+    let (eps, ids) = spec.pick(&check_cell(cfg, wm, data)?)?;
+    let (policy, episodes) = prepare(cfg, wm, data, &eps, ids)?;
+    execute(cfg, wm, Prepared { policy, episodes, eps, observe: Observe::Frames, setup, record: spec.record }, progress)
 }
 
-/// Runs the cell with PushT's own simulator as the world model (the planner's ceiling): the
-/// latents are the true states, goals and oracle waypoints included, and actions are z-scored
-/// with the episodes' dataset statistics. Flat or oracle (the simulator has no p_hi): the
-/// oracle's waypoints are the dataset's states (`oracle_states`), so it is staged execution
-/// with perfect subgoals and perfect dynamics.
-pub fn run_cell_on_simulator(cfg: &CellConfig, data: &EvalData, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<CellResult> {
-    Ok(run_cell_on_simulator_recording(cfg, data, None, Record::default(), progress)?.0)
-}
-
-/// [`run_cell_on_simulator`], and the trajectories `record` asks for (as
-/// [`run_cell_recording`]). A cell with `latent_cost` needs `encoder`, the model whose latent
-/// distance scores the simulator's end states; a cell without it takes none.
-pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encoder: Option<Box<dyn WorldModel>>, record: Record, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
+fn on_simulator(cfg: &CellConfig, scorer: Option<Box<dyn WorldModel>>, data: &EvalData, spec: &RunSpec, progress: &mut dyn FnMut(usize, usize, usize)) -> Result<(CellResult, Recorded)> {
     let setup = std::time::Instant::now();
     let cfg = &CellConfig { simulator: true, ..cfg.clone() };
     if cfg.variant.needs_high_level() {
@@ -245,14 +234,13 @@ pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encode
     let ds = &data.episodes;
     let stats = dataset_stats(ds)?;
     let mut sim = SimulatorModel::new(stats.clone())?;
-    sim = match (cfg.latent_cost, encoder) {
+    sim = match (cfg.latent_cost, scorer) {
         (true, Some(e)) => sim.with_latent_cost(e)?,
         (false, None) => sim,
         (true, None) => return Err(Error::config("this cell scores the simulator with a model's latent cost (latent_cost = true): give the model (hilewm eval --simulator --latent-cost --weights W)")),
         (false, Some(_)) => return Err(Error::config("a model was given to score the simulator, but the cell has latent_cost = false")),
     };
-    let eps = check_cell(cfg, &sim, data)?;
-    let ids = (0..eps.len() as u64).collect();
+    let (eps, ids) = spec.pick(&check_cell(cfg, &sim, data)?)?;
     // Targets are states at rest: a dataset row records no carried block motion.
     let at_rest = |states: &[State]| latents(states.iter().map(|&state| Snapshot { state, carried: [0.0; 3] }));
     let mut episodes = Episodes::new(at_rest(&eps.iter().map(|e| e.goal).collect::<Vec<_>>())?, ids)?;
@@ -260,7 +248,7 @@ pub fn run_cell_on_simulator_recording(cfg: &CellConfig, data: &EvalData, encode
         episodes.waypoints = Some(oracle_states(cfg, ds, &eps).iter().map(|s| at_rest(s)).collect::<Result<_>>()?);
     }
     let pol = policy(cfg, &sim, stats, None)?;
-    execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup, record }, progress)
+    execute(cfg, &mut sim, Prepared { policy: pol, episodes, eps, observe: Observe::States, setup, record: spec.record }, progress)
 }
 
 /// A cell ready to run: its policy, episodes and goals, how the policy observes, and when its

@@ -1,7 +1,7 @@
 //! Episode videos: chosen episodes of a recorded cell are re-run from the cell's config (same
 //! starts, same per-episode random streams) with every state kept, and written as GIFs with
 //! the goal beside the scene.
-use super::cell::{run_batch_with, CellConfig, EnvBatch, GoalStatus, RunOptions};
+use super::{run_batch_with, CellConfig, EnvBatch, GoalStatus, RunOptions};
 use super::pusht::PushtBatch;
 use super::run::{check_cell, prepare, EvalData};
 use crate::backend::{Frames, WorldModel};

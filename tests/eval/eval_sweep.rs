@@ -347,7 +347,7 @@ fn diagnose_gives_finite_forecast_errors_per_stage() {
     let small = ["--set", "high.solver.samples=32", "--set", "high.solver.iterations=3", "--set", "high.solver.topk=4", "--threads", "2"];
     for (variant, d, h_h, extra) in [("hilewm", "50", "2", &[][..]), ("hilewm-c", "45", "3", &["--set", "high.solver.bank_size=64", "--set", "high.solver.chunk_len=3"][..])] {
         let out = s.dir.join(format!("diag-{variant}.json"));
-        let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--variant", variant, "--d", d, "--h_h", h_h, "--pairs", "6", "--out", out.to_str().unwrap()], &small[..], extra].concat();
+        let args = [&["diagnose", "--weights", &s.model, "--dataset", &s.dataset, "--variant", variant, "--d", d, "--h-h", h_h, "--pairs", "6", "--out", out.to_str().unwrap()], &small[..], extra].concat();
         let (ok, text) = hilewm(&args);
         assert!(ok, "{text}");
         assert!(text.contains("| stage 1 MSE |"), "{text}");

@@ -1,7 +1,7 @@
 //! Grids, keys, shards and results files, and the report's numbers on hand-made records.
 use hilewm::eval::presets;
 use hilewm::eval::report::{self, findings, independent_difference, interval, merge, paired_difference, rows, t975, wilson, Claim};
-use hilewm::eval::run::CellResult;
+use hilewm::eval::CellResult;
 use hilewm::eval::sweep::{self, builtin, cell_key, parse_shard, read_results, GridOptions, SweepRecord};
 use hilewm::eval::{summarize, BatchTiming, CellConfig, EpisodeRecord, Variant};
 use std::collections::HashSet;

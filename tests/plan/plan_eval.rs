@@ -300,7 +300,7 @@ fn oracle_on_the_simulator_aims_at_the_datasets_own_states() {
     use hilewm::data::{sample_eval_episodes, Dataset};
     use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
     use hilewm::env::pusht::Snapshot;
-    use hilewm::eval::run::{oracle_states, run_cell_on_simulator, EvalData};
+    use hilewm::eval::run::{oracle_states, run_cell, EvalData, Planner, RunSpec};
     use hilewm::eval::simulator::{goal_cost, latent};
     let mut ds = Dataset::default();
     for e in 0..4 {
@@ -330,7 +330,7 @@ fn oracle_on_the_simulator_aims_at_the_datasets_own_states() {
     assert!(oracle_states(&long, &ds, &eps)[1].iter().zip(&eps).all(|(s, e)| *s == e.goal));
     // Perfect subgoals on perfect dynamics: these short expert stretches are reached.
     let data = EvalData::new(ds.clone());
-    let r = run_cell_on_simulator(&c, &data, &mut |_, _, _| {}).unwrap();
+    let r = run_cell(&c, Planner::Simulator { scorer: None }, &data, &RunSpec::default(), &mut |_, _, _| {}).map(|r| r.0).unwrap();
     assert!(r.config.simulator && r.config.variant == Variant::Oracle && r.config.staged);
     let at_rest = |s| Snapshot { state: s, carried: [0.0; 3] };
     assert!(eps.iter().any(|e| goal_cost(&latent(&at_rest(e.goal)), &at_rest(e.start)) > 1.0), "some start is outside the success region");
@@ -341,7 +341,7 @@ fn oracle_on_the_simulator_aims_at_the_datasets_own_states() {
     // Variants that need a high level are refused, naming what the simulator can run.
     for v in [Variant::Hilewm, Variant::HilewmC] {
         let c = find("pusht-d25-staged").unwrap().cell(v).unwrap();
-        let err = run_cell_on_simulator(&c, &data, &mut |_, _, _| {}).unwrap_err().to_string();
+        let err = run_cell(&c, Planner::Simulator { scorer: None }, &data, &RunSpec::default(), &mut |_, _, _| {}).map(|r| r.0).unwrap_err().to_string();
         assert!(err.contains("no high level") && err.contains("oracle"), "{err}");
     }
 }

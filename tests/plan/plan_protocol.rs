@@ -5,7 +5,7 @@ use crate::stub;
 use hilewm::data::{sample_eval_episodes, Dataset};
 use hilewm::env::pusht::expert::{expert_episode, ExpertConfig};
 use hilewm::eval::presets::find;
-use hilewm::eval::run::{run_cell, EvalData};
+use hilewm::eval::run::{run_cell, EvalData, Planner, RunSpec};
 use hilewm::eval::{CellConfig, Variant};
 use hilewm::env::pusht::{PushT, Renderer};
 use hilewm::model::config::ModelConfig;
@@ -41,7 +41,7 @@ fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
         let mut wm = Stub::new();
         let cfg = small(v, preset);
         let mut steps = vec![];
-        let r = run_cell(&cfg, &mut wm, &ds, &mut |s, b, _| steps.push((s, b))).unwrap();
+        let r = run_cell(&cfg, Planner::Model(&mut wm), &ds, &RunSpec::default(), &mut |s, b, _| steps.push((s, b))).unwrap().0;
         assert_eq!(steps.len(), 50, "budget 2d");
         assert_eq!(steps.last(), Some(&(50, 50)));
         let rows: Vec<usize> = r.records.iter().map(|x| x.start_row).collect();
@@ -83,7 +83,7 @@ fn cells_run_the_protocol_budget_on_the_sampled_episodes() {
     legacy.legacy_offset = true;
     legacy.budget = Some(7);
     let mut n = 0;
-    let r = run_cell(&legacy, &mut wm, &ds, &mut |_, _, _| n += 1).unwrap();
+    let r = run_cell(&legacy, Planner::Model(&mut wm), &ds, &RunSpec::default(), &mut |_, _, _| n += 1).map(|r| r.0).unwrap();
     assert_eq!(n, 7, "an explicit budget overrides 2d");
     assert_eq!(r.records.len(), 4);
 }
@@ -101,7 +101,7 @@ fn a_nan_from_the_encoder_a_rollout_or_the_macro_encoder_stops_the_cell_naming_i
     ] {
         let mut wm = Stub::new();
         wm.nan_in = Some(call);
-        let e = run_cell(&small(v, preset), &mut wm, &ds, &mut |_, _, _| {}).unwrap_err().to_string();
+        let e = run_cell(&small(v, preset), Planner::Model(&mut wm), &ds, &RunSpec::default(), &mut |_, _, _| {}).unwrap_err().to_string();
         assert!(e.contains(want) && e.contains("not finite"), "{v:?}, NaN in {call}: {e}");
     }
 }
@@ -110,13 +110,13 @@ fn a_nan_from_the_encoder_a_rollout_or_the_macro_encoder_stops_the_cell_naming_i
 fn cell_errors_come_before_any_planning() {
     let ds = EvalData::new(dataset());
     let mut wm = Stub::lewm_only();
-    let e = run_cell(&small(Variant::Hilewm, "pusht-d25"), &mut wm, &ds, &mut |_, _, _| {}).unwrap_err();
+    let e = run_cell(&small(Variant::Hilewm, "pusht-d25"), Planner::Model(&mut wm), &ds, &RunSpec::default(), &mut |_, _, _| {}).unwrap_err();
     assert!(e.to_string().contains("needs high-level weights"), "{e}");
     assert!(wm.log.is_empty());
     let mut wm = Stub::new();
     let mut c = small(Variant::Flat, "pusht-d75");
     c.episodes = 10_000;
-    let e = run_cell(&c, &mut wm, &ds, &mut |_, _, _| {}).unwrap_err();
+    let e = run_cell(&c, Planner::Model(&mut wm), &ds, &RunSpec::default(), &mut |_, _, _| {}).map(|r| r.0).unwrap_err();
     assert!(e.to_string().contains("requested"), "{e}");
     assert!(wm.log.is_empty());
 }

@@ -9,4 +9,4 @@ mod runner;
 pub use grid::{builtin, cell_key, check_seeds, config_hash, from_toml, load, parse_shard, preset_of, row_hash, BUILTIN_GRIDS, Grid, GridCell, GridOptions, PAPER_SEEDS};
 pub use results::{check_identity, cut_tail, inspect, read_results, Appender, Header, RESULTS_FORMAT, RESULTS_VERSION, ResultsFile, Resume, SweepRecord};
 pub use parts::{covered, parts_path, read_parts, Part, Parts, PARTS_FORMAT};
-pub use runner::{check_all, pending, run_cells, Batching, Models};
+pub use runner::{check_all, check_chunk, pending, run_cells, Batching, Models};

@@ -10,8 +10,9 @@
 //! its episodes as the whole batch would (up to the last bits of the backend's sums, which
 //! depend on the batch size): the merged record is a record of the same cell.
 use super::results::{check_record, read_lines, Appender, Header};
-use crate::eval::cell::{summarize, BatchTiming, CellConfig};
-use crate::eval::run::CellResult;
+use crate::eval::batch::BatchTiming;
+use crate::eval::cell::CellConfig;
+use crate::eval::records::{summarize, CellResult};
 use crate::plan::policy::PlanCounts;
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -220,7 +221,8 @@ pub fn merge(cfg: &CellConfig, parts: &[Part]) -> CellResult {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::cell::{EpisodeRecord, Variant};
+    use crate::eval::cell::Variant;
+    use crate::eval::records::EpisodeRecord;
     use crate::eval::presets;
 
     fn part(cfg: &CellConfig, first: usize, successes: &[bool], steps: usize, low: u64) -> Part {

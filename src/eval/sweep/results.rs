@@ -5,7 +5,7 @@
 use super::grid::Grid;
 use crate::{Error, Result};
 use crate::eval::identity::Identity;
-use crate::eval::run::CellResult;
+use crate::eval::records::CellResult;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
 use std::io::{Read, Seek, SeekFrom, Write};

@@ -6,7 +6,8 @@ use super::results::{Appender, Resume, SweepRecord};
 use crate::{Error, Result};
 use crate::backend::WorldModel;
 use crate::eval::cell::Variant;
-use crate::eval::run::{check_cell, run_cell, run_cell_part, CellResult, EvalData};
+use crate::eval::records::CellResult;
+use crate::eval::run::{check_cell, run_cell, EvalData, Planner, RunSpec};
 
 /// The backends of a sweep: the flat cells may run on their own (LeWM) model.
 pub struct Models {
@@ -70,7 +71,7 @@ pub fn run_cells(
     for (i, c) in cells.iter().enumerate() {
         let wm = models.for_variant(c.config.variant)?;
         let result = match &mut batching {
-            Batching::Whole => run_cell(&c.config, wm, data, &mut |s, b, k| progress(i, s, b, k))?,
+            Batching::Whole => run_cell(&c.config, Planner::Model(wm), data, &RunSpec::default(), &mut |s, b, k| progress(i, s, b, k))?.0,
             Batching::Parts { chunk, parts, part_done } => run_in_parts(c, wm, data, *chunk, parts, &mut |s, b, k| progress(i, s, b, k), &mut |p| part_done(i, p))?,
         };
         let rec = SweepRecord { key: c.key.clone(), preset: c.preset.clone(), result };
@@ -79,6 +80,14 @@ pub fn run_cells(
             parts.forget(&c.key)?;
         }
         done(i, &rec);
+    }
+    Ok(())
+}
+
+/// Refuses a part size of 0 episodes.
+pub fn check_chunk(chunk: usize) -> Result<()> {
+    if chunk == 0 {
+        return Err(Error::input("--chunk 0: a part needs at least one episode"));
     }
     Ok(())
 }
@@ -93,9 +102,7 @@ fn run_in_parts(
     progress: &mut dyn FnMut(usize, usize, usize),
     part_done: &mut dyn FnMut(&Part),
 ) -> Result<CellResult> {
-    if chunk == 0 {
-        return Err(Error::input("--chunk 0: a part needs at least one episode"));
-    }
+    check_chunk(chunk)?;
     if let Some(p) = parts.of(&c.key).iter().find(|p| p.result.config != c.config) {
         return Err(Error::Format {
             path: parts.path().display().to_string(),
@@ -110,7 +117,7 @@ fn run_in_parts(
     let mut before = parts.of(&c.key).iter().flat_map(|p| &p.result.records).filter(|r| r.success).count();
     while first < n {
         let end = (first + chunk).min(n);
-        let result = run_cell_part(&c.config, wm, data, first..end, &mut |s, b, k| progress(s, b, before + k))?;
+        let (result, _) = run_cell(&c.config, Planner::Model(&mut *wm), data, &RunSpec::part(first..end), &mut |s, b, k| progress(s, b, before + k))?;
         before += result.summary.successes;
         let part = Part { key: c.key.clone(), first, result };
         parts.append(part.clone())?;

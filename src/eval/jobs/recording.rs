@@ -2,10 +2,10 @@
 //! as that seed finishes (the whole file, atomically), so a stopped run keeps the recordings
 //! of its finished seeds, and a rerun on the same `--out` resumes: the file names the cells
 //! it holds, and a seed already in the results file is skipped when its recording is there.
-use anyhow::{bail, Context, Result};
-use hilewm::data::{read_dataset_file, write_dataset, Dataset, Frames};
-use hilewm::env::pusht::expert::Episode;
-use hilewm::env::pusht::Renderer;
+use crate::data::{read_dataset_file, write_dataset, Dataset, Frames};
+use crate::env::pusht::expert::Episode;
+use crate::env::pusht::Renderer;
+use crate::{Error, Result, Within};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -31,12 +31,12 @@ impl Recording {
             return Ok(r);
         }
         let refuse = |why: String| -> Result<Self> {
-            bail!("{} already in {results} would not run again, so they cannot be recorded ({why}): give another --out (or none) with --record-episodes / --record-probes", done.join(", "))
+            Err(Error::input(format!("{} already in {results} would not run again, so they cannot be recorded ({why}): give another --out (or none) with --record-episodes / --record-probes", done.join(", "))))
         };
         if !path.exists() {
             return refuse(format!("{} does not exist", path.display()));
         }
-        let (ds, meta) = read_dataset_file(path).with_context(|| format!("resuming the recording {}", path.display()))?;
+        let (ds, meta) = read_dataset_file(path).within(format!("resuming the recording {}", path.display()))?;
         let cells: Vec<String> = meta.get(CELLS_KEY).map(|s| s.split(',').filter(|k| !k.is_empty()).map(String::from).collect()).unwrap_or_default();
         if let Some(missing) = done.iter().find(|k| !cells.contains(k)) {
             return refuse(format!("{} holds no recording of {missing}", path.display()));
@@ -52,8 +52,9 @@ impl Recording {
         Ok(r)
     }
 
-    /// Adds the episodes of cell `key` (with their frames when `renderer`) and rewrites the file.
-    pub fn add(&mut self, key: &str, eps: &[Episode], renderer: Option<&Renderer>, source: &str) -> Result<()> {
+    /// Adds the episodes of cell `key` (with their frames when `renderer`) and rewrites the
+    /// file; returns the episodes and rows it now holds.
+    pub fn add(&mut self, key: &str, eps: &[Episode], renderer: Option<&Renderer>, source: &str) -> Result<(usize, usize)> {
         let (first, first_row) = (self.ds.episodes(), self.ds.rows());
         for (i, ep) in eps.iter().enumerate() {
             self.ds.push_episode(first + i, ep);
@@ -66,7 +67,15 @@ impl Recording {
         self.cells.push(key.to_string());
         let extra = HashMap::from([("source".to_string(), format!("{source}: {}", self.what)), (CELLS_KEY.to_string(), self.cells.join(","))]);
         write_dataset(&self.path, &self.ds, &extra)?;
-        println!("{} {}, {} rows -> {}", self.ds.episodes(), self.what, self.ds.rows(), self.path.display());
-        Ok(())
+        Ok((self.ds.episodes(), self.ds.rows()))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What the episodes are ("executed episodes", "probe plans ...").
+    pub fn what(&self) -> &str {
+        &self.what
     }
 }

@@ -1,7 +1,7 @@
 //! The files `weights/pusht/` ships (models and trajectories), found from the working
 //! directory or, failing that, from the source tree the binary was built in, so that
 //! `hilewm eval` with no file flags runs on them.
-use anyhow::{bail, Result};
+use crate::{Error, Result};
 use std::path::{Path, PathBuf};
 
 pub const DIR: &str = "weights/pusht";
@@ -35,7 +35,7 @@ pub fn existing(name: &str) -> Option<PathBuf> {
 pub fn require(name: &str, flag: &str) -> Result<PathBuf> {
     let p = path(name);
     if !p.exists() {
-        bail!("no {flag} given and the shipped {} does not exist: pass {flag}, or make the file with the recipe in {DIR}/README.md", p.display());
+        return Err(Error::input(format!("no {flag} given and the shipped {} does not exist: pass {flag}, or make the file with the recipe in {DIR}/README.md", p.display())));
     }
     Ok(p)
 }

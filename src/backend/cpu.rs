@@ -1,7 +1,7 @@
 //! CPU backend: the reference math of `model`, batched over envs x candidates and run on a
 //! rayon pool. Rollouts are split into blocks of candidates, each a single-threaded rollout
 //! with large GEMMs on one core, so threads never synchronise inside a forward pass.
-use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use super::{check_cands, check_costs, check_goal, BackendInfo, CallBytes, CandShape, Candidates, ChunkShape, Frames, Latents, Level, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::predictor::{Savings, Scratch};
 use crate::model::{terminal_cost, Model};
@@ -89,15 +89,16 @@ impl CpuBackend {
     }
 
     /// Rollouts of every candidate: `[E*N, h, D]`, by blocks in parallel.
-    fn rollout(&mut self, ctx: &Latents, cands: &[f32], shape: CandShape, high: bool) -> Vec<f32> {
+    fn trajectories(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Vec<f32> {
+        let Candidates { data: cands, shape } = cands;
         let d = ctx.dim;
         let (n, h, a) = (shape.cands, shape.horizon, shape.dim);
         let rows = shape.envs * n;
-        let bs = self.block_size(rows);
+        let block_rows = self.block_size(rows);
         let model = &self.model;
         let sv = self.savings;
         let mut out = vec![0.0f32; rows * h * d];
-        let blocks: Vec<Mutex<&mut [f32]>> = out.chunks_mut(bs * h * d).map(Mutex::new).collect();
+        let blocks: Vec<Mutex<&mut [f32]>> = out.chunks_mut(block_rows * h * d).map(Mutex::new).collect();
         let next = AtomicUsize::new(0);
         // One OS thread per worker takes blocks until none are left. Each installs into its
         // own one-thread pool from outside rayon, which blocks plainly (a rayon worker would
@@ -110,14 +111,17 @@ impl CpuBackend {
                     let scratch: &mut Scratch = &mut guard;
                     one.install(|| {
                         loop {
-                            let bi = next.fetch_add(1, Ordering::Relaxed);
-                            let Some(blk) = blocks.get(bi) else { break };
+                            let block = next.fetch_add(1, Ordering::Relaxed);
+                            let Some(blk) = blocks.get(block) else { break };
                             let mut o = blk.lock().unwrap_or_else(|e| e.into_inner());
-                            let r0 = bi * bs;
+                            let r0 = block * block_rows;
                             let nb = o.len() / (h * d);
                             let z0: Vec<f32> = (r0..r0 + nb).flat_map(|r| ctx.row(r / n).iter().copied()).collect();
                             let c = &cands[r0 * h * a..(r0 + nb) * h * a];
-                            let z = if high { model.high_rollout(&z0, c, nb, h, sv, scratch) } else { model.low_rollout(&z0, c, nb, h, sv, scratch) };
+                            let z = match level {
+                                Level::High => model.high_rollout(&z0, c, nb, h, sv, scratch),
+                                Level::Low => model.low_rollout(&z0, c, nb, h, sv, scratch),
+                            };
                             o.copy_from_slice(&z);
                         }
                     })
@@ -128,7 +132,7 @@ impl CpuBackend {
         out
     }
 
-    fn costs(&self, all: &[f32], goal: &Latents, shape: CandShape, d: usize) -> Vec<f32> {
+    fn terminal_costs(&self, all: &[f32], goal: &Latents, shape: CandShape, d: usize) -> Vec<f32> {
         let h = shape.horizon;
         (0..shape.envs * shape.cands).map(|r| terminal_cost(&all[(r * h + h - 1) * d..(r * h + h) * d], goal.row(r / shape.cands))).collect()
     }
@@ -136,10 +140,10 @@ impl CpuBackend {
     /// Host bytes of a rollout call: the whole trajectory `[rows, h, D]` and its final rows,
     /// plus each worker's buffers for one block (see `model::predictor::Scratch`: latents,
     /// conditions, per-layer modulations `h x 6D` and key/value caches, the step workspace).
-    fn rollout_bytes(&self, shape: CandShape, high: bool) -> u128 {
+    fn rollout_bytes(&self, shape: CandShape, level: Level) -> u128 {
         let cfg = &self.model.config;
-        let p = match (&cfg.high, high) {
-            (Some(h), true) => &h.predictor,
+        let p = match (&cfg.high, level) {
+            (Some(h), Level::High) => &h.predictor,
             _ => &cfg.predictor,
         };
         let (h, d, f, depth) = (shape.horizon as u128, p.dim as u128, p.num_frames as u128, p.depth as u128);
@@ -182,60 +186,50 @@ impl WorldModel for CpuBackend {
         let s = self.model.config.encoder.image_size();
         let d = self.model.config.latent_dim();
         let img = s * s * 3;
-        let bs = frames.count.div_ceil(self.threads).clamp(1, 8);
+        let images_per_task = frames.count.div_ceil(self.threads).clamp(1, 8);
         let model = &self.model;
         let mut out = vec![0.0f32; frames.count * d];
         self.pool.install(|| {
-            out.par_chunks_mut(bs * d).zip(frames.data.par_chunks(bs * img)).for_each(|(o, f)| {
+            out.par_chunks_mut(images_per_task * d).zip(frames.data.par_chunks(images_per_task * img)).for_each(|(o, f)| {
                 o.copy_from_slice(&model.encode(f, f.len() / img));
             })
         });
         Latents::new(frames.count, d, out)
     }
 
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        check_cands(&self.model.config, ctx, cands, shape, false)?;
-        check_goal(&self.model.config, goal, shape)?;
-        let all = self.rollout(ctx, cands, shape, false);
-        check_costs(self.costs(&all, goal, shape, ctx.dim), shape, "low-level")
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
+        check_cands(&self.model.config, ctx, cands, level)?;
+        check_goal(&self.model.config, goal, cands.shape)?;
+        let all = self.trajectories(level, ctx, cands);
+        check_costs(self.terminal_costs(&all, goal, cands.shape, ctx.dim), cands.shape, level.name())
     }
 
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
-        check_cands(&self.model.config, ctx, actions, shape, false)?;
-        let all = self.rollout(ctx, actions, shape, false);
-        let rows = shape.envs * shape.cands;
-        Latents::new(rows, ctx.dim, Self::finals(&all, rows, shape.horizon, ctx.dim))
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents> {
+        check_cands(&self.model.config, ctx, cands, level)?;
+        let all = self.trajectories(level, ctx, cands);
+        let CandShape { envs, cands: n, horizon: h, .. } = cands.shape;
+        match level {
+            Level::Low => Latents::new(envs * n, ctx.dim, Self::finals(&all, envs * n, h, ctx.dim)),
+            Level::High => Latents::new(envs * n * h, ctx.dim, all),
+        }
     }
 
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        check_cands(&self.model.config, ctx, cands, shape, true)?;
-        check_goal(&self.model.config, goal, shape)?;
-        let all = self.rollout(ctx, cands, shape, true);
-        check_costs(self.costs(&all, goal, shape, ctx.dim), shape, "high-level")
-    }
-
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
-        check_cands(&self.model.config, ctx, macros, shape, true)?;
-        let all = self.rollout(ctx, macros, shape, true);
-        Latents::new(shape.envs * shape.cands * shape.horizon, ctx.dim, all)
-    }
-
-    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
-        CallBytes { host: self.rollout_bytes(shape, high), device: 0 }
+    fn call_bytes(&self, shape: CandShape, level: Level) -> CallBytes {
+        CallBytes { host: self.rollout_bytes(shape, level), device: 0 }
     }
 
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         super::check_chunks(&self.model.config, chunks, lens, shape)?;
         let dl = self.model.config.high.as_ref().map(|h| h.macro_encoder.latent_dim).unwrap_or(0);
-        let bs = shape.batch.div_ceil(self.threads).clamp(1, 256);
+        let chunks_per_task = shape.batch.div_ceil(self.threads).clamp(1, 256);
         let model = &self.model;
         let row = shape.max_len * shape.dim;
         let mut out = vec![0.0f32; shape.batch * dl];
         self.pool.install(|| {
-            out.par_chunks_mut(bs * dl).enumerate().for_each(|(bi, o)| {
+            out.par_chunks_mut(chunks_per_task * dl).enumerate().for_each(|(bi, o)| {
                 let b = o.len() / dl;
-                let c = &chunks[bi * bs * row..(bi * bs + b) * row];
-                o.copy_from_slice(&model.encode_macros(c, &lens[bi * bs..bi * bs + b], b, shape.max_len));
+                let c = &chunks[bi * chunks_per_task * row..(bi * chunks_per_task + b) * row];
+                o.copy_from_slice(&model.encode_macros(c, &lens[bi * chunks_per_task..bi * chunks_per_task + b], b, shape.max_len));
             })
         });
         Ok(out)

@@ -1,6 +1,6 @@
 //! The `WorldModel` seam: the only thing planners see. Both backends implement it and are
 //! tested against each other. All calls are batched over envs (E) and candidates (N);
-//! buffers are row-major f32.
+//! buffers are row-major f32. See [`WorldModel`] for the design.
 pub mod cpu;
 pub mod cpu_precision;
 pub mod forward;
@@ -43,6 +43,33 @@ impl Latents {
     pub fn row(&self, i: usize) -> &[f32] {
         &self.data[i * self.dim..(i + 1) * self.dim]
     }
+}
+
+/// Which of a Hi-LeWM's two predictors a call runs: the low level (action blocks, the LeWM)
+/// or the high level (macro latents, p_hi). A LeWM file has only the low level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Level {
+    Low,
+    High,
+}
+
+impl Level {
+    /// "low-level" or "high-level", as messages name a level.
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Low => "low-level",
+            Level::High => "high-level",
+        }
+    }
+}
+
+/// A batch of candidates: `data` row-major `[envs, cands, horizon, dim]` as `shape` says
+/// (action blocks for the low level, macro latents for the high level). Borrowed: planners
+/// keep their sample buffers and hand them to the model without a copy.
+#[derive(Clone, Copy, Debug)]
+pub struct Candidates<'a> {
+    pub data: &'a [f32],
+    pub shape: CandShape,
 }
 
 /// Candidate batch shape: `[envs, cands, horizon, dim]` (dim = action block width for the low
@@ -97,6 +124,21 @@ pub struct BackendInfo {
     pub details: Vec<(String, String)>,
 }
 
+/// A latent world model as planners use it.
+///
+/// The grain is one call per solver iteration: a call scores or rolls out every candidate of
+/// every env at once (`[E, N, h, dim]` in, `[E, N]` costs or latents out), so a backend sees
+/// the whole batch and can spread it over threads or one GPU submission, and per iteration
+/// only candidates go in and costs come back. A planner never sees how (threads, kernels,
+/// chunking); it sees shapes. Both levels share the two calls [`costs`](Self::costs) and
+/// [`rollout`](Self::rollout), told apart by a [`Level`]; the `low_*` / `high_*` methods are
+/// the planners' spelling of the same calls.
+///
+/// Shapes: frames `[B, H, W, 3]` u8; latents `[rows, D]`; candidates `[E, N, h, dim]` with
+/// `dim` the action-block width A (low) or the macro width d_l (high); contexts and goals one
+/// latent row per env. Every implementation rejects a call of the wrong shape with the same
+/// words ([`check_cands`], [`check_goal`], [`check_frames`], [`check_chunks`]), and a
+/// non-finite cost is an error ([`check_costs`]), never a number a planner would sort.
 pub trait WorldModel {
     fn describe(&self) -> BackendInfo;
     fn config(&self) -> &ModelConfig;
@@ -106,33 +148,49 @@ pub trait WorldModel {
     }
     /// `[B,H,W,3]` u8 -> `[B,D]` latents (encoder + projector).
     fn encode(&mut self, frames: &Frames) -> Result<Latents>;
-    /// Terminal low-level costs `[E,N]` of normalized action-block candidates `[E,N,h,A]`
-    /// from context latents `[E,D]` toward goals `[E,D]`.
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>>;
-    /// Final predicted latents `[E*N, D]` of the same rollouts.
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents>;
-    /// Terminal high-level costs `[E,N]` of macro candidates `[E,N,h,d_l]`.
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>>;
-    /// Every predicted waypoint `[E*N*h, D]` (row (e*N + n)*h + k is z_{k+1}^).
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents>;
+    /// Terminal costs `[E,N]` of `level`'s candidates from context latents `[E,D]` toward goals
+    /// `[E,D]`: the squared distance of each rollout's last predicted latent to its env's goal.
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>>;
+    /// The predicted latents of the same rollouts: for the low level the final one of each,
+    /// `[E*N, D]`; for the high level every waypoint, `[E*N*h, D]` (row (e*N + n)*h + k is
+    /// z_{k+1}^), as the hierarchy picks its subgoal among them.
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents>;
     /// Macro latents `[B, d_l]` of normalized action chunks.
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>>;
-    /// What a rollout call of `shape` (high level when `high`) would take (see [`CallBytes`]);
-    /// by default its output, held on the host.
-    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
-        let _ = high;
+    /// What a rollout call of `shape` at `level` would take (see [`CallBytes`]); by default
+    /// its output, held on the host.
+    fn call_bytes(&self, shape: CandShape, level: Level) -> CallBytes {
+        let _ = level;
         CallBytes { host: 4 * rollout_output_floats(self.config(), shape), device: 0 }
+    }
+    /// Low-level [`costs`](Self::costs) of normalized action-block candidates `[E,N,h,A]`.
+    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.costs(Level::Low, ctx, goal, Candidates { data: cands, shape })
+    }
+    /// Low-level [`rollout`](Self::rollout): final predicted latents `[E*N, D]`.
+    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
+        self.rollout(Level::Low, ctx, Candidates { data: actions, shape })
+    }
+    /// High-level [`costs`](Self::costs) of macro candidates `[E,N,h,d_l]`.
+    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+        self.costs(Level::High, ctx, goal, Candidates { data: cands, shape })
+    }
+    /// High-level [`rollout`](Self::rollout): every predicted waypoint `[E*N*h, D]`.
+    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
+        self.rollout(Level::High, ctx, Candidates { data: macros, shape })
     }
 }
 
 /// Shared argument checks, so both backends reject the same bad calls with the same words.
-pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: &[f32], shape: CandShape, high: bool) -> Result<()> {
+pub fn check_cands(cfg: &ModelConfig, ctx: &Latents, cands: Candidates, level: Level) -> Result<()> {
+    let Candidates { data: cands, shape } = cands;
     let d = cfg.latent_dim();
-    let (dim, what) = if high {
-        let h = cfg.high.as_ref().ok_or_else(|| Error::input("this model has no high level (load a Hi-LeWM file)"))?;
-        (h.macro_encoder.latent_dim, "macro")
-    } else {
-        (cfg.block_dim(), "action-block")
+    let (dim, what) = match level {
+        Level::High => {
+            let h = cfg.high.as_ref().ok_or_else(|| Error::input("this model has no high level (load a Hi-LeWM file)"))?;
+            (h.macro_encoder.latent_dim, "macro")
+        }
+        Level::Low => (cfg.block_dim(), "action-block"),
     };
     if shape.envs == 0 || shape.cands == 0 || shape.horizon == 0 {
         return Err(Error::input(format!("empty {what} candidate batch {shape:?}")));

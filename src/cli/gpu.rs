@@ -5,7 +5,7 @@ use clap::{Subcommand, ValueEnum};
 use hilewm::backend::gpu::device::{choose, forced_adapter, gl_asked};
 use hilewm::backend::gpu::{list_adapters, GpuBackend, GpuContext};
 use hilewm::backend::GpuOptions;
-use hilewm::backend::{CandShape, Frames, Latents, Precision, WorldModel};
+use hilewm::backend::{CandShape, Candidates, Frames, Latents, Level, Precision, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
 use hilewm::model::load::LoadedWeights;
@@ -13,8 +13,9 @@ use hilewm::tensor::{compare, Floor};
 use rand::{Rng, SeedableRng};
 use std::path::PathBuf;
 
+/// What `gpu profile` times: one level's cost call, or the encoder.
 #[derive(Clone, Copy, Debug, ValueEnum)]
-pub enum Level {
+pub enum Profiled {
     Low,
     High,
     Encode,
@@ -44,7 +45,7 @@ pub struct ProfileArgs {
     #[arg(long)]
     weights: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "low")]
-    level: Level,
+    level: Profiled,
     #[arg(long, default_value_t = 1)]
     envs: usize,
     /// Candidates per env (images for --level encode).
@@ -237,28 +238,23 @@ fn profile(a: ProfileArgs) -> Result<()> {
     let (ctx, goal) = (lat(envs)?, lat(envs)?);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut call = |be: &mut GpuBackend| -> Result<()> {
-        match level {
-            Level::Low | Level::High => {
-                let high = matches!(level, Level::High);
-                let dim = if high {
-                    cfg.high.as_ref().map(|h| h.macro_encoder.latent_dim).ok_or_else(|| anyhow::anyhow!("--level high needs a Hi-LeWM model"))?
-                } else {
-                    cfg.block_dim()
-                };
-                let shape = CandShape { envs, cands: samples, horizon, dim };
-                let c: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
-                if high {
-                    be.high_costs(&ctx, &goal, &c, shape)?;
-                } else {
-                    be.low_costs(&ctx, &goal, &c, shape)?;
-                }
-            }
-            Level::Encode => {
+        let level = match level {
+            Profiled::Low => Level::Low,
+            Profiled::High => Level::High,
+            Profiled::Encode => {
                 let s = cfg.encoder.image_size();
                 let data = (0..samples * s * s * 3).map(|_| rng.random::<u8>()).collect();
                 be.encode(&Frames { count: samples, height: s, width: s, data })?;
+                return Ok(());
             }
-        }
+        };
+        let dim = match level {
+            Level::High => cfg.high.as_ref().map(|h| h.macro_encoder.latent_dim).ok_or_else(|| anyhow::anyhow!("--level high needs a Hi-LeWM model"))?,
+            Level::Low => cfg.block_dim(),
+        };
+        let shape = CandShape { envs, cands: samples, horizon, dim };
+        let c: Vec<f32> = (0..shape.len()).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+        be.costs(level, &ctx, &goal, Candidates { data: &c, shape })?;
         Ok(())
     };
     // The first call compiles pipelines and builds the program; profile the replay.

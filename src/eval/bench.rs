@@ -2,7 +2,7 @@
 //! (encoder images/s, predictor token-passes/s and effective GFLOP/s, flat solves) and the
 //! CPU GEMM ceiling at predictor shapes. FLOPs count the work actually done (after the exact
 //! savings), so GFLOP/s is comparable with a GEMM's.
-use crate::backend::{CandShape, Frames, Latents, WorldModel};
+use crate::backend::{CandShape, Frames, Latents, Level, WorldModel};
 use crate::model::config::{ModelConfig, PredictorConfig};
 use crate::model::ops::Linear;
 use crate::model::predictor::Savings;
@@ -216,22 +216,22 @@ fn needs(wm: &dyn WorldModel, o: &BenchOptions) -> Vec<super::memory::Need> {
     use super::memory::Need;
     let cfg = wm.config();
     let bytes = |xs: &[usize]| xs.iter().fold(4u128, |a, &x| a.saturating_mul(x as u128));
-    let solve = |e: usize, n: usize, h: usize, dim: usize, high: bool| {
-        let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim }, high).host;
+    let solve = |e: usize, n: usize, h: usize, dim: usize, level: Level| {
+        let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim }, level).host;
         bytes(&[e, n, h, dim]).saturating_add(bytes(&[e, n])).saturating_add(call)
     };
     let side = cfg.encoder.image_size();
     let mut v = vec![
         Need { what: format!("encoder frames (--images {})", o.images), bytes: bytes(&[o.images, side, side, 3]) },
-        Need { what: format!("predictor call (--samples {}, --horizon {})", o.samples, o.horizon), bytes: solve(1, o.samples, o.horizon, cfg.block_dim(), false) },
+        Need { what: format!("predictor call (--samples {}, --horizon {})", o.samples, o.horizon), bytes: solve(1, o.samples, o.horizon, cfg.block_dim(), Level::Low) },
     ];
     for &e in &o.envs {
-        v.push(Need { what: format!("flat solve (--envs {e}, --samples {})", o.samples), bytes: solve(e, o.samples, o.horizon, cfg.block_dim(), false) });
+        v.push(Need { what: format!("flat solve (--envs {e}, --samples {})", o.samples), bytes: solve(e, o.samples, o.horizon, cfg.block_dim(), Level::Low) });
     }
     if let Some(h) = &cfg.high {
         for &e in &o.high_envs {
             let what = format!("high-level solve (--high-envs {e}, --high-samples {})", o.high_samples);
-            v.push(Need { what, bytes: solve(e, o.high_samples, o.high_horizon, h.macro_encoder.latent_dim, true) });
+            v.push(Need { what, bytes: solve(e, o.high_samples, o.high_horizon, h.macro_encoder.latent_dim, Level::High) });
         }
     }
     // Solves run one after another: the largest part is what is held at once.

@@ -9,7 +9,7 @@
 //! `episodes` multiplies everything. Levels run one after another, but the CPU backend keeps
 //! its per-thread buffers at their largest size, so the levels are summed.
 use super::cell::CellConfig;
-use crate::backend::{CandShape, WorldModel};
+use crate::backend::{CandShape, Level, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::plan::config::{HighConfig, HighSolver};
 use crate::Result;
@@ -30,7 +30,7 @@ pub fn low_need(cfg: &CellConfig, wm: &dyn WorldModel) -> Need {
     };
     let (h, a) = (cfg.low.horizon, wm.config().block_dim());
     let cem = 4 * (mul(&[e, n, h, a]) + mul(&[e, n]) + 3 * mul(&[e, h, a]));
-    let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim: a }, false).host;
+    let call = wm.call_bytes(CandShape { envs: e, cands: n, horizon: h, dim: a }, Level::Low).host;
     Need { what: format!("low level ({field} = {n}, low.horizon = {h}, episodes = {e})"), bytes: cem.saturating_add(call) }
 }
 
@@ -51,7 +51,7 @@ pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
     };
     let copies = if matches!(high.solver, HighSolver::Empirical(_)) { 2 } else { 1 };
     let cem = 4 * (copies * mul(&[envs, n, h, dl]) + mul(&[envs, n]) + 3 * mul(&[envs, h, dl]));
-    let call = wm.call_bytes(CandShape { envs, cands: n, horizon: h, dim: dl }, true).host;
+    let call = wm.call_bytes(CandShape { envs, cands: n, horizon: h, dim: dl }, Level::High).host;
     let bank_note = match &high.solver {
         HighSolver::Empirical(c) => format!(", high.solver.bank_size = {}, high.solver.chunk_len = {}", c.bank_size, c.chunk_len),
         _ => String::new(),

@@ -5,7 +5,7 @@
 //! solvers still draw and refit every env's candidates from its own random stream, so an
 //! active env sees exactly the candidates and costs it would see with no env retired: the
 //! successes and first-success steps do not change (tests check it).
-use crate::backend::{BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::backend::{BackendInfo, CallBytes, CandShape, Candidates, ChunkShape, Frames, Latents, Level, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::Result;
 
@@ -28,33 +28,19 @@ impl<'a> Retiring<'a> {
         self.active[e] = false;
     }
 
-    /// Scores the active envs' rows of `cands` `[E, N, h, dim]` with `call` on the gathered
-    /// sub-batch; retired envs' costs are 0.
-    fn costs(
-        &mut self,
-        ctx: &Latents,
-        goal: &Latents,
-        cands: &[f32],
-        shape: CandShape,
-        high: bool,
-    ) -> Result<Vec<f32>> {
+    /// Scores the active envs' rows of `cands` `[E, N, h, dim]` on the gathered sub-batch;
+    /// retired envs' costs are 0.
+    fn active_costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
+        let Candidates { data, shape } = cands;
         let keep: Vec<usize> = (0..shape.envs).filter(|&e| self.active.get(e).copied().unwrap_or(true)).collect();
         let work = (keep.len() * shape.cands * shape.horizon) as u64;
-        if high {
-            self.high_scored += work;
-        } else {
-            self.low_scored += work;
+        match level {
+            Level::High => self.high_scored += work,
+            Level::Low => self.low_scored += work,
         }
-        let call = |wm: &mut dyn WorldModel, c: &Latents, g: &Latents, x: &[f32], s: CandShape| {
-            if high {
-                wm.high_costs(c, g, x, s)
-            } else {
-                wm.low_costs(c, g, x, s)
-            }
-        };
         if keep.len() == shape.envs || ctx.rows != shape.envs || goal.rows != shape.envs {
             // Nothing retired, or a malformed call the model itself should reject.
-            return call(self.inner, ctx, goal, cands, shape);
+            return self.inner.costs(level, ctx, goal, cands);
         }
         let mut out = vec![0.0f32; shape.envs * shape.cands];
         if keep.is_empty() {
@@ -62,8 +48,9 @@ impl<'a> Retiring<'a> {
         }
         let per = shape.cands * shape.horizon * shape.dim;
         let rows = |l: &Latents| Latents { rows: keep.len(), dim: l.dim, data: keep.iter().flat_map(|&e| l.data[e * l.dim..(e + 1) * l.dim].iter().copied()).collect() };
-        let sub_cands: Vec<f32> = keep.iter().flat_map(|&e| cands[e * per..(e + 1) * per].iter().copied()).collect();
-        let costs = call(self.inner, &rows(ctx), &rows(goal), &sub_cands, CandShape { envs: keep.len(), ..shape })?;
+        let sub_cands: Vec<f32> = keep.iter().flat_map(|&e| data[e * per..(e + 1) * per].iter().copied()).collect();
+        let sub = Candidates { data: &sub_cands, shape: CandShape { envs: keep.len(), ..shape } };
+        let costs = self.inner.costs(level, &rows(ctx), &rows(goal), sub)?;
         for (k, &e) in keep.iter().enumerate() {
             out[e * shape.cands..(e + 1) * shape.cands].copy_from_slice(&costs[k * shape.cands..(k + 1) * shape.cands]);
         }
@@ -84,22 +71,16 @@ impl WorldModel for Retiring<'_> {
     fn encode(&mut self, frames: &Frames) -> Result<Latents> {
         self.inner.encode(frames)
     }
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        self.costs(ctx, goal, cands, shape, false)
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
+        self.active_costs(level, ctx, goal, cands)
     }
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
-        self.inner.low_rollout(ctx, actions, shape)
-    }
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        self.costs(ctx, goal, cands, shape, true)
-    }
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
-        self.inner.high_rollout(ctx, macros, shape)
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents> {
+        self.inner.rollout(level, ctx, cands)
     }
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         self.inner.encode_macros(chunks, lens, shape)
     }
-    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
-        self.inner.call_bytes(shape, high)
+    fn call_bytes(&self, shape: CandShape, level: Level) -> CallBytes {
+        self.inner.call_bytes(shape, level)
     }
 }

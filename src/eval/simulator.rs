@@ -20,7 +20,7 @@
 //! the eval loop (see `cell::Observe::States`) hands it the envs' snapshots as latents and
 //! `encode` refuses frames. It has no high level, so it runs the flat variant, and the oracle,
 //! whose stage targets are the dataset's states (`eval::run::oracle_states`) given as latents.
-use crate::backend::{check_cands, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::backend::{check_cands, BackendInfo, Candidates, ChunkShape, Frames, Latents, Level, WorldModel};
 use crate::env::pusht::geometry::{angle_distance, SUCCESS_ANGLE_RAD, SUCCESS_POS_PX};
 use crate::env::pusht::{PushT, Renderer, Snapshot, State};
 use crate::model::config::{ActionStats, Layout, ModelConfig};
@@ -120,8 +120,12 @@ impl SimulatorModel {
     }
 
     /// The final snapshot of every candidate, `(e, n)` row-major.
-    fn rollouts(&self, ctx: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<Snapshot>> {
-        check_cands(&self.cfg, ctx, cands, shape, false)?;
+    fn rollouts(&self, level: Level, ctx: &Latents, candidates: Candidates) -> Result<Vec<Snapshot>> {
+        if level == Level::High {
+            return Err(Error::input("the simulator model has no high level (no macro actions): run the flat variant"));
+        }
+        check_cands(&self.cfg, ctx, candidates, level)?;
+        let Candidates { data: cands, shape } = candidates;
         let (per, block) = (shape.horizon * shape.dim, shape.dim);
         let (mean, std) = (&self.stats.mean, &self.stats.std);
         Ok((0..shape.envs * shape.cands)
@@ -162,11 +166,12 @@ impl WorldModel for SimulatorModel {
         Err(Error::input("the simulator model observes states, not frames: run it with state observations (hilewm eval --simulator)"))
     }
 
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
+        let shape = cands.shape;
         if goal.rows != shape.envs || goal.dim != SIM_LATENT_DIM {
             return Err(Error::Shape { what: "goal latents".into(), expected: vec![shape.envs, SIM_LATENT_DIM], got: vec![goal.rows, goal.dim] });
         }
-        let ends = self.rollouts(ctx, cands, shape)?;
+        let ends = self.rollouts(level, ctx, cands)?;
         let Some(lc) = self.latent_cost.as_mut() else {
             return Ok(ends.iter().enumerate().map(|(i, s)| goal_cost(goal.row(i / shape.cands), s)).collect());
         };
@@ -176,16 +181,8 @@ impl WorldModel for SimulatorModel {
         Ok((0..ze.rows).map(|i| terminal_cost(ze.row(i), zg.row(i / shape.cands))).collect())
     }
 
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
-        latents(self.rollouts(ctx, actions, shape)?)
-    }
-
-    fn high_costs(&mut self, _ctx: &Latents, _goal: &Latents, _cands: &[f32], _shape: CandShape) -> Result<Vec<f32>> {
-        Err(Error::input("the simulator model has no high level (no macro actions): run the flat variant"))
-    }
-
-    fn high_rollout(&mut self, _ctx: &Latents, _macros: &[f32], _shape: CandShape) -> Result<Latents> {
-        Err(Error::input("the simulator model has no high level (no macro actions): run the flat variant"))
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents> {
+        latents(self.rollouts(level, ctx, cands)?)
     }
 
     fn encode_macros(&mut self, _chunks: &[f32], _lens: &[u32], _shape: ChunkShape) -> Result<Vec<f32>> {

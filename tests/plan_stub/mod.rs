@@ -1,7 +1,7 @@
 //! A stub `WorldModel` for planner tests: analytic costs, identifiable rollouts, and a log of
 //! every call so tests can pin which step planned what toward which target.
 #![allow(dead_code)]
-use hilewm::backend::{check_cands, check_goal, BackendInfo, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use hilewm::backend::{check_cands, check_goal, BackendInfo, CandShape, Candidates, ChunkShape, Frames, Latents, Level, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::{Error, Result};
 
@@ -28,6 +28,26 @@ pub struct Stub {
 }
 
 impl Stub {
+    /// The high level's waypoints: every value of waypoint k of env e is `waypoint_value`.
+    fn waypoints(&mut self, ctx: &Latents, c: Candidates) -> Result<Latents> {
+        check_cands(&self.cfg, ctx, c, Level::High)?;
+        let shape = c.shape;
+        let index = self.rollouts;
+        self.rollouts += 1;
+        self.log.push(Call::Rollout { shape, index });
+        let d = self.dim();
+        let mut data = Vec::new();
+        for e in 0..shape.envs {
+            for _n in 0..shape.cands {
+                for k in 0..shape.horizon {
+                    data.extend(std::iter::repeat_n(Self::waypoint_value(index, k, e), d));
+                }
+            }
+        }
+        self.poison("high_rollout", &mut data);
+        Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
+    }
+
     pub fn new() -> Self {
         Stub { cfg: ModelConfig::tiny(), log: vec![], low_optimum: 1.5, nan_in: None, rollouts: 0 }
     }
@@ -82,38 +102,28 @@ impl WorldModel for Stub {
         self.poison("encode", &mut data);
         Latents::new(frames.count, d, data)
     }
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, c: Candidates) -> Result<Vec<f32>> {
+        let (cands, shape) = (c.data, c.shape);
         // The argument checks both backends make.
-        check_cands(&self.cfg, ctx, cands, shape, false)?;
+        check_cands(&self.cfg, ctx, c, level)?;
         check_goal(&self.cfg, goal, shape)?;
-        self.log.push(Call::Low { goal: goal.clone(), first: firsts(cands, shape), shape });
-        Ok(sq_costs(cands, shape, self.low_optimum))
-    }
-    fn low_rollout(&mut self, _ctx: &Latents, _actions: &[f32], _shape: CandShape) -> Result<Latents> {
-        Err(Error::input("not used"))
-    }
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        check_cands(&self.cfg, ctx, cands, shape, true)?;
-        check_goal(&self.cfg, goal, shape)?;
-        self.log.push(Call::High { goal: goal.clone(), first: firsts(cands, shape), shape });
-        Ok(sq_costs(cands, shape, 0.5))
-    }
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
-        check_cands(&self.cfg, ctx, macros, shape, true)?;
-        let index = self.rollouts;
-        self.rollouts += 1;
-        self.log.push(Call::Rollout { shape, index });
-        let d = self.dim();
-        let mut data = Vec::new();
-        for e in 0..shape.envs {
-            for _n in 0..shape.cands {
-                for k in 0..shape.horizon {
-                    data.extend(std::iter::repeat_n(Self::waypoint_value(index, k, e), d));
-                }
+        let (goal, first) = (goal.clone(), firsts(cands, shape));
+        Ok(match level {
+            Level::Low => {
+                self.log.push(Call::Low { goal, first, shape });
+                sq_costs(cands, shape, self.low_optimum)
             }
+            Level::High => {
+                self.log.push(Call::High { goal, first, shape });
+                sq_costs(cands, shape, 0.5)
+            }
+        })
+    }
+    fn rollout(&mut self, level: Level, ctx: &Latents, c: Candidates) -> Result<Latents> {
+        match level {
+            Level::Low => Err(Error::input("not used")),
+            Level::High => self.waypoints(ctx, c),
         }
-        self.poison("high_rollout", &mut data);
-        Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
     }
     /// Macro "latent": [first value, last value, true length, 0, ...] of each chunk.
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {

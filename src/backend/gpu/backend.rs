@@ -9,7 +9,7 @@ use super::program::Program;
 use super::kernels::Elem;
 use super::GpuContext;
 use crate::backend::precision::Precision;
-use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, WorldModel};
+use crate::backend::{check_cands, check_chunks, check_costs, check_goal, BackendInfo, CallBytes, CandShape, Candidates, ChunkShape, Frames, Latents, Level, WorldModel};
 use crate::model::config::ModelConfig;
 use crate::model::load::LoadedWeights;
 use crate::model::schedule::{Savings, Schedule};
@@ -176,20 +176,21 @@ impl GpuBackend {
         Ok(())
     }
 
-    fn rollout(&mut self, high: bool, ctx_l: &Latents, goal: Option<&Latents>, cands: &[f32], shape: CandShape, out: Output) -> Result<Vec<f32>> {
+    fn run_rollout(&mut self, level: Level, ctx_l: &Latents, goal: Option<&Latents>, candidates: Candidates, out: Output) -> Result<Vec<f32>> {
         let cfg = &self.model.config;
-        check_cands(cfg, ctx_l, cands, shape, high)?;
+        check_cands(cfg, ctx_l, candidates, level)?;
+        let Candidates { data: cands, shape } = candidates;
         let d = cfg.latent_dim();
         if let Some(g) = goal {
             check_goal(cfg, g, shape)?;
         }
-        let (pred, head, cond, cond_hidden, stage) = match (&self.model.high, high) {
-            (Some(hl), true) => (&hl.predictor, &hl.pred_proj, Conditioner::Macro(&hl.macro_to_condition), (1, 1), "high"),
-            (_, false) => {
+        let (pred, head, cond, cond_hidden, stage) = match (&self.model.high, level) {
+            (Some(hl), Level::High) => (&hl.predictor, &hl.pred_proj, Conditioner::Macro(&hl.macro_to_condition), (1, 1), "high"),
+            (_, Level::Low) => {
                 let e = &self.model.embedder;
                 (&self.model.predictor, &self.model.pred_proj, Conditioner::Embedder(e), (e[0].dout, e[1].dout), "low")
             }
-            (None, true) => return Err(Error::input("this model has no high level (load a Hi-LeWM file)")),
+            (None, Level::High) => return Err(Error::input("this model has no high level (load a Hi-LeWM file)")),
         };
         let rows = shape.envs * shape.cands;
         let h = shape.horizon;
@@ -209,7 +210,10 @@ impl GpuBackend {
         }
         let sizes = rollout::row_sizes(pred, head, cond_hidden, h);
         let want_b = self.chunk_rows(&sizes.per_buffer, rows, "candidate")?;
-        let lv = if high { &mut self.high } else { &mut self.low };
+        let lv = match level {
+            Level::High => &mut self.high,
+            Level::Low => &mut self.low,
+        };
         let c = &self.ctx;
         // Reuse the arena when it holds this call's chunk; else grow it.
         let cap_h = lv.arena.as_ref().map_or(h, |a| a.cap_h.max(h));
@@ -290,33 +294,27 @@ impl WorldModel for GpuBackend {
         Latents::new(frames.count, d, data)
     }
 
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        check_costs(self.rollout(false, ctx, Some(goal), cands, shape, Output::Costs)?, shape, "low-level")
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
+        check_costs(self.run_rollout(level, ctx, Some(goal), cands, Output::Costs)?, cands.shape, level.name())
     }
 
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
-        let d = ctx.dim;
-        let data = self.rollout(false, ctx, None, actions, shape, Output::Finals)?;
-        Latents::new(shape.envs * shape.cands, d, data)
-    }
-
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        check_costs(self.rollout(true, ctx, Some(goal), cands, shape, Output::Costs)?, shape, "high-level")
-    }
-
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
-        let d = ctx.dim;
-        let data = self.rollout(true, ctx, None, macros, shape, Output::Waypoints)?;
-        Latents::new(shape.envs * shape.cands * shape.horizon, d, data)
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents> {
+        let CandShape { envs, cands: n, horizon: h, .. } = cands.shape;
+        let (output, rows) = match level {
+            Level::Low => (Output::Finals, envs * n),
+            Level::High => (Output::Waypoints, envs * n * h),
+        };
+        let data = self.run_rollout(level, ctx, None, cands, output)?;
+        Latents::new(rows, ctx.dim, data)
     }
 
     /// Host: the output and its staging copy (rounded up to a power of two). Device: one
     /// chunk's arena (bounded by the activation budget) plus the whole call's inputs and output.
-    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
+    fn call_bytes(&self, shape: CandShape, level: Level) -> CallBytes {
         let out = 4 * crate::backend::rollout_output_floats(&self.model.config, shape);
         let rows = shape.envs * shape.cands;
-        let (pred, head, cond_hidden) = match (&self.model.high, high) {
-            (Some(hl), true) => (&hl.predictor, &hl.pred_proj, (1, 1)),
+        let (pred, head, cond_hidden) = match (&self.model.high, level) {
+            (Some(hl), Level::High) => (&hl.predictor, &hl.pred_proj, (1, 1)),
             _ => (&self.model.predictor, &self.model.pred_proj, (self.model.embedder[0].dout, self.model.embedder[1].dout)),
         };
         let sizes = rollout::row_sizes(pred, head, cond_hidden, shape.horizon.min(1 << 20));

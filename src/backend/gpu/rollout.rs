@@ -202,15 +202,15 @@ pub fn build(
             let last_mod = RowMap::affine(h, a0 + nn - 1);
             let last_x = RowMap::affine(nn, nn - 1);
             for (j, blk) in p.blocks.iter().enumerate() {
-                let bs = sched.block(&step, j);
+                let step_block = sched.block(&step, j);
                 // attention
                 let np = NormParams::new(rows, d, MODULATION_LN_EPS).modulate(6 * d, 0, d, all_mods).then_affine(blk.attn_norm.eps);
                 pb.norm(np, &a.x, None, Some(&a.mods[j]), Some(&blk.attn_norm.gb), &a.hb);
                 let mut qp = gp(&blk.qkv, rows);
                 qp.omap = RowMap::grouped(nn, f, p0);
                 pb.gemm_qkv(GemmParams { flags: 0, ..qp }.with_flags(blk.qkv.b.is_some(), Act::None, Residual::None), &a.hb, &blk.qkv.w, blk.qkv.b.as_ref(), &a.cache[j]);
-                let nq = bs.queries;
-                if bs.own_value {
+                let nq = step_block.queries;
+                if step_block.own_value {
                     // Its own value row: cache columns [2 inner, 3 inner) of position 0.
                     let mut vp = RowsParams::new(b, inner);
                     vp.lda = (3 * inner) as u32;
@@ -219,16 +219,16 @@ pub fn build(
                     vp.omap = RowMap::affine(nq, 0);
                     pb.rows_qkv(vp, &a.cache[j], &a.att);
                 }
-                if bs.attended() > 0 {
-                    let own = usize::from(bs.own_value);
+                if step_block.attended() > 0 {
+                    let own = usize::from(step_block.own_value);
                     let mut ap = AttnParams::packed(b, f, c.heads, c.dim_head).causal();
-                    ap.tq = bs.attended() as u32;
-                    ap.q_off = (bs.query_first + own) as u32;
+                    ap.tq = step_block.attended() as u32;
+                    ap.q_off = (step_block.query_first + own) as u32;
                     ap.o_skip = own as u32;
                     ap.tk = step.window() as u32;
                     pb.attention(ap, &a.cache[j], None, &a.att);
                 }
-                let (qrows, xmap, mmap) = if bs.tail { (b, last_x, last_mod) } else { (rows, RowMap::IDENTITY, all_mods) };
+                let (qrows, xmap, mmap) = if step_block.tail { (b, last_x, last_mod) } else { (rows, RowMap::IDENTITY, all_mods) };
                 let mut op = gp(&blk.out, qrows);
                 op.omap = xmap;
                 op.gmap = mmap;

@@ -78,11 +78,12 @@ impl Kernel {
     pub(crate) fn source(&self) -> String {
         let body = match self {
             Kernel::Gemm { tile: GemmTile::Small, .. } => include_str!("../../../shaders/gemm.wgsl").to_string(),
-            Kernel::Gemm { tile: GemmTile::Large, .. } => include_str!("../../../shaders/gemm.wgsl")
-                .replace("const TM: u32 = 4u;\nconst BK: u32 = 16u;", "const TM: u32 = 8u;\nconst BK: u32 = 8u;"),
+            Kernel::Gemm { tile: GemmTile::Large, .. } => {
+                let src = substitute(include_str!("../../../shaders/gemm.wgsl"), "const TM: u32 = 4u;", "const TM: u32 = 8u;");
+                substitute(&src, "const BK: u32 = 16u;", "const BK: u32 = 8u;")
+            }
             Kernel::Norm => include_str!("../../../shaders/norm.wgsl").to_string(),
-            Kernel::Attention { dh, .. } => include_str!("../../../shaders/attention.wgsl")
-                .replace("const DH_MAX: u32 = 64u;", &format!("const DH_MAX: u32 = {dh}u;")),
+            Kernel::Attention { dh, .. } => substitute(include_str!("../../../shaders/attention.wgsl"), "const DH_MAX: u32 = 64u;", &format!("const DH_MAX: u32 = {dh}u;")),
             Kernel::Rows { .. } => include_str!("../../../shaders/rows.wgsl").to_string(),
             Kernel::Cost => include_str!("../../../shaders/cost.wgsl").to_string(),
             Kernel::Patch => include_str!("../../../shaders/patch.wgsl").to_string(),
@@ -91,7 +92,7 @@ impl Kernel {
         let mut src = format!("{COMMON}\n{body}");
         for (alias, elem) in self.aliases() {
             if elem != Elem::F32 {
-                src = src.replace(&format!("alias {alias} = f32;"), &format!("alias {alias} = {};", elem.wgsl()));
+                src = substitute(&src, &format!("alias {alias} = f32;"), &format!("alias {alias} = {};", elem.wgsl()));
             }
         }
         if self.needs_f16() {
@@ -100,6 +101,32 @@ impl Kernel {
         }
         src
     }
+
+    /// Every variant the backend compiles, for the tests that check each source.
+    pub fn all_variants() -> Vec<Kernel> {
+        let elems = [Elem::F32, Elem::F16];
+        let mut v = vec![Kernel::Norm, Kernel::Cost, Kernel::Patch, Kernel::ConvCols];
+        for tile in [GemmTile::Small, GemmTile::Large] {
+            for (w, out) in elems.iter().flat_map(|&w| elems.map(|o| (w, o))) {
+                v.push(Kernel::Gemm { tile, w, out });
+            }
+        }
+        for kv in elems {
+            v.push(Kernel::Rows { a: kv });
+            v.extend([16, 32, 64, 128].map(|dh| Kernel::Attention { dh, kv }));
+        }
+        v
+    }
+}
+
+/// `src` with its one declaration `from` replaced by `to`. The variants are text edits of one
+/// source; a shader reformatted so that `from` no longer matches (or matches twice) would
+/// silently compile the default variant, so the match is asserted here, and a unit test
+/// builds every variant's source (no device needed), making a broken edit a failing test.
+fn substitute(src: &str, from: &str, to: &str) -> String {
+    let found = src.matches(from).count();
+    assert_eq!(found, 1, "shader variant: `{from}` occurs {found} times in the source (expected once); the shader changed, update Kernel::source");
+    src.replacen(from, to, 1)
 }
 
 /// GEMM output tile per workgroup: 64x64 (4x4 per thread) or 128x128 (8x8 per thread).
@@ -584,4 +611,101 @@ pub fn grid(items: usize, per_group: usize) -> [u32; 3] {
     let g = items.div_ceil(per_group.max(1)).max(1);
     let x = g.min(65535);
     [x as u32, g.div_ceil(x) as u32, 1]
+}
+
+/// Each Rust `*Params` block is a hand copy of its shader's `struct Params`: these tests parse
+/// every variant's source with naga (the compiler wgpu runs) and hold the two layouts together,
+/// so that a field added, moved or retyped on one side fails here instead of reading garbage.
+#[cfg(test)]
+mod layout {
+    use super::*;
+    use std::mem::{offset_of, size_of};
+
+    /// A field's name on the WGSL side: its own, or the one after `as` (`patch` is a WGSL
+    /// keyword, so the shader says `psize`).
+    macro_rules! wgsl_name {
+        ($f:ident) => {
+            stringify!($f)
+        };
+        ($f:ident $w:ident) => {
+            stringify!($w)
+        };
+    }
+
+    /// A Rust struct's size and its named fields' offsets (padding fields left out, as the
+    /// WGSL side's `_p` members are).
+    macro_rules! rust_layout {
+        ($t:ty; $($f:ident $(as $w:ident)?),* $(,)?) => {
+            (size_of::<$t>(), vec![$((wgsl_name!($f $($w)?).to_string(), offset_of!($t, $f))),*])
+        };
+    }
+
+    fn module(k: Kernel) -> naga::Module {
+        let src = k.source();
+        let m = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}: {}", k.name(), e.emit_to_string(&src)));
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&m)
+            .unwrap_or_else(|e| panic!("{}: {e:?}", k.name()));
+        m
+    }
+
+    /// The WGSL struct `name`'s size and its named members' offsets.
+    fn wgsl_layout(m: &naga::Module, name: &str) -> (usize, Vec<(String, usize)>) {
+        let ty = m.types.iter().find(|(_, t)| t.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("no struct {name}")).1;
+        let naga::TypeInner::Struct { members, span } = &ty.inner else { panic!("{name} is not a struct") };
+        let named = members.iter().filter_map(|mb| mb.name.clone().filter(|n| !n.starts_with('_')).map(|n| (n, mb.offset as usize))).collect();
+        (*span as usize, named)
+    }
+
+    #[test]
+    fn every_variant_source_parses_validates_and_is_the_variant_it_names() {
+        for k in Kernel::all_variants() {
+            let m = module(k);
+            let src = k.source();
+            let has = |decl: &str| src.contains(decl);
+            match k {
+                Kernel::Gemm { tile: GemmTile::Large, .. } => assert!(has("const TM: u32 = 8u;") && has("const BK: u32 = 8u;"), "{}", k.name()),
+                Kernel::Gemm { tile: GemmTile::Small, .. } => assert!(has("const TM: u32 = 4u;") && has("const BK: u32 = 16u;"), "{}", k.name()),
+                Kernel::Attention { dh, .. } => assert!(has(&format!("const DH_MAX: u32 = {dh}u;")), "{}", k.name()),
+                _ => {}
+            }
+            for (alias, elem) in k.aliases() {
+                assert!(has(&format!("alias {alias} = {};", elem.wgsl())), "{}: alias {alias}", k.name());
+            }
+            assert!(m.entry_points.iter().any(|e| e.name == "main"), "{}", k.name());
+        }
+    }
+
+    #[test]
+    fn a_changed_declaration_is_refused_not_silently_skipped() {
+        let r = std::panic::catch_unwind(|| substitute("const TM: u32 = 4u; // reformatted", "const TM: u32 =  4u;", "const TM: u32 = 8u;"));
+        assert!(r.is_err());
+        let r = std::panic::catch_unwind(|| substitute("alias WT = f32;\nalias WT = f32;", "alias WT = f32;", "alias WT = f16;"));
+        assert!(r.is_err());
+        assert_eq!(substitute("a\nconst X: u32 = 1u;\nb", "const X: u32 = 1u;", "const X: u32 = 2u;"), "a\nconst X: u32 = 2u;\nb");
+    }
+
+    #[test]
+    fn every_uniform_params_block_has_the_layout_of_its_rust_twin() {
+        let map = rust_layout!(RowMap; pre, div, mul, mm, add);
+        let twins = [
+            (Kernel::Gemm { tile: GemmTile::Small, w: Elem::F32, out: Elem::F32 }, rust_layout!(GemmParams; m, n, k, flags, ldx, ldw, ldo, ldg, x_col, o_col, g_col, xmap, omap, gmap)),
+            (Kernel::Norm, rust_layout!(NormParams; rows, d, flags, ldx, eps1, eps2, ldm, shift_col, scale_col, x_col, xmap, mmap)),
+            (
+                Kernel::Attention { dh: 64, kv: Elem::F32 },
+                rust_layout!(AttnParams; seqs, heads, dh, tq, tk, ld, q_col, k_col, v_col, q_rows, q_off, kv_rows, kv_off, flags, scale, ldo, lens_off, o_skip),
+            ),
+            (Kernel::Rows { a: Elem::F32 }, rust_layout!(RowsParams; rows, cols, flags, lda, ldb, ldo, a_col, b_col, o_col, amap, bmap, omap)),
+            (Kernel::Cost, rust_layout!(CostParams; rows, d, ldz, ldg, o_off, zmap, gmap)),
+            (Kernel::Patch, rust_layout!(PatchParams; images, height, width, patch as psize, grid, first, mean, inv_std)),
+            (Kernel::ConvCols, rust_layout!(ConvColsParams; images, side, ch, k, so, first, flags, mean, inv_std)),
+        ];
+        for (k, rust) in twins {
+            let m = module(k);
+            assert_eq!(wgsl_layout(&m, "Params"), rust, "{}: WGSL struct Params against its Rust twin (size, named fields' offsets)", k.name());
+            if m.types.iter().any(|(_, t)| t.name.as_deref() == Some("Map")) {
+                assert_eq!(wgsl_layout(&m, "Map"), map, "{}: WGSL struct Map against RowMap", k.name());
+            }
+        }
+    }
 }

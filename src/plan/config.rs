@@ -38,9 +38,7 @@ impl CemConfig {
     }
 
     pub fn validate(&self, what: &str) -> Result<()> {
-        if self.samples == 0 || self.iterations == 0 {
-            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
-        }
+        check_budget(what, self.samples, self.iterations)?;
         if self.topk > self.samples {
             return Err(Error::config(format!("{what}: top-k {} exceeds samples {}", self.topk, self.samples)));
         }
@@ -50,9 +48,7 @@ impl CemConfig {
                 self.topk
             )));
         }
-        if !(self.var_scale.is_finite() && self.var_scale > 0.0) {
-            return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {}", self.var_scale)));
-        }
+        check_var_scale(what, self.var_scale)?;
         if let Some(m) = self.min_std {
             if !(m.is_finite() && m >= 0.0) {
                 return Err(Error::config(format!("{what}: min_std must be finite and >= 0, got {m}")));
@@ -60,6 +56,22 @@ impl CemConfig {
         }
         Ok(())
     }
+}
+
+/// Every solver's budget: at least one sample and one iteration.
+fn check_budget(what: &str, samples: usize, iterations: usize) -> Result<()> {
+    if samples == 0 || iterations == 0 {
+        return Err(Error::config(format!("{what}: samples ({samples}) and iterations ({iterations}) must be >= 1")));
+    }
+    Ok(())
+}
+
+/// Every Gaussian sampler's initial std scale: finite and positive.
+fn check_var_scale(what: &str, var_scale: f32) -> Result<()> {
+    if !(var_scale.is_finite() && var_scale > 0.0) {
+        return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {var_scale}")));
+    }
+    Ok(())
 }
 
 /// Which solver the low level runs. Each reads its own table (`cem`, `icem`, `mppi`).
@@ -246,18 +258,14 @@ impl IcemConfig {
     }
 
     pub fn validate(&self, what: &str) -> Result<()> {
-        if self.samples == 0 || self.iterations == 0 {
-            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
-        }
+        check_budget(what, self.samples, self.iterations)?;
         if self.topk < 2 || 2 * self.topk > self.samples {
             return Err(Error::config(format!(
                 "{what}: top-k {} must be >= 2 and at most half the samples {} (the population never shrinks below 2 K)",
                 self.topk, self.samples
             )));
         }
-        if !(self.var_scale.is_finite() && self.var_scale > 0.0) {
-            return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {}", self.var_scale)));
-        }
+        check_var_scale(what, self.var_scale)?;
         if let Some(m) = self.min_std {
             if !(m.is_finite() && m >= 0.0) {
                 return Err(Error::config(format!("{what}: min_std must be finite and >= 0, got {m}")));
@@ -279,7 +287,7 @@ impl IcemConfig {
     }
 }
 
-fn lambda_default() -> f32 {
+fn default_temperature() -> f32 {
     0.1
 }
 
@@ -313,7 +321,7 @@ impl Default for MppiConfig {
             samples: samples_default(),
             iterations: iterations_default(),
             topk: elites_default(),
-            lambda: lambda_default(),
+            lambda: default_temperature(),
             normalize: true,
             var_scale: 1.0,
             noise_decay: 0.8,
@@ -325,18 +333,14 @@ impl Default for MppiConfig {
 
 impl MppiConfig {
     pub fn validate(&self, what: &str) -> Result<()> {
-        if self.samples == 0 || self.iterations == 0 {
-            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
-        }
+        check_budget(what, self.samples, self.iterations)?;
         if self.topk == 0 || self.topk > self.samples {
             return Err(Error::config(format!("{what}: top-k {} must be between 1 and samples {}", self.topk, self.samples)));
         }
         if !(self.lambda.is_finite() && self.lambda > 0.0) {
             return Err(Error::config(format!("{what}: lambda (temperature) must be finite and > 0, got {}", self.lambda)));
         }
-        if !(self.var_scale.is_finite() && self.var_scale > 0.0) {
-            return Err(Error::config(format!("{what}: var_scale must be finite and > 0, got {}", self.var_scale)));
-        }
+        check_var_scale(what, self.var_scale)?;
         if !(self.noise_decay.is_finite() && self.noise_decay > 0.0 && self.noise_decay <= 1.0) {
             return Err(Error::config(format!("{what}: noise_decay must be in (0, 1], got {}", self.noise_decay)));
         }
@@ -407,9 +411,7 @@ pub struct EmpiricalConfig {
 
 impl EmpiricalConfig {
     pub fn validate(&self, what: &str) -> Result<()> {
-        if self.samples == 0 || self.iterations == 0 {
-            return Err(Error::config(format!("{what}: samples ({}) and iterations ({}) must be >= 1", self.samples, self.iterations)));
-        }
+        check_budget(what, self.samples, self.iterations)?;
         if self.topk == 0 || self.topk > self.samples {
             return Err(Error::config(format!("{what}: top-k {} must be between 1 and samples {}", self.topk, self.samples)));
         }

@@ -17,6 +17,7 @@ pub mod inputs;
 pub mod recording;
 pub mod report;
 pub mod results;
+pub mod slurm;
 pub mod sweep;
 
 pub use event::{ignore, Event, Gif};

@@ -59,7 +59,9 @@ impl EngineArgs {
     }
 }
 
-/// A `--threads` value made usable, printing the note when it was capped.
+/// A `--threads` value made usable, printing the note when it was capped (`gpu parity`'s CPU
+/// side; the jobs take an `Engine`).
+#[cfg(feature = "gpu")]
 pub fn cpu_threads(requested: usize) -> usize {
     let (t, note) = hilewm::backend::cpu::usable_threads(requested);
     if let Some(n) = note {

@@ -65,7 +65,7 @@ fn pick<'a>(rows: &'a [Row], row: &Row, want: Option<Protocol>, latent_cost: boo
     let want = want?;
     let score = |s: &Row| {
         let same_starts = s.seeds == row.seeds && s.episodes_per_seed == row.episodes_per_seed;
-        (same_starts, solver_of(&s.cell) == solver_of(&row.cell), s.episodes)
+        (same_starts, solver_of(&s.cell) == solver_of(&row.cell), s.est.episodes)
     };
     rows.iter()
         .filter(|s| s.cell.simulator && s.cell.latent_cost == latent_cost && Protocol::of_simulator(&s.cell) == Some(want))
@@ -82,7 +82,7 @@ fn cell(s: Option<&Row>, row: &Row) -> String {
         Some(s) => {
             let (solver, budget) = solver_of(&s.cell);
             let starts = if s.seeds == row.seeds && s.episodes_per_seed == row.episodes_per_seed { "" } else { ", other starts" };
-            format!("{:.1} ({} / {}; {solver} {budget}{starts})", s.mean, s.successes, s.episodes)
+            format!("{:.1} ({} / {}; {solver} {budget}{starts})", s.est.mean, s.est.successes, s.est.episodes)
         }
     }
 }
@@ -110,9 +110,9 @@ pub fn markdown(rows: &[Row]) -> Option<String> {
             r.d,
             r.method,
             r.config,
-            r.mean,
-            r.successes,
-            r.episodes,
+            r.est.mean,
+            r.est.successes,
+            r.est.episodes,
             cell(pick(rows, r, protocol, false), r),
             cell(pick(rows, r, protocol, true), r),
             cell(pick(rows, r, low, false), r)

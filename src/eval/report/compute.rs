@@ -8,7 +8,7 @@
 //! learned cell ran with, its model FLOPs per episode are those steps priced by
 //! `rollout_flops` (the estimate `hilewm bench` and sweep sizing use). For the simulator one
 //! block step is `frameskip` env steps.
-use super::stats::wilson;
+use super::stats::Estimate;
 use crate::eval::cell::{CellConfig, Variant};
 use crate::eval::presets::best_flat;
 use crate::eval::bench::{high_rollout_flops, rollout_flops};
@@ -34,12 +34,8 @@ pub struct ComputePoint {
     /// Its budget, e.g. "300x30 k30".
     pub budget: String,
     pub seeds: Vec<u64>,
-    pub episodes: usize,
-    pub successes: usize,
-    /// Percent, pooled over seeds.
-    pub rate: f64,
-    /// Wilson 95 % interval of the pooled episodes, percent.
-    pub ci: (f64, f64),
+    /// Success over the seeds, by the report's one rule (the same numbers as its table row).
+    pub est: Estimate,
     /// Candidate rollout steps scored per episode (low + high level), mean over seeds.
     pub rollout_steps: f64,
     /// Env actions per rollout step (the model's frameskip).
@@ -130,8 +126,8 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
             let c = &g[0].result.config;
             let (solver, budget) = solver_of(c);
             let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
-            let successes = outcomes.iter().map(|o| o.successes).sum();
-            let episodes = outcomes.iter().map(|o| o.episodes).sum();
+            let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
+            let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
             let n = g.len() as f64;
             ComputePoint {
                 d: c.offset,
@@ -142,10 +138,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
                 solver,
                 budget,
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
-                episodes,
-                successes,
-                rate: if episodes == 0 { 0.0 } else { 100.0 * successes as f64 / episodes as f64 },
-                ci: wilson(successes, episodes),
+                est,
                 rollout_steps: g.iter().map(|r| (r.result.summary.low_rollout_steps + r.result.summary.high_rollout_steps) as f64).sum::<f64>() / n,
                 // Flat LeWM and the simulator act in blocks of 5 env steps (PushT's frameskip).
                 frameskip: crate::eval::simulator::SIM_FRAMESKIP,
@@ -171,11 +164,11 @@ pub fn csv(points: &[ComputePoint]) -> String {
             "{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{gflop},{:.6},{:.3}",
             p.names().join(","),
             seeds.join(" "),
-            p.episodes,
-            p.successes,
-            p.rate,
-            p.ci.0,
-            p.ci.1,
+            p.est.episodes,
+            p.est.successes,
+            p.est.mean,
+            p.est.ci.0,
+            p.est.ci.1,
             p.rollout_steps,
             p.wall_seconds_per_step,
             p.wall_seconds_per_episode
@@ -259,7 +252,7 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
         let sim = pts[0].simulator;
         let c = solver_color(solver);
         let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
-        let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.rate))).collect();
+        let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.est.mean))).collect();
         // The simulator's points are hollow and its lines faint: the ceiling behind the model.
         let (fill, op) = if sim { ("white", 0.5) } else { (c, 1.0) };
         if line.len() > 1 {
@@ -267,9 +260,9 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
         }
         let name = format!("{} d={d} {variant} {solver}", match *model { "simulator" => "sim", "learned" => "model", m => m });
         for p in pts {
-            let (cx, cy) = (x(p.rollout_steps), y(p.rate));
-            let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.ci.0), y(p.ci.1));
-            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.rate, p.successes, p.episodes, p.rollout_steps);
+            let (cx, cy) = (x(p.rollout_steps), y(p.est.mean));
+            let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.est.ci.0), y(p.est.ci.1));
+            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.est.mean, p.est.successes, p.est.episodes, p.rollout_steps);
         }
         let (lx, ly) = (left + pw + 14.0, top + 10.0 + 18.0 * li as f64);
         let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, lx + 28.0);
@@ -288,13 +281,13 @@ pub fn markdown(points: &[ComputePoint]) -> String {
         let gflop = p.gflop.map(|g| format!("{g:.0}")).unwrap_or_else(|| "-".into());
         let _ = writeln!(
             s,
-            "| {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.0} | {gflop} | {:.1} | {:.1} |",
+            "| {} | {:.1} ({}/{}) | [{:.1}, {:.1}] | {:.0} | {gflop} | {:.1} | {:.1} |",
             p.names().join(" | "),
-            p.rate,
-            p.successes,
-            p.episodes,
-            p.ci.0,
-            p.ci.1,
+            p.est.mean,
+            p.est.successes,
+            p.est.episodes,
+            p.est.ci.0,
+            p.est.ci.1,
             p.rollout_steps,
             p.wall_seconds_per_episode,
             p.final_pos_error
@@ -315,15 +308,15 @@ pub fn ceiling_markdown(points: &[ComputePoint]) -> Option<String> {
         let paper = best_flat(p.d).map(|f| format!("{:.1} (h={} r={})", f.paper, f.h, f.r)).unwrap_or_else(|| "-".into());
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} ({}/{}) | {:.1} - {:.1} | {:.3e} | {paper} |",
+            "| {} | {} | {} | {:.1} ({}/{}) | [{:.1}, {:.1}] | {:.3e} | {paper} |",
             p.d,
             p.solver,
             p.budget,
-            p.rate,
-            p.successes,
-            p.episodes,
-            p.ci.0,
-            p.ci.1,
+            p.est.mean,
+            p.est.successes,
+            p.est.episodes,
+            p.est.ci.0,
+            p.est.ci.1,
             p.rollout_steps * p.frameskip as f64
         );
     }

@@ -1,15 +1,22 @@
 //! The paper's qualitative PushT findings, each tested on the rows that ran: a difference of
 //! success rates with its 95 % interval, paired episode by episode where the two rows ran the
 //! same start states (same seed, same episode, same dataset row), else as independent samples.
-//! A claim "A beats B" is confirmed when the whole interval of A - B lies above zero; a claim
-//! "A is not better than B" is confirmed unless it does. A finding whose rows did not run is
-//! untested.
+//!
+//! Each comparison gets one verdict from its interval of A - B (`Verdict`): "A beats B" is
+//! shown when the interval lies above 0; "A is not better than B" when it lies below 0, or
+//! spans 0 no wider than `INCONCLUSIVE_WIDTH` (any gain of A is then small); the opposite
+//! shown is "reverse holds"; an interval spanning 0 wider than that width is "inconclusive" (the
+//! episodes cannot tell: 0 / 4 against 0 / 4 spans [-49, +49]). A finding whose rows did not
+//! run is "untested".
 use super::rows::{best, method_name, Row, FLAT, HILEWM, HILEWM_C, HILEWM_C_STAGED, HILEWM_STAGED, ORACLE};
 use super::stats::{independent_difference, paired_difference, Difference};
 use crate::eval::sweep::SweepRecord;
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
 
+/// Percentage points: an interval of A - B that spans 0 and is wider than this cannot tell
+/// "A beats B" from "A is not better than B".
+pub const INCONCLUSIVE_WIDTH: f64 = 20.0;
 
 /// What a comparison claims of A against B.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -18,6 +25,37 @@ pub enum Claim {
     Beats,
     /// A's success rate is not higher.
     NotBetter,
+}
+
+/// What the interval of A - B shows about a claim.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Verdict {
+    Holds,
+    /// The opposite claim is shown.
+    ReverseHolds,
+    /// The interval spans 0 wider than `INCONCLUSIVE_WIDTH`.
+    Inconclusive,
+}
+
+impl Verdict {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Verdict::Holds => "holds",
+            Verdict::ReverseHolds => "reverse holds",
+            Verdict::Inconclusive => "inconclusive",
+        }
+    }
+
+    /// The verdict of `claim` on the interval `ci` of A - B (points).
+    pub fn of(claim: Claim, ci: (f64, f64)) -> Self {
+        let beats = ci.0 > 0.0;
+        let not_better = ci.1 < 0.0 || (ci.0 <= 0.0 && ci.1 - ci.0 <= INCONCLUSIVE_WIDTH);
+        match (claim, beats, not_better) {
+            (Claim::Beats, true, _) | (Claim::NotBetter, _, true) => Verdict::Holds,
+            (Claim::Beats, _, true) | (Claim::NotBetter, true, _) => Verdict::ReverseHolds,
+            _ => Verdict::Inconclusive,
+        }
+    }
 }
 
 /// One comparison of two rows.
@@ -35,11 +73,12 @@ pub struct Comparison {
 }
 
 impl Comparison {
+    pub fn verdict(&self) -> Verdict {
+        Verdict::of(self.claim, self.difference.ci)
+    }
+
     pub fn holds(&self) -> bool {
-        match self.claim {
-            Claim::Beats => self.difference.ci.0 > 0.0,
-            Claim::NotBetter => self.difference.ci.0 <= 0.0,
-        }
+        self.verdict() == Verdict::Holds
     }
 }
 
@@ -53,20 +92,19 @@ pub struct Finding {
 }
 
 impl Finding {
-    /// "confirmed", "not confirmed" or "untested", with what decided it.
+    /// "holds" or "reverse holds" when every comparison says so, "untested" without any, else
+    /// "inconclusive" with the count of each verdict; then what did not run.
     pub fn verdict(&self) -> String {
-        let held = self.comparisons.iter().filter(|c| c.holds()).count();
-        let verdict = match (self.comparisons.len(), held) {
-            (0, _) => "untested".to_string(),
-            (n, h) if h == n => "confirmed".to_string(),
-            (n, h) => {
-                // Claims of a gain whose whole interval lies below 0: the reverse is shown.
-                let reverse = self.comparisons.iter().filter(|c| c.claim == Claim::Beats && c.difference.ci.1 < 0.0).count();
-                let also = if reverse > 0 { format!("; the reverse holds in {reverse}") } else { String::new() };
-                format!("not confirmed ({h} of {n} comparisons hold{also})")
-            }
+        let n = self.comparisons.len();
+        let count = |v: Verdict| self.comparisons.iter().filter(|c| c.verdict() == v).count();
+        let (held, reverse, open) = (count(Verdict::Holds), count(Verdict::ReverseHolds), count(Verdict::Inconclusive));
+        let verdict = match n {
+            0 => "untested".to_string(),
+            _ if held == n => "holds".to_string(),
+            _ if reverse == n => "reverse holds".to_string(),
+            _ => format!("inconclusive ({held} of {n} comparisons hold, {reverse} reverse, {open} inconclusive)"),
         };
-        if self.missing.is_empty() || self.comparisons.is_empty() {
+        if self.missing.is_empty() || n == 0 {
             verdict
         } else {
             format!("{verdict} where it ran; untested: {}", self.missing.join(", "))
@@ -147,7 +185,7 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
     // The best hierarchical row at d, chosen on these same episodes.
     let top_hier = |d: usize| {
         [HILEWM, HILEWM_C, HILEWM_STAGED, HILEWM_C_STAGED].iter().filter_map(|&k| get(k, d)).fold(None::<&Row>, |m, r| match m {
-            Some(m) if m.mean >= r.mean => Some(m),
+            Some(m) if m.est.mean >= r.est.mean => Some(m),
             _ => Some(r),
         })
     };
@@ -192,13 +230,14 @@ pub fn markdown(findings: &[Finding]) -> String {
     let _ = writeln!(
         s,
         "Difference = A's success % minus B's, in points, with Newcombe's hybrid score 95 % interval (his method 10): paired episode by episode where A and B ran the same start states \
-         (pairs > 0), else as independent samples. \"A beats B\" holds when the whole interval is above 0; \"A is not better than B\" holds unless it is. \
+         (pairs > 0), else as independent samples. \"A beats B\" holds when the whole interval is above 0; \"A is not better than B\" holds when it is below 0, \
+         or spans 0 no wider than {INCONCLUSIVE_WIDTH:.0} points; \"reverse holds\" when the opposite claim does; an interval across 0 wider than {INCONCLUSIVE_WIDTH:.0} points is inconclusive. \
          The best hierarchical configuration is chosen on the same episodes it is then compared on, which favours it.\n"
     );
     for (i, f) in findings.iter().enumerate() {
         let _ = writeln!(s, "{}. **{}**: {}", i + 1, f.statement, f.verdict());
     }
-    let _ = writeln!(s, "\n| finding | A | B | claim | A successes | B successes | pairs | difference | 95 % CI | holds |");
+    let _ = writeln!(s, "\n| finding | A | B | claim | A successes | B successes | pairs | difference | 95 % CI | verdict |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for (i, f) in findings.iter().enumerate() {
         for c in &f.comparisons {
@@ -220,7 +259,7 @@ pub fn markdown(findings: &[Finding]) -> String {
                 pct(c.difference.diff),
                 pct(c.difference.ci.0),
                 pct(c.difference.ci.1),
-                if c.holds() { "yes" } else { "no" }
+                c.verdict().name()
             );
         }
     }

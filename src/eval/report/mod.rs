@@ -1,10 +1,11 @@
 //! Reports of sweep results: merged shards, the paper-style table (markdown and CSV) with the
 //! paper's own numbers beside ours, per-cell CSV, and an SVG of success against offset.
 //!
-//! One table row = one configuration (every field but the seed); its success is the mean and
-//! sample std over seeds of the per-seed success rates, as the paper reports. The 95 %
-//! interval is Student's t over the seeds, or Wilson's score interval on the episodes when
-//! there is only one seed. The paper's findings are tested on the rows that ran (`findings`).
+//! One table row = one configuration (every field but the seed); its success is estimated once
+//! (`stats::Estimate`: the mean over seeds of the per-seed success rates, their std, and a 95 %
+//! interval, pooled Wilson below 3 seeds and Student's t over the seeds from 3), and every
+//! table, CSV and plot of the report draws that same estimate. The paper's findings are tested
+//! on the rows that ran (`findings`), each with a verdict from its interval.
 mod ceiling;
 pub mod compute;
 mod files;
@@ -17,8 +18,8 @@ mod svg;
 
 pub use files::{report_files, Media, ReportFile};
 pub use merge::{check_mergeable, has_learned, merge, Merged};
-pub use findings::{compare, findings, markdown as findings_markdown, Claim, Comparison, Finding};
-pub use stats::{independent_difference, interval, paired_difference, t975, wilson, Difference};
+pub use findings::{compare, findings, markdown as findings_markdown, Claim, Comparison, Finding, Verdict, INCONCLUSIVE_WIDTH};
+pub use stats::{independent_difference, interval, paired_difference, t975, wilson, Difference, Estimate, T_MIN_SEEDS};
 pub use rows::{best, changes, describe, method, rows, Row};
 pub use table::{cells_csv, csv, markdown};
 pub use svg::{svg};

@@ -1,7 +1,7 @@
-//! Table rows: one row per configuration (every field but the seed); its success is the mean
-//! and sample std over seeds of the per-seed success rates, as the paper reports.
-use super::stats::interval;
-use crate::eval::cell::{mean_std, CellConfig, Variant};
+//! Table rows: one row per configuration (every field but the seed), its success estimated
+//! once (`Estimate`, the report's one statistics rule) for every table, CSV and plot.
+use super::stats::Estimate;
+use crate::eval::cell::{CellConfig, Variant};
 use crate::eval::sweep::{preset_of, row_hash, SweepRecord};
 use std::collections::{BTreeMap, HashMap};
 
@@ -113,12 +113,8 @@ pub struct Row {
     pub episodes_per_seed: usize,
     /// Per-seed success %, in seed order.
     pub rates: Vec<f64>,
-    pub mean: f64,
-    pub std: f64,
-    pub ci: (f64, f64),
-    pub ci_kind: &'static str,
-    pub successes: usize,
-    pub episodes: usize,
+    /// Success over the seeds: mean, std, interval, pooled counts.
+    pub est: Estimate,
     /// The paper's PushT success % for the preset with this variant.
     pub paper: Option<f64>,
     pub wall_seconds_per_step: f64,
@@ -144,10 +140,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
             // From the episode records, not the summaries (the reader checks they agree).
             let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
-            let (mean, std) = mean_std(&rates);
-            let successes = outcomes.iter().map(|o| o.successes).sum();
-            let episodes = outcomes.iter().map(|o| o.episodes).sum();
-            let (ci, ci_kind) = interval(&rates, successes, episodes);
+            let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
             let preset = g[0].preset.clone();
             let paper = preset_of(&preset).and_then(|p| p.paper(cfg.variant));
             let row = Row {
@@ -161,12 +154,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
                 config: describe(cfg),
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
                 episodes_per_seed: cfg.episodes,
-                mean,
-                std,
-                ci,
-                ci_kind,
-                successes,
-                episodes,
+                est,
                 paper,
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / g.len() as f64,
                 keys: g.iter().map(|r| r.key.clone()).collect(),
@@ -187,12 +175,12 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
 pub fn best(rows: &[Row]) -> BTreeMap<(usize, usize), (&Row, Option<f64>)> {
     fn fullest<'a>(rows: &'a [Row], r: &'a Row) -> &'a Row {
         let alike = |a: &Row| (a.rank, a.d, &a.preset, &a.config, &a.changes) == (r.rank, r.d, &r.preset, &r.config, &r.changes);
-        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.episodes > m.episodes { o } else { m })
+        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.est.episodes > m.est.episodes { o } else { m })
     }
     let mut out: BTreeMap<(usize, usize), (&Row, Option<f64>)> = BTreeMap::new();
     for r in rows {
         let e = out.entry((r.rank, r.d)).or_insert((fullest(rows, r), r.paper));
-        if r.mean > e.0.mean && std::ptr::eq(fullest(rows, r), r) {
+        if r.est.mean > e.0.est.mean && std::ptr::eq(fullest(rows, r), r) {
             e.0 = r;
         }
         e.1 = match (e.1, r.paper) {

@@ -1,6 +1,14 @@
-//! Intervals of a success rate: Student's t over the seeds, or Wilson's score interval on the
-//! episodes when there is only one seed.
+//! The one statistics rule of a report: a success rate's point estimate, its spread over seeds
+//! and its 95 % interval, computed once per configuration and drawn by every table, CSV and plot.
+//!
+//! Fewer than `T_MIN_SEEDS` seeds: Wilson's score interval on the pooled episodes (t on two
+//! seeds has one degree of freedom, a quantile of 12.7, and says next to nothing); from
+//! `T_MIN_SEEDS` seeds: Student's t over the per-seed rates, as the paper reports them. A std
+//! that is zero (one seed, or seeds that agree) is not a measured spread: it is shown "n/a".
 use crate::eval::cell::mean_std;
+
+/// Seeds from which a row's interval is Student's t over the seeds (below: pooled Wilson).
+pub const T_MIN_SEEDS: usize = 3;
 
 /// Wilson's 95 % score interval of k successes in n trials, in percent.
 pub fn wilson(k: usize, n: usize) -> (f64, f64) {
@@ -68,17 +76,48 @@ pub fn t975(df: usize) -> f64 {
     z + (z.powi(3) + z) / (4.0 * n) + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * n * n)
 }
 
-/// The 95 % interval of a row: t over per-seed rates (>= 2 seeds), else Wilson; percent.
-/// Seeds that all agree give t a zero width, so then Wilson on the pooled episodes is used.
+/// The 95 % interval of a row, percent, and its kind: "t" over the per-seed rates from
+/// `T_MIN_SEEDS` seeds, else "wilson" on the pooled episodes. Seeds that all agree give t a
+/// zero width, so then pooled Wilson too.
 pub fn interval(rates: &[f64], successes: usize, episodes: usize) -> ((f64, f64), &'static str) {
-    if rates.len() < 2 {
-        return (wilson(successes, episodes), "wilson");
-    }
     let (m, s) = mean_std(rates);
-    if s == 0.0 {
-        return (wilson(successes, episodes), "wilson-pooled");
+    if rates.len() < T_MIN_SEEDS || s == 0.0 {
+        return (wilson(successes, episodes), "wilson");
     }
     let half = t975(rates.len() - 1) * s / (rates.len() as f64).sqrt();
     (((m - half).max(0.0), (m + half).min(100.0)), "t")
+}
+
+/// A configuration's success over its seeds: what every table, CSV and plot of a report shows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Mean of the per-seed success rates, percent (the pooled rate: seeds run equal episodes).
+    pub mean: f64,
+    /// Sample std over seeds; None when it is zero (one seed, or seeds that agree).
+    pub std: Option<f64>,
+    pub ci: (f64, f64),
+    /// "t" or "wilson" (see `interval`).
+    pub ci_kind: &'static str,
+    pub successes: usize,
+    pub episodes: usize,
+}
+
+impl Estimate {
+    /// From per-seed rates (percent) and the pooled successes and episodes.
+    pub fn of(rates: &[f64], successes: usize, episodes: usize) -> Self {
+        let (mean, std) = mean_std(rates);
+        let (ci, ci_kind) = interval(rates, successes, episodes);
+        Estimate { mean, std: (std > 0.0).then_some(std), ci, ci_kind, successes, episodes }
+    }
+
+    /// The std as the tables print it: one decimal, or "n/a".
+    pub fn std_text(&self) -> String {
+        self.std.map_or_else(|| "n/a".into(), |s| format!("{s:.1}"))
+    }
+
+    /// "82.0 [72.2, 88.2]": the mean with its interval, one decimal.
+    pub fn with_ci(&self) -> String {
+        format!("{:.1} [{:.1}, {:.1}]", self.mean, self.ci.0, self.ci.1)
+    }
 }
 

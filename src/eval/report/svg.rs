@@ -8,7 +8,8 @@ fn xml(s: &str) -> String {
 
 const COLORS: [&str; 7] = ["#222222", "#1f77b4", "#d62728", "#7fb3e0", "#2ca02c", "#9467bd", "#ff7f0e"];
 
-/// Success % against offset d per method (the best row per offset, with +- std bars), our
+/// Success % against offset d per method (the best row per offset, with its 95 % interval
+/// as a bar: the report's one rule, the same numbers as its table), our
 /// numbers solid and filled, the paper's dashed and hollow: like the paper's PushT figure.
 pub fn svg(rows: &[Row], title: &str) -> String {
     let (w, h) = (720.0, 420.0);
@@ -43,7 +44,7 @@ pub fn svg(rows: &[Row], title: &str) -> String {
     for (li, (rank, name)) in ranks.iter().enumerate() {
         let c = COLORS[rank % COLORS.len()];
         let pts: Vec<(usize, &Row, Option<f64>)> = ds.iter().filter_map(|d| b.get(&(*rank, *d)).map(|(r, p)| (*d, *r, *p))).collect();
-        let ours: Vec<String> = pts.iter().map(|(d, r, _)| format!("{:.1},{:.1}", x(*d), y(r.mean))).collect();
+        let ours: Vec<String> = pts.iter().map(|(d, r, _)| format!("{:.1},{:.1}", x(*d), y(r.est.mean))).collect();
         if ours.len() > 1 {
             let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="2"/>"#, ours.join(" "));
         }
@@ -52,11 +53,10 @@ pub fn svg(rows: &[Row], title: &str) -> String {
             let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-width="1.5" stroke-dasharray="5 4"/>"#, paper.join(" "));
         }
         for (d, r, p) in &pts {
-            let (cx, cy) = (x(*d), y(r.mean));
-            if r.std > 0.0 {
-                let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}"/>"#, y(r.mean - r.std), y(r.mean + r.std));
-            }
-            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{c}"><title>{} d={d}: {:.1} +- {:.1} % ({})</title></circle>"#, xml(name), r.mean, r.std, xml(&r.config));
+            let (cx, cy) = (x(*d), y(r.est.mean));
+            let (lo, hi) = (y(r.est.ci.0), y(r.est.ci.1));
+            let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{lo:.1}" y2="{hi:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{lo:.1}" y2="{lo:.1}" stroke="{c}"/><line x1="{:.1}" x2="{:.1}" y1="{hi:.1}" y2="{hi:.1}" stroke="{c}"/>"#, cx - 4.0, cx + 4.0, cx - 4.0, cx + 4.0);
+            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{c}"><title>{} d={d}: {} % ({})</title></circle>"#, xml(name), r.est.with_ci(), xml(&r.config));
             if let Some(p) = p {
                 let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{:.1}" r="4" fill="white" stroke="{c}" stroke-width="1.5"><title>paper {} d={d}: {p:.1} %</title></circle>"#, y(*p), xml(name));
             }

@@ -1,6 +1,7 @@
 //! The paper-style table (markdown and CSV, the paper's own numbers beside ours) and the per-cell CSV.
 use super::merge::Merged;
 use super::rows::{best, describe, method, Row};
+use super::stats::T_MIN_SEEDS;
 use crate::eval::sweep::SweepRecord;
 use std::fmt::Write as _;
 
@@ -19,20 +20,22 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     for h in &m.grids {
         let _ = writeln!(s, "Grid `{}` (hash {}, {} cells).", h.grid, h.grid_hash, h.cells);
     }
-    let eps: usize = rows.iter().map(|r| r.episodes).sum();
+    let eps: usize = rows.iter().map(|r| r.est.episodes).sum();
     let _ = writeln!(s, "{} cells, {} configurations, {eps} episodes.\n", m.records.len(), rows.len());
     let _ = writeln!(
         s,
-        "Success % = mean +- sample std over seeds of each seed's success rate; 95 % CI = Student's t over seeds (Wilson's score interval on the episodes for one seed, or on the pooled episodes when all seeds agree). \
+        "Success % = the mean over seeds of each seed's success rate (k / n: successes of the pooled episodes); std = the sample std over seeds (n/a when zero: one seed, or seeds that agree). \
+         95 % CI: with fewer than {T_MIN_SEEDS} seeds Wilson's score interval on the pooled episodes (wilson), from {T_MIN_SEEDS} seeds Student's t over the seeds (t). \
+         Every table, CSV and plot of this report shows these same numbers. \
          Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each); `changes` lists fields that differ from the preset.\n"
     );
     let _ = writeln!(s, "## Every configuration\n");
-    let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % | 95 % CI | paper % |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % (k / n) | std | 95 % CI | paper % |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} +- {} | [{}, {}] ({}) | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} | [{}, {}] ({}) | {} |",
             r.d,
             r.method,
             r.config,
@@ -40,11 +43,13 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
             if r.changes.is_empty() { "-" } else { &r.changes },
             r.seeds.len(),
             r.episodes_per_seed,
-            pct(r.mean),
-            pct(r.std),
-            pct(r.ci.0),
-            pct(r.ci.1),
-            r.ci_kind,
+            pct(r.est.mean),
+            r.est.successes,
+            r.est.episodes,
+            r.est.std_text(),
+            pct(r.est.ci.0),
+            pct(r.est.ci.1),
+            r.est.ci_kind,
             opt(r.paper)
         );
     }
@@ -55,7 +60,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
         v.dedup();
         v
     };
-    let _ = writeln!(s, "\n## Best configuration per method and offset (ours / paper)\n");
+    let _ = writeln!(s, "\n## Best configuration per method and offset (ours [95 % CI] / paper)\n");
     let _ = writeln!(s, "| method | {} |", ds.iter().map(|d| format!("d = {d}")).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(ds.len()));
     let mut ranks: Vec<(usize, &str)> = rows.iter().map(|r| (r.rank, r.method.as_str())).collect();
@@ -65,7 +70,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
         let cells: Vec<String> = ds
             .iter()
             .map(|d| match b.get(&(rank, *d)) {
-                Some((r, p)) => format!("{} +- {} / {} ({})", pct(r.mean), pct(r.std), opt(*p), r.config),
+                Some((r, p)) => format!("{} / {} ({})", r.est.with_ci(), opt(*p), r.config),
                 None => "-".into(),
             })
             .collect();
@@ -107,13 +112,13 @@ pub fn csv(rows: &[Row]) -> String {
             seeds.join(" "),
             r.seeds.len().to_string(),
             r.episodes_per_seed.to_string(),
-            format!("{:.4}", r.mean),
-            format!("{:.4}", r.std),
-            format!("{:.4}", r.ci.0),
-            format!("{:.4}", r.ci.1),
-            r.ci_kind.to_string(),
-            r.successes.to_string(),
-            r.episodes.to_string(),
+            format!("{:.4}", r.est.mean),
+            r.est.std.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into()),
+            format!("{:.4}", r.est.ci.0),
+            format!("{:.4}", r.est.ci.1),
+            r.est.ci_kind.to_string(),
+            r.est.successes.to_string(),
+            r.est.episodes.to_string(),
             r.paper.map(|p| format!("{p:.1}")).unwrap_or_default(),
             format!("{:.6}", r.wall_seconds_per_step),
         ];

@@ -8,7 +8,7 @@ use hilewm::eval::presets;
 use hilewm::eval::run::{check_cell, run_cell_on_simulator_recording, run_cell_recording, Record};
 use hilewm::eval::sweep::{self, cell_key, Appender, Grid, GridCell, Header, SweepRecord};
 use hilewm::outfile::WriterLock;
-use hilewm::eval::{mean_std, CellConfig, Variant};
+use hilewm::eval::{CellConfig, Variant};
 use hilewm::model::load::LoadedWeights;
 use super::progress::Progress;
 use std::path::PathBuf;
@@ -236,7 +236,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         let sm = &r.summary;
         println!(
             "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
-            variant.name(),
+            hilewm::eval::report::label(c),
             sm.success_rate,
             sm.successes,
             sm.episodes,
@@ -247,10 +247,11 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
             sm.wall_seconds,
             sm.low_rollout_steps + sm.high_rollout_steps
         );
-        rates.push(sm.success_rate);
+        rates.push((sm.success_rate, sm.successes, sm.episodes));
     }
-    let (m, sd) = mean_std(&rates);
-    let paper = p.paper(variant).map(|v| format!(" (paper {v:.1})")).unwrap_or_default();
-    println!("{} {preset}: {m:.1} +- {sd:.1} % over {} seed(s){paper}", variant.name(), seeds.len());
+    let (k, n) = rates.iter().fold((0, 0), |(k, n), r| (k + r.1, n + r.2));
+    if let Some(first) = grid.cells.first() {
+        println!("{}", hilewm::eval::report::summary(&first.config, &preset, &rates.iter().map(|r| r.0).collect::<Vec<_>>(), k, n));
+    }
     Ok(())
 }

@@ -315,10 +315,11 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
             watch.finished();
             let sm = &rec.result.summary;
             let line = format!(
-                "[{}/{n}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
+                "[{}/{n}] {} ({}; {}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
                 i + 1,
                 rec.key,
                 rec.preset,
+                report::label(&rec.result.config),
                 sm.success_rate,
                 sm.successes,
                 sm.episodes,

@@ -149,11 +149,11 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     assert_eq!(f[2].comparisons[0].difference, paired_difference(22, 13, 0, 15));
     assert!(f[2].comparisons[0].holds());
     // 4: the best hierarchical row at d = 50 is Hi-LeWM-C (70 %) against flat's 40 %.
-    assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C d = 50"), "{:?}", f[3].comparisons[0]);
+    assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C online d = 50"), "{:?}", f[3].comparisons[0]);
     // A claimed gain whose interval lies below 0 is named as reversed.
     let mut rev = f[2].clone();
     rev.comparisons[0] = report::compare(&rows(&m.records)[2], &rows(&m.records)[3], Claim::Beats, &m.records.iter().map(|r| (r.key.as_str(), r)).collect());
-    assert!(rev.comparisons[0].a.starts_with("Hi-LeWM d = 50") && rev.comparisons[0].difference.ci.1 < 0.0, "{:?}", rev.comparisons[0]);
+    assert!(rev.comparisons[0].a.starts_with("Hi-LeWM online d = 50") && rev.comparisons[0].difference.ci.1 < 0.0, "{:?}", rev.comparisons[0]);
     assert_eq!(rev.comparisons[0].verdict(), report::Verdict::ReverseHolds);
     assert!(rev.verdict().starts_with("reverse holds where it ran"), "{}", rev.verdict());
     // One comparison of each kind: inconclusive, with the count of each.
@@ -163,7 +163,7 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     assert!(f[4].comparisons.is_empty());
     assert_eq!(f[4].verdict(), "untested");
     let md = report::findings_markdown(&f);
-    assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5) | LeWM d = 50 (h=5 r=5) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
+    assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5; cem 300x30 k30; f32) | LeWM d = 50 (h=5 r=5; cem 300x30 k30; f32) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
 }
 
 #[test]
@@ -188,16 +188,16 @@ fn report_rows_give_mean_sample_std_ci_and_the_papers_number() {
     assert!(close(staged.est.ci.0, 70.0 - half, 1e-9) && close(staged.est.ci.1, 70.0 + half, 1e-9));
     assert_eq!(staged.paper, Some(64.0));
     assert_eq!(staged.changes, "");
-    assert_eq!(staged.config, "h_h=2 h_replan=5 h_l=2 r_l=1");
+    assert_eq!(staged.config, "h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32");
     assert_eq!((flat.est.mean, flat.est.std, flat.est.ci_kind, flat.paper), (70.0, None, "wilson", Some(52.7)));
     assert!(close(flat.est.ci.0, 39.68, 0.01));
     let md = report::markdown(&m, &rs);
-    assert!(md.contains("| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | pusht-d50-staged | - | 3 | 10 | 70.0 (21 / 30) | 10.0 | [45.2, 94.8] (t) | 64.0 |"), "{md}");
+    assert!(md.contains("| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32 | pusht-d50-staged | - | 3 | 10 | 70.0 (21 / 30) | 10.0 | [45.2, 94.8] (t) | 64.0 |"), "{md}");
     // One seed: no std to show.
     assert!(md.contains("| 1 | 10 | 70.0 (7 / 10) | n/a | [39.7, 89.2] (wilson) | 52.7 |"), "{md}");
     let csv = report::csv(&rs);
     assert_eq!(csv.lines().count(), 3);
-    assert!(csv.lines().nth(2).unwrap().starts_with("50,Hi-LeWM-C staged,hilewm-c,true,pusht-d50-staged,h_h=2 h_replan=5 h_l=2 r_l=1,,42 123 321,3,10,70.0000,10.0000,45.1566,94.8434,t,21,30,64.0,"), "{csv}");
+    assert!(csv.lines().nth(2).unwrap().starts_with("50,Hi-LeWM-C staged,hilewm-c,true,pusht-d50-staged,h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32,,42 123 321,3,10,70.0000,10.0000,45.1566,94.8434,t,21,30,64.0,"), "{csv}");
     let svg = report::svg(&rs, "t");
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>") && svg.contains("Hi-LeWM-C staged") && svg.contains("LeWM"));
 }
@@ -212,6 +212,12 @@ fn changed_fields_are_listed_and_rows_split_by_config() {
     assert_eq!(rs.len(), 2, "a changed config is its own row");
     let changed: Vec<&str> = rs.iter().map(|r| r.changes.as_str()).collect();
     assert!(changed.contains(&"low.cem.samples=16") && changed.contains(&""), "{changed:?}");
+    // The paper's number stands beside the preset's own row only; the other names why not.
+    let (own, small) = if rs[0].changes.is_empty() { (&rs[0], &rs[1]) } else { (&rs[1], &rs[0]) };
+    assert_eq!((own.paper, own.paper_differs.len()), (Some(89.3), 0));
+    assert_eq!((small.paper, small.paper_differs.clone()), (None, vec!["low.cem.samples=16".to_string()]));
+    let md = report::markdown(&merge(&[file("a", vec![])]), &rs);
+    assert!(md.contains("| differs from the paper's preset: low.cem.samples=16 |"), "{md}");
 }
 
 #[test]
@@ -370,15 +376,15 @@ fn every_learned_row_stands_beside_its_ceiling_on_the_simulator() {
     let section = &md[md.find("## Beside the planner's ceiling").unwrap_or_else(|| panic!("{md}"))..];
     let line = |start: &str| section.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line {start}: {md}")).to_string();
     // Flat: itself on the simulator, same starts; no low level apart from itself.
-    assert_eq!(line("| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) |"), "| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) | 50.0 (10 / 20; cem 100x10 k10) | - | - |");
+    assert_eq!(line("| 50 | LeWM | h=5 r=5; cem 300x30 k30; f32 | 40.0 (8 / 20) |"), "| 50 | LeWM | h=5 r=5; cem 300x30 k30; f32 | 40.0 (8 / 20) | 50.0 (10 / 20; cem 100x10 k10) | - | - |");
     // A staged generating row: the oracle of its schedule (state and latent cost), and its low level alone.
     assert_eq!(
         line("| 50 | Hi-LeWM-C staged |"),
-        "| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | 10.0 (2 / 20) | 65.0 (13 / 20; cem 100x10 k10) | 55.0 (11 / 20; cem 100x10 k10) | 45.0 (9 / 20; cem 100x10 k10) |"
+        "| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32 | 10.0 (2 / 20) | 65.0 (13 / 20; cem 100x10 k10) | 55.0 (11 / 20; cem 100x10 k10) | 45.0 (9 / 20; cem 100x10 k10) |"
     );
     // An online row has no oracle of its schedule, only its low level alone.
-    assert_eq!(line("| 50 | Hi-LeWM | "), "| 50 | Hi-LeWM | h_h=1 h_replan=5 h_l=2 r_l=1 | 15.0 (3 / 20) | - | - | 45.0 (9 / 20; cem 100x10 k10) |");
-    assert!(line("| 50 | Oracle subgoals | ").contains("| 30.0 (6 / 20) | 65.0 (13 / 20; cem 100x10 k10) |"), "{section}");
+    assert_eq!(line("| 50 | Hi-LeWM online | "), "| 50 | Hi-LeWM online | h_h=1 h_replan=5 h_l=2 r_l=1; high cem 1500x40 k10 / low cem 900x30 k150; f32 | 15.0 (3 / 20) | - | - | 45.0 (9 / 20; cem 100x10 k10) |");
+    assert!(line("| 50 | Oracle subgoals (staged) | ").contains("| 30.0 (6 / 20) | 65.0 (13 / 20; cem 100x10 k10) |"), "{section}");
     // Without simulator rows there is no such section; nor with simulator rows alone.
     let learned = merge(&[file("a.jsonl", m.records[..4].to_vec())]);
     assert!(!report::markdown(&learned, &rows(&learned.records)).contains("planner's ceiling"));

@@ -57,7 +57,12 @@ fn every_variant_runs_through_hilewm_eval_and_writes_records() {
         args.extend_from_slice(extra);
         let (ok, text) = hilewm(&args);
         assert!(ok, "{variant} {preset}: {text}");
-        assert!(text.contains("over 2 seed(s)"), "{text}");
+        // Every line names the variant and its execution; the smaller budgets keep the paper's
+        // number away and say why (the paper has no oracle row at d = 25: nothing to compare).
+        let execution = if preset.ends_with("-staged") || *variant == "oracle" { "staged" } else { "online" };
+        assert!(text.contains(&format!("{variant} {execution}, ")) && text.contains("over 2 seeds"), "{text}");
+        assert_eq!(text.contains("over 2 seeds (differs from the paper's preset: ") && text.contains("low.cem.samples=16"), *variant != "oracle", "{text}");
+        assert!(!text.contains("(paper "), "{text}");
         let all: Vec<serde_json::Value> = std::fs::read_to_string(&out).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
         assert_eq!(all.len(), 3, "a header, then one record per seed");
         assert_eq!(all[0]["format"], "hilewm-sweep-results");

@@ -14,7 +14,7 @@
 //! so each ceiling cell names its solver; among the simulator rows of a protocol the one on the
 //! same start states (seeds and episodes) is preferred, then the one with the same solver, then
 //! the one with the most episodes.
-use super::compute::solver_of;
+use super::label::low_solver as solver_of;
 use super::rows::{Row, ORACLE};
 use crate::eval::cell::{CellConfig, Variant};
 use std::fmt::Write as _;

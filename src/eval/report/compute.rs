@@ -8,14 +8,14 @@
 //! learned cell ran with, its model FLOPs per episode are those steps priced by
 //! `rollout_flops` (the estimate `hilewm bench` and sweep sizing use). For the simulator one
 //! block step is `frameskip` env steps.
+use super::label::low_solver;
 use super::stats::Estimate;
-use crate::eval::cell::{CellConfig, Variant};
+use crate::eval::cell::Variant;
 use crate::eval::presets::best_flat;
 use crate::eval::bench::{high_rollout_flops, rollout_flops};
 use crate::eval::sweep::{row_hash, SweepRecord};
 use crate::model::config::ModelConfig;
 use crate::model::predictor::Savings;
-use crate::plan::config::LowSolver;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -96,22 +96,6 @@ impl ComputePoint {
     }
 }
 
-/// The low level's solver and its budget, e.g. ("cem", "300x30 k30").
-pub(super) fn solver_of(c: &CellConfig) -> (&'static str, String) {
-    let l = &c.low;
-    match l.solver {
-        LowSolver::Cem => ("cem", format!("{}x{} k{}", l.cem.samples, l.cem.iterations, l.cem.topk)),
-        LowSolver::Icem => {
-            let i = l.icem.clone().unwrap_or_default();
-            ("icem", format!("{}x{} k{} decay{} beta{}", i.samples, i.iterations, i.topk, i.decay, i.beta))
-        }
-        LowSolver::Mppi => {
-            let m = l.mppi.clone().unwrap_or_default();
-            ("mppi", format!("{}x{} k{} lambda{}", m.samples, m.iterations, m.topk, m.lambda))
-        }
-    }
-}
-
 /// The points of every configuration whose records count their rollout steps (older records
 /// do not), sorted by model, offset, solver and compute; learned cells priced with `models`.
 pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePoint> {
@@ -124,7 +108,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
         .map(|mut g| {
             g.sort_by_key(|r| r.result.config.seed);
             let c = &g[0].result.config;
-            let (solver, budget) = solver_of(c);
+            let (solver, budget) = low_solver(c);
             let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
             let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());

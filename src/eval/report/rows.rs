@@ -20,11 +20,11 @@ pub const SIMULATOR_ORACLE_LATENT_COST: usize = 9;
 /// Each method's name, by rank.
 const METHOD_NAMES: [&str; 10] = [
     "LeWM",
-    "Hi-LeWM",
-    "Hi-LeWM-C",
+    "Hi-LeWM online",
+    "Hi-LeWM-C online",
     "Hi-LeWM staged",
     "Hi-LeWM-C staged",
-    "Oracle subgoals",
+    "Oracle subgoals (staged)",
     "Simulator (ceiling)",
     "Simulator, model's latent cost",
     "Simulator, oracle subgoals (ceiling)",
@@ -52,15 +52,19 @@ pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
     (method_name(rank), rank)
 }
 
-/// The planner shape of a config in the paper's column terms.
+/// A config in the paper's column terms, then each level's solver and budget and the precision:
+/// "h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 900x20 k30 / low cem 300x30 k30; f32".
 pub fn describe(cfg: &CellConfig) -> String {
-    let shape = match (&cfg.high, cfg.variant) {
+    format!("{}; {}; {}", shape(cfg), super::label::solvers(cfg), cfg.precision)
+}
+
+/// The planner shape of a config in the paper's column terms.
+fn shape(cfg: &CellConfig) -> String {
+    match (&cfg.high, cfg.variant) {
         (None, _) => format!("h={} r={}", cfg.low.horizon, cfg.low.receding),
         (Some(h), Variant::Oracle) => format!("h_h={} h_l={} r_l={}", h.horizon, cfg.low.horizon, cfg.low.receding),
         (Some(h), _) => format!("h_h={} h_replan={} h_l={} r_l={}", h.horizon, h.replan_every, cfg.low.horizon, cfg.low.receding),
-    };
-    // A reduced precision is part of the row (f32, the default, is not named).
-    if cfg.precision.is_f32() { shape } else { format!("{shape} {}", cfg.precision) }
+    }
 }
 
 fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
@@ -115,8 +119,12 @@ pub struct Row {
     pub rates: Vec<f64>,
     /// Success over the seeds: mean, std, interval, pooled counts.
     pub est: Estimate,
-    /// The paper's PushT success % for the preset with this variant.
+    /// The paper's PushT success % for the preset with this variant, when the configuration is
+    /// the preset's (`label::paper_comparison`).
     pub paper: Option<f64>,
+    /// The fields (`key=value`) that keep the preset's paper number from this row: the preset
+    /// has one, but this configuration is not the preset's. Empty otherwise.
+    pub paper_differs: Vec<String>,
     pub wall_seconds_per_step: f64,
     pub keys: Vec<String>,
     /// The configuration of its first seed's cell.
@@ -142,7 +150,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
             let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
             let preset = g[0].preset.clone();
-            let paper = preset_of(&preset).and_then(|p| p.paper(cfg.variant));
+            let paper = super::label::paper_comparison(cfg, &preset);
             let row = Row {
                 d: cfg.offset,
                 method: name.to_string(),
@@ -155,7 +163,11 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
                 episodes_per_seed: cfg.episodes,
                 est,
-                paper,
+                paper: paper.number(),
+                paper_differs: match paper {
+                    super::label::PaperComparison::Differs(f) => f,
+                    _ => Vec::new(),
+                },
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / g.len() as f64,
                 keys: g.iter().map(|r| r.key.clone()).collect(),
                 cell: cfg.clone(),

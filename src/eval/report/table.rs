@@ -13,6 +13,11 @@ fn opt(v: Option<f64>) -> String {
     v.map(pct).unwrap_or_else(|| "-".into())
 }
 
+/// The paper's number, or why it is not shown beside this row.
+fn paper_cell(r: &Row) -> String {
+    if r.paper_differs.is_empty() { opt(r.paper) } else { format!("differs from the paper's preset: {}", r.paper_differs.join(" ")) }
+}
+
 /// The markdown report: provenance, the full table, the best-per-method table, notes.
 pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     let mut s = String::new();
@@ -27,7 +32,9 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
         "Success % = the mean over seeds of each seed's success rate (k / n: successes of the pooled episodes); std = the sample std over seeds (n/a when zero: one seed, or seeds that agree). \
          95 % CI: with fewer than {T_MIN_SEEDS} seeds Wilson's score interval on the pooled episodes (wilson), from {T_MIN_SEEDS} seeds Student's t over the seeds (t). \
          Every table, CSV and plot of this report shows these same numbers. \
-         Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each); `changes` lists fields that differ from the preset.\n"
+         Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each), shown only when the configuration is the preset's \
+         (seed, episodes and retire_solved aside: they do not change an outcome), else the fields that differ; `changes` lists every field that differs from the preset. \
+         Config = the planner's shape, each level's solver and budget (samples x iterations, top k), and the precision.\n"
     );
     let _ = writeln!(s, "## Every configuration\n");
     let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % (k / n) | std | 95 % CI | paper % |");
@@ -50,7 +57,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
             pct(r.est.ci.0),
             pct(r.est.ci.1),
             r.est.ci_kind,
-            opt(r.paper)
+            paper_cell(r)
         );
     }
     let b = best(rows);
@@ -98,7 +105,7 @@ fn csv_field(s: &str) -> String {
 
 /// The table as CSV, one line per configuration.
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("d,method,variant,staged,preset,config,changes,seeds,n_seeds,episodes_per_seed,success_mean,success_std,ci_low,ci_high,ci_kind,successes,episodes,paper,wall_s_per_step\n");
+    let mut s = String::from("d,method,variant,staged,preset,config,changes,seeds,n_seeds,episodes_per_seed,success_mean,success_std,ci_low,ci_high,ci_kind,successes,episodes,paper,paper_differs,wall_s_per_step\n");
     for r in rows {
         let seeds: Vec<String> = r.seeds.iter().map(u64::to_string).collect();
         let fields = [
@@ -120,6 +127,7 @@ pub fn csv(rows: &[Row]) -> String {
             r.est.successes.to_string(),
             r.est.episodes.to_string(),
             r.paper.map(|p| format!("{p:.1}")).unwrap_or_default(),
+            r.paper_differs.join(" "),
             format!("{:.6}", r.wall_seconds_per_step),
         ];
         let _ = writeln!(s, "{}", fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));

@@ -60,10 +60,12 @@ pub struct SweepArgs {
     /// A shard plan (plan.json of `hilewm slurm`): shards balanced by estimated FLOPs.
     #[arg(long)]
     pub plan: Option<PathBuf>,
-    /// Episodes per cell for every cell (makes a different grid).
+    /// Episodes per cell for every cell (makes a different grid) [default: each cell's own, 50
+    /// in the built-in grids].
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Seeds for every cell (comma-separated; makes a different grid).
+    /// Seeds for every cell (comma-separated; makes a different grid) [default: the grid's own,
+    /// 42, 123, 321 in the built-in grids].
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
     /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
@@ -131,7 +133,7 @@ pub struct DiagnoseArgs {
     #[arg(long, default_value_t = 50)]
     pub d: usize,
     /// Stages h_h (each d / h_h env steps).
-    #[arg(long = "h_h", alias = "h-h", default_value_t = 2)]
+    #[arg(long = "h-h", alias = "h_h", default_value_t = 2)]
     pub h_h: usize,
     /// Trajectory pairs.
     #[arg(long, default_value_t = 50)]
@@ -146,7 +148,7 @@ pub struct DiagnoseArgs {
     /// training split when --dataset is the shipped held-out file, else --dataset itself.
     #[arg(long)]
     pub bank: Option<PathBuf>,
-    /// The preset whose high-level CEM budget is used (its h_h is replaced by --h_h);
+    /// The preset whose high-level CEM budget is used (its h_h is replaced by --h-h);
     /// pusht-d{d} by default (pusht-d50 for offsets the paper has no preset for).
     #[arg(long)]
     pub preset: Option<String>,
@@ -576,11 +578,11 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
         hilewm::outfile::write_atomic(&p, (serde_json::to_string_pretty(&json)? + "\n").as_bytes())?;
     }
     if let (Some(p), Some(dec)) = (&pictures, &dec) {
-        let plans: Vec<_> = runs.iter().map(|(_, _, l)| l).collect();
+        let plans: Vec<_> = runs.iter().map(|(v, _, l)| (*v, l)).collect();
         let pic = pictures::subgoal_grid(&ds, &plans, dec, picture_rows)?;
         super::env::save_png(p, &pic.rgb, pic.width, pic.height)?;
-        let names: Vec<&str> = runs.iter().map(|(v, _, _)| *v).collect();
-        println!("{}: {} rows of {}", p.display(), pic.height / (dec.config.image_size + pictures::GAP), pictures::columns(&names).join(" | "));
+        let names: Vec<&str> = plans.iter().map(|(v, _)| *v).collect();
+        println!("{}: {} rows of {}", p.display(), pic.rows, pictures::columns(&names).join(" | "));
     }
     Ok(())
 }

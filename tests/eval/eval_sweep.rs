@@ -159,13 +159,13 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     assert_eq!(text.matches("(as recorded)").count(), 2, "{text}");
     let md = std::fs::read_to_string(rep.join("report.md")).unwrap();
     assert!(md.contains("## Episodes") && md.contains("**Hi-LeWM-C staged d = 50**") && md.contains("seed 123, episode 2: "), "{md}");
-    assert!(md.contains("-ep0.gif)") && md.contains("## Pictures\n\n![subgoals.png](subgoals.png)"), "{md}");
+    assert!(md.contains("-ep0.gif)") && md.contains("## Pictures\n\n") && md.contains("\n\n![subgoals.png](subgoals.png)"), "{md}");
     let mut gifs: Vec<PathBuf> = std::fs::read_dir(&rep).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "gif")).collect();
     gifs.sort();
     assert_eq!(gifs.len(), 2);
     assert_eq!(gif_frames(&gifs[0]), 101, "start + budget 2 d = 100 steps");
     let (w, h) = image::image_dimensions(&gifs[0]).unwrap();
-    assert_eq!((w, h), (2 * 48 + 12, 48 + 8));
+    assert_eq!((w, h), hilewm::eval::video::gif_size(48).map_tuple());
     // --keep-videos re-runs only the GIFs not there at the asked size.
     let before = std::fs::read(&gifs[0]).unwrap();
     let keep = |size: &str| {
@@ -183,7 +183,7 @@ fn resume_skips_finished_cells_and_recovers_from_a_cut_last_line() {
     assert_eq!(std::fs::read(&gifs[0]).unwrap(), before);
     let (ok, text) = keep("40");
     assert!(ok && !text.contains("kept (") && text.matches("(as recorded)").count() == 3, "{text}");
-    assert_eq!(image::image_dimensions(&gifs[0]).unwrap(), (2 * 40 + 12, 40 + 8));
+    assert_eq!(image::image_dimensions(&gifs[0]).unwrap(), hilewm::eval::video::gif_size(40).map_tuple());
     let (ok, text) = hilewm(&["report", out.to_str().unwrap(), "--out-dir", rep.to_str().unwrap(), "--video", "hilewm:0"]);
     assert!(!ok && text.contains("matches"), "{text}");
 }
@@ -309,7 +309,7 @@ fn shards_partition_the_grid_and_merge_back_to_the_same_report() {
     let (md_shards, csv_shards) = report(&refs, "rep-shards");
     assert_eq!(md_full, md_shards);
     assert_eq!(csv_full, csv_shards);
-    assert!(md_full.contains("| 50 | Oracle subgoals |") && md_full.contains("12 cells, 6 configurations"), "{md_full}");
+    assert!(md_full.contains("| 50 | Oracle subgoals (staged) |") && md_full.contains("12 cells, 6 configurations"), "{md_full}");
     // Only some shards: the report says so.
     let (md_part, _) = report(&refs[..2], "rep-part");
     assert!(md_part.contains("cells are present"), "{md_part}");
@@ -368,6 +368,17 @@ fn diagnose_gives_finite_forecast_errors_per_stage() {
     assert!(!ok && text.contains("must split into h_h = 2 stages"), "{text}");
 }
 
+/// A GIF's (width, height) as `image` gives them.
+trait MapTuple {
+    fn map_tuple(self) -> (u32, u32);
+}
+
+impl MapTuple for (usize, usize) {
+    fn map_tuple(self) -> (u32, u32) {
+        (self.0 as u32, self.1 as u32)
+    }
+}
+
 #[test]
 fn diagnose_pictures_draw_the_subgoals_through_the_decoder() {
     use hilewm::backend::{cpu::CpuBackend, Frames, WorldModel};
@@ -386,12 +397,18 @@ fn diagnose_pictures_draw_the_subgoals_through_the_decoder() {
     assert!(text.contains("| hilewm CEM subgoal decoded | hilewm-c CEM subgoal decoded"), "{text}");
     assert_eq!(text.matches("| stage 1 MSE |").count(), 2, "{text}");
     let img = image::open(&png).unwrap().to_rgb8();
-    // 7 panels of 28 px across, 3 down, 2 px of white between and around them
-    assert_eq!((img.width(), img.height()), (7 * 30 + 2, 3 * 30 + 2));
-    assert!((0..img.width()).all(|x| img.get_pixel(x, 0).0 == [255, 255, 255] && img.get_pixel(x, 30).0 == [255, 255, 255]));
+    // 7 panels of 28 px drawn at 56 px across, 3 down, 2 px of white between and around them,
+    // under each column's header (7 characters a line) and over the caption.
+    use hilewm::eval::pictures::{columns, wrap, LINE};
+    let header = columns(&["hilewm", "hilewm-c"]).iter().map(|t| wrap(t, 7).len()).max().unwrap() as u32 * LINE as u32 + 4;
+    assert_eq!(img.width(), 7 * 58 + 2);
+    assert!(img.height() > header + 3 * 58 + 2 + LINE as u32, "{} rows: no caption below the grid", img.height());
+    assert!((0..img.width()).all(|x| img.get_pixel(x, header).0 == [255, 255, 255] && img.get_pixel(x, header + 58).0 == [255, 255, 255]));
+    // The header holds text.
+    assert!((0..header).any(|y| (0..img.width()).any(|x| img.get_pixel(x, y).0 == [0, 0, 0])));
     let img = &img;
     let panel = |col: u32, row: u32| -> Vec<u8> {
-        (0..28).flat_map(|y| (0..28).flat_map(move |x| img.get_pixel(2 + col * 30 + x, 2 + row * 30 + y).0)).collect()
+        (0..28).flat_map(|y| (0..28).flat_map(move |x| img.get_pixel(2 + col * 58 + 2 * x, header + 2 + row * 58 + 2 * y).0)).collect()
     };
     // column 3 is the goal frame (column 2) encoded by the model and decoded
     let mut be = CpuBackend::new(&hilewm::model::load::LoadedWeights::load(&s.model).unwrap(), 1).unwrap();

@@ -8,8 +8,10 @@
 //! learned cell ran with, its model FLOPs per episode are those steps priced by
 //! `rollout_flops` (the estimate `hilewm bench` and sweep sizing use). For the simulator one
 //! block step is `frameskip` env steps.
-use super::label::low_solver;
+use super::label::{low_solver, solvers};
+use super::merge::Merged;
 use super::stats::Estimate;
+use super::table::csv_field;
 use crate::eval::cell::Variant;
 use crate::eval::presets::best_flat;
 use crate::eval::bench::{high_rollout_flops, rollout_flops};
@@ -31,8 +33,11 @@ pub struct ComputePoint {
     pub latent_cost: bool,
     /// The low level's solver: cem, icem or mppi.
     pub solver: &'static str,
-    /// Its budget, e.g. "300x30 k30".
+    /// Each level's solver and budget, e.g. "high empirical 900x20 k30 / low cem 300x30 k30".
     pub budget: String,
+    /// What ran it, as its results files record it: backend and precision, and the grid of
+    /// each file (the files do not record the CPU; their wall times may come from others).
+    pub machine: String,
     pub seeds: Vec<u64>,
     /// Success over the seeds, by the report's one rule (the same numbers as its table row).
     pub est: Estimate,
@@ -77,9 +82,9 @@ fn gflop_per_episode(r: &SweepRecord, models: &PlanningModels) -> Option<f64> {
 }
 
 impl ComputePoint {
-    /// What names the point in the tables: model, offset, variant, solver, budget.
-    fn names(&self) -> [String; 5] {
-        [self.model().into(), self.d.to_string(), self.variant_label(), self.solver.into(), self.budget.clone()]
+    /// What names the point in the tables: model, offset, variant, solver, budget, machine.
+    fn names(&self) -> [String; 6] {
+        [self.model().into(), self.d.to_string(), self.variant_label(), self.solver.into(), self.budget.clone(), self.machine.clone()]
     }
 
     /// The variant, "-staged" added for staged execution (as in cell keys).
@@ -96,19 +101,34 @@ impl ComputePoint {
     }
 }
 
+/// What ran record `i` of `m`, as its file's header says: "cpu f32 (grid pusht-paper-best
+/// 959b3e2e)"; "not recorded" for a file without an identity.
+fn machine_of(m: &Merged, i: usize) -> String {
+    match m.origins.get(i).copied().flatten().map(|g| &m.grids[g]) {
+        Some(h) => match &h.identity {
+            Some(id) => format!("{} {} (grid {} {})", id.backend, id.precision, h.grid, &h.grid_hash[..h.grid_hash.len().min(8)]),
+            None => format!("not recorded (grid {})", h.grid),
+        },
+        None => "not recorded".into(),
+    }
+}
+
 /// The points of every configuration whose records count their rollout steps (older records
 /// do not), sorted by model, offset, solver and compute; learned cells priced with `models`.
-pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePoint> {
-    let mut groups: BTreeMap<u64, Vec<&SweepRecord>> = BTreeMap::new();
-    for r in records.iter().filter(|r| r.result.summary.low_rollout_steps > 0) {
-        groups.entry(row_hash(&r.result.config)).or_default().push(r);
+pub fn points(m: &Merged, models: &PlanningModels) -> Vec<ComputePoint> {
+    let mut groups: BTreeMap<u64, Vec<(&SweepRecord, String)>> = BTreeMap::new();
+    for (i, r) in m.records.iter().enumerate().filter(|(_, r)| r.result.summary.low_rollout_steps > 0) {
+        groups.entry(row_hash(&r.result.config)).or_default().push((r, machine_of(m, i)));
     }
     let mut out: Vec<ComputePoint> = groups
         .into_values()
         .map(|mut g| {
-            g.sort_by_key(|r| r.result.config.seed);
+            g.sort_by_key(|(r, _)| r.result.config.seed);
+            let mut machines: Vec<String> = g.iter().map(|(_, m)| m.clone()).collect();
+            machines.dedup();
+            let g: Vec<&SweepRecord> = g.into_iter().map(|(r, _)| r).collect();
             let c = &g[0].result.config;
-            let (solver, budget) = low_solver(c);
+            let solver = low_solver(c).0;
             let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
             let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
@@ -120,7 +140,8 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
                 simulator: c.simulator,
                 latent_cost: c.latent_cost,
                 solver,
-                budget,
+                budget: solvers(c),
+                machine: machines.join("; "),
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
                 est,
                 rollout_steps: g.iter().map(|r| (r.result.summary.low_rollout_steps + r.result.summary.high_rollout_steps) as f64).sum::<f64>() / n,
@@ -138,7 +159,7 @@ pub fn points(records: &[SweepRecord], models: &PlanningModels) -> Vec<ComputePo
 }
 
 pub fn csv(points: &[ComputePoint]) -> String {
-    let mut s = String::from("model,d,variant,solver,budget,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,model_gflop_per_episode,wall_s_per_step,wall_s_per_episode\n");
+    let mut s = String::from("model,d,variant,solver,budget,machine,seeds,episodes,successes,success_rate,ci_low,ci_high,rollout_steps_per_episode,env_steps_per_episode,model_gflop_per_episode,wall_s_per_step,wall_s_per_episode\n");
     for p in points {
         let seeds: Vec<String> = p.seeds.iter().map(u64::to_string).collect();
         let env = if p.simulator { format!("{:.0}", p.rollout_steps * p.frameskip as f64) } else { String::new() };
@@ -146,7 +167,7 @@ pub fn csv(points: &[ComputePoint]) -> String {
         let _ = writeln!(
             s,
             "{},{},{},{},{:.4},{:.4},{:.4},{:.0},{env},{gflop},{:.6},{:.3}",
-            p.names().join(","),
+            p.names().map(|n| csv_field(&n)).join(","),
             seeds.join(" "),
             p.est.episodes,
             p.est.successes,
@@ -161,18 +182,6 @@ pub fn csv(points: &[ComputePoint]) -> String {
     s
 }
 
-fn solver_color(s: &str) -> &'static str {
-    match s {
-        "cem" => "#222222",
-        "icem" => "#1f77b4",
-        _ => "#d62728",
-    }
-}
-
-fn dash(i: usize) -> &'static str {
-    ["", "6 4", "2 3", "10 3 2 3"][i % 4]
-}
-
 /// GFLOP per rollout step shared by every priced learned point (None when none is priced, or
 /// when they differ: hierarchical cells, other horizons or models), for the SVG's top scale.
 fn gflop_per_step(points: &[ComputePoint]) -> Option<f64> {
@@ -181,14 +190,47 @@ fn gflop_per_step(points: &[ComputePoint]) -> Option<f64> {
     ks.iter().all(|v| (v - k).abs() <= 1e-9 * k).then_some(k)
 }
 
-/// Success % against rollout steps per episode (log scale): one line per (model, offset,
-/// solver) through its budgets, color by solver, dash by offset.
+/// What the compute table and plot say beside them.
+const CAPTION: &str = "Each point: one configuration, seeds pooled, with the report's estimate (the same numbers as its table row) and its 95 % interval. \
+     Compute: candidate rollout steps scored per episode, both levels (x 5 env steps on the simulator); model GFLOP prices them for a learned model. \
+     Wall times are as measured by whatever machine ran each results file: the files record the backend and precision (the \"ran on\" column), not the CPU, \
+     so wall times of different files compare only when their machines are known to be alike (results/pusht/README.md, Cost).";
+
+/// A series of the compute plot: model, offset, variant with its execution, the solvers.
+fn series_name(p: &ComputePoint) -> String {
+    let model = match p.model() {
+        "learned" => "model",
+        "simulator" => "sim",
+        m => m,
+    };
+    // The solver kinds, without their budgets (a series runs through its budgets).
+    let kinds = |part: &str| part.split_whitespace().take(2).collect::<Vec<_>>().join(" ");
+    let solvers = match p.budget.split_once(" / ") {
+        Some((_, low)) if p.variant == Variant::Oracle => kinds(low),
+        Some((high, low)) => format!("{} / {}", kinds(high), kinds(low)),
+        None => p.budget.split_whitespace().next().unwrap_or("").to_string(),
+    };
+    let execution = if p.staged || p.variant == Variant::Oracle { "staged" } else { "online" };
+    format!("{model} d={} {} {execution}, {solvers}", p.d, p.variant.name())
+}
+
+/// Success % against rollout steps per episode (log scale): one series per model, offset,
+/// variant with its execution (online and staged apart) and solver kinds, each its own colour
+/// and marker, joined through its budgets, with 95 % interval bars.
 pub fn svg(points: &[ComputePoint], title: &str) -> String {
+    use super::svg::{caption, interval_bar, marker, style};
     let per_step = gflop_per_step(points);
-    let (w, h) = (760.0, 440.0);
-    let (left, right, bottom) = (60.0, 230.0, 56.0);
+    let cap = super::super::pictures::wrap(CAPTION, 165);
+    let cap: Vec<&str> = cap.iter().map(String::as_str).collect();
+    let mut series: BTreeMap<String, Vec<&ComputePoint>> = BTreeMap::new();
+    for p in points {
+        series.entry(series_name(p)).or_default().push(p);
+    }
+    let (w, plot_h) = (1080.0, 440.0_f64.max(60.0 + 18.0 * series.len() as f64));
+    let h = plot_h + 14.0 * cap.len() as f64 + 10.0;
+    let (left, right, bottom) = (60.0, 450.0, 56.0);
     let top = if per_step.is_some() { 64.0 } else { 40.0 };
-    let (pw, ph) = (w - left - right, h - top - bottom);
+    let (pw, ph) = (w - left - right, plot_h - top - bottom);
     let xs: Vec<f64> = points.iter().map(|p| p.rollout_steps.max(1.0).log10()).collect();
     let lo = xs.iter().copied().fold(f64::INFINITY, f64::min).floor();
     let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max).ceil().max(lo + 1.0);
@@ -197,7 +239,7 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="12">"#);
     let _ = writeln!(s, r#"<rect width="{w}" height="{h}" fill="white"/>"#);
-    let _ = writeln!(s, r#"<text x="{}" y="20" text-anchor="middle" font-size="14">{}</text>"#, left + pw / 2.0, title.replace('&', "&amp;").replace('<', "&lt;"));
+    let _ = writeln!(s, r#"<text x="{}" y="20" text-anchor="middle" font-size="14">{}</text>"#, left + pw / 2.0, super::svg::xml(title));
     for k in 0..=5 {
         let v = 20.0 * k as f64;
         let _ = writeln!(s, r##"<line x1="{left}" x2="{}" y1="{1:.1}" y2="{1:.1}" stroke="#e5e5e5"/>"##, left + pw, y(v));
@@ -223,36 +265,28 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
         }
     }
     let _ = writeln!(s, r##"<rect x="{left}" y="{top}" width="{pw}" height="{ph}" fill="none" stroke="#444"/>"##);
-    let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="middle">candidate rollout steps per episode (log; x 5 env steps on the simulator)</text>"#, left + pw / 2.0, h - 12.0);
-    let _ = writeln!(s, r#"<text transform="translate(16 {}) rotate(-90)" text-anchor="middle">success rate (%)</text>"#, top + ph / 2.0);
-    let mut series: BTreeMap<(&str, usize, &str, &str), Vec<&ComputePoint>> = BTreeMap::new();
-    for p in points {
-        series.entry((p.model(), p.d, p.variant.name(), p.solver)).or_default().push(p);
-    }
-    let mut ds: Vec<usize> = points.iter().map(|p| p.d).collect();
-    ds.sort_unstable();
-    ds.dedup();
-    for (li, ((model, d, variant, solver), pts)) in series.iter().enumerate() {
-        let sim = pts[0].simulator;
-        let c = solver_color(solver);
-        let da = dash(ds.iter().position(|v| v == d).unwrap_or(0));
-        let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.est.mean))).collect();
+    let _ = writeln!(s, r#"<text x="{}" y="{}" text-anchor="middle">candidate rollout steps per episode, both levels (log; x 5 env steps on the simulator)</text>"#, left + pw / 2.0, top + ph + 38.0);
+    let _ = writeln!(s, r#"<text transform="translate(16 {}) rotate(-90)" text-anchor="middle">success rate (%), 95 % interval</text>"#, top + ph / 2.0);
+    for (li, (name, pts)) in series.iter().enumerate() {
+        let (c, mk) = style(li);
         // The simulator's points are hollow and its lines faint: the ceiling behind the model.
-        let (fill, op) = if sim { ("white", 0.5) } else { (c, 1.0) };
+        let (fill, op) = if pts[0].simulator { ("white", 0.5) } else { (c, 1.0) };
+        let line: Vec<String> = pts.iter().map(|p| format!("{:.1},{:.1}", x(p.rollout_steps), y(p.est.mean))).collect();
         if line.len() > 1 {
-            let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, line.join(" "));
+            let _ = writeln!(s, r#"<polyline points="{}" fill="none" stroke="{c}" stroke-opacity="{op}" stroke-width="2"/>"#, line.join(" "));
         }
-        let name = format!("{} d={d} {variant} {solver}", match *model { "simulator" => "sim", "learned" => "model", m => m });
         for p in pts {
             let (cx, cy) = (x(p.rollout_steps), y(p.est.mean));
-            let _ = writeln!(s, r#"<line x1="{cx:.1}" x2="{cx:.1}" y1="{:.1}" y2="{:.1}" stroke="{c}" stroke-opacity="0.4"/>"#, y(p.est.ci.0), y(p.est.ci.1));
-            let _ = writeln!(s, r#"<circle cx="{cx:.1}" cy="{cy:.1}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"><title>{name} {}: {:.1} % ({}/{}), {:.0} steps</title></circle>"#, p.budget, p.est.mean, p.est.successes, p.est.episodes, p.rollout_steps);
+            interval_bar(&mut s, cx, y(p.est.ci.0), y(p.est.ci.1), c, 0.8);
+            let tip = format!("{name}, {}: {} % ({}/{}), {:.0} steps; ran on {}", p.budget, p.est.with_ci(), p.est.successes, p.est.episodes, p.rollout_steps, p.machine);
+            marker(&mut s, mk, cx, cy, c, fill, &tip);
         }
         let (lx, ly) = (left + pw + 14.0, top + 10.0 + 18.0 * li as f64);
-        let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-opacity="{op}" stroke-width="2" stroke-dasharray="{da}"/>"#, lx + 28.0);
-        let _ = writeln!(s, r#"<circle cx="{}" cy="{ly}" r="4" fill="{fill}" stroke="{c}" stroke-width="1.5"/>"#, lx + 14.0);
-        let _ = writeln!(s, r#"<text x="{}" y="{}">{name}</text>"#, lx + 34.0, ly + 4.0);
+        let _ = writeln!(s, r#"<line x1="{lx}" x2="{}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-opacity="{op}" stroke-width="2"/>"#, lx + 24.0);
+        marker(&mut s, mk, lx + 12.0, ly, c, fill, "");
+        let _ = writeln!(s, r#"<text x="{}" y="{}">{}</text>"#, lx + 30.0, ly + 4.0, super::svg::xml(name));
     }
+    caption(&mut s, 10.0, plot_h + 8.0, &cap);
     let _ = writeln!(s, "</svg>");
     s
 }
@@ -260,7 +294,8 @@ pub fn svg(points: &[ComputePoint], title: &str) -> String {
 /// Every point as a markdown table: success with its Wilson interval against the compute
 /// spent, for reading beside the SVG.
 pub fn markdown(points: &[ComputePoint]) -> String {
-    let mut s = String::from("| model | d | variant | solver | budget | success % (k/n) | 95 % CI | rollout steps per episode | model GFLOP per episode | wall s per episode | mean final position error (px) |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from(CAPTION);
+    s.push_str("\n\n| model | d | variant | low solver | each level's solver and budget | ran on (results file: backend, precision, grid) | success % (k/n) | 95 % CI | rollout steps per episode | model GFLOP per episode | wall s per episode | mean final position error (px) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for p in points {
         let gflop = p.gflop.map(|g| format!("{g:.0}")).unwrap_or_else(|| "-".into());
         let _ = writeln!(

@@ -3,7 +3,8 @@ use super::compute;
 use super::findings;
 use super::rows::{describe, method};
 use std::fmt::Write as _;
-use super::merge::Merged;
+use super::merge::{has_learned, Merged};
+use crate::model::config::{EncoderConfig, ModelConfig};
 use super::rows::rows;
 use super::svg::svg;
 use super::table::{cells_csv, csv, markdown};
@@ -23,15 +24,66 @@ pub struct Media {
     pub pictures: Vec<String>,
 }
 
-/// The table, then the findings section when any finding could be tested on these rows, then
-/// the media.
-fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Media) -> String {
-    let mut s = table;
+/// What kind of model a config describes, in a reader's words: "conv encoder (4 layers, 64 px),
+/// predictor 6 blocks x 384, D = 192; high level 3 blocks x 384".
+pub fn model_kind(c: &ModelConfig) -> String {
+    let enc = match &c.encoder {
+        EncoderConfig::Cnn(e) => format!("conv encoder ({} layers, {} px)", e.channels.len(), e.image_size),
+        EncoderConfig::Vit(v) => format!("ViT encoder ({} layers x {}, {} px, patch {})", v.layers, v.hidden, v.image_size, v.patch_size),
+    };
+    let p = &c.predictor;
+    let high = c.high.as_ref().map_or(String::new(), |h| format!("; high level {} blocks x {}, macro encoder {} layers", h.predictor.depth, h.predictor.dim, h.macro_encoder.num_layers));
+    format!("{enc}, predictor {} blocks x {}, D = {}{high}", p.depth, p.dim, c.latent_dim())
+}
+
+/// The section naming the model and data files the rows ran on, as the results files record
+/// them, with each model's kind where a given file has the recorded fingerprint.
+fn models_markdown(m: &Merged, models: &compute::PlanningModels) -> String {
+    let mut s = String::from("## What the rows ran on
+
+| cells | file (fingerprint as recorded) | kind of model |
+|---|---|---|
+");
+    let ids: Vec<_> = m.grids.iter().filter_map(|h| h.identity.as_ref()).filter(|i| i.backend != "simulator").collect();
+    let kind = |c: &Option<ModelConfig>| c.as_ref().map_or_else(|| "not known: no --weights / --flat-weights file with this fingerprint was given".to_string(), model_kind);
+    let mut seen = Vec::new();
+    for id in &ids {
+        for (what, fp, cfg) in [("flat", id.flat_model(), &models.flat), ("hierarchical", id.weights.as_ref(), &models.hierarchical)] {
+            let (flat, hier) = (has_learned(&m.records, true), has_learned(&m.records, false));
+            let (Some(fp), true) = (fp, if what == "flat" { flat } else { hier }) else { continue };
+            if !seen.contains(&(what, fp.clone())) {
+                seen.push((what, fp.clone()));
+                let _ = writeln!(s, "| {what} | model {fp} | {} |", kind(cfg));
+            }
+        }
+    }
+    let mut data: Vec<String> = ids.iter().map(|i| format!("episodes from {}{}", i.dataset, i.bank.as_ref().map_or(String::new(), |b| format!(", macro bank from {b}")))).collect();
+    data.dedup();
+    for d in data {
+        let _ = writeln!(s, "| every cell | {d} | - |");
+    }
+    let mut backends: Vec<String> = ids.iter().map(|i| format!("{} {} ({})", i.backend, i.precision, i.binary)).collect();
+    backends.sort();
+    backends.dedup();
+    let _ = writeln!(s, "
+Backends and precisions of the results files: {}. The files record neither the CPU nor the GPU model.", backends.join("; "));
+    s
+}
+
+/// The table, then the models the rows ran on, then the findings section when any finding
+/// could be tested on these rows, then the media.
+fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Media, models: &compute::PlanningModels) -> String {
+    let mut s = format!("{table}
+{}", models_markdown(m, models));
     if f.iter().any(|x| !x.comparisons.is_empty()) {
         s = format!("{s}\n{}", findings::markdown(f));
     }
     if !media.gifs.is_empty() {
-        s.push_str("\n## Episodes\n\nEach GIF re-runs one recorded episode of a cell: the scene left, the goal right, the frame turning green once the success test passes.\n\n");
+        s.push_str(
+            "\n## Episodes\n\nEach GIF re-runs one recorded episode of a cell. Its header names the method, offset, seed and episode, the env step of the budget and, \
+             from the first success on, the success; the scene is on the left, the goal state on the right, this episode's goal pose outlined in red on both \
+             (the green T is PushT's fixed marking, drawn in every frame for the models, not the goal); the frame turns green once the success test passes.\n\n",
+        );
         for (file, i, ep) in &media.gifs {
             let r = &m.records[*i];
             let c = &r.result.config;
@@ -44,7 +96,7 @@ fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Med
         }
     }
     if !media.pictures.is_empty() {
-        s.push_str("\n## Pictures\n\n");
+        s.push_str("\n## Pictures\n\nPictures given with `--picture` (a `hilewm diagnose --pictures` grid names its columns on top and its rows in a caption below).\n\n");
         for p in &media.pictures {
             let _ = write!(s, "![{p}]({p})\n\n");
         }
@@ -62,12 +114,12 @@ pub fn report_files(m: &Merged, models: &compute::PlanningModels, media: &Media)
         _ => "PushT success rate vs goal offset".to_string(),
     };
     let mut files = vec![
-        ReportFile { name: "report.md", text: full_markdown(m, markdown(m, &rows), &findings::findings(&rows, &m.records), media) },
+        ReportFile { name: "report.md", text: full_markdown(m, markdown(m, &rows), &findings::findings(&rows, &m.records), media, models) },
         ReportFile { name: "report.csv", text: csv(&rows) },
         ReportFile { name: "cells.csv", text: cells_csv(&m.records) },
         ReportFile { name: "success_vs_offset.svg", text: svg(&rows, &title) },
     ];
-    let points = compute::points(&m.records, models);
+    let points = compute::points(m, models);
     if !points.is_empty() {
         files.push(ReportFile { name: "success_vs_compute.md", text: compute::markdown(&points) });
         files.push(ReportFile { name: "success_vs_compute.csv", text: compute::csv(&points) });

@@ -95,7 +95,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     s
 }
 
-fn csv_field(s: &str) -> String {
+pub(super) fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {

@@ -42,6 +42,32 @@ fn run() -> anyhow::Result<()> {
     }
 }
 
+/// An error as the user reads it: the message, then each cause that says something the text
+/// before it does not (a context that quotes its cause would otherwise say it twice), then the
+/// backtrace when RUST_BACKTRACE asked for one.
+fn error_text(e: &anyhow::Error) -> String {
+    let mut out = format!("Error: {e}");
+    let mut said = e.to_string();
+    let mut causes = Vec::new();
+    for c in e.chain().skip(1).map(|c| c.to_string()) {
+        if !said.contains(&c) {
+            said.push_str(&c);
+            causes.push(c);
+        }
+    }
+    if !causes.is_empty() {
+        out.push_str("\n\nCaused by:");
+        for c in causes {
+            out.push_str(&format!("\n    {c}"));
+        }
+    }
+    let bt = e.backtrace();
+    if bt.status() == std::backtrace::BacktraceStatus::Captured {
+        out.push_str(&format!("\n\nStack backtrace:\n{bt}"));
+    }
+    out
+}
+
 /// Whether a panic is `print!`'s on a closed stdout (`hilewm ... | head`).
 fn is_closed_pipe(payload: &(dyn std::any::Any + Send)) -> bool {
     let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied()).unwrap_or("");
@@ -65,7 +91,7 @@ fn main() -> std::process::ExitCode {
     match std::panic::catch_unwind(run) {
         Ok(Ok(())) => std::process::ExitCode::SUCCESS,
         Ok(Err(e)) => {
-            eprintln!("Error: {e:?}");
+            eprintln!("{}", error_text(&e));
             std::process::ExitCode::FAILURE
         }
         Err(p) if is_closed_pipe(&*p) => std::process::ExitCode::from(CLOSED_PIPE_EXIT),

@@ -47,8 +47,9 @@ pub enum EnvCmd {
         /// Episodes per shard (default 200, fewer with large frames: shards stay near 512 MB).
         #[arg(long)]
         shard_episodes: Option<usize>,
-        /// The expert's knobs as JSON (any subset of the fields of docs/pusht.md's scripted
-        /// expert, e.g. `{"explore": 0.5}`); omitted fields and no file mean the defaults.
+        /// The expert's knobs as JSON, inline (`--expert '{"explore": 0.5}'`) or in a file: any
+        /// subset of the fields of docs/pusht.md's scripted expert; omitted fields and no
+        /// --expert mean the defaults.
         #[arg(long)]
         expert: Option<PathBuf>,
         #[arg(long)]
@@ -79,10 +80,15 @@ pub enum EnvCmd {
     },
 }
 
-/// The expert's knobs from `--expert FILE` (JSON; omitted fields are the defaults).
+/// The expert's knobs from `--expert FILE` or inline `--expert '{...}'` (JSON; omitted fields
+/// are the defaults).
 fn expert_config(path: Option<&std::path::Path>) -> anyhow::Result<ExpertConfig> {
     let Some(path) = path else { return Ok(ExpertConfig::default()) };
-    let text = std::fs::read_to_string(path).with_context(|| format!("--expert {}", path.display()))?;
+    let inline = path.to_str().filter(|t| t.trim_start().starts_with('{'));
+    let text = match inline {
+        Some(t) => t.to_string(),
+        None => std::fs::read_to_string(path).with_context(|| format!("--expert {} (a JSON file, or inline JSON starting with '{{')", path.display()))?,
+    };
     let bad = || format!("--expert {}: not a scripted-expert config", path.display());
     // Read by field names only: serde would also take a JSON array positionally, and a
     // reordered or shortened array would silently set other knobs.

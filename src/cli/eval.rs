@@ -40,9 +40,10 @@ pub enum EvalCmd {
         /// A paper configuration, e.g. pusht-d50 or pusht-d50-staged (`--list-presets`).
         #[arg(long, default_value = "pusht-d50")]
         preset: String,
+        /// Episodes per seed [default: the preset's, 50].
         #[arg(long)]
         episodes: Option<usize>,
-        /// Comma-separated seeds; several give mean +- sample std.
+        /// Comma-separated seeds; several give the mean over seeds with its interval [default: 42].
         #[arg(long, value_delimiter = ',')]
         seeds: Vec<u64>,
         /// Run the high level staged (plan once, follow targets by stage).

@@ -185,7 +185,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             let total: f64 = plan.shards.iter().map(|s| s.flops).sum();
             let most = plan.shards.iter().map(|s| s.flops).fold(0.0, f64::max);
             let rr = (0..shards).map(|i| g.shard(i, shards).map(|cs| cs.iter().map(|c| flops[g.cells.iter().position(|x| x.key == c.key).expect("own cell")]).sum::<f64>())).collect::<hilewm::Result<Vec<f64>>>()?;
-            println!("grid {} (hash {}): {} cells, {} estimated, in {shards} shards:", g.name, g.hash(), g.cells.len(), slurm::flops_text(total));
+            println!("grid {} (hash {}): {} cells, {} estimated, in {shards} shard{}:", g.name, g.hash(), g.cells.len(), slurm::flops_text(total), if shards == 1 { "" } else { "s" });
             for (i, s) in plan.shards.iter().enumerate() {
                 println!("  shard {i}: {} cells, {} -> {}", s.cells.len(), slurm::flops_text(s.flops), dir.join(&s.results).display());
             }

@@ -215,7 +215,30 @@ impl CellConfig {
         }
         merge(&mut base, overrides);
         let c: CellConfig = base.try_into().map_err(|e: toml::de::Error| Error::config(format!("overrides: {}", e.message())))?;
+        c.refuse_inactive_solver(overrides)?;
         Ok(c)
+    }
+
+    /// A low-level solver's settings that this cell does not run (`low.cem.*` under MPPI)
+    /// would be accepted and silently ignored: refused, naming the solver that runs.
+    fn refuse_inactive_solver(&self, overrides: &toml::Table) -> Result<()> {
+        let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(()) };
+        let running = match self.low.solver {
+            crate::plan::config::LowSolver::Cem => "cem",
+            crate::plan::config::LowSolver::Icem => "icem",
+            crate::plan::config::LowSolver::Mppi => "mppi",
+        };
+        for other in ["cem", "icem", "mppi"].into_iter().filter(|s| *s != running) {
+            if let Some(toml::Value::Table(t)) = low.get(other) {
+                let mut keys = Vec::new();
+                leaf_paths(&format!("low.{other}"), t, &mut keys);
+                return Err(Error::config(format!(
+                    "{} would have no effect: this cell's low-level solver is {running} (set low.{running}.* instead, or low.solver = \"{other}\" to run {other})",
+                    keys.join(", ")
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// Parses `key.path=value` flags (the value in TOML syntax; bare words as strings) into

@@ -7,3 +7,4 @@ mod golden_keys;
 mod reliability_round2;
 mod progress;
 mod reliability_round2_results;
+mod rough_edges;

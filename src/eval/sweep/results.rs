@@ -191,7 +191,8 @@ pub fn inspect(path: &Path, grid: &Grid) -> Result<Resume> {
             path,
             format!(
                 "results of another grid: the file holds grid '{}' (hash {}, {} cells), this run is grid '{}' (hash {}, {} cells); \
-                 a changed --episodes, --seeds or --set makes a different grid: use another --out file",
+                 a changed --episodes, --seeds or --set makes a different grid: use another --out file (to add a seed, run it into a file of its own \
+                 and give both files to `hilewm report`, which merges them into one row)",
                 h.grid, h.grid_hash, h.cells, want.grid, want.grid_hash, want.cells
             ),
         ));

@@ -8,3 +8,4 @@ mod reliability_round2;
 mod progress;
 mod reliability_round2_results;
 mod rough_edges;
+mod docs_commands;

@@ -9,10 +9,10 @@
 //! differ. Seed and episodes are not configuration (the paper's own mean is over seeds), nor is
 //! `retire_solved`, which stops an episode at its first success and leaves its outcome as it
 //! was.
-use super::rows::changes;
 use crate::eval::cell::CellConfig;
 use crate::eval::sweep::preset_of;
 use crate::plan::config::{HighSolver, LowSolver};
+use std::collections::BTreeMap;
 
 /// Fields of a configuration that never change an outcome, so never part of a comparison.
 const OUTCOME_NEUTRAL: [&str; 1] = ["retire_solved"];
@@ -78,6 +78,40 @@ pub fn label(c: &CellConfig) -> String {
         _ => "",
     };
     format!("{model}{} {}, {}, {}", c.variant.name(), execution(c), solvers(c), c.precision)
+}
+
+fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
+    match v {
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
+            }
+        }
+        other => {
+            out.insert(prefix.to_string(), other.to_string().trim_matches('"').to_string());
+        }
+    }
+}
+
+/// Fields (dotted, `key=value`) where `cfg` differs from its preset, seed and episodes aside.
+pub fn changes(cfg: &CellConfig, preset: &str) -> Option<String> {
+    let base = preset_of(preset)?.cell(cfg.variant).ok()?;
+    let norm = |c: &CellConfig| {
+        let mut m = BTreeMap::new();
+        flatten("", &serde_json::to_value(CellConfig { seed: 0, episodes: 0, ..c.clone() }).expect("configs serialize"), &mut m);
+        m
+    };
+    let (a, b) = (norm(cfg), norm(&base));
+    let mut diffs = Vec::new();
+    for (k, v) in &a {
+        if b.get(k) != Some(v) {
+            diffs.push(format!("{k}={v}"));
+        }
+    }
+    for k in b.keys().filter(|k| !a.contains_key(*k)) {
+        diffs.push(format!("{k}=(none)"));
+    }
+    Some(diffs.join(" "))
 }
 
 /// How a configuration stands to the paper's row of `preset`.

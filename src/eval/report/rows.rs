@@ -2,7 +2,7 @@
 //! once (`Estimate`, the report's one statistics rule) for every table, CSV and plot.
 use super::stats::Estimate;
 use crate::eval::cell::{CellConfig, Variant};
-use crate::eval::sweep::{preset_of, row_hash, SweepRecord};
+use crate::eval::sweep::{row_hash, SweepRecord};
 use std::collections::{BTreeMap, HashMap};
 
 /// Method ranks: each method's place in tables and plots (`method`).
@@ -67,40 +67,6 @@ fn shape(cfg: &CellConfig) -> String {
     }
 }
 
-fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
-    match v {
-        serde_json::Value::Object(m) => {
-            for (k, x) in m {
-                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
-            }
-        }
-        other => {
-            out.insert(prefix.to_string(), other.to_string().trim_matches('"').to_string());
-        }
-    }
-}
-
-/// Fields (dotted, `key=value`) where `cfg` differs from its preset, seed and episodes aside.
-pub fn changes(cfg: &CellConfig, preset: &str) -> Option<String> {
-    let base = preset_of(preset)?.cell(cfg.variant).ok()?;
-    let norm = |c: &CellConfig| {
-        let mut m = BTreeMap::new();
-        flatten("", &serde_json::to_value(CellConfig { seed: 0, episodes: 0, ..c.clone() }).expect("configs serialize"), &mut m);
-        m
-    };
-    let (a, b) = (norm(cfg), norm(&base));
-    let mut diffs = Vec::new();
-    for (k, v) in &a {
-        if b.get(k) != Some(v) {
-            diffs.push(format!("{k}={v}"));
-        }
-    }
-    for k in b.keys().filter(|k| !a.contains_key(*k)) {
-        diffs.push(format!("{k}=(none)"));
-    }
-    Some(diffs.join(" "))
-}
-
 /// One configuration over its seeds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Row {
@@ -157,7 +123,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
                 rank,
                 variant: cfg.variant,
                 staged: cfg.staged,
-                changes: changes(cfg, &preset).unwrap_or_else(|| "?".into()),
+                changes: super::label::changes(cfg, &preset).unwrap_or_else(|| "?".into()),
                 preset,
                 config: describe(cfg),
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),

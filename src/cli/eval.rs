@@ -40,9 +40,10 @@ pub struct EvalArgs {
     /// A paper configuration, e.g. pusht-d50 or pusht-d50-staged (`--list-presets`).
     #[arg(long, default_value = "pusht-d50")]
     pub preset: String,
+    /// Episodes per seed [default: the preset's, 50].
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Comma-separated seeds; several give mean +- sample std.
+    /// Comma-separated seeds; several give the mean over seeds with its interval [default: 42].
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
     /// Run the high level staged (plan once, follow targets by stage).
@@ -120,7 +121,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         return Ok(());
     }
-    let (variant, preset) = (req.cell.variant.name(), req.cell.preset.as_str());
+    let preset = req.cell.preset.as_str();
     let out_name = req.out.as_ref().map_or(String::new(), |p| p.display().to_string());
     let bar = Progress::new()?;
     let outcome = evaluate::run(&req, &mut |ev| match bar.show(ev, &|_, _, label| label.to_string()) {
@@ -135,7 +136,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
                 println!("seed {s}: already in {out_name} (delete the file or give another --out to run it again)");
             }
             println!(
-                "{variant} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
+                "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
+                hilewm::eval::report::label(&record.result.config),
                 sm.success_rate,
                 sm.successes,
                 sm.episodes,
@@ -149,8 +151,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         _ => {}
     })?;
-    let (m, sd) = outcome.success();
-    let paper = req.cell.paper().map(|v| format!(" (paper {v:.1})")).unwrap_or_default();
-    println!("{variant} {preset}: {m:.1} +- {sd:.1} % over {} seed(s){paper}", outcome.runs.len());
+    let rates: Vec<f64> = outcome.runs.iter().map(|r| r.result.summary.success_rate).collect();
+    let (k, n) = outcome.runs.iter().fold((0, 0), |(k, n), r| (k + r.result.summary.successes, n + r.result.summary.episodes));
+    if let Some(first) = outcome.runs.first() {
+        println!("{}", hilewm::eval::report::summary(&first.result.config, preset, &rates, k, n));
+    }
     Ok(())
 }

@@ -110,7 +110,7 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
             let o = jobs::slurm::run(&req)?;
             let (plan, dir) = (&o.plan, &o.dir);
             let total: f64 = plan.shards.iter().map(|s| s.flops).sum();
-            println!("grid {} (hash {}): {} cells, {} estimated, in {shards} shards:", plan.grid, o.grid_hash, o.cells, slurm::flops_text(total));
+            println!("grid {} (hash {}): {} cells, {} estimated, in {shards} shard{}:", plan.grid, o.grid_hash, o.cells, slurm::flops_text(total), if shards == 1 { "" } else { "s" });
             for (i, s) in plan.shards.iter().enumerate() {
                 println!("  shard {i}: {} cells, {} -> {}", s.cells.len(), slurm::flops_text(s.flops), dir.join(&s.results).display());
             }

@@ -53,10 +53,12 @@ pub struct SweepArgs {
     /// A shard plan (plan.json of `hilewm slurm`): shards balanced by estimated FLOPs.
     #[arg(long)]
     pub plan: Option<PathBuf>,
-    /// Episodes per cell for every cell (makes a different grid).
+    /// Episodes per cell for every cell (makes a different grid) [default: each cell's own, 50
+    /// in the built-in grids].
     #[arg(long)]
     pub episodes: Option<usize>,
-    /// Seeds for every cell (comma-separated; makes a different grid).
+    /// Seeds for every cell (comma-separated; makes a different grid) [default: the grid's own,
+    /// 42, 123, 321 in the built-in grids].
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
     /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
@@ -220,10 +222,11 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         Some(Event::CellDone { index, of, record: rec, .. }) => {
             let sm = &rec.result.summary;
             bar.println(&format!(
-                "[{}/{of}] {} ({}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
+                "[{}/{of}] {} ({}; {}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
                 index + 1,
                 rec.key,
                 rec.preset,
+                hilewm::eval::report::label(&rec.result.config),
                 sm.success_rate,
                 sm.successes,
                 sm.episodes,

@@ -1,6 +1,6 @@
 //! Grids, keys, shards and results files, and the report's numbers on hand-made records.
 use hilewm::eval::presets;
-use hilewm::eval::report::{self, findings, independent_difference, interval, merge, paired_difference, rows, t975, wilson, Claim};
+use hilewm::eval::report::{self, findings, independent_difference, interval, merge, paired_difference, rows, t975, wilson, Claim, Estimate, INCONCLUSIVE_WIDTH};
 use hilewm::eval::CellResult;
 use hilewm::eval::sweep::{self, builtin, cell_key, parse_shard, read_results, GridOptions, SweepRecord};
 use hilewm::eval::{summarize, BatchTiming, CellConfig, EpisodeRecord, Variant};
@@ -51,9 +51,45 @@ fn wilson_and_t_intervals_match_hand_values() {
     assert!(close(lo, 70.0 - half, 1e-9) && close(hi, 70.0 + half, 1e-9));
     let (_, kind) = interval(&[70.0], 7, 10);
     assert_eq!(kind, "wilson");
-    // Seeds that agree: t would have zero width, so Wilson on the pooled 14 / 20.
-    let (ci, kind) = interval(&[70.0, 70.0], 14, 20);
-    assert_eq!((ci, kind), (wilson(14, 20), "wilson-pooled"));
+    // Two seeds: t on one degree of freedom says little, so Wilson on the pooled 14 / 20.
+    assert_eq!(interval(&[60.0, 80.0], 14, 20), (wilson(14, 20), "wilson"));
+    // Seeds that agree: t would have zero width, so pooled Wilson too.
+    let (ci, kind) = interval(&[70.0, 70.0, 70.0], 21, 30);
+    assert_eq!((ci, kind), (wilson(21, 30), "wilson"));
+}
+
+#[test]
+fn an_estimate_shows_a_zero_std_as_na() {
+    let one = Estimate::of(&[86.0], 43, 50);
+    assert_eq!((one.mean, one.std, one.std_text(), one.ci_kind), (86.0, None, "n/a".to_string(), "wilson"));
+    // 86 % and 78 % of 50 each: mean 82, std 5.66, Wilson on 82 / 100 = [73.3, 88.3].
+    let two = Estimate::of(&[86.0, 78.0], 82, 100);
+    assert!(close(two.std.unwrap(), 32f64.sqrt(), 1e-12) && two.std_text() == "5.7");
+    assert_eq!(two.ci, wilson(82, 100));
+    assert_eq!(two.with_ci(), "82.0 [73.3, 88.3]");
+}
+
+/// The verdicts of each claim on hand-made intervals of A - B, and the width that separates
+/// "not better" from "inconclusive".
+#[test]
+fn verdicts_say_holds_reverse_or_inconclusive_with_a_stated_width() {
+    use report::Verdict::*;
+    let cases = [
+        ((2.0, 30.0), Holds, ReverseHolds),
+        ((-30.0, -2.0), ReverseHolds, Holds),
+        // Across 0 but narrow: no gain above 15 points, so "not better" is shown.
+        ((-5.0, 10.0), ReverseHolds, Holds),
+        ((-49.0, 49.0), Inconclusive, Inconclusive),
+        ((-10.0, INCONCLUSIVE_WIDTH - 10.0), ReverseHolds, Holds),
+        ((-10.0, INCONCLUSIVE_WIDTH - 9.9), Inconclusive, Inconclusive),
+    ];
+    for (ci, beats, not_better) in cases {
+        assert_eq!((report::Verdict::of(Claim::Beats, ci), report::Verdict::of(Claim::NotBetter, ci)), (beats, not_better), "{ci:?}");
+    }
+    // 0 / 4 against 0 / 4 (the case): [-49, +49] is no evidence either way.
+    let d = independent_difference(0, 4, 0, 4);
+    assert!(d.ci.0 < -40.0 && d.ci.1 > 40.0, "{d:?}");
+    assert_eq!(report::Verdict::of(Claim::NotBetter, d.ci), Inconclusive);
 }
 
 /// Newcombe (1998), Table II, example (a): 36 pairs both succeeded, 12 only the first, 2 only
@@ -99,29 +135,35 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     assert_eq!((c.pairs, c.a_count, c.b_count), (0, (45, 50), (20, 50)));
     assert_eq!(c.difference, independent_difference(45, 50, 20, 50));
     assert!(c.holds());
-    assert_eq!(f[0].verdict(), "confirmed where it ran; untested: LeWM at d = 50 vs d = 75");
+    assert_eq!(f[0].verdict(), "holds where it ran; untested: LeWM at d = 50 vs d = 75");
     // 2: Hi-LeWM 22 vs flat 20 on the same 50 starts (the first k of each succeed): paired,
-    // 20 both, 2 only Hi-LeWM; not better holds; the staged row did not run.
+    // 20 both, 2 only Hi-LeWM: +4 within a narrow interval, so not better holds; the staged
+    // row did not run.
     let c = &f[1].comparisons[0];
     assert_eq!((c.pairs, c.claim), (50, Claim::NotBetter));
     assert_eq!(c.difference, paired_difference(20, 2, 0, 28));
-    assert!(c.holds() && f[1].verdict().starts_with("confirmed where it ran"));
+    assert!(c.difference.ci.0 < 0.0 && c.difference.ci.1 - c.difference.ci.0 < INCONCLUSIVE_WIDTH, "{:?}", c.difference);
+    assert!(c.holds() && f[1].verdict().starts_with("holds where it ran"), "{}", f[1].verdict());
     // 3: Hi-LeWM-C 35 vs Hi-LeWM 22 at d = 50 online: 13 only Hi-LeWM-C.
     assert_eq!(f[2].comparisons.len(), 1);
     assert_eq!(f[2].comparisons[0].difference, paired_difference(22, 13, 0, 15));
     assert!(f[2].comparisons[0].holds());
     // 4: the best hierarchical row at d = 50 is Hi-LeWM-C (70 %) against flat's 40 %.
-    assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C d = 50"), "{:?}", f[3].comparisons[0]);
+    assert!(f[3].comparisons[0].a.starts_with("Hi-LeWM-C online d = 50"), "{:?}", f[3].comparisons[0]);
     // A claimed gain whose interval lies below 0 is named as reversed.
     let mut rev = f[2].clone();
     rev.comparisons[0] = report::compare(&rows(&m.records)[2], &rows(&m.records)[3], Claim::Beats, &m.records.iter().map(|r| (r.key.as_str(), r)).collect());
-    assert!(rev.comparisons[0].a.starts_with("Hi-LeWM d = 50") && rev.comparisons[0].difference.ci.1 < 0.0, "{:?}", rev.comparisons[0]);
-    assert!(rev.verdict().starts_with("not confirmed (0 of 1 comparisons hold; the reverse holds in 1) where it ran"), "{}", rev.verdict());
+    assert!(rev.comparisons[0].a.starts_with("Hi-LeWM online d = 50") && rev.comparisons[0].difference.ci.1 < 0.0, "{:?}", rev.comparisons[0]);
+    assert_eq!(rev.comparisons[0].verdict(), report::Verdict::ReverseHolds);
+    assert!(rev.verdict().starts_with("reverse holds where it ran"), "{}", rev.verdict());
+    // One comparison of each kind: inconclusive, with the count of each.
+    rev.comparisons.push(f[2].comparisons[0].clone());
+    assert!(rev.verdict().starts_with("inconclusive (1 of 2 comparisons hold, 1 reverse, 0 inconclusive)"), "{}", rev.verdict());
     // 5: oracle against staged rows that did not run: untested.
     assert!(f[4].comparisons.is_empty());
     assert_eq!(f[4].verdict(), "untested");
     let md = report::findings_markdown(&f);
-    assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5) | LeWM d = 50 (h=5 r=5) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
+    assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5; cem 300x30 k30; f32) | LeWM d = 50 (h=5 r=5; cem 300x30 k30; f32) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
 }
 
 #[test]
@@ -140,20 +182,22 @@ fn report_rows_give_mean_sample_std_ci_and_the_papers_number() {
     assert_eq!((flat.method.as_str(), staged.method.as_str()), ("LeWM", "Hi-LeWM-C staged"));
     assert_eq!(staged.seeds, vec![42, 123, 321]);
     assert_eq!(staged.rates, vec![60.0, 70.0, 80.0]);
-    assert!(close(staged.mean, 70.0, 1e-12) && close(staged.std, 10.0, 1e-12));
-    assert_eq!((staged.successes, staged.episodes, staged.episodes_per_seed), (21, 30, 10));
+    assert!(close(staged.est.mean, 70.0, 1e-12) && close(staged.est.std.unwrap(), 10.0, 1e-12));
+    assert_eq!((staged.est.successes, staged.est.episodes, staged.episodes_per_seed), (21, 30, 10));
     let half = 4.303 * 10.0 / 3f64.sqrt();
-    assert!(close(staged.ci.0, 70.0 - half, 1e-9) && close(staged.ci.1, 70.0 + half, 1e-9));
+    assert!(close(staged.est.ci.0, 70.0 - half, 1e-9) && close(staged.est.ci.1, 70.0 + half, 1e-9));
     assert_eq!(staged.paper, Some(64.0));
     assert_eq!(staged.changes, "");
-    assert_eq!(staged.config, "h_h=2 h_replan=5 h_l=2 r_l=1");
-    assert_eq!((flat.mean, flat.std, flat.ci_kind, flat.paper), (70.0, 0.0, "wilson", Some(52.7)));
-    assert!(close(flat.ci.0, 39.68, 0.01));
+    assert_eq!(staged.config, "h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32");
+    assert_eq!((flat.est.mean, flat.est.std, flat.est.ci_kind, flat.paper), (70.0, None, "wilson", Some(52.7)));
+    assert!(close(flat.est.ci.0, 39.68, 0.01));
     let md = report::markdown(&m, &rs);
-    assert!(md.contains("| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | pusht-d50-staged | - | 3 | 10 | 70.0 +- 10.0 | [45.2, 94.8] (t) | 64.0 |"), "{md}");
+    assert!(md.contains("| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32 | pusht-d50-staged | - | 3 | 10 | 70.0 (21 / 30) | 10.0 | [45.2, 94.8] (t) | 64.0 |"), "{md}");
+    // One seed: no std to show.
+    assert!(md.contains("| 1 | 10 | 70.0 (7 / 10) | n/a | [39.7, 89.2] (wilson) | 52.7 |"), "{md}");
     let csv = report::csv(&rs);
     assert_eq!(csv.lines().count(), 3);
-    assert!(csv.lines().nth(2).unwrap().starts_with("50,Hi-LeWM-C staged,hilewm-c,true,pusht-d50-staged,h_h=2 h_replan=5 h_l=2 r_l=1,,42 123 321,3,10,70.0000,10.0000,45.1566,94.8434,t,21,30,64.0,"), "{csv}");
+    assert!(csv.lines().nth(2).unwrap().starts_with("50,Hi-LeWM-C staged,hilewm-c,true,pusht-d50-staged,h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32,,42 123 321,3,10,70.0000,10.0000,45.1566,94.8434,t,21,30,64.0,"), "{csv}");
     let svg = report::svg(&rs, "t");
     assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>") && svg.contains("Hi-LeWM-C staged") && svg.contains("LeWM"));
 }
@@ -168,6 +212,12 @@ fn changed_fields_are_listed_and_rows_split_by_config() {
     assert_eq!(rs.len(), 2, "a changed config is its own row");
     let changed: Vec<&str> = rs.iter().map(|r| r.changes.as_str()).collect();
     assert!(changed.contains(&"low.cem.samples=16") && changed.contains(&""), "{changed:?}");
+    // The paper's number stands beside the preset's own row only; the other names why not.
+    let (own, small) = if rs[0].changes.is_empty() { (&rs[0], &rs[1]) } else { (&rs[1], &rs[0]) };
+    assert_eq!((own.paper, own.paper_differs.len()), (Some(89.3), 0));
+    assert_eq!((small.paper, small.paper_differs.clone()), (None, vec!["low.cem.samples=16".to_string()]));
+    let md = report::markdown(&merge(&[file("a", vec![])]), &rs);
+    assert!(md.contains("| differs from the paper's preset: low.cem.samples=16 |"), "{md}");
 }
 
 #[test]
@@ -184,12 +234,12 @@ fn a_configuration_run_at_two_episode_counts_is_best_by_its_larger_run() {
     let b = report::best(&rs);
     assert_eq!(b.len(), 1);
     let top = b.values().next().unwrap().0;
-    assert_eq!((top.episodes, top.changes.as_str()), (50, "low.cem.samples=64"));
+    assert_eq!((top.est.episodes, top.changes.as_str()), (50, "low.cem.samples=64"));
     // Without it, the 50-episode row, not the luckier 20-episode one.
     let m = merge(&[file("a.jsonl", recs[..2].to_vec())]);
     let rs = rows(&m.records);
     let top = report::best(&rs).values().next().unwrap().0;
-    assert_eq!((top.episodes, top.successes), (50, 18));
+    assert_eq!((top.est.episodes, top.est.successes), (50, 18));
 }
 
 #[test]
@@ -326,18 +376,40 @@ fn every_learned_row_stands_beside_its_ceiling_on_the_simulator() {
     let section = &md[md.find("## Beside the planner's ceiling").unwrap_or_else(|| panic!("{md}"))..];
     let line = |start: &str| section.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no line {start}: {md}")).to_string();
     // Flat: itself on the simulator, same starts; no low level apart from itself.
-    assert_eq!(line("| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) |"), "| 50 | LeWM | h=5 r=5 | 40.0 (8 / 20) | 50.0 (10 / 20; cem 100x10 k10) | - | - |");
+    assert_eq!(line("| 50 | LeWM | h=5 r=5; cem 300x30 k30; f32 | 40.0 (8 / 20) |"), "| 50 | LeWM | h=5 r=5; cem 300x30 k30; f32 | 40.0 (8 / 20) | 50.0 (10 / 20; cem 100x10 k10) | - | - |");
     // A staged generating row: the oracle of its schedule (state and latent cost), and its low level alone.
     assert_eq!(
         line("| 50 | Hi-LeWM-C staged |"),
-        "| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1 | 10.0 (2 / 20) | 65.0 (13 / 20; cem 100x10 k10) | 55.0 (11 / 20; cem 100x10 k10) | 45.0 (9 / 20; cem 100x10 k10) |"
+        "| 50 | Hi-LeWM-C staged | h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 1500x40 k10 / low cem 900x30 k150; f32 | 10.0 (2 / 20) | 65.0 (13 / 20; cem 100x10 k10) | 55.0 (11 / 20; cem 100x10 k10) | 45.0 (9 / 20; cem 100x10 k10) |"
     );
     // An online row has no oracle of its schedule, only its low level alone.
-    assert_eq!(line("| 50 | Hi-LeWM | "), "| 50 | Hi-LeWM | h_h=1 h_replan=5 h_l=2 r_l=1 | 15.0 (3 / 20) | - | - | 45.0 (9 / 20; cem 100x10 k10) |");
-    assert!(line("| 50 | Oracle subgoals | ").contains("| 30.0 (6 / 20) | 65.0 (13 / 20; cem 100x10 k10) |"), "{section}");
+    assert_eq!(line("| 50 | Hi-LeWM online | "), "| 50 | Hi-LeWM online | h_h=1 h_replan=5 h_l=2 r_l=1; high cem 1500x40 k10 / low cem 900x30 k150; f32 | 15.0 (3 / 20) | - | - | 45.0 (9 / 20; cem 100x10 k10) |");
+    assert!(line("| 50 | Oracle subgoals (staged) | ").contains("| 30.0 (6 / 20) | 65.0 (13 / 20; cem 100x10 k10) |"), "{section}");
     // Without simulator rows there is no such section; nor with simulator rows alone.
     let learned = merge(&[file("a.jsonl", m.records[..4].to_vec())]);
     assert!(!report::markdown(&learned, &rows(&learned.records)).contains("planner's ceiling"));
     let sim = merge(&[file("a.jsonl", m.records[4..].to_vec())]);
     assert!(!report::markdown(&sim, &rows(&sim.records)).contains("planner's ceiling"));
+}
+
+/// The flat d = 25: 43 / 50 on seed 42 and 39 / 50 on seed 0. Every file of the report
+/// shows the one estimate, 82.0 [73.3, 88.3] (pooled Wilson on two seeds), not three.
+#[test]
+fn every_table_csv_and_plot_draws_the_same_estimate() {
+    let mut recs = vec![record("pusht-d25-flat-h5-r5", Variant::Flat, 42, 50, 43), record("pusht-d25-flat-h5-r5", Variant::Flat, 0, 50, 39)];
+    for r in &mut recs {
+        r.result.summary.low_rollout_steps = 1000;
+    }
+    let m = merge(&[file("a.jsonl", recs)]);
+    let rs = rows(&m.records);
+    assert_eq!(rs.len(), 1);
+    assert_eq!(rs[0].est.with_ci(), "82.0 [73.3, 88.3]");
+    let files = report::report_files(&m, &Default::default(), &Default::default());
+    let text = |name: &str| files.iter().find(|f| f.name == name).unwrap_or_else(|| panic!("no {name}")).text.clone();
+    assert!(text("report.md").contains("| 82.0 (82 / 100) | 5.7 | [73.3, 88.3] (wilson) |"), "{}", text("report.md"));
+    assert!(text("report.md").contains("82.0 [73.3, 88.3] / 94.0"), "{}", text("report.md"));
+    assert!(text("report.csv").contains(",82.0000,5.6569,73.3326,88.2998,wilson,82,100,"), "{}", text("report.csv"));
+    assert!(text("success_vs_offset.svg").contains("82.0 [73.3, 88.3] %"), "{}", text("success_vs_offset.svg"));
+    assert!(text("success_vs_compute.md").contains("| 82.0 (82/100) | [73.3, 88.3] |"), "{}", text("success_vs_compute.md"));
+    assert!(text("success_vs_compute.csv").contains(",100,82,82.0000,73.3326,88.2998,"), "{}", text("success_vs_compute.csv"));
 }

@@ -150,9 +150,10 @@ pub fn run(req: &DiagnoseRequest, on: &mut dyn FnMut(Event)) -> Result<DiagnoseO
     }
     let picture = match (&req.pictures, &decoder) {
         (Some(p), Some(dec)) => {
-            let pic = pictures::subgoal_grid(&ds, &plans.iter().collect::<Vec<_>>(), dec, req.picture_rows)?;
+            let named: Vec<(&str, &_)> = runs.iter().zip(&plans).map(|((v, _), l)| (v.name(), l)).collect();
+            let pic = pictures::subgoal_grid(&ds, &named, dec, req.picture_rows)?;
             crate::outfile::write_png(p, &pic.rgb, pic.width, pic.height)?;
-            let rows = pic.height / (dec.config.image_size + pictures::GAP);
+            let rows = pic.rows;
             Some((pic, rows))
         }
         _ => None,

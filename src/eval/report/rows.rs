@@ -1,8 +1,8 @@
-//! Table rows: one row per configuration (every field but the seed); its success is the mean
-//! and sample std over seeds of the per-seed success rates, as the paper reports.
-use super::stats::interval;
-use crate::eval::cell::{mean_std, CellConfig, Variant};
-use crate::eval::sweep::{preset_of, row_hash, SweepRecord};
+//! Table rows: one row per configuration (every field but the seed), its success estimated
+//! once (`Estimate`, the report's one statistics rule) for every table, CSV and plot.
+use super::stats::Estimate;
+use crate::eval::cell::{CellConfig, Variant};
+use crate::eval::sweep::{row_hash, SweepRecord};
 use std::collections::{BTreeMap, HashMap};
 
 /// Method ranks: each method's place in tables and plots (`method`).
@@ -20,11 +20,11 @@ pub const SIMULATOR_ORACLE_LATENT_COST: usize = 9;
 /// Each method's name, by rank.
 const METHOD_NAMES: [&str; 10] = [
     "LeWM",
-    "Hi-LeWM",
-    "Hi-LeWM-C",
+    "Hi-LeWM online",
+    "Hi-LeWM-C online",
     "Hi-LeWM staged",
     "Hi-LeWM-C staged",
-    "Oracle subgoals",
+    "Oracle subgoals (staged)",
     "Simulator (ceiling)",
     "Simulator, model's latent cost",
     "Simulator, oracle subgoals (ceiling)",
@@ -52,49 +52,19 @@ pub fn method(cfg: &CellConfig) -> (&'static str, usize) {
     (method_name(rank), rank)
 }
 
-/// The planner shape of a config in the paper's column terms.
+/// A config in the paper's column terms, then each level's solver and budget and the precision:
+/// "h_h=2 h_replan=5 h_l=2 r_l=1; high empirical 900x20 k30 / low cem 300x30 k30; f32".
 pub fn describe(cfg: &CellConfig) -> String {
-    let shape = match (&cfg.high, cfg.variant) {
+    format!("{}; {}; {}", shape(cfg), super::label::solvers(cfg), cfg.precision)
+}
+
+/// The planner shape of a config in the paper's column terms.
+fn shape(cfg: &CellConfig) -> String {
+    match (&cfg.high, cfg.variant) {
         (None, _) => format!("h={} r={}", cfg.low.horizon, cfg.low.receding),
         (Some(h), Variant::Oracle) => format!("h_h={} h_l={} r_l={}", h.horizon, cfg.low.horizon, cfg.low.receding),
         (Some(h), _) => format!("h_h={} h_replan={} h_l={} r_l={}", h.horizon, h.replan_every, cfg.low.horizon, cfg.low.receding),
-    };
-    // A reduced precision is part of the row (f32, the default, is not named).
-    if cfg.precision.is_f32() { shape } else { format!("{shape} {}", cfg.precision) }
-}
-
-fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, String>) {
-    match v {
-        serde_json::Value::Object(m) => {
-            for (k, x) in m {
-                flatten(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, x, out);
-            }
-        }
-        other => {
-            out.insert(prefix.to_string(), other.to_string().trim_matches('"').to_string());
-        }
     }
-}
-
-/// Fields (dotted, `key=value`) where `cfg` differs from its preset, seed and episodes aside.
-pub fn changes(cfg: &CellConfig, preset: &str) -> Option<String> {
-    let base = preset_of(preset)?.cell(cfg.variant).ok()?;
-    let norm = |c: &CellConfig| {
-        let mut m = BTreeMap::new();
-        flatten("", &serde_json::to_value(CellConfig { seed: 0, episodes: 0, ..c.clone() }).expect("configs serialize"), &mut m);
-        m
-    };
-    let (a, b) = (norm(cfg), norm(&base));
-    let mut diffs = Vec::new();
-    for (k, v) in &a {
-        if b.get(k) != Some(v) {
-            diffs.push(format!("{k}={v}"));
-        }
-    }
-    for k in b.keys().filter(|k| !a.contains_key(*k)) {
-        diffs.push(format!("{k}=(none)"));
-    }
-    Some(diffs.join(" "))
 }
 
 /// One configuration over its seeds.
@@ -113,14 +83,14 @@ pub struct Row {
     pub episodes_per_seed: usize,
     /// Per-seed success %, in seed order.
     pub rates: Vec<f64>,
-    pub mean: f64,
-    pub std: f64,
-    pub ci: (f64, f64),
-    pub ci_kind: &'static str,
-    pub successes: usize,
-    pub episodes: usize,
-    /// The paper's PushT success % for the preset with this variant.
+    /// Success over the seeds: mean, std, interval, pooled counts.
+    pub est: Estimate,
+    /// The paper's PushT success % for the preset with this variant, when the configuration is
+    /// the preset's (`label::paper_comparison`).
     pub paper: Option<f64>,
+    /// The fields (`key=value`) that keep the preset's paper number from this row: the preset
+    /// has one, but this configuration is not the preset's. Empty otherwise.
+    pub paper_differs: Vec<String>,
     pub wall_seconds_per_step: f64,
     pub keys: Vec<String>,
     /// The configuration of its first seed's cell.
@@ -144,30 +114,26 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
             // From the episode records, not the summaries (the reader checks they agree).
             let outcomes: Vec<_> = g.iter().map(|r| r.result.outcome()).collect();
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
-            let (mean, std) = mean_std(&rates);
-            let successes = outcomes.iter().map(|o| o.successes).sum();
-            let episodes = outcomes.iter().map(|o| o.episodes).sum();
-            let (ci, ci_kind) = interval(&rates, successes, episodes);
+            let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
             let preset = g[0].preset.clone();
-            let paper = preset_of(&preset).and_then(|p| p.paper(cfg.variant));
+            let paper = super::label::paper_comparison(cfg, &preset);
             let row = Row {
                 d: cfg.offset,
                 method: name.to_string(),
                 rank,
                 variant: cfg.variant,
                 staged: cfg.staged,
-                changes: changes(cfg, &preset).unwrap_or_else(|| "?".into()),
+                changes: super::label::changes(cfg, &preset).unwrap_or_else(|| "?".into()),
                 preset,
                 config: describe(cfg),
                 seeds: g.iter().map(|r| r.result.config.seed).collect(),
                 episodes_per_seed: cfg.episodes,
-                mean,
-                std,
-                ci,
-                ci_kind,
-                successes,
-                episodes,
-                paper,
+                est,
+                paper: paper.number(),
+                paper_differs: match paper {
+                    super::label::PaperComparison::Differs(f) => f,
+                    _ => Vec::new(),
+                },
                 wall_seconds_per_step: g.iter().map(|r| r.result.summary.wall_seconds_per_step).sum::<f64>() / g.len() as f64,
                 keys: g.iter().map(|r| r.key.clone()).collect(),
                 cell: cfg.clone(),
@@ -187,12 +153,12 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
 pub fn best(rows: &[Row]) -> BTreeMap<(usize, usize), (&Row, Option<f64>)> {
     fn fullest<'a>(rows: &'a [Row], r: &'a Row) -> &'a Row {
         let alike = |a: &Row| (a.rank, a.d, &a.preset, &a.config, &a.changes) == (r.rank, r.d, &r.preset, &r.config, &r.changes);
-        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.episodes > m.episodes { o } else { m })
+        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.est.episodes > m.est.episodes { o } else { m })
     }
     let mut out: BTreeMap<(usize, usize), (&Row, Option<f64>)> = BTreeMap::new();
     for r in rows {
         let e = out.entry((r.rank, r.d)).or_insert((fullest(rows, r), r.paper));
-        if r.mean > e.0.mean && std::ptr::eq(fullest(rows, r), r) {
+        if r.est.mean > e.0.est.mean && std::ptr::eq(fullest(rows, r), r) {
             e.0 = r;
         }
         e.1 = match (e.1, r.paper) {

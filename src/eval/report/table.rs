@@ -1,6 +1,7 @@
 //! The paper-style table (markdown and CSV, the paper's own numbers beside ours) and the per-cell CSV.
 use super::merge::Merged;
 use super::rows::{best, describe, method, Row};
+use super::stats::T_MIN_SEEDS;
 use crate::eval::sweep::SweepRecord;
 use std::fmt::Write as _;
 
@@ -12,6 +13,11 @@ fn opt(v: Option<f64>) -> String {
     v.map(pct).unwrap_or_else(|| "-".into())
 }
 
+/// The paper's number, or why it is not shown beside this row.
+fn paper_cell(r: &Row) -> String {
+    if r.paper_differs.is_empty() { opt(r.paper) } else { format!("differs from the paper's preset: {}", r.paper_differs.join(" ")) }
+}
+
 /// The markdown report: provenance, the full table, the best-per-method table, notes.
 pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     let mut s = String::new();
@@ -19,20 +25,24 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     for h in &m.grids {
         let _ = writeln!(s, "Grid `{}` (hash {}, {} cells).", h.grid, h.grid_hash, h.cells);
     }
-    let eps: usize = rows.iter().map(|r| r.episodes).sum();
+    let eps: usize = rows.iter().map(|r| r.est.episodes).sum();
     let _ = writeln!(s, "{} cells, {} configurations, {eps} episodes.\n", m.records.len(), rows.len());
     let _ = writeln!(
         s,
-        "Success % = mean +- sample std over seeds of each seed's success rate; 95 % CI = Student's t over seeds (Wilson's score interval on the episodes for one seed, or on the pooled episodes when all seeds agree). \
-         Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each); `changes` lists fields that differ from the preset.\n"
+        "Success % = the mean over seeds of each seed's success rate (k / n: successes of the pooled episodes); std = the sample std over seeds (n/a when zero: one seed, or seeds that agree). \
+         95 % CI: with fewer than {T_MIN_SEEDS} seeds Wilson's score interval on the pooled episodes (wilson), from {T_MIN_SEEDS} seeds Student's t over the seeds (t). \
+         Every table, CSV and plot of this report shows these same numbers. \
+         Paper % = the paper's PushT number for the preset (its mean over seeds 42, 123, 321 with 50 episodes each), shown only when the configuration is the preset's \
+         (seed, episodes and retire_solved aside: they do not change an outcome), else the fields that differ; `changes` lists every field that differs from the preset. \
+         Config = the planner's shape, each level's solver and budget (samples x iterations, top k), and the precision.\n"
     );
     let _ = writeln!(s, "## Every configuration\n");
-    let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % | 95 % CI | paper % |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| d | method | config | preset | changes | seeds | episodes/seed | success % (k / n) | std | 95 % CI | paper % |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} +- {} | [{}, {}] ({}) | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} ({} / {}) | {} | [{}, {}] ({}) | {} |",
             r.d,
             r.method,
             r.config,
@@ -40,12 +50,14 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
             if r.changes.is_empty() { "-" } else { &r.changes },
             r.seeds.len(),
             r.episodes_per_seed,
-            pct(r.mean),
-            pct(r.std),
-            pct(r.ci.0),
-            pct(r.ci.1),
-            r.ci_kind,
-            opt(r.paper)
+            pct(r.est.mean),
+            r.est.successes,
+            r.est.episodes,
+            r.est.std_text(),
+            pct(r.est.ci.0),
+            pct(r.est.ci.1),
+            r.est.ci_kind,
+            paper_cell(r)
         );
     }
     let b = best(rows);
@@ -55,7 +67,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
         v.dedup();
         v
     };
-    let _ = writeln!(s, "\n## Best configuration per method and offset (ours / paper)\n");
+    let _ = writeln!(s, "\n## Best configuration per method and offset (ours [95 % CI] / paper)\n");
     let _ = writeln!(s, "| method | {} |", ds.iter().map(|d| format!("d = {d}")).collect::<Vec<_>>().join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(ds.len()));
     let mut ranks: Vec<(usize, &str)> = rows.iter().map(|r| (r.rank, r.method.as_str())).collect();
@@ -65,7 +77,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
         let cells: Vec<String> = ds
             .iter()
             .map(|d| match b.get(&(rank, *d)) {
-                Some((r, p)) => format!("{} +- {} / {} ({})", pct(r.mean), pct(r.std), opt(*p), r.config),
+                Some((r, p)) => format!("{} / {} ({})", r.est.with_ci(), opt(*p), r.config),
                 None => "-".into(),
             })
             .collect();
@@ -83,7 +95,7 @@ pub fn markdown(m: &Merged, rows: &[Row]) -> String {
     s
 }
 
-fn csv_field(s: &str) -> String {
+pub(super) fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
@@ -93,7 +105,7 @@ fn csv_field(s: &str) -> String {
 
 /// The table as CSV, one line per configuration.
 pub fn csv(rows: &[Row]) -> String {
-    let mut s = String::from("d,method,variant,staged,preset,config,changes,seeds,n_seeds,episodes_per_seed,success_mean,success_std,ci_low,ci_high,ci_kind,successes,episodes,paper,wall_s_per_step\n");
+    let mut s = String::from("d,method,variant,staged,preset,config,changes,seeds,n_seeds,episodes_per_seed,success_mean,success_std,ci_low,ci_high,ci_kind,successes,episodes,paper,paper_differs,wall_s_per_step\n");
     for r in rows {
         let seeds: Vec<String> = r.seeds.iter().map(u64::to_string).collect();
         let fields = [
@@ -107,14 +119,15 @@ pub fn csv(rows: &[Row]) -> String {
             seeds.join(" "),
             r.seeds.len().to_string(),
             r.episodes_per_seed.to_string(),
-            format!("{:.4}", r.mean),
-            format!("{:.4}", r.std),
-            format!("{:.4}", r.ci.0),
-            format!("{:.4}", r.ci.1),
-            r.ci_kind.to_string(),
-            r.successes.to_string(),
-            r.episodes.to_string(),
+            format!("{:.4}", r.est.mean),
+            r.est.std.map(|v| format!("{v:.4}")).unwrap_or_else(|| "n/a".into()),
+            format!("{:.4}", r.est.ci.0),
+            format!("{:.4}", r.est.ci.1),
+            r.est.ci_kind.to_string(),
+            r.est.successes.to_string(),
+            r.est.episodes.to_string(),
             r.paper.map(|p| format!("{p:.1}")).unwrap_or_default(),
+            r.paper_differs.join(" "),
             format!("{:.6}", r.wall_seconds_per_step),
         ];
         let _ = writeln!(s, "{}", fields.iter().map(|f| csv_field(f)).collect::<Vec<_>>().join(","));

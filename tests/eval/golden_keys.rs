@@ -103,7 +103,8 @@ fn eval_results_keep_their_grid_hash() {
     for f in results_files() {
         let (header, recs) = records(&f);
         let name = header["grid"].as_str().unwrap().to_string();
-        if !name.starts_with("eval-") {
+        // A file whose cell is still in flight holds its header only: no key to pin yet.
+        if !name.starts_with("eval-") || recs.is_empty() {
             continue;
         }
         let cells: Vec<GridCell> = recs.iter().map(|r| GridCell { key: r.key.clone(), preset: r.preset.clone(), config: keyed_config(&f, r) }).collect();

@@ -64,6 +64,8 @@ class _Solver:
         for name, v in (("num_samples", num_samples), ("n_steps", n_steps), ("topk", topk), ("batch_size", batch_size)):
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name}: expected an int >= 1, got {v!r}")
+        if not 2 <= topk <= num_samples:
+            raise ValueError(f"topk: expected 2 to num_samples ({num_samples}) elites, got {topk!r}")
         if not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed: expected an int >= 0, got {seed!r}")
         self.model = _world_model(model, cost, weights, backend, threads)

@@ -57,17 +57,17 @@ impl Solver {
         let kind = match kind {
             "cem" => {
                 let c: CemConfig = parse("CEM", config)?;
-                lib("CEM", c.validate("CEM"))?;
+                lib("solver config", c.validate("CEM"))?;
                 Kind::Cem(c)
             }
             "icem" => {
                 let c: IcemConfig = parse("iCEM", config)?;
-                lib("iCEM", c.validate("iCEM"))?;
+                lib("solver config", c.validate("iCEM"))?;
                 Kind::Other(Box::new(Icem::new(c)))
             }
             "mppi" => {
                 let c: MppiConfig = parse("MPPI", config)?;
-                lib("MPPI", c.validate("MPPI"))?;
+                lib("solver config", c.validate("MPPI"))?;
                 Kind::Other(Box::new(Mppi::new(c)))
             }
             other => return Err(PyValueError::new_err(format!("solver kind: expected 'cem', 'icem' or 'mppi', got {other:?}"))),

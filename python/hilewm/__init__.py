@@ -10,7 +10,7 @@ from . import _checks
 from ._hilewm import Model as _Model
 from ._hilewm import has_gpu, read_tensors, shipped_dir
 
-__all__ = ["load", "WorldModel", "read_tensors", "shipped", "has_gpu"]
+__all__ = ["load", "WorldModel", "read_tensors", "shipped", "has_gpu", "PushT", "evaluate"]
 
 
 def shipped(name="hilewm.safetensors"):
@@ -107,3 +107,6 @@ def load(path=None, backend="cpu", precision="f32", threads=None):
     if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool) or threads < 1):
         raise ValueError(f"threads: expected None (all cores) or an int >= 1, got {threads!r}")
     return WorldModel(_Model(os.fspath(path), backend, precision, threads or 0))
+
+
+from ._library import PushT, evaluate  # noqa: E402  (they build on WorldModel above)

@@ -26,13 +26,14 @@ def _shape(name, x, layout, ndim, sizes):
             raise ValueError(f"{name}: expected shape {layout} with size {want} on axis {axis}, got {list(x.shape)}")
 
 
-def floats(name, x, layout, ndim, sizes=None):
-    """A finite float32 C-contiguous array of `ndim` dimensions (`sizes`: axis -> required size)."""
+def floats(name, x, layout, ndim, sizes=None, dtype=np.float32):
+    """A finite C-contiguous array of `dtype` (float32, or float64 for env states) of `ndim`
+    dimensions (`sizes`: axis -> required size)."""
     x = _array(name, x)
     if x.dtype not in (np.float32, np.float64, np.float16):
         raise TypeError(f"{name}: expected a float32 array (float64 / float16 are converted), got dtype {x.dtype}")
     _shape(name, x, layout, ndim, sizes or {})
-    x = np.ascontiguousarray(x, dtype=np.float32)
+    x = np.ascontiguousarray(x, dtype=dtype)
     bad = ~np.isfinite(x)
     if bad.any():
         at = tuple(int(i) for i in np.argwhere(bad)[0])

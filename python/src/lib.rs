@@ -4,6 +4,8 @@
 //! `catch_unwind` (`errors::compute`).
 mod arrays;
 mod errors;
+mod interrupt;
+mod library;
 mod model;
 mod solve;
 mod tensors;
@@ -33,6 +35,8 @@ fn _hilewm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::Model>()?;
     m.add_class::<solve::Solver>()?;
     m.add_function(wrap_pyfunction!(tensors::read_tensors, m)?)?;
+    m.add_class::<library::PushT>()?;
+    m.add_function(wrap_pyfunction!(library::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(shipped_dir, m)?)?;
     m.add_function(wrap_pyfunction!(has_gpu, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_in_rust, m)?)?;

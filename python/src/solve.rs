@@ -4,11 +4,13 @@
 //! calls, to check for Ctrl-C.
 use crate::arrays::{dims, out, slice};
 use crate::errors::{compute, lib};
+use crate::interrupt::Interruptible;
 use crate::model::{latents, Model};
 use hilewm::plan::cem::{gaussian, PlanShape, Solution};
 use hilewm::plan::icem::Icem;
 use hilewm::plan::mppi::Mppi;
 use hilewm::plan::rng::{streams, Purpose};
+use hilewm::backend::WorldModel as _;
 use hilewm::plan::{Bounds, CemConfig, IcemConfig, MppiConfig};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::exceptions::PyValueError;
@@ -40,11 +42,6 @@ pub struct Solver {
 
 fn parse<T: serde::de::DeserializeOwned>(what: &str, json: &str) -> PyResult<T> {
     serde_json::from_str(json).map_err(|e| PyValueError::new_err(format!("{what} config: {e}")))
-}
-
-/// The library error a Ctrl-C turns a solve into (the KeyboardInterrupt itself is raised).
-fn interrupted() -> hilewm::Error {
-    hilewm::Error::input("interrupted (KeyboardInterrupt)")
 }
 
 #[pymethods]
@@ -129,16 +126,10 @@ impl Solver {
                 return Err(PyValueError::new_err(format!("init: expected shape {:?}, got {s:?}", [envs, shape.horizon, shape.dim])));
             }
         }
-        let mut signal: Option<PyErr> = None;
         let sol: PyResult<Solution> = compute(py, "solve", || {
-            let mut wm = model.lock();
-            let mut cost = |c: &[f32], s| {
-                if let Err(e) = Python::attach(|py| py.check_signals()) {
-                    signal = Some(e);
-                    return Err(interrupted());
-                }
-                wm.low_costs(&ctx, &goal, c, s)
-            };
+            let mut guard = model.lock();
+            let mut wm = Interruptible::new(guard.as_mut());
+            let mut cost = |c: &[f32], s| wm.low_costs(&ctx, &goal, c, s);
             let rngs = &mut st.rngs[..envs];
             let r = match &mut st.kind {
                 Kind::Cem(cfg) => gaussian(cfg, shape, init.map(|(i, _)| i), rngs, &mut cost),
@@ -155,11 +146,8 @@ impl Solver {
                     }
                 }
             };
-            lib("solve", r)
+            wm.result(lib("solve", r))
         });
-        if let Some(e) = signal {
-            return Err(e);
-        }
         let sol = sol?;
         let plan = out(py, vec![envs, shape.horizon, shape.dim], sol.plan)?;
         Ok((plan, out(py, vec![envs], sol.best_cost)?))

@@ -1,0 +1,158 @@
+//! Item 4's wrappers over what the library exposes today: the PushT env and one evaluation
+//! cell. Kept in this one file, thin (argument conversion only), so they can be re-pointed at
+//! the library's driver entries (eval requests with a progress callback) when those land.
+use crate::arrays::{dims, out, slice};
+use crate::errors::{compute, lib};
+use crate::interrupt::Interruptible;
+use crate::model::Model;
+use hilewm::data::read_dataset;
+use hilewm::env::pusht::{is_success, step_many, PushT as Env, Renderer, State};
+use hilewm::eval::presets;
+use hilewm::eval::run::{check_cell, run_cell, EvalData};
+use hilewm::eval::{CellConfig, Variant};
+use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+/// `hilewm.evaluate`'s native half: one cell (variant + preset + `--set`-style overrides) on
+/// `model`, as `hilewm eval` runs it; returns the cell result as JSON (the results files'
+/// record: config, per-episode records, summary). Ctrl-C stops it at the next model call.
+#[pyfunction]
+#[pyo3(signature = (model, variant, preset, sets, episodes, seed, dataset, bank=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    py: Python<'_>,
+    model: PyRef<'_, Model>,
+    variant: &str,
+    preset: &str,
+    sets: Vec<String>,
+    episodes: Option<usize>,
+    seed: Option<u64>,
+    dataset: PathBuf,
+    bank: Option<PathBuf>,
+) -> PyResult<String> {
+    let variant = lib("variant", Variant::parse(variant))?;
+    let mut cfg = lib("preset", presets::find(preset).and_then(|p| p.cell(variant)))?;
+    cfg = lib("overrides", CellConfig::parse_sets(&sets).and_then(|t| cfg.with_overrides(&t)))?;
+    if let Some(n) = episodes {
+        cfg.episodes = n;
+    }
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    lib("evaluate", cfg.validate())?;
+    let model: &Model = &model;
+    compute(py, "evaluate", || {
+        let mut data = EvalData::new(lib("dataset", read_dataset(&dataset))?);
+        if let Some(b) = bank.filter(|b| *b != dataset) {
+            data = data.with_bank(lib("bank", read_dataset(&b))?);
+        }
+        let mut guard = model.lock();
+        lib("evaluate", check_cell(&cfg, guard.as_ref(), &data))?;
+        let mut wm = Interruptible::new(guard.as_mut());
+        let r = lib("evaluate", run_cell(&cfg, &mut wm, &data, &mut |_, _, _| {}));
+        wm.result(r.and_then(|r| serde_json::to_string(&r).map_err(|e| PyValueError::new_err(format!("evaluate: result as JSON: {e}")))))
+    })
+}
+
+/// `hilewm.PushT`: a batch of rapier2d PushT envs (states `[n, 7]` float64: agent x, y, block
+/// x, y, angle, agent vx, vy), stepped in parallel, rendered at `image_size`.
+#[pyclass(module = "hilewm._hilewm", name = "PushT")]
+pub struct PushT {
+    envs: Mutex<Vec<Env>>,
+    renderer: Renderer,
+}
+
+fn states_out<'py>(py: Python<'py>, s: &[State]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    out(py, vec![s.len(), 7], s.iter().flat_map(|s| s.0).collect())
+}
+
+impl PushT {
+    fn envs(&self) -> std::sync::MutexGuard<'_, Vec<Env>> {
+        self.envs.lock().unwrap_or_else(|p| p.into_inner())
+    }
+    fn check_rows(&self, name: &str, rows: usize) -> PyResult<()> {
+        let n = self.envs().len();
+        if rows != n {
+            return Err(PyValueError::new_err(format!("{name}: expected {n} rows (one per env), got {rows}")));
+        }
+        Ok(())
+    }
+}
+
+#[pymethods]
+impl PushT {
+    #[new]
+    #[pyo3(signature = (n, image_size=224))]
+    fn new(n: usize, image_size: usize) -> PyResult<Self> {
+        if n == 0 {
+            return Err(PyValueError::new_err("n: expected at least 1 env, got 0"));
+        }
+        let renderer = lib("image_size", Renderer::new(image_size))?;
+        Ok(PushT { envs: Mutex::new((0..n).map(|_| Env::new()).collect()), renderer })
+    }
+
+    fn __len__(&self) -> usize {
+        self.envs().len()
+    }
+
+    /// Random starts, one seed per env -> states [n, 7].
+    fn reset<'py>(&self, py: Python<'py>, seeds: Vec<u64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        self.check_rows("seeds", seeds.len())?;
+        let s = compute(py, "reset", || Ok(self.envs().iter_mut().zip(&seeds).map(|(e, &s)| e.reset(s)).collect::<Vec<_>>()))?;
+        states_out(py, &s)
+    }
+
+    /// Sets every env to a state [n, 7].
+    fn set_state(&self, states: PyReadonlyArrayDyn<'_, f64>) -> PyResult<()> {
+        let (v, shape) = slice("states", &states)?;
+        dims("states", &shape, 2, "[n, 7]")?;
+        self.check_rows("states", shape[0])?;
+        for (e, row) in self.envs().iter_mut().zip(v.chunks(7)) {
+            let s = State(row.try_into().map_err(|_| PyValueError::new_err(format!("states: expected shape [n, 7], got {shape:?}")))?);
+            if !s.is_finite() {
+                return Err(PyValueError::new_err(format!("states: expected finite values, got {:?}", s.0)));
+            }
+            e.set_state(&s);
+        }
+        Ok(())
+    }
+
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        states_out(py, &self.envs().iter().map(|e| e.state()).collect::<Vec<_>>())
+    }
+
+    /// One env step per env, actions [n, 2] float32 in env units (agent targets) -> states.
+    fn step<'py>(&self, py: Python<'py>, actions: PyReadonlyArrayDyn<'py, f32>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let (a, shape) = slice("actions", &actions)?;
+        dims("actions", &shape, 2, "[n, 2]")?;
+        self.check_rows("actions", shape[0])?;
+        if shape[1] != 2 {
+            return Err(PyValueError::new_err(format!("actions: expected shape [n, 2], got {shape:?}")));
+        }
+        let a: Vec<[f32; 2]> = a.chunks(2).map(|c| [c[0], c[1]]).collect();
+        let s = compute(py, "step", || lib("step", step_many(&mut self.envs(), &a)))?;
+        states_out(py, &s)
+    }
+
+    /// Frames uint8 [n, image_size, image_size, 3] of the current states.
+    fn render<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<u8>>> {
+        let states: Vec<State> = self.envs().iter().map(|e| e.state()).collect();
+        let size = self.renderer.size();
+        let f = compute(py, "render", || Ok(self.renderer.render_batch(&states)))?;
+        out(py, vec![states.len(), size, size, 3], f)
+    }
+
+    /// The success test of each env against goal states [n, 7] -> bools.
+    fn is_success(&self, goals: PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<bool>> {
+        let (g, shape) = slice("goals", &goals)?;
+        dims("goals", &shape, 2, "[n, 7]")?;
+        self.check_rows("goals", shape[0])?;
+        if shape[1] != 7 {
+            return Err(PyValueError::new_err(format!("goals: expected shape [n, 7], got {shape:?}")));
+        }
+        Ok(self.envs().iter().zip(g.chunks(7)).map(|(e, g)| is_success(&State(g.try_into().expect("7 values")), &e.state())).collect())
+    }
+}

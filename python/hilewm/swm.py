@@ -73,6 +73,10 @@ class _Solver:
         self.num_samples, self.var_scale, self.n_steps, self.topk = int(num_samples), float(var_scale), int(n_steps), int(topk)
         self._native = None
         self._configured = False
+        # 0 until configure: the protocol's properties must not raise (on Python < 3.12 a
+        # runtime_checkable isinstance calls them, and an AttributeError reads as "missing").
+        self._n_envs = self._action_dim = 0
+        self._config_obj = None
 
     def _config(self):
         raise NotImplementedError
@@ -108,7 +112,7 @@ class _Solver:
 
     @property
     def horizon(self):
-        return int(self._config_obj.horizon)
+        return int(self._config_obj.horizon) if self._config_obj is not None else 0
 
     def __call__(self, *args, **kwargs):
         return self.solve(*args, **kwargs)

@@ -65,6 +65,7 @@ def configured(cls, model, envs=ENVS, **kw):
 
 @pytest.mark.parametrize("cls", [swm.CEMSolver, swm.ICEMSolver, swm.MPPISolver])
 def test_each_solver_satisfies_the_protocol_and_plans_every_env(cls, tiny):
+    assert isinstance(cls(model=tiny), Solver), "before configure too"
     s = configured(cls, tiny)
     assert isinstance(s, Solver)
     assert (s.n_envs, s.horizon, s.action_dim) == (ENVS, HORIZON, 2 * BLOCK)

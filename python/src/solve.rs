@@ -33,6 +33,9 @@ struct State {
     seed: u64,
 }
 
+/// A solve's plan `[E, horizon, dim]` and lowest cost per env `[E]`.
+type PlanAndCosts<'py> = (Bound<'py, PyArrayDyn<f32>>, Bound<'py, PyArrayDyn<f32>>);
+
 #[pyclass(module = "hilewm._hilewm", name = "Solver")]
 pub struct Solver {
     state: Mutex<State>,
@@ -108,7 +111,7 @@ impl Solver {
         goal: PyReadonlyArrayDyn<'py, f32>,
         init: Option<PyReadonlyArrayDyn<'py, f32>>,
         executed: Option<usize>,
-    ) -> PyResult<(Bound<'py, PyArrayDyn<f32>>, Bound<'py, PyArrayDyn<f32>>)> {
+    ) -> PyResult<PlanAndCosts<'py>> {
         let (ctx, goal) = (latents("context", &context)?, latents("goal", &goal)?);
         let init = init.as_ref().map(|a| slice("init", a)).transpose()?;
         let model: &Model = &model;

@@ -1,7 +1,7 @@
 //! Ctrl-C inside long library runs: a `WorldModel` that looks at Python's signals before
 //! every call it passes on, so a solve or an evaluation (which call the model once per solver
 //! iteration) stops at the next call with the `KeyboardInterrupt` kept for the caller.
-use hilewm::backend::{BackendInfo, CallBytes, CandShape, ChunkShape, Frames, Latents, Precision, WorldModel};
+use hilewm::backend::{BackendInfo, CallBytes, CandShape, Candidates, ChunkShape, Codebook, Frames, Latents, Level, Precision, WorldModel};
 use hilewm::model::config::ModelConfig;
 use hilewm::{Error, Result};
 use pyo3::prelude::*;
@@ -50,27 +50,22 @@ impl WorldModel for Interruptible<'_> {
         self.check()?;
         self.inner.encode(frames)
     }
-    fn low_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
+    fn costs(&mut self, level: Level, ctx: &Latents, goal: &Latents, cands: Candidates) -> Result<Vec<f32>> {
         self.check()?;
-        self.inner.low_costs(ctx, goal, cands, shape)
+        self.inner.costs(level, ctx, goal, cands)
     }
-    fn low_rollout(&mut self, ctx: &Latents, actions: &[f32], shape: CandShape) -> Result<Latents> {
+    fn rollout(&mut self, level: Level, ctx: &Latents, cands: Candidates) -> Result<Latents> {
         self.check()?;
-        self.inner.low_rollout(ctx, actions, shape)
-    }
-    fn high_costs(&mut self, ctx: &Latents, goal: &Latents, cands: &[f32], shape: CandShape) -> Result<Vec<f32>> {
-        self.check()?;
-        self.inner.high_costs(ctx, goal, cands, shape)
-    }
-    fn high_rollout(&mut self, ctx: &Latents, macros: &[f32], shape: CandShape) -> Result<Latents> {
-        self.check()?;
-        self.inner.high_rollout(ctx, macros, shape)
+        self.inner.rollout(level, ctx, cands)
     }
     fn encode_macros(&mut self, chunks: &[f32], lens: &[u32], shape: ChunkShape) -> Result<Vec<f32>> {
         self.check()?;
         self.inner.encode_macros(chunks, lens, shape)
     }
-    fn call_bytes(&self, shape: CandShape, high: bool) -> CallBytes {
-        self.inner.call_bytes(shape, high)
+    fn macro_codebook(&self) -> Option<Codebook> {
+        self.inner.macro_codebook()
+    }
+    fn call_bytes(&self, shape: CandShape, level: Level) -> CallBytes {
+        self.inner.call_bytes(shape, level)
     }
 }

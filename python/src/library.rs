@@ -8,7 +8,7 @@ use crate::model::Model;
 use hilewm::data::read_dataset;
 use hilewm::env::pusht::{is_success, step_many, PushT as Env, Renderer, State};
 use hilewm::eval::presets;
-use hilewm::eval::run::{check_cell, run_cell, EvalData};
+use hilewm::eval::run::{check_cell, run_cell, EvalData, Planner, RunSpec};
 use hilewm::eval::{CellConfig, Variant};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::exceptions::PyValueError;
@@ -52,8 +52,8 @@ pub fn evaluate(
         let mut guard = model.lock();
         lib("evaluate", check_cell(&cfg, guard.as_ref(), &data))?;
         let mut wm = Interruptible::new(guard.as_mut());
-        let r = lib("evaluate", run_cell(&cfg, &mut wm, &data, &mut |_, _, _| {}));
-        wm.result(r.and_then(|r| serde_json::to_string(&r).map_err(|e| PyValueError::new_err(format!("evaluate: result as JSON: {e}")))))
+        let r = lib("evaluate", run_cell(&cfg, Planner::Model(&mut wm), &data, &RunSpec::default(), &mut |_, _, _| {}));
+        wm.result(r.and_then(|(r, _)| serde_json::to_string(&r).map_err(|e| PyValueError::new_err(format!("evaluate: result as JSON: {e}")))))
     })
 }
 

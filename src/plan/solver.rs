@@ -43,8 +43,19 @@ impl Bounds {
     }
 }
 
+/// One batched optimiser of plans `[E, horizon, dim]`, E episodes at once.
+///
+/// Why this grain: a solve is what a world model's batch is built from. Every iteration of every
+/// solver turns into one cost call over all envs' candidates `[E, N, horizon, dim]`, so the GPU
+/// (or the CPU pool) sees one large rollout per iteration instead of E small ones, and the
+/// solver itself never touches a backend: it sees costs `[E, N]` only (`CostFn`). The low level
+/// plans action blocks (`dim` = action block x action dim, normalized units), the high level
+/// macro latents (`dim` = d_l) or codebook rows (the discrete solver); the solver does not know
+/// which. Randomness comes from the caller's streams, one per env, so a plan is the same in any
+/// batch and on any backend. State kept between solves is the warm start only (`shift`,
+/// `forget`); `configure` starts over.
 pub trait Solver {
-    /// "cem", "empirical", "icem" or "mppi".
+    /// "cem", "empirical", "icem", "mppi" or "discrete".
     fn name(&self) -> &'static str;
     /// Starts a new batch of episodes: the problem shape and, where the solver clips, the
     /// bounds of one step. Drops every warm start.

@@ -57,6 +57,16 @@ pub struct PlanCounts {
     pub high_rollout_steps: u64,
 }
 
+/// A receding-horizon controller of E envs stepping in lockstep: flat planning, the online
+/// and staged hierarchies and the oracle are policies over one or two [`LowLevel`] /
+/// [`HighLevel`] solvers.
+///
+/// Why this grain: the evaluation loop owns the envs, the renderer and the encoder, and a policy
+/// owns only its schedule (when to replan, which subgoal is current, what is buffered). The loop
+/// asks `needs_observation(step)`, encodes frames only then, and calls `act` for every env step;
+/// the policy reaches the model only through the `WorldModel` it is handed, so the same policy
+/// runs on the CPU, the GPU or PushT's own simulator. Latents are `[E, D]`, actions `[E, A]` in
+/// env units.
 pub trait Policy {
     /// Starts a new batch of episodes; drops every buffer and warm start.
     fn reset(&mut self, wm: &mut dyn WorldModel, episodes: &Episodes) -> Result<()>;

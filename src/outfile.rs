@@ -370,6 +370,32 @@ pub fn require_extension(out: &Path, ext: &str, what: &str) -> Result<()> {
 }
 
 /// Writes an RGB picture (`w` x `h`, 3 bytes a pixel) as a PNG, atomically.
+/// Writes RGB frames `[h, w, 3]` as a looping GIF at 10 frames per second (the env's rate),
+/// encoded in memory (the trailer is written when the encoder drops) and then written whole, so
+/// an interrupted write never leaves a truncated GIF. Frames come from an iterator so a long
+/// episode is drawn one frame at a time.
+pub fn write_gif<F: AsRef<[u8]>>(path: &Path, w: usize, h: usize, frames: impl IntoIterator<Item = Result<F>>) -> Result<()> {
+    let gif_err = |e: image::ImageError| Error::Format { path: path.display().to_string(), detail: format!("GIF encoding: {e}") };
+    let mut bytes = Vec::new();
+    {
+        let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 10);
+        enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(gif_err)?;
+        for rgb in frames {
+            let rgb = rgb?;
+            let rgb = rgb.as_ref();
+            if rgb.len() != w * h * 3 {
+                return Err(Error::input(format!("{}: a GIF frame of {} bytes, expected {w} x {h} x 3", path.display(), rgb.len())));
+            }
+            let img = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
+                let o = (y as usize * w + x as usize) * 3;
+                image::Rgba([rgb[o], rgb[o + 1], rgb[o + 2], 255])
+            });
+            enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1))).map_err(gif_err)?;
+        }
+    }
+    write_atomic(path, &bytes)
+}
+
 pub fn write_png(path: &Path, rgb: &[u8], w: usize, h: usize) -> Result<()> {
     use image::ImageEncoder;
     let mut bytes = Vec::new();

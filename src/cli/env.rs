@@ -134,101 +134,104 @@ fn read_actions(path: &Path) -> anyhow::Result<Vec<[f32; 2]>> {
 /// before anything is computed or written.
 pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
     match cmd {
-        EnvCmd::Sim { state, actions, out, frames } => {
-            check_output(&out, &[("actions file", &actions)]).context("--out")?;
-            let s0 = parse_state(&state)?;
-            let acts = read_actions(&actions)?;
-            let mut env = PushT::new();
-            env.set_state(&s0);
-            let mut states = vec![env.state()];
-            states.extend(acts.iter().map(|a| env.step(*a)));
-            let flat: Vec<f64> = states.iter().flat_map(|s| s.0).collect();
-            let sbytes: Vec<u8> = bytemuck::cast_slice(&flat).to_vec();
-            let mut views = vec![("states".to_string(), TensorView::new(Dtype::F64, vec![states.len(), 7], &sbytes)?)];
-            let fbytes;
-            if let Some(p) = frames {
-                fbytes = Renderer::new(p)?.render_batch(&states);
-                views.push(("frames".to_string(), TensorView::new(Dtype::U8, vec![states.len(), p, p, 3], &fbytes)?));
-            }
-            let bytes = safetensors::serialize(views, None::<HashMap<String, String>>)?;
-            data::write_atomic(&out, &bytes)?;
-            println!("{} states -> {}", states.len(), out.display());
-        }
+        EnvCmd::Sim { state, actions, out, frames } => sim(&state, &actions, &out, frames),
         EnvCmd::Render { state, size, out } => {
             require_extension(&out, "png", "render")?;
             check_output(&out, &[]).context("--out")?;
             let s = parse_state(&state)?;
-            save_png(&out, &Renderer::new(size)?.render(&s), size, size)?;
+            Ok(save_png(&out, &Renderer::new(size)?.render(&s), size, size)?)
         }
-        EnvCmd::Collect { episodes, seed, image_size, shard_episodes, expert, out } => {
-            if out.extension().is_some_and(|e| e == "safetensors") {
-                check_output(&out, &[]).context("--out")?;
-            }
-            // ~151 rows per episode on average (docs/pusht.md).
-            let per_episode = image_size.map_or(0, |p| 151 * p * p * 3);
-            let shard_episodes = shard_episodes.unwrap_or_else(|| (512usize << 20).checked_div(per_episode).unwrap_or(200).clamp(1, 200));
-            let expert = expert_config(expert.as_deref())?;
-            let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert, progress: true };
-            let r = data::collect(&out, &opts)?;
-            println!(
-                "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean [{:.6}, {:.6}] std [{:.6}, {:.6}]",
-                r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean[0], r.action_stats.mean[1], r.action_stats.std[0], r.action_stats.std[1]
-            );
-        }
-        EnvCmd::Replay { dataset, episode, size, out } => {
-            require_extension(&out, "gif", "replay")?;
-            check_output(&out, &[("dataset", &dataset)]).context("--out")?;
-            let ds = data::read_dataset(&dataset)?;
-            if episode >= ds.episodes() {
-                bail!("{}: episode {episode} out of range (the dataset has {})", dataset.display(), ds.episodes());
-            }
-            let (off, len) = (ds.ep_offset[episode], ds.ep_len[episode]);
-            let states: Vec<State> = (off..off + len).map(|r| ds.state(r)).collect();
-            let frames = Renderer::new(size)?.render_batch(&states);
-            // Encoded in memory (the trailer is written when the encoder drops), then written whole.
-            let mut bytes = Vec::new();
-            {
-                let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 10);
-                enc.set_repeat(image::codecs::gif::Repeat::Infinite)?;
-                for f in frames.chunks_exact(size * size * 3) {
-                    let rgba: Vec<u8> = f.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
-                    let img = image::RgbaImage::from_raw(size as u32, size as u32, rgba).context("frame buffer")?;
-                    enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1)))?;
-                }
-            }
-            data::write_atomic(&out, &bytes)?;
-            println!("episode {episode}: {len} frames -> {}", out.display());
-        }
-        EnvCmd::ExpertStats { episodes, seed, offsets, expert } => {
-            if episodes == 0 {
-                bail!("--episodes 0: expert-stats needs at least one episode");
-            }
-            let cfg = expert_config(expert.as_deref())?;
-            let eps: Vec<_> = {
-                use rayon::prelude::*;
-                (0..episodes)
-                    .into_par_iter()
-                    .map(|e| expert_episode(data::episode_seed(seed, e), &cfg))
-                    .collect::<Result<_, _>>()?
-            };
-            let lens: Vec<usize> = eps.iter().map(|e| e.states.len()).collect();
-            let mean = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
-            println!(
-                "{episodes} episodes (seed {seed}), rows per episode: min {} mean {mean:.1} max {}",
-                lens.iter().min().unwrap_or(&0),
-                lens.iter().max().unwrap_or(&0)
-            );
-            println!("| offset | pairs | block disp. mean / median / p90 (px) | rotation mean / median / p90 (deg) | already solved |");
-            println!("|---|---|---|---|---|");
-            let refs: Vec<&[State]> = eps.iter().map(|e| e.states.as_slice()).collect();
-            for d in offsets {
-                let s = offset_stats(&refs, d)?;
-                println!(
-                    "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |",
-                    d, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success
-                );
-            }
-        }
+        EnvCmd::Collect { episodes, seed, image_size, shard_episodes, expert, out } => collect(episodes, seed, image_size, shard_episodes, expert.as_deref(), &out),
+        EnvCmd::Replay { dataset, episode, size, out } => replay(&dataset, episode, size, &out),
+        EnvCmd::ExpertStats { episodes, seed, offsets, expert } => expert_stats(episodes, seed, &offsets, expert.as_deref()),
+    }
+}
+
+/// `hilewm sim`: the states (and frames) of an action sequence from one state.
+fn sim(state: &str, actions: &Path, out: &Path, frames: Option<usize>) -> anyhow::Result<()> {
+    check_output(out, &[("actions file", actions)]).context("--out")?;
+    let s0 = parse_state(state)?;
+    let acts = read_actions(actions)?;
+    let mut env = PushT::new();
+    env.set_state(&s0);
+    let mut states = vec![env.state()];
+    states.extend(acts.iter().map(|a| env.step(*a)));
+    let flat: Vec<f64> = states.iter().flat_map(|s| s.0).collect();
+    let sbytes: Vec<u8> = bytemuck::cast_slice(&flat).to_vec();
+    let mut views = vec![("states".to_string(), TensorView::new(Dtype::F64, vec![states.len(), 7], &sbytes)?)];
+    let fbytes;
+    if let Some(p) = frames {
+        fbytes = Renderer::new(p)?.render_batch(&states);
+        views.push(("frames".to_string(), TensorView::new(Dtype::U8, vec![states.len(), p, p, 3], &fbytes)?));
+    }
+    let bytes = safetensors::serialize(views, None::<HashMap<String, String>>)?;
+    data::write_atomic(out, &bytes)?;
+    println!("{} states -> {}", states.len(), out.display());
+    Ok(())
+}
+
+/// `hilewm collect`: the scripted expert's episodes as a dataset.
+fn collect(episodes: usize, seed: u64, image_size: Option<usize>, shard_episodes: Option<usize>, expert: Option<&Path>, out: &Path) -> anyhow::Result<()> {
+    if out.extension().is_some_and(|e| e == "safetensors") {
+        check_output(out, &[]).context("--out")?;
+    }
+    // ~151 rows per episode on average (docs/pusht.md).
+    let per_episode = image_size.map_or(0, |p| 151 * p * p * 3);
+    let shard_episodes = shard_episodes.unwrap_or_else(|| (512usize << 20).checked_div(per_episode).unwrap_or(200).clamp(1, 200));
+    let expert = expert_config(expert)?;
+    let opts = CollectOptions { episodes, seed, image_size, shard_episodes, expert, progress: true };
+    let r = data::collect(out, &opts)?;
+    println!(
+        "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean [{:.6}, {:.6}] std [{:.6}, {:.6}]",
+        r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean[0], r.action_stats.mean[1], r.action_stats.std[0], r.action_stats.std[1]
+    );
+    Ok(())
+}
+
+/// `hilewm replay`: one dataset episode as a GIF.
+fn replay(dataset: &Path, episode: usize, size: usize, out: &Path) -> anyhow::Result<()> {
+    require_extension(out, "gif", "replay")?;
+    check_output(out, &[("dataset", dataset)]).context("--out")?;
+    let ds = data::read_dataset(dataset)?;
+    if episode >= ds.episodes() {
+        bail!("{}: episode {episode} out of range (the dataset has {})", dataset.display(), ds.episodes());
+    }
+    let (off, len) = (ds.ep_offset[episode], ds.ep_len[episode]);
+    let renderer = Renderer::new(size)?;
+    hilewm::outfile::write_gif(out, size, size, (off..off + len).map(|r| Ok(renderer.render(&ds.state(r)))))?;
+    println!("episode {episode}: {len} frames -> {}", out.display());
+    Ok(())
+}
+
+/// `hilewm expert-stats`: how far the expert moves the block in d steps, as a markdown table.
+fn expert_stats(episodes: usize, seed: u64, offsets: &[usize], expert: Option<&Path>) -> anyhow::Result<()> {
+    if episodes == 0 {
+        bail!("--episodes 0: expert-stats needs at least one episode");
+    }
+    let cfg = expert_config(expert)?;
+    let eps: Vec<_> = {
+        use rayon::prelude::*;
+        (0..episodes)
+            .into_par_iter()
+            .map(|e| expert_episode(data::episode_seed(seed, e), &cfg))
+            .collect::<Result<_, _>>()?
+    };
+    let lens: Vec<usize> = eps.iter().map(|e| e.states.len()).collect();
+    let mean = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+    println!(
+        "{episodes} episodes (seed {seed}), rows per episode: min {} mean {mean:.1} max {}",
+        lens.iter().min().unwrap_or(&0),
+        lens.iter().max().unwrap_or(&0)
+    );
+    println!("| offset | pairs | block disp. mean / median / p90 (px) | rotation mean / median / p90 (deg) | already solved |");
+    println!("|---|---|---|---|---|");
+    let refs: Vec<&[State]> = eps.iter().map(|e| e.states.as_slice()).collect();
+    for &d in offsets {
+        let s = offset_stats(&refs, d)?;
+        println!(
+            "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |",
+            d, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success
+        );
     }
     Ok(())
 }

@@ -160,12 +160,7 @@ pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
     let chars = w / GLYPH;
     let title: String = trace.title.chars().take(chars.saturating_sub(1)).collect();
     let footer = if chars >= 48 { ["left: the scene   right: the goal state", "red: this episode's goal; green T: PushT's mark"] } else { ["scene | goal", "red: goal"] };
-    // Encoded in memory (the trailer is written when the encoder drops), then written whole.
-    let mut bytes = Vec::new();
-    let gif_err = |e: image::ImageError| Error::Format { path: path.display().to_string(), detail: format!("GIF encoding: {e}") };
-    let mut enc = image::codecs::gif::GifEncoder::new_with_speed(&mut bytes, 10);
-    enc.set_repeat(image::codecs::gif::Repeat::Infinite).map_err(gif_err)?;
-    for (t, s) in trace.states.iter().enumerate() {
+    let frames = trace.states.iter().enumerate().map(|(t, s)| {
         let done = trace.first_success_step.is_some_and(|f| t >= f);
         let frame_color = if done { [40u8, 170, 60] } else { [150u8, 150, 150] };
         let mut rgb = vec![255u8; w * h * 3];
@@ -194,14 +189,9 @@ pub fn write_gif(path: &Path, trace: &EpisodeTrace, size: usize) -> Result<()> {
         for (k, text) in footer.iter().enumerate() {
             draw_text(&mut rgb, w, 4, h - FOOTER + 3 + k * LINE, text, [60, 60, 60]);
         }
-        let img = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
-            let o = (y as usize * w + x as usize) * 3;
-            image::Rgba([rgb[o], rgb[o + 1], rgb[o + 2], 255])
-        });
-        enc.encode_frame(image::Frame::from_parts(img, 0, 0, image::Delay::from_numer_denom_ms(100, 1))).map_err(gif_err)?;
-    }
-    drop(enc);
-    crate::outfile::write_atomic(path, &bytes)
+        Ok(rgb)
+    });
+    crate::outfile::write_gif(path, w, h, frames)
 }
 
 #[cfg(test)]

@@ -32,10 +32,9 @@ fn every_variant_runs_on_the_gpu_backend() {
         "--set", "low.cem.samples=12", "--set", "low.cem.iterations=2", "--set", "low.cem.topk=3",
         "--set", "high.solver.samples=12", "--set", "high.solver.iterations=2", "--set", "high.solver.topk=3",
     ];
-    let solvers = [
-        "--set", "low.icem.samples=12", "--set", "low.icem.iterations=2", "--set", "low.icem.topk=3",
-        "--set", "low.mppi.samples=12", "--set", "low.mppi.iterations=2", "--set", "low.mppi.topk=3",
-    ];
+    // Only the settings of the solver a cell runs: the others would be refused as without effect.
+    let icem = ["--set", "low.icem.samples=12", "--set", "low.icem.iterations=2", "--set", "low.icem.topk=3"];
+    let mppi = ["--set", "low.mppi.samples=12", "--set", "low.mppi.iterations=2", "--set", "low.mppi.topk=3"];
     let cases = [("flat", "pusht-d25"), ("hilewm", "pusht-d25"), ("hilewm-c", "pusht-d25-staged"), ("oracle", "pusht-d25-staged"), ("flat", "pusht-d25-icem"), ("flat", "pusht-d25-mppi")];
     for (variant, preset) in cases {
         let out = dir.join(format!("{variant}-{preset}.jsonl"));
@@ -44,11 +43,13 @@ fn every_variant_runs_on_the_gpu_backend() {
             "eval", "--backend", "gpu", "--weights", weights.to_str().unwrap(), "--dataset", ds.to_str().unwrap(),
             "--variant", variant, "--preset", preset, "--episodes", "2", "--out", out.to_str().unwrap(),
         ];
-        let extra: &[&str] = if variant == "flat" { &small[..6] } else { &small };
+        let extra: &[&str] = match (variant, preset) {
+            (_, p) if p.ends_with("icem") => &icem,
+            (_, p) if p.ends_with("mppi") => &mppi,
+            ("flat", _) => &small[..6],
+            _ => &small,
+        };
         args.extend_from_slice(extra);
-        if preset.ends_with("icem") || preset.ends_with("mppi") {
-            args.extend_from_slice(&solvers);
-        }
         if variant == "hilewm-c" {
             args.extend_from_slice(&["--set", "high.solver.bank_size=32"]);
         }

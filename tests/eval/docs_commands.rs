@@ -53,6 +53,9 @@ fn parse(cmd: &str) -> Option<(String, Vec<String>)> {
     Some((sub, flags))
 }
 
+/// Subcommands of the `gpu` cargo feature (`src/cli/gpu.rs`).
+const GPU_ONLY: [&str; 3] = ["info", "profile", "parity"];
+
 #[test]
 fn every_documented_command_names_real_subcommands_and_flags() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -66,6 +69,10 @@ fn every_documented_command_names_real_subcommands_and_flags() {
         let md = std::fs::read_to_string(f).unwrap();
         for cmd in commands(&md) {
             let Some((sub, flags)) = parse(&cmd) else { continue };
+            // The adapter commands exist only in the build with the `gpu` feature.
+            if !cfg!(feature = "gpu") && GPU_ONLY.contains(&sub.as_str()) {
+                continue;
+            }
             let (ok, text) = help.entry(sub.clone()).or_insert_with(|| hilewm(&[&sub, "--help"])).clone();
             checked += 1;
             let name = f.strip_prefix(root).unwrap().display();

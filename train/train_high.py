@@ -42,7 +42,7 @@ from hilewm_train.export import load_model, save_model  # noqa: E402
 from hilewm_train.losses import chunks_between, fixed_stride_waypoints, high_loss, sample_waypoints_random_sorted  # noqa: E402
 from hilewm_train.models import HiJEPA  # noqa: E402
 from hilewm_train.probe import encode  # noqa: E402
-from hilewm_train.vq import ChunkDecoder, code_usage, vq_high_loss  # noqa: E402
+from hilewm_train.vq import ChunkDecoder, code_usage, init_codebook_from_data, vq_high_loss  # noqa: E402
 from hilewm_train.training import (JsonlLog, add_run_args, resume_args, atomic_export, atomic_torch_save, finish_run,  # noqa: E402
                                    recalibrate_bn, restore_schedule, select_device, warmup_cosine)
 
@@ -105,6 +105,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--vq-rec-weight", type=float, default=1.0,
                    help="weight of the action-chunk reconstruction term (a decoder used only in training)")
     p.add_argument("--vq-code-weight", type=float, default=1.0, help="weight of the VQ codebook term")
+    p.add_argument("--vq-init", choices=["data", "uniform"], default="data",
+                   help="codebook start: latents of one training batch's chunks (data) or uniform(+-1/K)")
     p.add_argument("--variant", choices=sorted(VARIANTS),
                    help="one of the paper's representation variants: sets --waypoints, --macro-dim and "
                         "--codebook-size (an explicit different value is an error)")
@@ -339,6 +341,12 @@ def main(argv=None):
                   heldout_clips=len(held_s), config=model.config.to_json())
 
     tau_for = make_tau_for(a.waypoints)
+    if state is None and model.is_vq and getattr(a, "vq_init", "uniform") == "data":
+        seed = a.seed * 1_000_003 + 17
+        z, act = train_s.batch(np.random.default_rng(seed).integers(0, len(train_s), a.batch))
+        tau = tau_for(a.batch, torch.Generator().manual_seed(seed + 1))
+        n = init_codebook_from_data(model, act.to(device), tau.to(device), torch.Generator().manual_seed(seed + 2))
+        log.write(step=0, event="codebook_init", chunks=n)
     n_recal = getattr(a, "bn_recal_batches", 0)
 
     def deployed():

@@ -61,6 +61,23 @@ def vq_high_loss(model, decoder: ChunkDecoder, z: torch.Tensor, actions: torch.T
     return {"loss": loss, "pred": pred, "rec": rec, "codebook": codebook, "commit": commit, "codes": enc["codes"]}
 
 
+@torch.no_grad()
+def init_codebook_from_data(model, actions: torch.Tensor, tau: torch.Tensor, generator: torch.Generator) -> int:
+    """Sets the codebook to distinct continuous latents z_e of training chunks (actions [B, F, A],
+    tau [B, n]), drawn without replacement by `generator`. The default uniform(+-1/K) rows lie
+    near 0 while z_e is of order 1, so most codes would never be nearest and stay dead; rows
+    taken from the data all start inside the latents' cloud. Returns the chunks it chose from."""
+    enc_cfg = model.latent_action_encoder.config
+    k = enc_cfg.vq.codebook_size
+    chunks, lens = chunks_between(actions, tau, enc_cfg.max_seq_len)
+    z_e = model.encode_macros_vq(chunks.flatten(0, 1), lens.flatten())["z_e"]
+    if z_e.shape[0] < k:
+        raise ValueError(f"codebook init needs >= {k} chunks, the batch has {z_e.shape[0]}")
+    rows = torch.randperm(z_e.shape[0], generator=generator)[:k].to(z_e.device)
+    model.latent_action_encoder.codebook.weight.copy_(z_e[rows])
+    return int(z_e.shape[0])
+
+
 def code_usage(codes: torch.Tensor, codebook_size: int) -> dict:
     """Perplexity exp(H) of the code frequencies (codebook_size when every code is used
     equally, 1 when one code takes all) and the number of codes never chosen."""

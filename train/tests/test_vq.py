@@ -7,7 +7,8 @@ import torch
 import hilewm_train as h
 from hilewm_train.config import ConfigError, VqConfig
 from hilewm_train.losses import fixed_stride_waypoints
-from hilewm_train.vq import ChunkDecoder, code_usage, masked_reconstruction, vq_high_loss
+from hilewm_train.losses import chunks_between
+from hilewm_train.vq import ChunkDecoder, code_usage, init_codebook_from_data, masked_reconstruction, vq_high_loss
 from make_fixtures import tiny_vq_config
 from rust_names import expected_tensors
 
@@ -93,3 +94,31 @@ def test_code_usage_by_hand():
     u = code_usage(torch.tensor([0, 0, 1, 1]), 4)
     assert u == {"perplexity": pytest.approx(2.0), "dead_codes": 2, "codes_used": 2}
     assert code_usage(torch.tensor([3, 3, 3]), 4)["perplexity"] == pytest.approx(1.0)
+
+
+def test_data_init_puts_every_code_on_a_distinct_chunk_latent():
+    torch.manual_seed(3)
+    m = h.build(tiny_vq_config()).eval()
+    k = m.latent_action_encoder.config.vq.codebook_size
+    actions = torch.randn(8, 21, 10)
+    tau = fixed_stride_waypoints(8)
+    n = init_codebook_from_data(m, actions, tau, torch.Generator().manual_seed(0))
+    assert n == 8 * 3
+    enc = m.encode_macros_vq(*_flat_chunks(m, actions, tau))
+    cb = m.latent_action_encoder.codebook.weight
+    # Each code is one chunk's latent (up to the encoder's batch-size rounding), so it is that
+    # chunk's nearest code.
+    hits = [int(((enc["z_e"] - row) ** 2).sum(-1).min().item() < 1e-9) for row in cb]
+    assert sum(hits) == k
+    assert len({tuple(r.tolist()) for r in cb}) == k
+
+
+def test_data_init_refuses_a_batch_smaller_than_the_codebook():
+    m = h.build(tiny_vq_config()).eval()
+    with pytest.raises(ValueError, match="needs >= 16 chunks"):
+        init_codebook_from_data(m, torch.randn(2, 21, 10), fixed_stride_waypoints(2), torch.Generator())
+
+
+def _flat_chunks(m, actions, tau):
+    chunks, lens = chunks_between(actions, tau, m.latent_action_encoder.config.max_seq_len)
+    return chunks.flatten(0, 1), lens.flatten()

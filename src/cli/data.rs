@@ -1,5 +1,7 @@
 //! The data flags of the commands that run episodes: which trajectories the episodes and the
-//! macro bank come from (the shipped files of `weights/pusht/` when not given).
+//! macro bank come from (the shipped files of `weights/pusht/` when not given); and the flags
+//! `eval` and `sweep` share.
+use super::engine::EngineArgs;
 use clap::{Args, ValueEnum};
 use hilewm::eval::jobs::inputs::DataSource;
 use std::path::PathBuf;
@@ -37,4 +39,20 @@ impl DataArgs {
         });
         DataSource { dataset: self.dataset.clone(), split, bank: self.bank.clone() }
     }
+}
+
+/// The flags of the commands that run cells into a results file (`eval`, `sweep`).
+#[derive(Args, Clone, Debug)]
+pub struct CellRunArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
+    #[arg(long = "set")]
+    pub sets: Vec<String>,
+    /// Results file (JSON lines: a header, then one record per finished cell; `eval` runs a
+    /// cell per seed), created or resumed: cells already in it are not run again.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
 }

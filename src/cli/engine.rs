@@ -7,10 +7,9 @@ use hilewm::backend::select::{Choice, Engine};
 use hilewm::backend::Precision;
 use hilewm::model::config::ModelConfig;
 use hilewm::model::init::random_params;
-use hilewm::model::names::{expected_tensors, param_counts};
+use hilewm::model::inspect::inspect;
 use hilewm::weights::TensorFile;
-use hilewm::model::load::{model_file, LoadedWeights, ModelSource};
-use std::collections::BTreeMap;
+use hilewm::model::load::{model_file, LoadedWeights};
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -59,50 +58,57 @@ impl EngineArgs {
     }
 }
 
-/// A `--threads` value made usable, printing the note when it was capped (`gpu parity`'s CPU
-/// side; the jobs take an `Engine`).
-#[cfg(feature = "gpu")]
-pub fn cpu_threads(requested: usize) -> usize {
-    let (t, note) = hilewm::backend::cpu::usable_threads(requested);
-    if let Some(n) = note {
-        eprintln!("{n}");
-    }
-    t
-}
-
 #[derive(Subcommand)]
 pub enum EngineCmd {
     /// Print a weight file's config, parameter counts per module, dtypes and validation result.
-    Inspect { weights: PathBuf },
+    Inspect(InspectArgs),
     /// Write a random model of a preset (lewm-pusht, hilewm-pusht, tiny).
-    InitRandom {
-        #[arg(long)]
-        preset: String,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long)]
-        out: PathBuf,
-        /// Store tensors as f16.
-        #[arg(long)]
-        f16: bool,
-    },
+    InitRandom(InitRandomArgs),
     /// Compute every output the inputs allow and write them (for number-for-number checks).
-    Forward {
-        #[arg(long)]
-        weights: PathBuf,
-        #[arg(long)]
-        inputs: PathBuf,
-        #[arg(long)]
-        out: PathBuf,
-        #[command(flatten)]
-        engine: EngineArgs,
-    },
+    Forward(ForwardArgs),
+}
+
+#[derive(Args)]
+pub struct InspectArgs {
+    weights: PathBuf,
+}
+
+#[derive(Args)]
+pub struct InitRandomArgs {
+    #[arg(long)]
+    preset: String,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    out: PathBuf,
+    /// Store tensors as f16.
+    #[arg(long)]
+    f16: bool,
+}
+
+#[derive(Args)]
+pub struct ForwardArgs {
+    #[arg(long)]
+    weights: PathBuf,
+    #[arg(long)]
+    inputs: PathBuf,
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    engine: EngineArgs,
 }
 
 pub fn run(cmd: EngineCmd) -> Result<()> {
     match cmd {
-        EngineCmd::Inspect { weights } => inspect(&weights),
-        EngineCmd::InitRandom { preset, seed, out, f16 } => {
+        EngineCmd::Inspect(a) => {
+            let seen = inspect(&a.weights)?;
+            print!("{}", seen.text);
+            if !seen.valid {
+                bail!("{} does not validate", a.weights.display());
+            }
+            Ok(())
+        }
+        EngineCmd::InitRandom(InitRandomArgs { preset, seed, out, f16 }) => {
             check_output(&out, &[]).context("--out")?;
             let cfg = ModelConfig::preset(&preset)?;
             let params = random_params(&cfg, seed);
@@ -110,7 +116,7 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
             Ok(())
         }
-        EngineCmd::Forward { weights, inputs, out, engine } => {
+        EngineCmd::Forward(ForwardArgs { weights, inputs, out, engine }) => {
             check_output(&out, &[("weights file", &weights), ("inputs file", &inputs)]).context("--out")?;
             let w = LoadedWeights::load(&weights)?;
             let mut be = engine.open(&w)?;
@@ -121,66 +127,3 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
         }
     }
 }
-
-fn inspect(path: &PathBuf) -> Result<()> {
-    let src = ModelSource::read(path)?;
-    let cfg = src.config.clone();
-    println!("file: {}", path.display());
-    for shard in &src.shards {
-        println!("shard: {} (sha256 as recorded)", shard.display());
-    }
-    if let Some(low) = &src.low_level {
-        println!("low level: {} (sha256 {}, as recorded)", low.path.display(), low.sha256);
-    }
-    println!("layout: {:?}", cfg.layout);
-    if let Some(q) = cfg.high.as_ref().and_then(|h| h.macro_encoder.vq.as_ref()) {
-        println!("macro codebook (VQ): {} codes x {}", q.codebook_size, q.code_dim);
-    }
-    println!("config: {}", serde_json::to_string_pretty(&cfg.to_json())?);
-    let specs = expected_tensors(&cfg);
-    let counts = param_counts(&specs);
-    let total: usize = counts.iter().map(|(_, c)| c).sum();
-    println!("parameters (trainable) per module:");
-    for (m, c) in &counts {
-        println!("  {m:<24} {:>12}", group(*c));
-    }
-    if cfg.high.is_some() {
-        let high: usize = counts
-            .iter()
-            .filter(|(m, _)| matches!(m.as_str(), "high_predictor" | "high_pred_proj" | "latent_action_encoder" | "macro_to_condition"))
-            .map(|(_, c)| c)
-            .sum();
-        println!("  {:<24} {:>12}", "high level (trainable)", group(high));
-        println!("  {:<24} {:>12}", "low level (LeWM)", group(total - high));
-    }
-    println!("  {:<24} {:>12}", "total", group(total));
-    let mut dtypes: BTreeMap<String, usize> = BTreeMap::new();
-    let files = std::iter::once(&src.file).chain(src.low_level.as_ref().map(|l| &l.file));
-    let entries: Vec<_> = files.flat_map(|f| f.tensors.values()).collect();
-    for e in &entries {
-        *dtypes.entry(format!("{:?}", e.dtype)).or_default() += 1;
-    }
-    println!("tensors: {} ({})", entries.len(), dtypes.iter().map(|(d, n)| format!("{n} {d}")).collect::<Vec<_>>().join(", "));
-    match src.validate() {
-        Ok(_) => println!("validation: ok"),
-        Err(e) => {
-            println!("validation: FAILED\n{e}");
-            bail!("{} does not validate", path.display());
-        }
-    }
-    Ok(())
-}
-
-/// 18034478 -> "18,034,478".
-fn group(n: usize) -> String {
-    let s = n.to_string();
-    let mut out = String::new();
-    for (i, c) in s.chars().enumerate() {
-        if i > 0 && (s.len() - i).is_multiple_of(3) {
-            out.push(',');
-        }
-        out.push(c);
-    }
-    out
-}
-

@@ -1,6 +1,5 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
-use super::data::DataArgs;
-use super::engine::EngineArgs;
+use super::data::CellRunArgs;
 use super::progress::Progress;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -33,7 +32,7 @@ pub struct EvalArgs {
     #[arg(long, requires = "simulator")]
     pub latent_cost: bool,
     #[command(flatten)]
-    pub data: DataArgs,
+    pub run: CellRunArgs,
     /// flat, hilewm, hilewm-c or oracle.
     #[arg(long, required_unless_present = "list_presets")]
     pub variant: Option<String>,
@@ -52,15 +51,6 @@ pub struct EvalArgs {
     /// TOML file of overrides (any cell config field).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Override one field, e.g. --set low.cem.samples=64 (repeatable).
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
-    #[command(flatten)]
-    pub engine: EngineArgs,
-    /// Results file (JSON lines: a header, then one record per seed), created or resumed:
-    /// seeds already in it are not run again.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
     /// Write the executed episodes (every state from the start, the planner's actions, and
     /// frames) as a dataset file: episode `k * E + i` is episode i of the k-th seed.
     #[arg(long)]
@@ -93,15 +83,15 @@ impl EvalArgs {
             variant,
             preset: self.preset.clone(),
             config_file: self.config.clone(),
-            sets: self.sets.clone(),
+            sets: self.run.sets.clone(),
             episodes: self.episodes,
             staged: self.staged,
             simulator: self.simulator,
             latent_cost: self.latent_cost,
-            precision: self.engine.precision,
+            precision: self.run.engine.precision,
         };
         let record = Recordings { episodes: self.record_episodes.clone(), probes: self.record_probes.clone(), probes_per_solve: self.probes as usize, image_size: self.record_image_size };
-        Ok(EvalRequest { cell, seeds: self.seeds.clone(), weights: self.weights.clone(), data: self.data.source(), out: self.out.clone(), record, engine: self.engine.engine() })
+        Ok(EvalRequest { cell, seeds: self.seeds.clone(), weights: self.weights.clone(), data: self.run.data.source(), out: self.run.out.clone(), record, engine: self.run.engine.engine() })
     }
 }
 
@@ -131,30 +121,15 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         Some(Event::CellDone { record, resumed, .. }) => {
             bar.finish();
-            let (s, sm) = (record.result.config.seed, &record.result.summary);
             if resumed {
-                println!("seed {s}: already in {out_name} (delete the file or give another --out to run it again)");
+                println!("seed {}: already in {out_name} (delete the file or give another --out to run it again)", record.result.config.seed);
             }
-            println!(
-                "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
-                hilewm::eval::report::label(&record.result.config),
-                sm.success_rate,
-                sm.successes,
-                sm.episodes,
-                sm.mean_final_pos_error,
-                sm.wall_seconds_per_step,
-                sm.overhead_seconds_per_step * 1e3,
-                sm.plan_seconds,
-                sm.wall_seconds,
-                sm.low_rollout_steps + sm.high_rollout_steps
-            );
+            println!("{}", evaluate::seed_line(record, preset));
         }
         _ => {}
     })?;
-    let rates: Vec<f64> = outcome.runs.iter().map(|r| r.result.summary.success_rate).collect();
-    let (k, n) = outcome.runs.iter().fold((0, 0), |(k, n), r| (k + r.result.summary.successes, n + r.result.summary.episodes));
-    if let Some(first) = outcome.runs.first() {
-        println!("{}", hilewm::eval::report::summary(&first.result.config, preset, &rates, k, n));
+    if let Some(line) = outcome.summary(preset) {
+        println!("{line}");
     }
     Ok(())
 }

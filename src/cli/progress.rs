@@ -1,15 +1,13 @@
 //! Progress of a long run: a bar on a terminal; where stderr is not one (a redirect, nohup, a
 //! Slurm log) the bar would draw nothing, so a plain line with the elapsed time and an ETA is
 //! written every `HILEWM_PROGRESS_SECONDS` seconds (30 by default) instead.
-use anyhow::{bail, Result};
+use anyhow::Result;
+use hilewm::eval::jobs::event::{plain_line, progress_interval, EVERY_ENV};
 use hilewm::eval::jobs::Event;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::cell::RefCell;
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
-
-/// Seconds between plain progress lines when stderr is not a terminal (0: at every update).
-pub const EVERY_ENV: &str = "HILEWM_PROGRESS_SECONDS";
 
 pub struct Progress {
     bar: ProgressBar,
@@ -91,40 +89,5 @@ impl Progress {
 }
 
 fn interval() -> Result<Duration> {
-    match std::env::var(EVERY_ENV) {
-        Err(_) => Ok(Duration::from_secs(30)),
-        Ok(v) => match v.trim().parse::<f64>() {
-            Ok(s) if s.is_finite() && s >= 0.0 => Ok(Duration::from_secs_f64(s)),
-            _ => bail!("{EVERY_ENV}={v:?}: expected seconds between progress lines (a number >= 0)"),
-        },
-    }
-}
-
-/// "PREFIX: 40/100 steps (40 %), MSG, 1 min 20 s elapsed, eta 2 min 0 s".
-fn plain_line(prefix: &str, pos: u64, len: u64, msg: &str, elapsed: Duration) -> String {
-    let pct = if len == 0 { 0 } else { pos * 100 / len };
-    let eta = if pos == 0 { "unknown".to_string() } else { human(elapsed.mul_f64((len.saturating_sub(pos)) as f64 / pos as f64)) };
-    format!("{prefix}: {pos}/{len} steps ({pct} %), {msg}, {} elapsed, eta {eta}", human(elapsed))
-}
-
-fn human(d: Duration) -> String {
-    let s = d.as_secs();
-    match s {
-        0..60 => format!("{s} s"),
-        60..3600 => format!("{} min {} s", s / 60, s % 60),
-        _ => format!("{} h {} min", s / 3600, s % 3600 / 60),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_plain_line_says_where_a_run_is_and_when_it_ends() {
-        let l = plain_line("flat pusht-d25 seed 42", 40, 100, "success 1/10", Duration::from_secs(80));
-        assert_eq!(l, "flat pusht-d25 seed 42: 40/100 steps (40 %), success 1/10, 1 min 20 s elapsed, eta 2 min 0 s");
-        assert!(plain_line("x", 0, 10, "m", Duration::ZERO).ends_with("eta unknown"));
-        assert_eq!(human(Duration::from_secs(7322)), "2 h 2 min");
-    }
+    Ok(progress_interval(std::env::var(EVERY_ENV).ok().as_deref())?)
 }

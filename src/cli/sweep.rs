@@ -1,14 +1,13 @@
 //! `hilewm sweep`, `hilewm report` and `hilewm diagnose`.
-use super::data::DataArgs;
+use super::data::{CellRunArgs, DataArgs};
 use super::engine::EngineArgs;
 use super::progress::Progress;
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use hilewm::eval::jobs::report::{Gif, ReportRequest};
-use hilewm::eval::jobs::sweep::{grid_options, shard_of, SweepPlan, SweepRequest};
+use hilewm::eval::jobs::report::ReportRequest;
+use hilewm::eval::jobs::sweep::{cell_line, grid_options, shard_of, SweepPlan, SweepRequest};
 use hilewm::eval::jobs::diagnose::DiagnoseRequest;
 use hilewm::eval::jobs::{self, Event};
-use hilewm::eval::report::describe;
 use hilewm::eval::sweep::BUILTIN_GRIDS;
 use hilewm::eval::{diagnose, pictures, Variant};
 use std::path::PathBuf;
@@ -42,10 +41,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub flat_weights: Option<PathBuf>,
     #[command(flatten)]
-    pub data: DataArgs,
-    /// Results file (JSON lines), created or resumed.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
+    pub run: CellRunArgs,
     /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th, or the
     /// cells --plan gives shard i.
     #[arg(long)]
@@ -61,16 +57,11 @@ pub struct SweepArgs {
     /// 42, 123, 321 in the built-in grids].
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
-    /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
-    #[arg(long = "set")]
-    pub sets: Vec<String>,
     /// Run each cell in parts of at most N episodes, each kept in OUT.parts as it finishes:
     /// an interrupted cell then resumes from its last finished part instead of its start.
     /// The cell's record goes to --out when its last part ends (docs/sweeps.md).
     #[arg(long, value_name = "N")]
     pub chunk: Option<usize>,
-    #[command(flatten)]
-    pub engine: EngineArgs,
     /// List the cells (with their state in --out) and exit.
     #[arg(long)]
     pub dry_run: bool,
@@ -176,15 +167,15 @@ impl SweepArgs {
     pub fn request(&self) -> Result<SweepRequest> {
         Ok(SweepRequest {
             grid: self.grid.clone(),
-            options: grid_options(self.episodes, self.seeds.clone(), &self.sets, self.engine.precision)?,
+            options: grid_options(self.episodes, self.seeds.clone(), &self.run.sets, self.run.engine.precision)?,
             weights: self.weights.clone(),
             flat_weights: self.flat_weights.clone(),
-            data: self.data.source(),
-            out: self.out.clone(),
+            data: self.run.data.source(),
+            out: self.run.out.clone(),
             shard: shard_of(self.shard.as_deref())?,
             plan: self.plan.clone(),
             chunk: self.chunk,
-            engine: self.engine.engine(),
+            engine: self.run.engine.engine(),
         })
     }
 }
@@ -200,41 +191,20 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let req = a.request()?;
     if a.dry_run {
         let plan = jobs::sweep::plan(&req)?;
-        print_plan(&plan);
-        if plan.partial_tail > 0 {
-            println!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", plan.partial_tail);
-        }
-        for c in &plan.cells {
-            let state = if c.done { "done" } else { "todo" };
-            let ran = if c.in_parts > 0 { format!(" ({} of {} episodes in parts)", c.in_parts, c.cell.config.episodes) } else { String::new() };
-            println!("{state} {} {} {}{ran}", c.cell.key, c.cell.preset, describe(&c.cell.config));
+        for line in std::iter::once(plan.summary()).chain(plan.listing()) {
+            println!("{line}");
         }
         return Ok(());
     }
     let bar = Progress::new()?;
     let t0 = std::time::Instant::now();
-    let outcome = jobs::sweep::run(&req, &mut print_plan, &mut |ev| match bar.show(ev, &|i, n, key| format!("[{}/{n}] {key}", i + 1)) {
+    let outcome = jobs::sweep::run(&req, &mut |p: &SweepPlan| println!("{}", p.summary()), &mut |ev| match bar.show(ev, &|i, n, key| format!("[{}/{n}] {key}", i + 1)) {
         Some(Event::PartDone { index, of, part, episodes }) => {
             let sm = &part.result.summary;
             let (first, key) = (part.first, &part.key);
             bar.println(&format!("[{}/{of}] {key}: episodes {first}..{} of {episodes}: success {}/{}, {:.0} s", index + 1, first + sm.episodes, sm.successes, sm.episodes, sm.wall_seconds));
         }
-        Some(Event::CellDone { index, of, record: rec, .. }) => {
-            let sm = &rec.result.summary;
-            bar.println(&format!(
-                "[{}/{of}] {} ({}; {}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {:.0} s elapsed",
-                index + 1,
-                rec.key,
-                rec.preset,
-                hilewm::eval::report::label(&rec.result.config),
-                sm.success_rate,
-                sm.successes,
-                sm.episodes,
-                sm.wall_seconds_per_step,
-                sm.wall_seconds,
-                t0.elapsed().as_secs_f64()
-            ));
-        }
+        Some(Event::CellDone { index, of, record, .. }) => bar.println(&cell_line(index, of, record, t0.elapsed().as_secs_f64())),
         _ => {}
     })?;
     bar.finish();
@@ -243,12 +213,6 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         n => println!("{n} cells appended to {}", outcome.out.display()),
     }
     Ok(())
-}
-
-/// The grid, shard and how many of its cells are left.
-fn print_plan(p: &SweepPlan) {
-    let ((si, sn), g, cells, todo) = (p.shard, &p.grid, p.cells.len(), p.todo());
-    println!("grid {} (hash {}): {} cells; shard {si}/{sn}: {cells} cells, {} done, {todo} to run", g.name, g.hash(), g.cells.len(), cells - todo);
 }
 
 /// `hilewm report`: the report files of merged results files, and GIFs of chosen episodes.
@@ -267,15 +231,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
     };
     let size = req.video_size;
     let outcome = jobs::report::run(&req, &mut |ev| match ev {
-        Event::Gif(Gif::Kept { path }) => println!("{}: kept (already in --out-dir at --video-size {size})", path.display()),
-        Event::Gif(g @ Gif::Written { path, first_success_step, final_pos_error, frames, recorded }) => {
-            let same = match (g.as_recorded(), recorded) {
-                (Some(true), _) => "as recorded".to_string(),
-                (_, Some((f, e))) => format!("recorded: first success {}, final pos error {e:.3}; the re-run differs", step_text(*f)),
-                (_, None) => "no record".to_string(),
-            };
-            println!("{}: first success {}, final pos error {final_pos_error:.3} ({same}), {frames} frames", path.display(), step_text(*first_success_step));
-        }
+        Event::Gif(g) => println!("{}", g.text(size)),
         Event::Note(n) => eprintln!("{n}"),
         _ => {}
     })?;
@@ -319,9 +275,4 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
         println!("{}: {rows} rows of {}", p.display(), pictures::columns(&names).join(" | "));
     }
     Ok(())
-}
-
-/// A first-success step for people: the step, or "none".
-fn step_text(step: Option<usize>) -> String {
-    step.map_or_else(|| "none".to_string(), |s| format!("at step {s}"))
 }

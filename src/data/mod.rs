@@ -16,6 +16,7 @@ mod dataset;
 mod eval;
 mod index;
 mod io;
+pub mod sim;
 
 pub use collect::{collect, episode_seed, CollectOptions, CollectReport};
 pub use index::{read_index, CollectParams, Index};

@@ -13,6 +13,7 @@ pub mod embedder;
 pub mod gemm;
 pub mod gemm_bf16;
 pub mod init;
+pub mod inspect;
 pub mod load;
 pub mod macro_encoder;
 pub mod names;

@@ -2,6 +2,7 @@
 //! calls replayed with one submit per call, activation arenas, timestamp profiling.
 pub mod backend;
 pub mod bench;
+pub mod checks;
 pub mod context;
 pub mod device;
 pub mod encoders;

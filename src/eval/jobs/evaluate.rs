@@ -116,6 +116,31 @@ impl EvalOutcome {
     pub fn success(&self) -> (f64, f64) {
         mean_std(&self.runs.iter().map(|r| r.result.summary.success_rate).collect::<Vec<_>>())
     }
+
+    /// The closing line over every seed (`crate::eval::report::summary`); None without a run.
+    pub fn summary(&self, preset: &str) -> Option<String> {
+        let rates: Vec<f64> = self.runs.iter().map(|r| r.result.summary.success_rate).collect();
+        let (k, n) = self.runs.iter().fold((0, 0), |(k, n), r| (k + r.result.summary.successes, n + r.result.summary.episodes));
+        self.runs.first().map(|first| crate::eval::report::summary(&first.result.config, preset, &rates, k, n))
+    }
+}
+
+/// One seed's result in a line: its label, preset and seed, success, error and times.
+pub fn seed_line(record: &SweepRecord, preset: &str) -> String {
+    let (s, sm) = (record.result.config.seed, &record.result.summary);
+    format!(
+        "{} {preset} seed {s}: success {:.1}% ({}/{}), mean final pos error {:.1}, {:.3} s/step (overhead {:.2} ms/step), plan {:.1} s of {:.1} s, {} rollout steps per episode",
+        crate::eval::report::label(&record.result.config),
+        sm.success_rate,
+        sm.successes,
+        sm.episodes,
+        sm.mean_final_pos_error,
+        sm.wall_seconds_per_step,
+        sm.overhead_seconds_per_step * 1e3,
+        sm.plan_seconds,
+        sm.wall_seconds,
+        sm.low_rollout_steps + sm.high_rollout_steps
+    )
 }
 
 impl EvalRequest {

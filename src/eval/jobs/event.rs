@@ -1,6 +1,7 @@
 //! What a running job tells its front, as values: the front decides how to show them.
 use crate::eval::sweep::{Part, SweepRecord};
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 /// What a running job reports to its front.
 #[derive(Debug)]
@@ -46,5 +47,65 @@ impl Gif {
             _ => None,
         }
     }
+
+    /// What became of the GIF, for people (`size`: the asked --video-size).
+    pub fn text(&self, size: usize) -> String {
+        let step = |s: &Option<usize>| s.map_or_else(|| "none".to_string(), |s| format!("at step {s}"));
+        match self {
+            Gif::Kept { path } => format!("{}: kept (already in --out-dir at --video-size {size})", path.display()),
+            Gif::Written { path, first_success_step, final_pos_error, frames, recorded } => {
+                let same = match (self.as_recorded(), recorded) {
+                    (Some(true), _) => "as recorded".to_string(),
+                    (_, Some((f, e))) => format!("recorded: first success {}, final pos error {e:.3}; the re-run differs", step(f)),
+                    (_, None) => "no record".to_string(),
+                };
+                format!("{}: first success {}, final pos error {final_pos_error:.3} ({same}), {frames} frames", path.display(), step(first_success_step))
+            }
+        }
+    }
 }
 
+
+/// Seconds between plain progress lines when stderr is not a terminal (0: at every update).
+pub const EVERY_ENV: &str = "HILEWM_PROGRESS_SECONDS";
+
+/// The interval of plain progress lines: `value` of [`EVERY_ENV`] in seconds, 30 when unset.
+pub fn progress_interval(value: Option<&str>) -> crate::Result<Duration> {
+    match value {
+        None => Ok(Duration::from_secs(30)),
+        Some(v) => match v.trim().parse::<f64>() {
+            Ok(s) if s.is_finite() && s >= 0.0 => Ok(Duration::from_secs_f64(s)),
+            _ => Err(crate::Error::input(format!("{EVERY_ENV}={v:?}: expected seconds between progress lines (a number >= 0)"))),
+        },
+    }
+}
+
+/// "PREFIX: 40/100 steps (40 %), MSG, 1 min 20 s elapsed, eta 2 min 0 s": progress where no
+/// bar can draw (a redirect, a Slurm log).
+pub fn plain_line(prefix: &str, pos: u64, len: u64, msg: &str, elapsed: Duration) -> String {
+    let pct = if len == 0 { 0 } else { pos * 100 / len };
+    let eta = if pos == 0 { "unknown".to_string() } else { human(elapsed.mul_f64((len.saturating_sub(pos)) as f64 / pos as f64)) };
+    format!("{prefix}: {pos}/{len} steps ({pct} %), {msg}, {} elapsed, eta {eta}", human(elapsed))
+}
+
+fn human(d: Duration) -> String {
+    let s = d.as_secs();
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {} s", s / 60, s % 60),
+        _ => format!("{} h {} min", s / 3600, s % 3600 / 60),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_plain_line_says_where_a_run_is_and_when_it_ends() {
+        let l = plain_line("flat pusht-d25 seed 42", 40, 100, "success 1/10", Duration::from_secs(80));
+        assert_eq!(l, "flat pusht-d25 seed 42: 40/100 steps (40 %), success 1/10, 1 min 20 s elapsed, eta 2 min 0 s");
+        assert!(plain_line("x", 0, 10, "m", Duration::ZERO).ends_with("eta unknown"));
+        assert_eq!(human(Duration::from_secs(7322)), "2 h 2 min");
+    }
+}

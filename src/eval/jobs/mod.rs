@@ -11,7 +11,7 @@
 //! parses its arguments into a request, calls, and prints.
 pub mod bench;
 pub mod diagnose;
-mod event;
+pub mod event;
 pub mod evaluate;
 pub mod inputs;
 pub mod recording;

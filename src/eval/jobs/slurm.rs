@@ -50,6 +50,43 @@ pub struct SlurmOutcome {
     pub job_id: Option<String>,
 }
 
+/// Every task's `hilewm sweep` arguments: `given` (after the grid) with the tasks' backend
+/// (`--backend` of the job, refused when `given` has one too) and, unless `given` sets
+/// `--threads`, the job's CPUs per task as the sweep's threads.
+pub fn task_args(mut given: Vec<String>, backend: Option<&str>, cpus: Option<usize>) -> Result<Vec<String>> {
+    let has = |args: &[String], flag: &str| args.iter().any(|a| a == flag || a.starts_with(&format!("{flag}=")));
+    let has_threads = has(&given, "--threads");
+    if let Some(b) = backend {
+        if has(&given, "--backend") {
+            return Err(Error::input("--backend is given twice (before and after `--`)"));
+        }
+        given.extend(["--backend".to_string(), b.to_string()]);
+    }
+    if let (Some(c), false) = (cpus, has_threads) {
+        given.extend(["--threads".to_string(), c.to_string()]);
+    }
+    Ok(given)
+}
+
+impl SlurmOutcome {
+    /// What was written, for people: the shards' cells and FLOPs, the balance, the files, and
+    /// the job id or how to submit.
+    pub fn summary(&self) -> String {
+        let (plan, dir, shards) = (&self.plan, &self.dir, self.plan.shards.len());
+        let total: f64 = plan.shards.iter().map(|s| s.flops).sum();
+        let mut t = format!("grid {} (hash {}): {} cells, {} estimated, in {shards} shard{}:\n", plan.grid, self.grid_hash, self.cells, slurm::flops_text(total), if shards == 1 { "" } else { "s" });
+        for (i, s) in plan.shards.iter().enumerate() {
+            t += &format!("  shard {i}: {} cells, {} -> {}\n", s.cells.len(), slurm::flops_text(s.flops), dir.join(&s.results).display());
+        }
+        t += &format!("longest shard {:.2}x the mean (round robin's would be {:.2}x)\n", self.imbalance, self.round_robin_imbalance);
+        t += &format!("wrote {} and {}\n", self.plan_path.display(), self.script_path.display());
+        t + &match &self.job_id {
+            Some(id) => format!("submitted job {id} (array 0-{}); `hilewm sweep-status {}` shows progress\n", shards.saturating_sub(1), dir.display()),
+            None => format!("submit with: sbatch {}\n", self.script_path.display()),
+        }
+    }
+}
+
 /// The model config of a file, for the FLOP estimate.
 fn model_config(path: &Path) -> Result<ModelConfig> {
     config_of(&TensorFile::read(path)?, path)

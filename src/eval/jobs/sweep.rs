@@ -79,6 +79,45 @@ impl SweepPlan {
     pub fn todo(&self) -> usize {
         self.cells.iter().filter(|c| !c.done).count()
     }
+
+    /// The grid, the shard and how many of its cells are left, in one line.
+    pub fn summary(&self) -> String {
+        let ((si, sn), g, cells, todo) = (self.shard, &self.grid, self.cells.len(), self.todo());
+        format!("grid {} (hash {}): {} cells; shard {si}/{sn}: {cells} cells, {} done, {todo} to run", g.name, g.hash(), g.cells.len(), cells - todo)
+    }
+
+    /// The dry run's listing after the summary: a partial last line of the results file, then
+    /// a line per cell with its state.
+    pub fn listing(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        if self.partial_tail > 0 {
+            lines.push(format!("the results file ends in a partial line ({} bytes, a killed run): a run cuts it off and reruns its cell", self.partial_tail));
+        }
+        for c in &self.cells {
+            let state = if c.done { "done" } else { "todo" };
+            let ran = if c.in_parts > 0 { format!(" ({} of {} episodes in parts)", c.in_parts, c.cell.config.episodes) } else { String::new() };
+            lines.push(format!("{state} {} {} {}{ran}", c.cell.key, c.cell.preset, crate::eval::report::describe(&c.cell.config)));
+        }
+        lines
+    }
+}
+
+/// Cell `index` of `of` finished, in a line: key, preset, label, success, times, and the run's
+/// `elapsed` seconds so far.
+pub fn cell_line(index: usize, of: usize, rec: &sweep::SweepRecord, elapsed: f64) -> String {
+    let sm = &rec.result.summary;
+    format!(
+        "[{}/{of}] {} ({}; {}): success {:.1}% ({}/{}), {:.3} s/step, {:.0} s; {elapsed:.0} s elapsed",
+        index + 1,
+        rec.key,
+        rec.preset,
+        crate::eval::report::label(&rec.result.config),
+        sm.success_rate,
+        sm.successes,
+        sm.episodes,
+        sm.wall_seconds_per_step,
+        sm.wall_seconds
+    )
 }
 
 /// What a sweep run did.

@@ -131,84 +131,26 @@ impl Solver for Icem {
         cfg.validate("iCEM")?;
         let shape = configured(self.shape, "iCEM")?;
         check_shape(shape, rngs.len())?;
-        let (per, envs, k) = (shape.per_env(), shape.envs, cfg.topk);
         let noise = ColoredNoise::new(cfg.beta, shape.horizon)?;
         let (mut mean, mut carried) = match self.warm.take() {
             Some((m, c)) => (m, if cfg.shift_elites { c } else { Carried::default() }),
             None => (vec![0.0; shape.len()], Carried::default()),
         };
         let mut std = vec![cfg.var_scale; shape.len()];
-        let mut best = vec![0.0; shape.len()];
-        let mut best_cost = vec![f32::INFINITY; envs];
-        let (mut em, mut es) = (vec![0.0f32; per], vec![0.0f32; per]);
-        let keep = cfg.kept();
+        let mut best = Best { plan: vec![0.0; shape.len()], cost: vec![f32::INFINITY; shape.envs] };
         for it in 0..cfg.iterations {
             let fresh = cfg.population(it);
             let with_mean = it + 1 == cfg.iterations && cfg.add_mean_last;
             let n = fresh + carried.count + with_mean as usize;
-            let mut cands = vec![0.0f32; envs * n * per];
-            let bounds = self.bounds.as_ref();
-            let car = &carried;
-            cands
-                .par_chunks_mut(n * per)
-                .zip(rngs.par_iter_mut())
-                .zip(mean.par_chunks(per).zip(std.par_chunks(per)))
-                .enumerate()
-                .for_each(|(e, ((c, rng), (m, s)))| {
-                    let (h, d) = (shape.horizon, shape.dim);
-                    let mut seq = vec![0.0f32; h];
-                    for row in c[..fresh * per].chunks_mut(per) {
-                        for j in 0..d {
-                            noise.sample(rng, &mut seq);
-                            for t in 0..h {
-                                let q = t * d + j;
-                                row[q] = m[q] + s[q] * seq[t];
-                            }
-                        }
-                    }
-                    for r in 0..car.count {
-                        let o = (fresh + r) * per;
-                        // A shifted elite's new tail comes from fresh sample r.
-                        let src = (r % fresh.max(1)) * per;
-                        c.copy_within(src + car.valid..src + per, o + car.valid);
-                        let from = (e * car.count + r) * per;
-                        c[o..o + car.valid].copy_from_slice(&car.rows[from..from + car.valid]);
-                    }
-                    if with_mean {
-                        c[(n - 1) * per..].copy_from_slice(m);
-                    }
-                    if let Some(b) = bounds {
-                        c.chunks_mut(per).for_each(|row| b.clip(row));
-                    }
-                });
+            let draw = Draw { shape, fresh, with_mean, bounds: self.bounds.as_ref(), noise: &noise };
+            let cands = draw.candidates(rngs, &mean, &std, &carried);
             let costs = cost(&cands, shape.cands(n))?;
-            check_costs(&costs, envs, n)?;
-            let mut next = Carried { count: keep, rows: vec![0.0; envs * keep * per], valid: per };
-            for e in 0..envs {
-                let ce = &costs[e * n..(e + 1) * n];
-                let xe = &cands[e * n * per..(e + 1) * n * per];
-                let idx = elites(ce, k);
-                keep_best(ce, xe, idx[0], &mut best_cost[e], &mut best[e * per..(e + 1) * per]);
-                elite_stats(xe, per, &idx, 0, &mut em, &mut es);
-                let a = cfg.momentum;
-                let (m, s) = (&mut mean[e * per..(e + 1) * per], &mut std[e * per..(e + 1) * per]);
-                for j in 0..per {
-                    m[j] = a * m[j] + (1.0 - a) * em[j];
-                    s[j] = a * s[j] + (1.0 - a) * es[j];
-                    if let Some(f) = cfg.min_std {
-                        s[j] = s[j].max(f);
-                    }
-                }
-                for (r, &i) in idx.iter().take(keep).enumerate() {
-                    let o = (e * keep + r) * per;
-                    next.rows[o..o + per].copy_from_slice(&xe[i * per..(i + 1) * per]);
-                }
-            }
-            carried = next;
+            check_costs(&costs, shape.envs, n)?;
+            carried = refit(cfg, shape, n, &cands, &costs, (&mut mean, &mut std), &mut best);
         }
-        let plan = if cfg.return_best { best } else { mean.clone() };
+        let plan = if cfg.return_best { best.plan } else { mean.clone() };
         self.last = Some((mean, carried));
-        Ok(Solution { shape, plan, best_cost })
+        Ok(Solution { shape, plan, best_cost: best.cost })
     }
 
     fn shift(&mut self, executed: usize) {
@@ -227,4 +169,89 @@ impl Solver for Icem {
         self.last = None;
         self.warm = None;
     }
+}
+
+/// The lowest-cost candidate seen per env, and its cost.
+struct Best {
+    plan: Vec<f32>,
+    cost: Vec<f32>,
+}
+
+/// How one iteration draws its candidates.
+struct Draw<'a> {
+    shape: PlanShape,
+    /// Colored-noise samples around the mean.
+    fresh: usize,
+    /// The mean itself is the last candidate.
+    with_mean: bool,
+    bounds: Option<&'a Bounds>,
+    noise: &'a ColoredNoise,
+}
+
+impl Draw<'_> {
+    /// Every env's candidates, `[envs, n, per]`: the fresh samples, then the carried elites
+    /// (each shifted elite's new tail from a fresh sample), then the mean when asked; clipped
+    /// to the bounds.
+    fn candidates(&self, rngs: &mut [ChaCha8Rng], mean: &[f32], std: &[f32], car: &Carried) -> Vec<f32> {
+        let (shape, fresh, per) = (self.shape, self.fresh, self.shape.per_env());
+        let n = fresh + car.count + self.with_mean as usize;
+        let mut cands = vec![0.0f32; shape.envs * n * per];
+        cands.par_chunks_mut(n * per).zip(rngs.par_iter_mut()).zip(mean.par_chunks(per).zip(std.par_chunks(per))).enumerate().for_each(|(e, ((c, rng), (m, s)))| {
+            let (h, d) = (shape.horizon, shape.dim);
+            let mut seq = vec![0.0f32; h];
+            for row in c[..fresh * per].chunks_mut(per) {
+                for j in 0..d {
+                    self.noise.sample(rng, &mut seq);
+                    for t in 0..h {
+                        let q = t * d + j;
+                        row[q] = m[q] + s[q] * seq[t];
+                    }
+                }
+            }
+            for r in 0..car.count {
+                let o = (fresh + r) * per;
+                // A shifted elite's new tail comes from fresh sample r.
+                let src = (r % fresh.max(1)) * per;
+                c.copy_within(src + car.valid..src + per, o + car.valid);
+                let from = (e * car.count + r) * per;
+                c[o..o + car.valid].copy_from_slice(&car.rows[from..from + car.valid]);
+            }
+            if self.with_mean {
+                c[(n - 1) * per..].copy_from_slice(m);
+            }
+            if let Some(b) = self.bounds {
+                c.chunks_mut(per).for_each(|row| b.clip(row));
+            }
+        });
+        cands
+    }
+}
+
+/// Refits every env's mean and std to its `topk` elites with momentum, keeps its best
+/// candidate, and returns the elites carried into the next iteration.
+fn refit(cfg: &IcemConfig, shape: PlanShape, n: usize, cands: &[f32], costs: &[f32], (mean, std): (&mut [f32], &mut [f32]), best: &mut Best) -> Carried {
+    let (per, keep) = (shape.per_env(), cfg.kept());
+    let (mut em, mut es) = (vec![0.0f32; per], vec![0.0f32; per]);
+    let mut next = Carried { count: keep, rows: vec![0.0; shape.envs * keep * per], valid: per };
+    for e in 0..shape.envs {
+        let ce = &costs[e * n..(e + 1) * n];
+        let xe = &cands[e * n * per..(e + 1) * n * per];
+        let idx = elites(ce, cfg.topk);
+        keep_best(ce, xe, idx[0], &mut best.cost[e], &mut best.plan[e * per..(e + 1) * per]);
+        elite_stats(xe, per, &idx, 0, &mut em, &mut es);
+        let a = cfg.momentum;
+        let (m, s) = (&mut mean[e * per..(e + 1) * per], &mut std[e * per..(e + 1) * per]);
+        for j in 0..per {
+            m[j] = a * m[j] + (1.0 - a) * em[j];
+            s[j] = a * s[j] + (1.0 - a) * es[j];
+            if let Some(f) = cfg.min_std {
+                s[j] = s[j].max(f);
+            }
+        }
+        for (r, &i) in idx.iter().take(keep).enumerate() {
+            let o = (e * keep + r) * per;
+            next.rows[o..o + per].copy_from_slice(&xe[i * per..(i + 1) * per]);
+        }
+    }
+    next
 }

@@ -109,7 +109,18 @@ impl ModelConfig {
             return Err(Error::config(format!("config sizes larger than {MAX_SIZE}: {}", huge.join(", "))));
         }
         let mut p = Vec::new();
-        let d = self.latent_dim();
+        self.encoder_problems(&mut p);
+        self.low_problems(&mut p);
+        self.high_problems(&mut p);
+        if p.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::config(p.join("; ")))
+        }
+    }
+
+    /// The image encoder's sizes: patches tile the image, heads split the width, convs halve it.
+    fn encoder_problems(&self, p: &mut Vec<String>) {
         let side = match &self.encoder {
             EncoderConfig::Vit(e) => e.image_size,
             EncoderConfig::Cnn(e) => e.image_size,
@@ -138,6 +149,11 @@ impl ModelConfig {
                 }
             }
         }
+    }
+
+    /// The LeWM's widths: projector, predictor, action encoder and action statistics agree.
+    fn low_problems(&self, p: &mut Vec<String>) {
+        let d = self.latent_dim();
         if self.projector.input != self.encoder.hidden() {
             p.push(format!("projector input_dim {} != encoder hidden {}", self.projector.input, self.encoder.hidden()));
         }
@@ -170,6 +186,11 @@ impl ModelConfig {
                 p.push(format!("{name}: num_frames, depth, heads and dim_head must be > 0"));
             }
         }
+    }
+
+    /// The high level's widths: its predictor, macro encoder (and codebook) fit the LeWM.
+    fn high_problems(&self, p: &mut Vec<String>) {
+        let d = self.latent_dim();
         if let Some(h) = &self.high {
             if h.predictor.dim != d {
                 p.push(format!("high_predictor width {} != latent dim {d}", h.predictor.dim));
@@ -195,11 +216,6 @@ impl ModelConfig {
                     ));
                 }
             }
-        }
-        if p.is_empty() {
-            Ok(())
-        } else {
-            Err(Error::config(p.join("; ")))
         }
     }
 }

@@ -2,7 +2,7 @@
 //! presets, TOML files and `--set` overrides build it. Running it is `eval::run`; its records
 //! are `eval::records`.
 use crate::backend::Precision;
-use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
+use crate::plan::config::{default_stage_duration, HighConfig, LowConfig, LowSolver, SolverConfig};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -183,10 +183,10 @@ impl CellConfig {
             (v, Some(h)) => {
                 h.validate("high-level planner")?;
                 match (&h.solver, v) {
-                    (HighSolver::Empirical(_), Variant::Hilewm) => {
+                    (SolverConfig::Empirical(_), Variant::Hilewm) => {
                         return Err(Error::config("variant hilewm searches macro latents with gaussian, icem or mppi; use hilewm-c for empirical"))
                     }
-                    (HighSolver::Gaussian(_) | HighSolver::Icem(_) | HighSolver::Mppi(_), Variant::HilewmC) => {
+                    (SolverConfig::Gaussian(_) | SolverConfig::Icem(_) | SolverConfig::Mppi(_), Variant::HilewmC) => {
                         return Err(Error::config("variant hilewm-c needs solver kind = \"empirical\""))
                     }
                     _ => {}
@@ -201,6 +201,7 @@ impl CellConfig {
 
     /// Applies a TOML table of overrides (any subset of the fields, nested tables merge).
     pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self> {
+        let overrides = &stored_low_solver(overrides, self.low.solver)?;
         let mut base = toml::Table::try_from(self).map_err(|e| Error::config(format!("cannot serialize the cell config: {e}")))?;
         if let (None, Some(toml::Value::Table(t))) = (base.get("high"), overrides.get("high")) {
             // Merged into nothing, a partial [high] would fail as "missing field `kind`".
@@ -224,11 +225,7 @@ impl CellConfig {
     /// would be accepted and silently ignored: refused, naming the solver that runs.
     fn refuse_inactive_solver(&self, overrides: &toml::Table) -> Result<()> {
         let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(()) };
-        let running = match self.low.solver {
-            crate::plan::config::LowSolver::Cem => "cem",
-            crate::plan::config::LowSolver::Icem => "icem",
-            crate::plan::config::LowSolver::Mppi => "mppi",
-        };
+        let running = self.low.solver.name();
         for other in ["cem", "icem", "mppi"].into_iter().filter(|s| *s != running) {
             if let Some(toml::Value::Table(t)) = low.get(other) {
                 let mut keys = Vec::new();
@@ -293,5 +290,75 @@ fn merge(base: &mut toml::Table, over: &toml::Table) {
                 base.insert(k.clone(), v.clone());
             }
         }
+    }
+}
+
+/// The low level's solver in the one spelling of both levels, `[low.solver] kind = "icem"` with
+/// its fields beside `kind` (`--set low.solver.kind=icem --set low.solver.samples=64`),
+/// rewritten into the layout a `LowConfig` is stored (and hashed) in: `low.solver = "icem"`
+/// and the fields under `[low.icem]`. Without `kind` the fields go to the solver the cell
+/// runs. The stored spelling itself passes unchanged.
+fn stored_low_solver(overrides: &toml::Table, running: LowSolver) -> Result<toml::Table> {
+    let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(overrides.clone()) };
+    let Some(toml::Value::Table(solver)) = low.get("solver") else { return Ok(overrides.clone()) };
+    let mut fields = solver.clone();
+    let name = match fields.remove("kind") {
+        None => running.name(),
+        Some(toml::Value::String(k)) => match k.as_str() {
+            "cem" | "gaussian" => "cem",
+            "icem" => "icem",
+            "mppi" => "mppi",
+            _ => return Err(Error::config(format!("low.solver kind = {k:?}: the low level runs cem (gaussian), icem or mppi"))),
+        },
+        Some(v) => return Err(Error::config(format!("low.solver kind = {v}: give the solver's name as a string (cem, icem or mppi)"))),
+    };
+    let mut low = low.clone();
+    low.insert("solver".into(), toml::Value::String(name.into()));
+    let mut table = match low.remove(name) {
+        Some(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    };
+    merge(&mut table, &fields);
+    if !table.is_empty() {
+        low.insert(name.into(), toml::Value::Table(table));
+    }
+    let mut out = overrides.clone();
+    out.insert("low".into(), toml::Value::Table(low));
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cell `--set` flags make of preset pusht-d25 for `variant`.
+    fn cell(variant: Variant, sets: &[&str]) -> Result<CellConfig> {
+        let base = crate::eval::presets::find("pusht-d25")?.cell(variant)?;
+        base.with_overrides(&CellConfig::parse_sets(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())?)
+    }
+
+    #[test]
+    fn both_levels_take_the_solver_table_spelling_and_the_old_one_reads_the_same() {
+        let old = cell(Variant::Flat, &["low.solver=icem", "low.icem.samples=64"]).unwrap();
+        let new = cell(Variant::Flat, &["low.solver.kind=icem", "low.solver.samples=64"]).unwrap();
+        assert_eq!(old, new);
+        assert_eq!(crate::eval::sweep::cell_key(&old), crate::eval::sweep::cell_key(&new));
+        assert_eq!(new.low.icem.as_ref().map(|c| c.samples), Some(64));
+        // Without a kind, the fields go to the solver the cell runs.
+        let cem = cell(Variant::Flat, &["low.solver.samples=40"]).unwrap();
+        assert_eq!(cem, cell(Variant::Flat, &["low.cem.samples=40"]).unwrap());
+        assert_eq!(cem.low.cem.samples, 40);
+        assert_eq!(cell(Variant::Flat, &["low.solver.kind=gaussian"]).unwrap(), cell(Variant::Flat, &[]).unwrap());
+        // `cem` names Gaussian CEM on the high level too, and hashes as `gaussian`.
+        let high = cell(Variant::Hilewm, &["high.solver.kind=cem"]).unwrap();
+        assert_eq!(crate::eval::sweep::cell_key(&high), crate::eval::sweep::cell_key(&cell(Variant::Hilewm, &[]).unwrap()));
+    }
+
+    #[test]
+    fn a_solver_the_low_level_cannot_run_is_named() {
+        let e = cell(Variant::Flat, &["low.solver.kind=empirical"]).unwrap_err().to_string();
+        assert!(e.contains("low.solver kind = \"empirical\": the low level runs cem (gaussian), icem or mppi"), "{e}");
+        let e = cell(Variant::Flat, &["low.solver.kind=icem", "low.cem.samples=40"]).unwrap_err().to_string();
+        assert!(e.contains("low.cem.samples would have no effect"), "{e}");
     }
 }

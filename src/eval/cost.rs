@@ -85,7 +85,7 @@ pub fn cell_flops(cfg: &CellConfig, model: &ModelConfig) -> Result<f64> {
         (Some(h), Variant::Hilewm | Variant::HilewmC) => {
             let per = high_rollout_flops(model, h.horizon, sv)
                 .ok_or_else(|| Error::config(format!("variant {} needs a Hi-LeWM model: the model config has no high level", cfg.variant.name())))?;
-            candidates(&h.solver.solver_config()) * per
+            candidates(&h.solver) * per
         }
         _ => 0.0,
     };

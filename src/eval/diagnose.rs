@@ -11,9 +11,10 @@
 use super::pusht::{DatasetActions, PushtBatch};
 use super::run::action_stats;
 use crate::backend::{CandShape, ChunkShape, Latents, WorldModel};
-use crate::data::{sample_eval_episodes, Dataset};
+use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
+use crate::model::config::ActionStats;
 use crate::env::pusht::Renderer;
-use crate::plan::config::{HighConfig, HighSolver};
+use crate::plan::config::{HighConfig, SolverConfig};
 use crate::plan::empirical::{build_bank, BankSpec};
 use crate::plan::policy::HighLevel;
 use crate::plan::rng::{stream, Purpose};
@@ -75,14 +76,22 @@ pub fn forecast(wm: &mut dyn WorldModel, ds: &Dataset, spec: &ForecastSpec) -> R
     Ok(forecast_latents(wm, ds, ds, spec)?.0)
 }
 
-/// `forecast`, with the latents it computed; an empirical solver's macro bank is drawn from
-/// `bank` (the training split, so that a held-out pair's own macro-actions are not in it).
-pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, bank: &Dataset, spec: &ForecastSpec) -> Result<(Forecast, ForecastLatents)> {
+/// The stage geometry of a diagnostic: h_h stages of `stage_steps` env steps, each `tokens`
+/// action blocks.
+#[derive(Clone, Copy)]
+struct Stages {
+    h_h: usize,
+    stage_steps: usize,
+    tokens: usize,
+}
+
+/// Checks that the spec fits the model (a high level; d split into whole action blocks per
+/// stage, within the macro encoder's length; an empirical bank of the stage's length).
+fn stages(spec: &ForecastSpec, cfg: &crate::model::config::ModelConfig) -> Result<Stages> {
     spec.high.validate("high-level planner")?;
     if spec.pairs == 0 {
         return Err(Error::config("the diagnostic needs at least 1 trajectory pair (pairs = 0)"));
     }
-    let cfg = wm.config().clone();
     let high = cfg.high.as_ref().ok_or_else(|| Error::input("the forecast diagnostic needs high-level weights (p_hi and g): load a Hi-LeWM file"))?;
     let (h_h, d, fs) = (spec.high.horizon, spec.offset, cfg.frameskip);
     if h_h == 0 || d == 0 || !d.is_multiple_of(h_h) || !(d / h_h).is_multiple_of(fs) {
@@ -93,83 +102,94 @@ pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, bank: &Dataset, s
     if tokens > high.macro_encoder.max_seq_len {
         return Err(Error::config(format!("a stage of {stage_steps} env steps is {tokens} blocks, over the macro encoder's max_seq_len {}", high.macro_encoder.max_seq_len)));
     }
-    if let HighSolver::Empirical(e) = &spec.high.solver {
+    if let SolverConfig::Empirical(e) = &spec.high.solver {
         if e.chunk_len != tokens {
             return Err(Error::config(format!("empirical chunk_len {} must equal the stage's {tokens} blocks (d / h_h / frameskip)", e.chunk_len)));
         }
     }
-    let need = super::memory::high_need(&spec.high, spec.pairs, wm);
-    super::memory::check_needs("the diagnostic", &[need], super::memory::available_bytes())?;
-    let eps = sample_eval_episodes(ds, d, spec.pairs, spec.seed, false)?;
-    let n = eps.len();
-    let stats = action_stats(wm, ds)?;
-    let renderer = Renderer::new(cfg.encoder.image_size())?;
-    // True latents z_0 .. z_{h_h}, each [n, D].
-    let mut z: Vec<Latents> = Vec::with_capacity(h_h + 1);
-    for k in 0..=h_h {
-        let states: Vec<_> = eps.iter().map(|e| ds.state(e.row + k * stage_steps)).collect();
-        z.push(wm.encode(&PushtBatch::render(&renderer, &states))?);
-    }
-    // True macros, row (pair * h_h + stage).
-    let a = cfg.action_dim;
-    let mut chunks = Vec::with_capacity(n * h_h * stage_steps * a);
-    for e in &eps {
-        for k in 0..h_h {
-            let span = ds
-                .action_span(e.row + k * stage_steps, stage_steps)
-                .ok_or_else(|| Error::input(format!("dataset row {}: no {stage_steps}-step action span", e.row + k * stage_steps)))?;
+    Ok(Stages { h_h, stage_steps, tokens })
+}
+
+/// The true latents z_0 .. z_{h_h} of the pairs, each [n, D].
+fn true_latents(wm: &mut dyn WorldModel, ds: &Dataset, eps: &[EvalEpisode], st: Stages) -> Result<Vec<Latents>> {
+    let renderer = Renderer::new(wm.config().encoder.image_size())?;
+    (0..=st.h_h)
+        .map(|k| {
+            let states: Vec<_> = eps.iter().map(|e| ds.state(e.row + k * st.stage_steps)).collect();
+            wm.encode(&PushtBatch::render(&renderer, &states))
+        })
+        .collect()
+}
+
+/// The true macros g(z-scored stage actions), row (pair * h_h + stage), each `latent_dim` wide.
+fn true_macros(wm: &mut dyn WorldModel, ds: &Dataset, eps: &[EvalEpisode], st: Stages, stats: &ActionStats) -> Result<Vec<f32>> {
+    let (n, a, fs) = (eps.len(), wm.config().action_dim, wm.config().frameskip);
+    let mut chunks = Vec::with_capacity(n * st.h_h * st.stage_steps * a);
+    for e in eps {
+        for k in 0..st.h_h {
+            let row = e.row + k * st.stage_steps;
+            let span = ds.action_span(row, st.stage_steps).ok_or_else(|| Error::input(format!("dataset row {row}: no {}-step action span", st.stage_steps)))?;
             chunks.extend(span.iter().enumerate().map(|(j, v)| (v - stats.mean[j % a]) / stats.std[j % a]));
         }
     }
-    let shape = ChunkShape { batch: n * h_h, max_len: tokens, dim: fs * a };
-    let macros = wm.encode_macros(&chunks, &vec![tokens as u32; n * h_h], shape)?;
-    let dl = high.macro_encoder.latent_dim;
-    // Teacher-forced: one step from each true latent.
+    let shape = ChunkShape { batch: n * st.h_h, max_len: st.tokens, dim: fs * a };
+    wm.encode_macros(&chunks, &vec![st.tokens as u32; n * st.h_h], shape)
+}
+
+/// Per stage, the MSE of the predictions from the true macros: teacher-forced (one step from
+/// each true latent) and open-loop (every stage from z_0).
+fn true_macro_errors(wm: &mut dyn WorldModel, z: &[Latents], macros: &[f32], h_h: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+    let (n, dl) = (z[0].rows, macros.len() / (z[0].rows * h_h));
     let mut teacher_forced = Vec::with_capacity(h_h);
     for k in 0..h_h {
         let m: Vec<f32> = (0..n).flat_map(|p| macros[(p * h_h + k) * dl..(p * h_h + k + 1) * dl].iter().copied()).collect();
         let pred = wm.high_rollout(&z[k], &m, CandShape { envs: n, cands: 1, horizon: 1, dim: dl })?;
         teacher_forced.push(mse(&pred.data, &z[k + 1].data));
     }
-    // Open-loop with the true macros.
-    let pred = wm.high_rollout(&z[0], &macros, CandShape { envs: n, cands: 1, horizon: h_h, dim: dl })?;
-    let open_loop_true = (0..h_h)
+    let pred = wm.high_rollout(&z[0], macros, CandShape { envs: n, cands: 1, horizon: h_h, dim: dl })?;
+    let open_loop = (0..h_h)
         .map(|k| {
             let p: Vec<f32> = (0..n).flat_map(|i| pred.row(i * h_h + k).iter().copied()).collect();
             mse(&p, &z[k + 1].data)
         })
         .collect();
-    // Open-loop with CEM macros toward the true final latent.
+    Ok((teacher_forced, open_loop))
+}
+
+/// The waypoints of the high level's plan from z_0 toward the true final latent (an empirical
+/// solver's bank drawn from `bank`).
+fn cem_waypoints(wm: &mut dyn WorldModel, spec: &ForecastSpec, bank: &Dataset, z: &[Latents], stats: &ActionStats) -> Result<Vec<Latents>> {
+    let (h_h, n) = (spec.high.horizon, z[0].rows);
     let bank = match &spec.high.solver {
-        HighSolver::Empirical(e) => {
-            let bs = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: fs };
+        SolverConfig::Empirical(e) => {
+            let bs = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
             let mut rng = stream(spec.seed, Purpose::Bank, 0);
-            Some(Arc::new(build_bank(wm, &DatasetActions(bank), bs, &stats, &mut rng)?))
+            Some(Arc::new(build_bank(wm, &DatasetActions(bank), bs, stats, &mut rng)?))
         }
         _ => None,
     };
     let mut planner = HighLevel::new(wm, spec.high.clone(), bank, spec.seed)?;
     planner.reset(&(0..n as u64).collect::<Vec<_>>())?;
     let plan = planner.plan(wm, &z[0], &z[h_h])?;
-    let way = planner.waypoints(wm, &z[0], &plan, h_h)?;
+    planner.waypoints(wm, &z[0], &plan, h_h)
+}
+
+/// `forecast`, with the latents it computed; an empirical solver's macro bank is drawn from
+/// `bank` (the training split, so that a held-out pair's own macro-actions are not in it).
+pub fn forecast_latents(wm: &mut dyn WorldModel, ds: &Dataset, bank: &Dataset, spec: &ForecastSpec) -> Result<(Forecast, ForecastLatents)> {
+    let st = stages(spec, wm.config())?;
+    let need = super::memory::high_need(&spec.high, spec.pairs, wm);
+    super::memory::check_needs("the diagnostic", &[need], super::memory::available_bytes())?;
+    let eps = sample_eval_episodes(ds, spec.offset, spec.pairs, spec.seed, false)?;
+    let stats = action_stats(wm, ds)?;
+    let z = true_latents(wm, ds, &eps, st)?;
+    let macros = true_macros(wm, ds, &eps, st, &stats)?;
+    let (teacher_forced, open_loop_true) = true_macro_errors(wm, &z, &macros, st.h_h)?;
+    let way = cem_waypoints(wm, spec, bank, &z, &stats)?;
     let open_loop_cem = way.iter().zip(&z[1..]).map(|(p, t)| mse(&p.data, &t.data)).collect();
-    let f = Forecast {
-        offset: d,
-        stages: h_h,
-        pairs: n,
-        seed: spec.seed,
-        solver: match spec.high.solver {
-            HighSolver::Gaussian(_) => "gaussian".into(),
-            HighSolver::Empirical(_) => "empirical".into(),
-            HighSolver::Icem(_) => "icem".into(),
-            HighSolver::Mppi(_) => "mppi".into(),
-            HighSolver::Discrete(_) => "discrete".into(),
-        },
-        teacher_forced,
-        open_loop_true,
-        open_loop_cem,
-    };
-    Ok((f, ForecastLatents { rows: eps.iter().map(|e| e.row).collect(), stage_steps, truth: z, cem: way }))
+    let solver = spec.high.solver.kind_name().to_string();
+    let f = Forecast { offset: spec.offset, stages: st.h_h, pairs: eps.len(), seed: spec.seed, solver, teacher_forced, open_loop_true, open_loop_cem };
+    Ok((f, ForecastLatents { rows: eps.iter().map(|e| e.row).collect(), stage_steps: st.stage_steps, truth: z, cem: way }))
 }
 
 /// The forecast table in markdown, with the paper's numbers where they apply (d = 50,

@@ -11,7 +11,7 @@
 use super::cell::CellConfig;
 use crate::backend::{CandShape, Level, WorldModel};
 use crate::model::config::ModelConfig;
-use crate::plan::config::{CodeSource, HighConfig, HighSolver};
+use crate::plan::config::{CodeSource, HighConfig, SolverConfig};
 use crate::Result;
 pub use crate::memory::{available_bytes, check_needs, human, Need};
 
@@ -45,21 +45,21 @@ pub fn high_need(high: &HighConfig, envs: usize, wm: &dyn WorldModel) -> Need {
         4 * (mul(&[size, h, dl]).saturating_add((size as u128).saturating_mul(span)))
     };
     let (n, bank, field) = match &high.solver {
-        HighSolver::Gaussian(c) => (c.samples, 0, "high.solver.samples"),
-        HighSolver::Icem(c) => (c.samples, 0, "high.solver.samples"),
-        HighSolver::Mppi(c) => (c.samples, 0, "high.solver.samples"),
-        HighSolver::Empirical(c) => (c.samples, bank_bytes(c.bank_size, c.chunk_len), "high.solver.samples"),
+        SolverConfig::Gaussian(c) => (c.samples, 0, "high.solver.samples"),
+        SolverConfig::Icem(c) => (c.samples, 0, "high.solver.samples"),
+        SolverConfig::Mppi(c) => (c.samples, 0, "high.solver.samples"),
+        SolverConfig::Empirical(c) => (c.samples, bank_bytes(c.bank_size, c.chunk_len), "high.solver.samples"),
         // Candidates are codebook rows; the bank source also holds its bank, as empirical CEM does.
-        HighSolver::Discrete(c) => match c.source {
+        SolverConfig::Discrete(c) => match c.source {
             CodeSource::Bank => (c.samples, bank_bytes(c.bank_size, c.chunk_len), "high.solver.samples"),
             CodeSource::Codebook => (c.samples, 0, "high.solver.samples"),
         },
     };
-    let copies = if matches!(high.solver, HighSolver::Empirical(_)) { 2 } else { 1 };
+    let copies = if matches!(high.solver, SolverConfig::Empirical(_)) { 2 } else { 1 };
     let cem = 4 * (copies * mul(&[envs, n, h, dl]) + mul(&[envs, n]) + 3 * mul(&[envs, h, dl]));
     let call = wm.call_bytes(CandShape { envs, cands: n, horizon: h, dim: dl }, Level::High).host;
     let bank_note = match &high.solver {
-        HighSolver::Empirical(c) => format!(", high.solver.bank_size = {}, high.solver.chunk_len = {}", c.bank_size, c.chunk_len),
+        SolverConfig::Empirical(c) => format!(", high.solver.bank_size = {}, high.solver.chunk_len = {}", c.bank_size, c.chunk_len),
         _ => String::new(),
     };
     Need { what: format!("high level ({field} = {n}, high.horizon = {h}{bank_note}, episodes = {envs})"), bytes: cem.saturating_add(call).saturating_add(bank) }

@@ -6,7 +6,7 @@
 //! runs the best flat config of its offset. `pusht-d{d}-icem` and `pusht-d{d}-mppi` are
 //! `pusht-d{d}` with the low level's solver replaced by iCEM or MPPI (not in the paper).
 use super::cell::{CellConfig, Variant};
-use crate::plan::config::{BankSampling, CemConfig, EmpiricalConfig, HighConfig, HighSolver, IcemConfig, LowConfig, LowSolver, MppiConfig};
+use crate::plan::config::{BankSampling, CemConfig, EmpiricalConfig, HighConfig, SolverConfig, IcemConfig, LowConfig, LowSolver, MppiConfig};
 use crate::{Error, Result};
 
 /// One row of the hierarchical sweep with the paper's PushT success % (Hi-LeWM, Hi-LeWM-C).
@@ -227,7 +227,7 @@ impl Preset {
                 let ((hs, hi, hk), (ls, li, lk)) = hier_budgets(r.d);
                 c.low = LowConfig::new(r.h_l, r.r_l, CemConfig::new(ls, li, lk));
                 let solver = match v {
-                    Variant::HilewmC => HighSolver::Empirical(EmpiricalConfig {
+                    Variant::HilewmC => SolverConfig::Empirical(EmpiricalConfig {
                         samples: hs,
                         iterations: hi,
                         topk: hk,
@@ -236,7 +236,7 @@ impl Preset {
                         chunk_len: 5,
                         sampling: BankSampling::Sequence,
                     }),
-                    _ => HighSolver::Gaussian(CemConfig::new(hs, hi, hk)),
+                    _ => SolverConfig::Gaussian(CemConfig::new(hs, hi, hk)),
                 };
                 c.high = Some(HighConfig { horizon: r.h_h, replan_every: r.h_replan, warm_start: true, warm_shift: 1, follow_new_subgoal: false, solver });
                 // Oracle acting is staged by construction.

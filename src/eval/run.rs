@@ -11,7 +11,7 @@ use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
 use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{Renderer, Snapshot, State};
 use crate::model::config::ActionStats;
-use crate::plan::config::HighSolver;
+use crate::plan::config::SolverConfig;
 use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
 use crate::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
 use crate::plan::rng::{stream, Purpose};
@@ -62,7 +62,7 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Res
         )));
     }
     if let (Some(h), Variant::HilewmC) = (&cfg.high, cfg.variant) {
-        if let HighSolver::Empirical(e) = &h.solver {
+        if let SolverConfig::Empirical(e) = &h.solver {
             let span = h.horizon * e.chunk_len * wm.config().frameskip;
             if data.bank().span_starts(span).is_empty() {
                 return Err(Error::config(format!("h_h {} x chunk_len {} x frameskip: a {span}-step bank span is longer than every episode of the bank's dataset", h.horizon, e.chunk_len)));
@@ -115,7 +115,7 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
     let renderer = Renderer::new(wm.config().encoder.image_size())?;
     let bank = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {
-            HighSolver::Empirical(e) => {
+            SolverConfig::Empirical(e) => {
                 let spec = BankSpec { entries: e.bank_size, stages: h.horizon, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
                 let mut rng = stream(cfg.seed, Purpose::Bank, 0);
                 Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, &stats, &mut rng)?))

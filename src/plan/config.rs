@@ -75,7 +75,9 @@ fn check_var_scale(what: &str, var_scale: f32) -> Result<()> {
     Ok(())
 }
 
-/// Which solver the low level runs. Each reads its own table (`cem`, `icem`, `mppi`).
+/// Which solver the low level runs, in the layout its config is stored and hashed in: each
+/// reads its own table (`cem`, `icem`, `mppi`). Configs may spell it as the high level does,
+/// `[low.solver] kind = "icem"` (see `SolverConfig`); `eval::cell` rewrites that into this.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum LowSolver {
@@ -88,6 +90,15 @@ pub enum LowSolver {
 impl LowSolver {
     fn is_cem(&self) -> bool {
         *self == LowSolver::Cem
+    }
+
+    /// Its name, which is also the table its fields are stored under (`low.icem`).
+    pub fn name(self) -> &'static str {
+        match self {
+            LowSolver::Cem => "cem",
+            LowSolver::Icem => "icem",
+            LowSolver::Mppi => "mppi",
+        }
     }
 }
 
@@ -349,16 +360,29 @@ impl MppiConfig {
     }
 }
 
-/// One solver and its parameters: what `select::build` turns into a `Solver`.
-#[derive(Clone, Debug, PartialEq)]
+/// One solver and its parameters, the one type of both levels: what `select::build` turns
+/// into a `Solver`. Spelled `[LEVEL.solver] kind = "..."` with the solver's fields beside
+/// `kind` (`kind = "cem"` reads as `"gaussian"`). The low level stores its choice in the
+/// older layout (`low.solver = "icem"` and a `[low.icem]` table, see `LowConfig`), so that
+/// the hashes of committed cells do not move; `eval::cell` reads either spelling there.
+/// Over macro latents (the high level) iCEM's and MPPI's `clip` has no effect: macro latents
+/// have no bounds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
 pub enum SolverConfig {
+    /// Gaussian CEM (LeWM's low level, Hi-LeWM's high level).
+    #[serde(alias = "cem")]
     Gaussian(CemConfig),
+    /// Empirical-macro CEM (Hi-LeWM-C's high level).
     Empirical(EmpiricalConfig),
     Icem(IcemConfig),
     Mppi(MppiConfig),
     /// CEM over a VQ codebook's codes (`super::discrete`).
     Discrete(DiscreteConfig),
 }
+
+/// The high level's solver: the one solver type under its former name.
+pub type HighSolver = SolverConfig;
 
 impl SolverConfig {
     pub fn validate(&self, what: &str) -> Result<()> {
@@ -368,6 +392,17 @@ impl SolverConfig {
             SolverConfig::Icem(c) => c.validate(what),
             SolverConfig::Mppi(c) => c.validate(what),
             SolverConfig::Discrete(c) => c.validate(what),
+        }
+    }
+
+    /// The `kind` it is spelled with.
+    pub fn kind_name(&self) -> &'static str {
+        match self {
+            SolverConfig::Gaussian(_) => "gaussian",
+            SolverConfig::Empirical(_) => "empirical",
+            SolverConfig::Icem(_) => "icem",
+            SolverConfig::Mppi(_) => "mppi",
+            SolverConfig::Discrete(_) => "discrete",
         }
     }
 }
@@ -432,32 +467,6 @@ impl EmpiricalConfig {
     }
 }
 
-/// The high-level solver over macro latents: Gaussian CEM (Hi-LeWM), empirical-macro CEM
-/// (Hi-LeWM-C), or iCEM / MPPI in place of Gaussian CEM (Hi-LeWM). iCEM's and MPPI's `clip`
-/// has no effect here: macro latents have no bounds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum HighSolver {
-    Gaussian(CemConfig),
-    Empirical(EmpiricalConfig),
-    Icem(IcemConfig),
-    Mppi(MppiConfig),
-    /// A VQ model's codes (`super::discrete`).
-    Discrete(DiscreteConfig),
-}
-
-impl HighSolver {
-    pub fn solver_config(&self) -> SolverConfig {
-        match self {
-            HighSolver::Gaussian(c) => SolverConfig::Gaussian(c.clone()),
-            HighSolver::Empirical(c) => SolverConfig::Empirical(c.clone()),
-            HighSolver::Icem(c) => SolverConfig::Icem(c.clone()),
-            HighSolver::Mppi(c) => SolverConfig::Mppi(c.clone()),
-            HighSolver::Discrete(c) => SolverConfig::Discrete(c.clone()),
-        }
-    }
-}
-
 /// The high level of Hi-LeWM (docs/planning.md sections 4 to 6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -477,7 +486,7 @@ pub struct HighConfig {
     /// and picks the new subgoal up only when it empties.
     #[serde(default)]
     pub follow_new_subgoal: bool,
-    pub solver: HighSolver,
+    pub solver: SolverConfig,
 }
 
 impl HighConfig {
@@ -491,7 +500,7 @@ impl HighConfig {
         if self.warm_shift == 0 {
             return Err(Error::config(format!("{what}: warm_shift must be >= 1 macro")));
         }
-        self.solver.solver_config().validate(what)
+        self.solver.validate(what)
     }
 }
 

@@ -3,7 +3,7 @@
 //! plan into waypoint targets.
 use crate::backend::{CandShape, Latents, WorldModel};
 use crate::plan::cem::PlanShape;
-use crate::plan::config::{HighConfig, HighSolver};
+use crate::plan::config::{HighConfig, SolverConfig};
 use crate::plan::discrete;
 use crate::plan::empirical::MacroBank;
 use crate::plan::rng::{streams, Purpose};
@@ -32,7 +32,7 @@ impl HighLevel {
             Error::input("hierarchical planning needs high-level weights (p_hi and g): load a Hi-LeWM model file")
         })?;
         let macro_dim = high.macro_encoder.latent_dim;
-        if let HighSolver::Empirical(e) = &cfg.solver {
+        if let SolverConfig::Empirical(e) = &cfg.solver {
             let b = bank.as_ref().ok_or_else(|| Error::input("empirical-macro CEM needs a macro bank (build one from the training actions)"))?;
             if b.dim != macro_dim {
                 return Err(Error::input(format!("macro bank entries are {}-D, the model's macros are {macro_dim}-D", b.dim)));
@@ -45,8 +45,8 @@ impl HighLevel {
             }
         }
         let solver = match &cfg.solver {
-            HighSolver::Discrete(d) => discrete::build(d, wm.macro_codebook(), bank)?,
-            _ => build(&cfg.solver.solver_config(), bank)?,
+            SolverConfig::Discrete(d) => discrete::build(d, wm.macro_codebook(), bank)?,
+            _ => build(&cfg.solver, bank)?,
         };
         Ok(HighLevel { cfg, seed, macro_dim, solver, rngs: Vec::new(), solves: 0, rollout_steps: 0 })
     }

@@ -66,9 +66,9 @@ fn predictor_flops(p: &PredictorConfig, head_hidden: usize, h: usize, sv: Saving
     for step in sched.steps() {
         let nn = step.count;
         for j in 0..p.depth {
-            let bs = sched.block(&step, j);
-            let queries = (step.first..step.window()).filter(|&pos| bs.needs_query(pos)).count();
-            blocks += nn as f64 * 2.0 * q + queries as f64 * q + bs.queries as f64 * rest;
+            let block = sched.block(&step, j);
+            let queries = (step.first..step.window()).filter(|&pos| block.needs_query(pos)).count();
+            blocks += nn as f64 * 2.0 * q + queries as f64 * q + block.queries as f64 * rest;
         }
     }
     let passes = sched.token_passes() as f64;

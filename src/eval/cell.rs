@@ -231,7 +231,7 @@ impl CellConfig {
                 let mut keys = Vec::new();
                 leaf_paths(&format!("low.{other}"), t, &mut keys);
                 return Err(Error::config(format!(
-                    "{} would have no effect: this cell's low-level solver is {running} (set low.{running}.* instead, or low.solver = \"{other}\" to run {other})",
+                    "{} would have no effect: this cell's low-level solver is {running} (set low.solver.* instead, or low.solver.kind = \"{other}\" to run {other})",
                     keys.join(", ")
                 )));
             }

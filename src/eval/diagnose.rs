@@ -162,9 +162,9 @@ fn cem_waypoints(wm: &mut dyn WorldModel, spec: &ForecastSpec, bank: &Dataset, z
     let (h_h, n) = (spec.high.horizon, z[0].rows);
     let bank = match &spec.high.solver {
         SolverConfig::Empirical(e) => {
-            let bs = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
+            let bank_spec = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
             let mut rng = stream(spec.seed, Purpose::Bank, 0);
-            Some(Arc::new(build_bank(wm, &DatasetActions(bank), bs, stats, &mut rng)?))
+            Some(Arc::new(build_bank(wm, &DatasetActions(bank), bank_spec, stats, &mut rng)?))
         }
         _ => None,
     };

@@ -132,8 +132,8 @@ impl Predictor {
                     blk.ada.forward(&cbuf[..rows * d], rows, &mut mtmp[..rows * d6]);
                     (&mtmp[..], &|r| r)
                 };
-                let bs = sched.block(&step, j);
-                let tail = bs.tail;
+                let block_step = sched.block(&step, j);
+                let tail = block_step.tail;
                 // --- attention ---
                 modulate(&self.ln0, &ws.x[..rows * d], mbuf, mrow, 0, 1, d, &mut ws.h[..rows * d]);
                 blk.attn_norm.in_place(&mut ws.h[..rows * d]);
@@ -141,12 +141,12 @@ impl Predictor {
                 // one strided GEMM per k (the rows that need no query skip its columns).
                 let c = &mut cache[j];
                 for k in 0..nn {
-                    let col0 = if bs.needs_query(p0 + k) { 0 } else { inner };
+                    let col0 = if block_step.needs_query(p0 + k) { 0 } else { inner };
                     blk.qkv.forward_cols(&ws.h[k * d..rows * d], b, nn * d, &mut c[(p0 + k) * q3..], f * q3, col0);
                 }
-                let (nq, qpos) = (bs.queries, bs.query_first);
+                let (nq, qpos) = (block_step.queries, block_step.query_first);
                 // The first query's output is its own value row when the schedule says so.
-                let own = usize::from(bs.own_value);
+                let own = usize::from(block_step.own_value);
                 let c = &*c;
                 ws.att[..b * nq * inner].chunks_mut(nq * inner).enumerate().for_each(|(i, att)| {
                     // The qkv rows of a block's candidates outgrow L2 and are read in short

@@ -217,8 +217,8 @@ impl GpuBackend {
         };
         let c = &self.ctx;
         // Reuse the arena when it holds this call's chunk; else grow it.
-        let cap_h = lv.arena.as_ref().map_or(h, |a| a.cap_h.max(h));
-        lv.arena(|a| a.cap_h >= h && a.cap_b >= want_b, || RolloutArena::new(c, pred, head, cond_hidden, want_b, cap_h));
+        let cap_horizon = lv.arena.as_ref().map_or(h, |a| a.cap_horizon.max(h));
+        lv.arena(|a| a.cap_horizon >= h && a.cap_rows >= want_b, || RolloutArena::new(c, pred, head, cond_hidden, want_b, cap_horizon));
         let cb = lv.buffer(c, CANDS, "candidates", cand_bytes);
         let xb = lv.buffer(c, CONTEXT, "context", (ctx_l.data.len() * 4) as u64);
         let gb = lv.buffer(c, GOALS, "goals", (shape.envs * d * 4) as u64);
@@ -283,7 +283,7 @@ impl WorldModel for GpuBackend {
         self.check_binding("frames", px_bytes)?;
         let lv = &mut self.vit;
         let c = &self.ctx;
-        lv.arena(|a| a.cap >= b, || EncoderArena::new(c, &rows, b));
+        lv.arena(|a| a.cap_items >= b, || EncoderArena::new(c, &rows, b));
         let pb = lv.buffer(c, INPUT, "pixels", px_bytes);
         let ob = lv.buffer(c, LATENTS, "latents", (frames.count * d * 4) as u64);
         c.write(&pb, 0, &frames.data);
@@ -355,7 +355,7 @@ impl GpuBackend {
         self.check_binding("action chunks", (chunks.len() * 4) as u64)?;
         let lv = &mut self.mac;
         let c = &self.ctx;
-        lv.arena(|a| a.cap >= b, || EncoderArena::new(c, &rows, b));
+        lv.arena(|a| a.cap_items >= b, || EncoderArena::new(c, &rows, b));
         let keys: Vec<u32> = lens.iter().map(|l| l + 1).collect();
         let ib = lv.buffer(c, INPUT, "chunks", (chunks.len() * 4) as u64);
         let kb = lv.buffer(c, KEYS, "chunk keys", (keys.len() * 4) as u64);

@@ -44,8 +44,6 @@ impl DataArgs {
 /// The flags of the commands that run cells into a results file (`eval`, `sweep`).
 #[derive(Args, Clone, Debug)]
 pub struct CellRunArgs {
-    #[command(flatten)]
-    pub data: DataArgs,
     /// Override a field of every cell, e.g. --set low.cem.samples=64 (repeatable).
     #[arg(long = "set")]
     pub sets: Vec<String>,

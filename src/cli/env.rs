@@ -128,27 +128,13 @@ fn collect(a: CollectArgs) -> anyhow::Result<()> {
     let shard_episodes = a.shard_episodes.unwrap_or_else(|| default_shard_episodes(a.image_size));
     let expert = expert_config(a.expert.as_deref())?;
     let opts = CollectOptions { episodes: a.episodes, seed: a.seed, image_size: a.image_size, shard_episodes, expert, progress: true };
-    let r = data::collect(out, &opts)?;
-    println!(
-        "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean [{:.6}, {:.6}] std [{:.6}, {:.6}]",
-        r.episodes, r.rows, out.display(), r.shards_written, r.shards_reused, r.action_stats.mean[0], r.action_stats.mean[1], r.action_stats.std[0], r.action_stats.std[1]
-    );
+    println!("{}", data::collect(out, &opts)?.summary(out));
     Ok(())
 }
 
 /// `hilewm expert-stats`: how far the expert moves the block in d steps, as a markdown table.
 fn expert_stats(a: ExpertStatsArgs) -> anyhow::Result<()> {
-    let st = sim::expert_stats(a.episodes, a.seed, &a.offsets, &expert_config(a.expert.as_deref())?)?;
-    let lens = &st.lengths;
-    let mean = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
-    println!("{} episodes (seed {}), rows per episode: min {} mean {mean:.1} max {}", a.episodes, a.seed, lens.iter().min().unwrap_or(&0), lens.iter().max().unwrap_or(&0));
-    println!("| offset | pairs | block disp. mean / median / p90 (px) | rotation mean / median / p90 (deg) | already solved |");
-    println!("|---|---|---|---|---|");
-    for s in &st.offsets {
-        println!(
-            "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |",
-            s.offset, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success
-        );
-    }
+    let stats = sim::expert_stats(a.episodes, a.seed, &a.offsets, &expert_config(a.expert.as_deref())?)?;
+    print!("{}", stats.markdown(a.seed));
     Ok(())
 }

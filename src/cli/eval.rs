@@ -1,5 +1,5 @@
 //! `hilewm eval`: one cell (variant + preset + overrides) over one or more seeds.
-use super::data::CellRunArgs;
+use super::data::{CellRunArgs, DataArgs};
 use super::progress::Progress;
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -32,7 +32,7 @@ pub struct EvalArgs {
     #[arg(long, requires = "simulator")]
     pub latent_cost: bool,
     #[command(flatten)]
-    pub run: CellRunArgs,
+    pub data: DataArgs,
     /// flat, hilewm, hilewm-c or oracle.
     #[arg(long, required_unless_present = "list_presets")]
     pub variant: Option<String>,
@@ -51,6 +51,8 @@ pub struct EvalArgs {
     /// TOML file of overrides (any cell config field).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: CellRunArgs,
     /// Write the executed episodes (every state from the start, the planner's actions, and
     /// frames) as a dataset file: episode `k * E + i` is episode i of the k-th seed.
     #[arg(long)]
@@ -91,7 +93,7 @@ impl EvalArgs {
             precision: self.run.engine.precision,
         };
         let record = Recordings { episodes: self.record_episodes.clone(), probes: self.record_probes.clone(), probes_per_solve: self.probes as usize, image_size: self.record_image_size };
-        Ok(EvalRequest { cell, seeds: self.seeds.clone(), weights: self.weights.clone(), data: self.run.data.source(), out: self.run.out.clone(), record, engine: self.run.engine.engine() })
+        Ok(EvalRequest { cell, seeds: self.seeds.clone(), weights: self.weights.clone(), data: self.data.source(), out: self.run.out.clone(), record, engine: self.run.engine.engine() })
     }
 }
 

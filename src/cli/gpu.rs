@@ -101,19 +101,11 @@ fn parity(a: ParityArgs) -> Result<()> {
     let outcome = checks::parity(&req, &mut |ev| match ev {
         ParityEvent::Opened { gpu, cpu } => println!("gpu: {gpu}\ncpu: {cpu}"),
         ParityEvent::Note(n) => eprintln!("{n}"),
-        ParityEvent::Row(r) => match (r.vs_gpu_f32, r.gpu_f32_ms) {
-            (Some(ef), Some(tf)) => println!(
-                "{:<16} {p} vs gpu f32 {ef:.2e}   vs cpu f32 {:.2e}   gpu {p} {:>8.1} ms   gpu f32 {tf:>8.1} ms   cpu {:>8.1} ms",
-                r.call, r.vs_cpu, r.gpu_ms, r.cpu_ms
-            ),
-            _ => println!("{:<16} rel err {:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", r.call, r.vs_cpu, r.gpu_ms, r.cpu_ms),
-        },
+        ParityEvent::Row(r) => println!("{}", r.text(p)),
     })?;
-    let measure = if p != Precision::F32 { "max |a-b| / max |b| per tensor" } else { "elementwise, floor 1% of the tensor's max" };
-    let (worst, tol) = (outcome.worst, outcome.tol);
-    println!("worst relative error {worst:.2e} ({measure}; tolerance {tol:.0e}); first GPU calls include pipeline compilation");
+    println!("{}", outcome.text());
     if !outcome.passed() {
-        bail!("GPU ({p}) and the f32 references disagree: relative error {worst:.2e} > {tol:.0e}");
+        bail!("GPU ({p}) and the f32 references disagree: relative error {:.2e} > {:.0e}", outcome.worst, outcome.tol);
     }
     Ok(())
 }

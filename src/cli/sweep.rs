@@ -9,7 +9,7 @@ use hilewm::eval::jobs::sweep::{cell_line, grid_options, shard_of, SweepPlan, Sw
 use hilewm::eval::jobs::diagnose::DiagnoseRequest;
 use hilewm::eval::jobs::{self, Event};
 use hilewm::eval::sweep::BUILTIN_GRIDS;
-use hilewm::eval::{diagnose, pictures, Variant};
+use hilewm::eval::Variant;
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -41,7 +41,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub flat_weights: Option<PathBuf>,
     #[command(flatten)]
-    pub run: CellRunArgs,
+    pub data: DataArgs,
     /// Run shard i of n (0 <= i < n): every n-th cell of the grid from the i-th, or the
     /// cells --plan gives shard i.
     #[arg(long)]
@@ -57,6 +57,8 @@ pub struct SweepArgs {
     /// 42, 123, 321 in the built-in grids].
     #[arg(long, value_delimiter = ',')]
     pub seeds: Vec<u64>,
+    #[command(flatten)]
+    pub run: CellRunArgs,
     /// Run each cell in parts of at most N episodes, each kept in OUT.parts as it finishes:
     /// an interrupted cell then resumes from its last finished part instead of its start.
     /// The cell's record goes to --out when its last part ends (docs/sweeps.md).
@@ -170,7 +172,7 @@ impl SweepArgs {
             options: grid_options(self.episodes, self.seeds.clone(), &self.run.sets, self.run.engine.precision)?,
             weights: self.weights.clone(),
             flat_weights: self.flat_weights.clone(),
-            data: self.run.data.source(),
+            data: self.data.source(),
             out: self.run.out.clone(),
             shard: shard_of(self.shard.as_deref())?,
             plan: self.plan.clone(),
@@ -199,11 +201,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
     let bar = Progress::new()?;
     let t0 = std::time::Instant::now();
     let outcome = jobs::sweep::run(&req, &mut |p: &SweepPlan| println!("{}", p.summary()), &mut |ev| match bar.show(ev, &|i, n, key| format!("[{}/{n}] {key}", i + 1)) {
-        Some(Event::PartDone { index, of, part, episodes }) => {
-            let sm = &part.result.summary;
-            let (first, key) = (part.first, &part.key);
-            bar.println(&format!("[{}/{of}] {key}: episodes {first}..{} of {episodes}: success {}/{}, {:.0} s", index + 1, first + sm.episodes, sm.successes, sm.episodes, sm.wall_seconds));
-        }
+        Some(Event::PartDone { index, of, part, episodes }) => bar.println(&part.line(index, of, episodes)),
         Some(Event::CellDone { index, of, record, .. }) => bar.println(&cell_line(index, of, record, t0.elapsed().as_secs_f64())),
         _ => {}
     })?;
@@ -235,11 +233,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
         Event::Note(n) => eprintln!("{n}"),
         _ => {}
     })?;
-    // The table, then the ceiling table when there is one.
-    for f in outcome.files.iter().filter(|f| f.name.ends_with(".md")) {
-        println!("{}", f.text);
-    }
-    println!("wrote {} to {}", outcome.files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), req.out_dir.display());
+    print!("{}", outcome.summary(&req.out_dir));
     Ok(())
 }
 
@@ -267,12 +261,6 @@ fn diagnose_cmd(a: DiagnoseArgs) -> Result<()> {
             eprintln!("{n}")
         }
     })?;
-    for (_, f) in &outcome.runs {
-        print!("{}", diagnose::markdown(f));
-    }
-    if let (Some(p), Some((_, rows))) = (&req.pictures, &outcome.picture) {
-        let names: Vec<&str> = outcome.runs.iter().map(|(v, _)| v.name()).collect();
-        println!("{}: {rows} rows of {}", p.display(), pictures::columns(&names).join(" | "));
-    }
+    print!("{}", outcome.text(req.pictures.as_deref()));
     Ok(())
 }

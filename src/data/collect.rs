@@ -39,6 +39,17 @@ pub struct CollectReport {
     pub action_stats: ActionStats,
 }
 
+impl CollectReport {
+    /// The collection in one line: episodes, rows, shards, action statistics.
+    pub fn summary(&self, out: &std::path::Path) -> String {
+        let (m, s) = (&self.action_stats.mean, &self.action_stats.std);
+        format!(
+            "{} episodes, {} rows -> {} ({} shards written, {} reused); action mean [{:.6}, {:.6}] std [{:.6}, {:.6}]",
+            self.episodes, self.rows, out.display(), self.shards_written, self.shards_reused, m[0], m[1], s[0], s[1]
+        )
+    }
+}
+
 /// The seed of episode `e` of a run.
 pub fn episode_seed(seed: u64, e: usize) -> u64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -101,6 +101,24 @@ pub struct ExpertStats {
     pub offsets: Vec<OffsetStats>,
 }
 
+impl ExpertStats {
+    /// The episode lengths in a line, then a markdown table of the block motion per offset.
+    pub fn markdown(&self, seed: u64) -> String {
+        let lens = &self.lengths;
+        let mean = lens.iter().sum::<usize>() as f64 / lens.len().max(1) as f64;
+        let (min, max) = (lens.iter().min().unwrap_or(&0), lens.iter().max().unwrap_or(&0));
+        let mut t = format!("{} episodes (seed {seed}), rows per episode: min {min} mean {mean:.1} max {max}\n", lens.len());
+        t += "| offset | pairs | block disp. mean / median / p90 (px) | rotation mean / median / p90 (deg) | already solved |\n|---|---|---|---|---|\n";
+        for s in &self.offsets {
+            t += &format!(
+                "| {} | {} | {:.1} / {:.1} / {:.1} | {:.1} / {:.1} / {:.1} | {:.1} % |\n",
+                s.offset, s.pairs, s.disp_mean, s.disp_median, s.disp_p90, s.rot_mean_deg, s.rot_median_deg, s.rot_p90_deg, 100.0 * s.already_success
+            );
+        }
+        t
+    }
+}
+
 /// `episodes` expert episodes of `seed` (in parallel; episode e's seed is `episode_seed(seed, e)`).
 pub fn expert_stats(episodes: usize, seed: u64, offsets: &[usize], cfg: &ExpertConfig) -> Result<ExpertStats> {
     use rayon::prelude::*;

@@ -165,6 +165,20 @@ pub struct ParityRow {
     pub cpu_ms: f64,
 }
 
+impl ParityRow {
+    /// The row as `hilewm parity` prints it; `precision` is the GPU's.
+    pub fn text(&self, precision: Precision) -> String {
+        let p = precision;
+        match (self.vs_gpu_f32, self.gpu_f32_ms) {
+            (Some(ef), Some(tf)) => format!(
+                "{:<16} {p} vs gpu f32 {ef:.2e}   vs cpu f32 {:.2e}   gpu {p} {:>8.1} ms   gpu f32 {tf:>8.1} ms   cpu {:>8.1} ms",
+                self.call, self.vs_cpu, self.gpu_ms, self.cpu_ms
+            ),
+            _ => format!("{:<16} rel err {:.2e}   gpu {:>8.1} ms   cpu {:>8.1} ms", self.call, self.vs_cpu, self.gpu_ms, self.cpu_ms),
+        }
+    }
+}
+
 /// What `parity` reports as it goes.
 pub enum ParityEvent<'a> {
     Opened { gpu: &'a str, cpu: &'a str },
@@ -176,11 +190,19 @@ pub enum ParityEvent<'a> {
 pub struct ParityOutcome {
     pub worst: f64,
     pub tol: f64,
+    /// The GPU's precision (below f32 the errors are per tensor).
+    pub precision: Precision,
 }
 
 impl ParityOutcome {
     pub fn passed(&self) -> bool {
         self.worst <= self.tol
+    }
+
+    /// The closing line: the worst error, how it is measured, the tolerance.
+    pub fn text(&self) -> String {
+        let measure = if self.precision != Precision::F32 { "max |a-b| / max |b| per tensor" } else { "elementwise, floor 1% of the tensor's max" };
+        format!("worst relative error {:.2e} ({measure}; tolerance {:.0e}); first GPU calls include pipeline compilation", self.worst, self.tol)
     }
 }
 
@@ -286,5 +308,5 @@ pub fn parity(req: &ParityRequest, on: &mut dyn FnMut(ParityEvent)) -> Result<Pa
         worst = worst.max(row.vs_cpu).max(row.vs_gpu_f32.unwrap_or(0.0));
         on(ParityEvent::Row(&row));
     }
-    Ok(ParityOutcome { worst, tol })
+    Ok(ParityOutcome { worst, tol, precision: req.precision })
 }

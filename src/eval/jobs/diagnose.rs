@@ -52,6 +52,19 @@ pub struct DiagnoseOutcome {
     pub picture: Option<(Picture, usize)>,
 }
 
+impl DiagnoseOutcome {
+    /// What `hilewm diagnose` prints: each variant's table, then the picture's rows (when one
+    /// was written to `pictures`).
+    pub fn text(&self, pictures: Option<&Path>) -> String {
+        let mut t: String = self.runs.iter().map(|(_, f)| crate::eval::diagnose::markdown(f)).collect();
+        if let (Some(p), Some((_, rows))) = (pictures, &self.picture) {
+            let names: Vec<&str> = self.runs.iter().map(|(v, _)| v.name()).collect();
+            t += &format!("{}: {rows} rows of {}\n", p.display(), crate::eval::pictures::columns(&names).join(" | "));
+        }
+        t
+    }
+}
+
 impl DiagnoseRequest {
     fn check(&self) -> Result<()> {
         if self.pairs == 0 {

@@ -46,6 +46,16 @@ pub struct ReportOutcome {
     pub gifs: Vec<Gif>,
 }
 
+impl ReportOutcome {
+    /// What `hilewm report` prints: the markdown tables (the table, then the ceiling table
+    /// when there is one) and which files went into `out_dir`.
+    pub fn summary(&self, out_dir: &std::path::Path) -> String {
+        let mut t: String = self.files.iter().filter(|f| f.name.ends_with(".md")).map(|f| format!("{}\n", f.text)).collect();
+        t += &format!("wrote {} to {}\n", self.files.iter().map(|f| f.name).collect::<Vec<_>>().join(", "), out_dir.display());
+        t
+    }
+}
+
 /// Writes the report: GIFs first, then (once every GIF it links exists) the report files, so
 /// a failed or stopped re-run leaves no report.md with dangling links.
 pub fn run(req: &ReportRequest, on: &mut dyn FnMut(Event)) -> Result<ReportOutcome> {

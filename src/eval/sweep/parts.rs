@@ -30,6 +30,12 @@ pub struct Part {
 }
 
 impl Part {
+    /// The part in a line, as cell `index` of `of` (of `episodes` episodes in all) prints it.
+    pub fn line(&self, index: usize, of: usize, episodes: usize) -> String {
+        let sm = &self.result.summary;
+        format!("[{}/{of}] {}: episodes {}..{} of {episodes}: success {}/{}, {:.0} s", index + 1, self.key, self.first, self.first + sm.episodes, sm.successes, sm.episodes, sm.wall_seconds)
+    }
+
     fn end(&self) -> usize {
         self.first + self.result.records.len()
     }

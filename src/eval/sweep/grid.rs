@@ -322,3 +322,42 @@ pub fn preset_of(name: &str) -> Option<Preset> {
         presets::find(name).ok()
     }
 }
+
+#[cfg(test)]
+mod solver_spelling {
+    //! Both spellings of a solver give the same cell, hence the same key (here, beside the
+    //! keys, since `eval::cell` stands below the presets and the sweeps).
+    use crate::eval::cell::{CellConfig, Variant};
+    use crate::Result;
+
+    /// The cell `--set` flags make of preset pusht-d25 for `variant`.
+    fn cell(variant: Variant, sets: &[&str]) -> Result<CellConfig> {
+        let base = crate::eval::presets::find("pusht-d25")?.cell(variant)?;
+        base.with_overrides(&CellConfig::parse_sets(&sets.iter().map(|s| s.to_string()).collect::<Vec<_>>())?)
+    }
+
+    #[test]
+    fn both_levels_take_the_solver_table_spelling_and_the_old_one_reads_the_same() {
+        let old = cell(Variant::Flat, &["low.solver=icem", "low.icem.samples=64"]).unwrap();
+        let new = cell(Variant::Flat, &["low.solver.kind=icem", "low.solver.samples=64"]).unwrap();
+        assert_eq!(old, new);
+        assert_eq!(super::cell_key(&old), super::cell_key(&new));
+        assert_eq!(new.low.icem.as_ref().map(|c| c.samples), Some(64));
+        // Without a kind, the fields go to the solver the cell runs.
+        let cem = cell(Variant::Flat, &["low.solver.samples=40"]).unwrap();
+        assert_eq!(cem, cell(Variant::Flat, &["low.cem.samples=40"]).unwrap());
+        assert_eq!(cem.low.cem.samples, 40);
+        assert_eq!(cell(Variant::Flat, &["low.solver.kind=gaussian"]).unwrap(), cell(Variant::Flat, &[]).unwrap());
+        // `cem` names Gaussian CEM on the high level too, and hashes as `gaussian`.
+        let high = cell(Variant::Hilewm, &["high.solver.kind=cem"]).unwrap();
+        assert_eq!(super::cell_key(&high), super::cell_key(&cell(Variant::Hilewm, &[]).unwrap()));
+    }
+
+    #[test]
+    fn a_solver_the_low_level_cannot_run_is_named() {
+        let e = cell(Variant::Flat, &["low.solver.kind=empirical"]).unwrap_err().to_string();
+        assert!(e.contains("low.solver kind = \"empirical\": the low level runs cem (gaussian), icem or mppi"), "{e}");
+        let e = cell(Variant::Flat, &["low.solver.kind=icem", "low.cem.samples=40"]).unwrap_err().to_string();
+        assert!(e.contains("low.cem.samples would have no effect"), "{e}");
+    }
+}

@@ -89,7 +89,10 @@ pub struct ParityArgs {
 
 pub fn run(cmd: GpuCmd) -> Result<()> {
     match cmd {
-        GpuCmd::Info(a) => Ok(print!("{}", AdapterReport::gather(a.adapter.as_deref())?.text())),
+        GpuCmd::Info(a) => {
+            print!("{}", AdapterReport::gather(a.adapter.as_deref())?.text());
+            Ok(())
+        }
         GpuCmd::Profile(a) => profile(a),
         GpuCmd::Parity(a) => parity(a),
     }

@@ -10,6 +10,8 @@ use hilewm::eval::jobs::{self};
 use hilewm::eval::slurm::{self, JobOptions};
 use std::path::PathBuf;
 
+// Parsed once per run: the size of the larger variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 pub enum SlurmCmd {
     /// Write an sbatch job array that runs a sweep's grid in N shards (one array task each,

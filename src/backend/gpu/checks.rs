@@ -214,8 +214,17 @@ struct ParityInputs {
     ctx: Latents,
     goal: Latents,
     low: (CandShape, Vec<f32>),
-    high: Option<(CandShape, Vec<f32>, ChunkShape, Vec<f32>, Vec<u32>)>,
+    high: Option<HighInputs>,
     frames: Frames,
+}
+
+/// A Hi-LeWM model's inputs: macro candidates, and action chunks for the macro encoder.
+struct HighInputs {
+    shape: CandShape,
+    macros: Vec<f32>,
+    chunk_shape: ChunkShape,
+    chunks: Vec<f32>,
+    lens: Vec<u32>,
 }
 
 impl ParityInputs {
@@ -233,7 +242,7 @@ impl ParityInputs {
             let cs = ChunkShape { batch: req.samples, max_len: h.macro_encoder.max_seq_len, dim: cfg.block_dim() };
             let chunks = r(cs.batch * cs.max_len * cs.dim, 1.5);
             let lens: Vec<u32> = (0..cs.batch).map(|i| 1 + (i % cs.max_len) as u32).collect();
-            (hs, m, cs, chunks, lens)
+            HighInputs { shape: hs, macros: m, chunk_shape: cs, chunks, lens }
         });
         let s = cfg.encoder.image_size();
         let mut rng = ChaCha8Rng::seed_from_u64(8);
@@ -248,7 +257,7 @@ impl ParityInputs {
             ("low_costs", Box::new(move |b| b.low_costs(ctx, goal, acts, shape))),
             ("low_rollout", Box::new(move |b| b.low_rollout(ctx, acts, shape).map(|l| l.data))),
         ];
-        if let Some((hs, m, cs, chunks, lens)) = &self.high {
+        if let Some(HighInputs { shape: hs, macros: m, chunk_shape: cs, chunks, lens }) = &self.high {
             let (hs, cs) = (*hs, *cs);
             calls.push(("high_costs", Box::new(move |b| b.high_costs(ctx, goal, m, hs))));
             calls.push(("high_rollout", Box::new(move |b| b.high_rollout(ctx, m, hs).map(|l| l.data))));

@@ -83,7 +83,7 @@ pub fn progress_interval(value: Option<&str>) -> crate::Result<Duration> {
 /// "PREFIX: 40/100 steps (40 %), MSG, 1 min 20 s elapsed, eta 2 min 0 s": progress where no
 /// bar can draw (a redirect, a Slurm log).
 pub fn plain_line(prefix: &str, pos: u64, len: u64, msg: &str, elapsed: Duration) -> String {
-    let pct = if len == 0 { 0 } else { pos * 100 / len };
+    let pct = (pos * 100).checked_div(len).unwrap_or(0);
     let eta = if pos == 0 { "unknown".to_string() } else { human(elapsed.mul_f64((len.saturating_sub(pos)) as f64 / pos as f64)) };
     format!("{prefix}: {pos}/{len} steps ({pct} %), {msg}, {} elapsed, eta {eta}", human(elapsed))
 }

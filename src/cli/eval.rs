@@ -107,10 +107,7 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     }
     let req = a.request()?;
     if a.dry_run {
-        // One resolved cell per seed, each with its own seed and key.
-        for c in req.grid()?.cells {
-            println!("# cell {}\n{}", c.key, toml::to_string(&c.config)?);
-        }
+        print!("{}", req.dry_run()?);
         return Ok(());
     }
     let preset = req.cell.preset.as_str();

@@ -144,6 +144,17 @@ pub fn seed_line(record: &SweepRecord, preset: &str) -> String {
 }
 
 impl EvalRequest {
+    /// The dry run: each resolved cell (one per seed, each with its own seed and key) as
+    /// `# cell KEY` and its TOML.
+    pub fn dry_run(&self) -> Result<String> {
+        let mut t = String::new();
+        for c in self.grid()?.cells {
+            let toml = toml::to_string(&c.config).map_err(|e| Error::config(format!("cell {}: {e}", c.key)))?;
+            t += &format!("# cell {}\n{toml}\n", c.key);
+        }
+        Ok(t)
+    }
+
     /// The resolved cells, one per seed, each with its seed and key: a one-row grid.
     pub fn grid(&self) -> Result<Grid> {
         let cfg = self.cell.resolve()?;

@@ -2,7 +2,7 @@
 //! presets, TOML files and `--set` overrides build it. Running it is `eval::run`; its records
 //! are `eval::records`.
 use crate::backend::Precision;
-use crate::plan::config::{default_stage_duration, HighConfig, HighSolver, LowConfig};
+use crate::plan::config::{default_stage_duration, HighConfig, LowConfig, LowSolver, SolverConfig};
 use crate::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -183,10 +183,10 @@ impl CellConfig {
             (v, Some(h)) => {
                 h.validate("high-level planner")?;
                 match (&h.solver, v) {
-                    (HighSolver::Empirical(_), Variant::Hilewm) => {
+                    (SolverConfig::Empirical(_), Variant::Hilewm) => {
                         return Err(Error::config("variant hilewm searches macro latents with gaussian, icem or mppi; use hilewm-c for empirical"))
                     }
-                    (HighSolver::Gaussian(_) | HighSolver::Icem(_) | HighSolver::Mppi(_), Variant::HilewmC) => {
+                    (SolverConfig::Gaussian(_) | SolverConfig::Icem(_) | SolverConfig::Mppi(_), Variant::HilewmC) => {
                         return Err(Error::config("variant hilewm-c needs solver kind = \"empirical\""))
                     }
                     _ => {}
@@ -201,6 +201,7 @@ impl CellConfig {
 
     /// Applies a TOML table of overrides (any subset of the fields, nested tables merge).
     pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self> {
+        let overrides = &stored_low_solver(overrides, self.low.solver)?;
         let mut base = toml::Table::try_from(self).map_err(|e| Error::config(format!("cannot serialize the cell config: {e}")))?;
         if let (None, Some(toml::Value::Table(t))) = (base.get("high"), overrides.get("high")) {
             // Merged into nothing, a partial [high] would fail as "missing field `kind`".
@@ -224,17 +225,13 @@ impl CellConfig {
     /// would be accepted and silently ignored: refused, naming the solver that runs.
     fn refuse_inactive_solver(&self, overrides: &toml::Table) -> Result<()> {
         let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(()) };
-        let running = match self.low.solver {
-            crate::plan::config::LowSolver::Cem => "cem",
-            crate::plan::config::LowSolver::Icem => "icem",
-            crate::plan::config::LowSolver::Mppi => "mppi",
-        };
+        let running = self.low.solver.name();
         for other in ["cem", "icem", "mppi"].into_iter().filter(|s| *s != running) {
             if let Some(toml::Value::Table(t)) = low.get(other) {
                 let mut keys = Vec::new();
                 leaf_paths(&format!("low.{other}"), t, &mut keys);
                 return Err(Error::config(format!(
-                    "{} would have no effect: this cell's low-level solver is {running} (set low.{running}.* instead, or low.solver = \"{other}\" to run {other})",
+                    "{} would have no effect: this cell's low-level solver is {running} (set low.solver.* instead, or low.solver.kind = \"{other}\" to run {other})",
                     keys.join(", ")
                 )));
             }
@@ -295,3 +292,38 @@ fn merge(base: &mut toml::Table, over: &toml::Table) {
         }
     }
 }
+
+/// The low level's solver in the one spelling of both levels, `[low.solver] kind = "icem"` with
+/// its fields beside `kind` (`--set low.solver.kind=icem --set low.solver.samples=64`),
+/// rewritten into the layout a `LowConfig` is stored (and hashed) in: `low.solver = "icem"`
+/// and the fields under `[low.icem]`. Without `kind` the fields go to the solver the cell
+/// runs. The stored spelling itself passes unchanged.
+fn stored_low_solver(overrides: &toml::Table, running: LowSolver) -> Result<toml::Table> {
+    let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(overrides.clone()) };
+    let Some(toml::Value::Table(solver)) = low.get("solver") else { return Ok(overrides.clone()) };
+    let mut fields = solver.clone();
+    let name = match fields.remove("kind") {
+        None => running.name(),
+        Some(toml::Value::String(k)) => match k.as_str() {
+            "cem" | "gaussian" => "cem",
+            "icem" => "icem",
+            "mppi" => "mppi",
+            _ => return Err(Error::config(format!("low.solver kind = {k:?}: the low level runs cem (gaussian), icem or mppi"))),
+        },
+        Some(v) => return Err(Error::config(format!("low.solver kind = {v}: give the solver's name as a string (cem, icem or mppi)"))),
+    };
+    let mut low = low.clone();
+    low.insert("solver".into(), toml::Value::String(name.into()));
+    let mut table = match low.remove(name) {
+        Some(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    };
+    merge(&mut table, &fields);
+    if !table.is_empty() {
+        low.insert(name.into(), toml::Value::Table(table));
+    }
+    let mut out = overrides.clone();
+    out.insert("low".into(), toml::Value::Table(low));
+    Ok(out)
+}
+

@@ -215,6 +215,7 @@ impl CellConfig {
                 )));
             }
         }
+        drop_switched_high_solver(&mut base, overrides);
         merge(&mut base, overrides);
         let c: CellConfig = base.try_into().map_err(|e: toml::de::Error| Error::config(format!("overrides: {}", e.message())))?;
         c.refuse_inactive_solver(overrides)?;
@@ -278,6 +279,20 @@ fn leaf_paths(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
         match v {
             toml::Value::Table(sub) => leaf_paths(&format!("{prefix}.{k}"), sub, out),
             _ => out.push(format!("{prefix}.{k}")),
+        }
+    }
+}
+
+/// `--set high.solver.kind=K` naming another kind than the cell's replaces the solver table
+/// instead of merging into it: the old kind's fields (`return_best` of a gaussian preset under
+/// `kind = "discrete"`) do not exist in the new one, and its budget is not the new solver's.
+fn drop_switched_high_solver(base: &mut toml::Table, overrides: &toml::Table) {
+    let kind_of = |t: &toml::Table| t.get("high")?.get("solver")?.get("kind")?.as_str().map(str::to_owned);
+    if let (Some(new), Some(old)) = (kind_of(overrides), kind_of(base)) {
+        if new != old {
+            if let Some(toml::Value::Table(high)) = base.get_mut("high") {
+                high.remove("solver");
+            }
         }
     }
 }

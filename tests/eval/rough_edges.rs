@@ -3,6 +3,7 @@
 //! overwrite rule, and errors that say their cause once.
 use super::reliability::{hilewm, setup};
 use hilewm::eval::{presets, CellConfig, Variant};
+use hilewm::plan::SolverConfig;
 use std::process::{Command, Stdio};
 
 #[test]
@@ -15,6 +16,29 @@ fn settings_of_a_solver_the_cell_does_not_run_are_refused() {
     assert_eq!(c.low.mppi.unwrap().samples, 40);
     let cem = mppi.with_overrides(&CellConfig::parse_sets(&["low.solver=\"cem\"".into(), "low.cem.samples=40".into()]).unwrap()).unwrap();
     assert_eq!(cem.low.cem.samples, 40);
+}
+
+#[test]
+fn switching_the_high_solver_kind_replaces_the_presets_solver_settings() {
+    let gaussian = presets::find("pusht-d25").unwrap().cell(Variant::Hilewm).unwrap();
+    let sets = ["high.solver.kind=discrete", "high.solver.samples=20", "high.solver.iterations=2", "high.solver.topk=4"];
+    let c = gaussian.with_overrides(&CellConfig::parse_sets(&sets.map(String::from)).unwrap()).unwrap();
+    let Some(SolverConfig::Discrete(d)) = c.high.map(|h| h.solver) else { panic!("not discrete") };
+    assert_eq!((d.samples, d.iterations, d.topk), (20, 2, 4));
+    // The new kind's required settings are not taken from the old kind's table.
+    let e = gaussian.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=discrete".into()]).unwrap()).unwrap_err().to_string();
+    assert!(e.contains("missing field `samples`"), "{e}");
+    // The same kind merges as before.
+    let c = gaussian.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=gaussian".into(), "high.solver.samples=7".into()]).unwrap()).unwrap();
+    let Some(SolverConfig::Gaussian(g)) = c.high.map(|h| h.solver) else { panic!("not gaussian") };
+    assert_eq!((g.samples, g.iterations), (7, gaussian_iterations()));
+}
+
+fn gaussian_iterations() -> usize {
+    match presets::find("pusht-d25").unwrap().cell(Variant::Hilewm).unwrap().high.unwrap().solver {
+        SolverConfig::Gaussian(g) => g.iterations,
+        other => panic!("pusht-d25's hilewm solver is {other:?}"),
+    }
 }
 
 #[test]

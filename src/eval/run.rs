@@ -45,7 +45,15 @@ impl EvalData {
 
 /// Checks the cell against the model and the data before any work starts.
 pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<Vec<EvalEpisode>> {
-    let ds = &data.episodes;
+    check_planner(cfg, wm, data)?;
+    let eps = sample_eval_episodes(&data.episodes, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)?;
+    super::memory::check_cell(cfg, wm)?;
+    Ok(eps)
+}
+
+/// The checks of [`check_cell`] that need no episodes: the config, the model's precision and
+/// levels, the bank's span (for a front that runs the cell's policy on its own envs).
+pub fn check_planner(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<()> {
     cfg.validate()?;
     if cfg.precision != wm.precision() {
         return Err(Error::config(format!(
@@ -69,9 +77,7 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Res
             }
         }
     }
-    let eps = sample_eval_episodes(ds, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)?;
-    super::memory::check_cell(cfg, wm)?;
-    Ok(eps)
+    Ok(())
 }
 
 pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {
@@ -111,8 +117,22 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 /// hilewm-c, goal latents, oracle waypoints.
 pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
     let ds = &data.episodes;
-    let stats = action_stats(wm, ds)?;
+    let policy = cell_policy(cfg, wm, data)?;
     let renderer = Renderer::new(wm.config().encoder.image_size())?;
+    let goals: Vec<_> = eps.iter().map(|e| e.goal).collect();
+    let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
+    let mut episodes = Episodes::new(goal_z, ids)?;
+    if cfg.variant == Variant::Oracle {
+        let w = oracle_states(cfg, ds, eps).iter().map(|states| wm.encode(&PushtBatch::render(&renderer, states))).collect::<Result<_>>()?;
+        episodes.waypoints = Some(w);
+    }
+    Ok((policy, episodes))
+}
+
+/// The cell's policy, with the action statistics and (hilewm-c) macro bank `eval` gives it:
+/// also for a front that runs it on its own envs (the Python `Planner`).
+pub fn cell_policy(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData) -> Result<Box<dyn Policy>> {
+    let stats = action_stats(wm, &data.episodes)?;
     let bank = match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {
             HighSolver::Empirical(e) => {
@@ -124,14 +144,7 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
         },
         _ => None,
     };
-    let goals: Vec<_> = eps.iter().map(|e| e.goal).collect();
-    let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
-    let mut episodes = Episodes::new(goal_z, ids)?;
-    if cfg.variant == Variant::Oracle {
-        let w = oracle_states(cfg, ds, eps).iter().map(|states| wm.encode(&PushtBatch::render(&renderer, states))).collect::<Result<_>>()?;
-        episodes.waypoints = Some(w);
-    }
-    Ok((policy(cfg, wm, stats, bank)?, episodes))
+    policy(cfg, wm, stats, bank)
 }
 
 /// The oracle's stage targets as dataset states, one list per stage: stage k's target is the

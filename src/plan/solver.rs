@@ -53,8 +53,9 @@ impl Bounds {
 /// macro latents (`dim` = d_l) or codebook rows (the discrete solver); the solver does not know
 /// which. Randomness comes from the caller's streams, one per env, so a plan is the same in any
 /// batch and on any backend. State kept between solves is the warm start only (`shift`,
-/// `forget`); `configure` starts over.
-pub trait Solver {
+/// `forget`); `configure` starts over. `Send`, so a policy holding solvers can run off its
+/// caller's thread (the Python bindings release the GIL around it).
+pub trait Solver: Send {
     /// "cem", "empirical", "icem", "mppi" or "discrete".
     fn name(&self) -> &'static str;
     /// Starts a new batch of episodes: the problem shape and, where the solver clips, the

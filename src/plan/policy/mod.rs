@@ -66,8 +66,8 @@ pub struct PlanCounts {
 /// asks `needs_observation(step)`, encodes frames only then, and calls `act` for every env step;
 /// the policy reaches the model only through the `WorldModel` it is handed, so the same policy
 /// runs on the CPU, the GPU or PushT's own simulator. Latents are `[E, D]`, actions `[E, A]` in
-/// env units.
-pub trait Policy {
+/// env units. `Send`, so a front can run it off its caller's thread (the Python `Planner`).
+pub trait Policy: Send {
     /// Starts a new batch of episodes; drops every buffer and warm start.
     fn reset(&mut self, wm: &mut dyn WorldModel, episodes: &Episodes) -> Result<()>;
     /// Whether `act(step)` will plan and therefore needs the current observation's latents.

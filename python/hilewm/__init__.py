@@ -10,7 +10,7 @@ from . import _checks
 from ._hilewm import Model as _Model
 from ._hilewm import has_gpu, read_tensors, shipped_dir
 
-__all__ = ["load", "WorldModel", "read_tensors", "shipped", "has_gpu", "PushT", "evaluate"]
+__all__ = ["load", "WorldModel", "read_tensors", "shipped", "has_gpu", "PushT", "evaluate", "Planner"]
 
 
 def shipped(name="hilewm.safetensors"):
@@ -109,4 +109,4 @@ def load(path=None, backend="cpu", precision="f32", threads=None):
     return WorldModel(_Model(os.fspath(path), backend, precision, threads or 0))
 
 
-from ._library import PushT, evaluate  # noqa: E402  (they build on WorldModel above)
+from ._library import Planner, PushT, evaluate  # noqa: E402  (they build on WorldModel above)

@@ -7,6 +7,7 @@ mod errors;
 mod interrupt;
 mod library;
 mod model;
+mod planner;
 mod solve;
 mod tensors;
 
@@ -36,6 +37,7 @@ fn _hilewm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<solve::Solver>()?;
     m.add_function(wrap_pyfunction!(tensors::read_tensors, m)?)?;
     m.add_class::<library::PushT>()?;
+    m.add_class::<planner::Planner>()?;
     m.add_function(wrap_pyfunction!(library::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(shipped_dir, m)?)?;
     m.add_function(wrap_pyfunction!(has_gpu, m)?)?;

@@ -1,13 +1,14 @@
-//! Item 4's wrappers over what the library exposes today: the PushT env and one evaluation
-//! cell. Kept in this one file, thin (argument conversion only), so they can be re-pointed at
-//! the library's driver entries (eval requests with a progress callback) when those land.
+//! Item 4's wrappers: the PushT env, one evaluation cell, and the cell and data resolution
+//! the `Planner` shares with it (the library's `CellSpec` and `DataSource`, as `eval` uses
+//! them). Thin: argument conversion only.
 use crate::arrays::{dims, out, slice};
 use crate::errors::{compute, lib};
 use crate::interrupt::Interruptible;
 use crate::model::Model;
-use hilewm::data::read_dataset;
+use hilewm::backend::Precision;
 use hilewm::env::pusht::{is_success, step_many, PushT as Env, Renderer, State};
-use hilewm::eval::presets;
+use hilewm::eval::jobs::evaluate::CellSpec;
+use hilewm::eval::jobs::inputs::DataSource;
 use hilewm::eval::run::{check_cell, run_cell, EvalData, Planner, RunSpec};
 use hilewm::eval::{CellConfig, Variant};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
@@ -15,6 +16,23 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use std::path::PathBuf;
 use std::sync::Mutex;
+
+/// The cell `hilewm eval --variant V --preset P --set ...` runs (the library's own
+/// resolution), at the model's `precision`; `episodes` / `seed` when given.
+pub fn cell(variant: &str, preset: &str, sets: Vec<String>, episodes: Option<usize>, seed: Option<u64>, precision: Precision) -> PyResult<CellConfig> {
+    let variant = lib("variant", Variant::parse(variant))?;
+    let spec = CellSpec { variant, preset: preset.into(), config_file: None, sets, episodes, staged: false, simulator: false, latent_cost: false, precision };
+    let mut cfg = lib("cell", spec.resolve())?;
+    if let Some(s) = seed {
+        cfg.seed = s;
+    }
+    Ok(cfg)
+}
+
+/// The episodes' trajectories and (when another file) the macro bank's, read.
+pub fn eval_data(dataset: PathBuf, bank: Option<PathBuf>) -> PyResult<EvalData> {
+    lib("dataset", DataSource { dataset: Some(dataset), split: None, bank }.load())
+}
 
 /// `hilewm.evaluate`'s native half: one cell (variant + preset + `--set`-style overrides) on
 /// `model`, as `hilewm eval` runs it; returns the cell result as JSON (the results files'
@@ -33,22 +51,10 @@ pub fn evaluate(
     dataset: PathBuf,
     bank: Option<PathBuf>,
 ) -> PyResult<String> {
-    let variant = lib("variant", Variant::parse(variant))?;
-    let mut cfg = lib("preset", presets::find(preset).and_then(|p| p.cell(variant)))?;
-    cfg = lib("overrides", CellConfig::parse_sets(&sets).and_then(|t| cfg.with_overrides(&t)))?;
-    if let Some(n) = episodes {
-        cfg.episodes = n;
-    }
-    if let Some(s) = seed {
-        cfg.seed = s;
-    }
-    lib("evaluate", cfg.validate())?;
+    let cfg = cell(variant, preset, sets, episodes, seed, model.lock().precision())?;
     let model: &Model = &model;
     compute(py, "evaluate", || {
-        let mut data = EvalData::new(lib("dataset", read_dataset(&dataset))?);
-        if let Some(b) = bank.filter(|b| *b != dataset) {
-            data = data.with_bank(lib("bank", read_dataset(&b))?);
-        }
+        let data = eval_data(dataset, bank)?;
         let mut guard = model.lock();
         lib("evaluate", check_cell(&cfg, guard.as_ref(), &data))?;
         let mut wm = Interruptible::new(guard.as_mut());

@@ -133,18 +133,24 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
 /// also for a front that runs it on its own envs (the Python `Planner`).
 pub fn cell_policy(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData) -> Result<Box<dyn Policy>> {
     let stats = action_stats(wm, &data.episodes)?;
-    let bank = match (&cfg.high, cfg.variant) {
+    let bank = cell_bank(cfg, wm, data, &stats)?;
+    policy(cfg, wm, stats, bank)
+}
+
+/// The empirical macro bank of a hilewm-c cell (None for the other variants), drawn from the
+/// bank's trajectories with the cell's seed: also for a front's own empirical-macro solver.
+pub fn cell_bank(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, stats: &ActionStats) -> Result<Option<Arc<MacroBank>>> {
+    Ok(match (&cfg.high, cfg.variant) {
         (Some(h), Variant::HilewmC) => match &h.solver {
             HighSolver::Empirical(e) => {
                 let spec = BankSpec { entries: e.bank_size, stages: h.horizon, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
                 let mut rng = stream(cfg.seed, Purpose::Bank, 0);
-                Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, &stats, &mut rng)?))
+                Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, stats, &mut rng)?))
             }
             _ => None,
         },
         _ => None,
-    };
-    policy(cfg, wm, stats, bank)
+    })
 }
 
 /// The oracle's stage targets as dataset states, one list per stage: stage k's target is the

@@ -1,4 +1,6 @@
-"""Drop-in stable-worldmodel solvers: `CEMSolver`, `ICEMSolver`, `MPPISolver`.
+"""Drop-in stable-worldmodel solvers: `CEMSolver`, `ICEMSolver`, `MPPISolver`, and
+`EmpiricalMacroSolver` (Hi-LeWM-C: the high level planned from the empirical macro bank, the
+low level by CEM toward its first subgoal).
 
 They satisfy stable-worldmodel's `Solver` protocol (0.1.1: `configure(*, action_space, n_envs,
 config)`, `action_dim`, `n_envs`, `horizon`, `solve(info_dict, init_action=None)`) and take its
@@ -22,7 +24,7 @@ import numpy as np
 
 from . import WorldModel, _checks, load
 
-__all__ = ["CEMSolver", "ICEMSolver", "MPPISolver"]
+__all__ = ["CEMSolver", "ICEMSolver", "MPPISolver", "EmpiricalMacroSolver"]
 
 
 def _world_model(model, cost, weights, backend, threads):
@@ -84,6 +86,9 @@ class _Solver:
     def _bounds(self, action_space, block):
         return None
 
+    def _add_high(self, native):
+        pass
+
     def configure(self, *, action_space, n_envs, config):
         """As stable-worldmodel's: the per-step action width times `config.action_block` must be
         the model's action-block width."""
@@ -98,7 +103,12 @@ class _Solver:
         if self._action_dim != self.model.block_dim:
             raise ValueError(f"action_space x config.action_block: {int(np.prod(shape[1:]))} x {block} = "
                              f"{self._action_dim} action values per step, the model expects {self.model.block_dim}")
-        self._native = Solver(self._kind, json.dumps(self._config()), self.seed)
+        if self._native is None:
+            # Once per solver: a later configure restarts the streams and warm starts only, so
+            # the empirical solver's bank is built once.
+            native = Solver(self._kind, json.dumps(self._config()), self.seed)
+            self._add_high(native)
+            self._native = native
         self._native.configure(self._n_envs, self.horizon, self._action_dim, self._bounds(action_space, block))
         self._configured = True
 
@@ -136,8 +146,11 @@ class _Solver:
         envs = len(pixels)
         init, executed = self._init(init_action, envs)
         ctx, g = self.model.encode(pixels), self.model.encode(goal)
-        plan, best = self._native.solve(self.model._m, ctx, g, init, executed)
-        return {"actions": _tensor(plan), "costs": best.tolist(), "mean": [_tensor(plan)], "var": []}
+        plan, best, subgoal = self._native.solve(self.model._m, ctx, g, init, executed)
+        out = {"actions": _tensor(plan), "costs": best.tolist(), "mean": [_tensor(plan)], "var": []}
+        if subgoal is not None:
+            out["subgoal"] = subgoal
+        return out
 
     def _init(self, init_action, envs):
         """The warm start: stable-worldmodel passes the unexecuted rest of the last plan."""
@@ -207,3 +220,31 @@ class MPPISolver(_Solver):
     def _config(self):
         return {"samples": self.num_samples, "iterations": self.n_steps, "topk": self.topk, "var_scale": self.var_scale,
                 "lambda": self.temperature, "normalize": False, "noise_decay": 1.0, "clip": False}
+
+
+class EmpiricalMacroSolver(CEMSolver):
+    """Hi-LeWM-C as one stable-worldmodel solver, for a Hi-LeWM file: each `solve` plans the
+    high level as the CLI's hilewm-c does (empirical-macro CEM over macro latents drawn from a
+    bank of the training actions, scored by p_hi toward the goal), rolls its first macro out
+    into a subgoal latent, and plans the low level (this class's CEM settings, as
+    `CEMSolver`'s) toward that subgoal. The high level's settings are the `[high]` config of
+    `preset`'s hilewm-c cell with `overrides` (e.g. {"high.solver.samples": 300}); its bank
+    is built at the first `configure` from `bank` (default: the shipped training split)
+    with `seed`.
+    `solve` returns the subgoal latents [E, D] too (`"subgoal"`)."""
+
+    def __init__(self, model=None, batch_size=1, num_samples=300, var_scale=1.0, n_steps=30, topk=30, device="cpu",
+                 seed=1234, callbacks=None, *, preset="pusht-d25", overrides=None, bank=None, **kw):
+        super().__init__(model, batch_size, num_samples, var_scale, n_steps, topk, device, seed, callbacks, **kw)
+        if self.model.macro_dim is None:
+            raise ValueError(f"model: the empirical-macro solver needs a Hi-LeWM file (p_hi and the macro encoder), "
+                             f"got a LeWM ({self.model.path})")
+        from ._library import _data, _sets
+
+        # The bank's source and the action statistics' fallback (a model file without them),
+        # as `evaluate` takes them.
+        self._high = (preset, _sets(overrides), *_data(None, bank))
+        self.preset = preset
+
+    def _add_high(self, native):
+        native.set_macro_high(self.model._m, *self._high)

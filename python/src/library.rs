@@ -9,7 +9,8 @@ use hilewm::backend::Precision;
 use hilewm::env::pusht::{is_success, step_many, PushT as Env, Renderer, State};
 use hilewm::eval::jobs::evaluate::CellSpec;
 use hilewm::eval::jobs::inputs::DataSource;
-use hilewm::eval::run::{check_cell, run_cell, EvalData, Planner, RunSpec};
+use hilewm::backend::WorldModel;
+use hilewm::eval::run::{check_planner, run_cell, EvalData, Planner, RunSpec};
 use hilewm::eval::{CellConfig, Variant};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::exceptions::PyValueError;
@@ -34,6 +35,27 @@ pub fn eval_data(dataset: PathBuf, bank: Option<PathBuf>) -> PyResult<EvalData> 
     lib("dataset", DataSource { dataset: Some(dataset), split: None, bank }.load())
 }
 
+/// `build(model, data)` for `cfg` without the GIL: its trajectories read (`dataset`, `bank`)
+/// and checked with the model as `eval` checks a cell before its episodes; Ctrl-C stops it at
+/// the next model call. `what` names the call in errors.
+pub fn on_cell<T: Send>(
+    py: Python<'_>,
+    what: &str,
+    model: &Model,
+    cfg: &CellConfig,
+    (dataset, bank): (PathBuf, Option<PathBuf>),
+    build: impl FnOnce(&mut dyn WorldModel, &EvalData) -> hilewm::Result<T> + Send,
+) -> PyResult<T> {
+    compute(py, what, || {
+        let data = eval_data(dataset, bank)?;
+        let mut guard = model.lock();
+        lib(what, check_planner(cfg, guard.as_ref(), &data))?;
+        let mut wm = Interruptible::new(guard.as_mut());
+        let r = lib(what, build(&mut wm, &data));
+        wm.result(r)
+    })
+}
+
 /// `hilewm.evaluate`'s native half: one cell (variant + preset + `--set`-style overrides) on
 /// `model`, as `hilewm eval` runs it; returns the cell result as JSON (the results files'
 /// record: config, per-episode records, summary). Ctrl-C stops it at the next model call.
@@ -52,15 +74,9 @@ pub fn evaluate(
     bank: Option<PathBuf>,
 ) -> PyResult<String> {
     let cfg = cell(variant, preset, sets, episodes, seed, model.lock().precision())?;
-    let model: &Model = &model;
-    compute(py, "evaluate", || {
-        let data = eval_data(dataset, bank)?;
-        let mut guard = model.lock();
-        lib("evaluate", check_cell(&cfg, guard.as_ref(), &data))?;
-        let mut wm = Interruptible::new(guard.as_mut());
-        let r = lib("evaluate", run_cell(&cfg, Planner::Model(&mut wm), &data, &RunSpec::default(), &mut |_, _, _| {}));
-        wm.result(r.and_then(|(r, _)| serde_json::to_string(&r).map_err(|e| PyValueError::new_err(format!("evaluate: result as JSON: {e}")))))
-    })
+    let run = |wm: &mut dyn WorldModel, data: &EvalData| run_cell(&cfg, Planner::Model(wm), data, &RunSpec::default(), &mut |_, _, _| {});
+    let (result, _) = on_cell(py, "evaluate", &model, &cfg, (dataset, bank), run)?;
+    serde_json::to_string(&result).map_err(|e| PyValueError::new_err(format!("evaluate: result as JSON: {e}")))
 }
 
 /// `hilewm.PushT`: a batch of rapier2d PushT envs (states `[n, 7]` float64: agent x, y, block

@@ -6,10 +6,10 @@
 use crate::arrays::out;
 use crate::errors::{compute, lib};
 use crate::interrupt::Interruptible;
-use crate::library::{cell, eval_data};
+use crate::library::{cell, on_cell};
 use crate::model::Model;
 use hilewm::backend::Latents;
-use hilewm::eval::run::{cell_policy, check_planner};
+use hilewm::eval::run::cell_policy;
 use hilewm::eval::{CellConfig, Variant};
 use hilewm::plan::policy::{Episodes, Policy};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
@@ -55,16 +55,7 @@ impl Planner {
     fn new(py: Python<'_>, model: Bound<'_, Model>, variant: &str, preset: &str, sets: Vec<String>, seed: Option<u64>, dataset: PathBuf, bank: Option<PathBuf>) -> PyResult<Self> {
         let precision = model.borrow().lock().precision();
         let cfg = cell(variant, preset, sets, None, seed, precision)?;
-        let m = model.borrow();
-        let m: &Model = &m;
-        let policy = compute(py, "Planner", || {
-            let data = eval_data(dataset, bank)?;
-            let mut guard = m.lock();
-            lib("Planner", check_planner(&cfg, guard.as_ref(), &data))?;
-            let mut wm = Interruptible::new(guard.as_mut());
-            let r = lib("Planner", cell_policy(&cfg, &mut wm, &data));
-            wm.result(r)
-        })?;
+        let policy = on_cell(py, "Planner", &model.borrow(), &cfg, (dataset, bank), |wm, data| cell_policy(&cfg, wm, data))?;
         Ok(Planner { model: model.unbind(), cfg, run: Mutex::new(Run { policy, batch: None }) })
     }
 

@@ -1,16 +1,21 @@
 //! `hilewm._hilewm.Solver`: one of the library's batched low-level solvers (Gaussian CEM, iCEM,
-//! MPPI) over a `Model`'s `low_costs`, for the stable-worldmodel adapters of `hilewm.swm`.
-//! The GIL is released for the whole solve and taken back once per iteration, between cost
-//! calls, to check for Ctrl-C.
+//! MPPI) over a `Model`'s `low_costs`, for the stable-worldmodel adapters of `hilewm.swm`;
+//! with `set_macro_high`, Hi-LeWM-C's empirical-macro high level in front of it (the low level
+//! then plans toward the high level's first subgoal). The GIL is released for the whole solve
+//! and taken back once per model call, to check for Ctrl-C.
 use crate::arrays::{dims, out, slice};
 use crate::errors::{compute, lib};
 use crate::interrupt::Interruptible;
+use crate::library::{cell, on_cell};
 use crate::model::{latents, Model};
+use hilewm::backend::{Latents, WorldModel};
+use hilewm::eval::run::{action_stats, cell_bank};
+use hilewm::plan::policy::HighLevel;
+use std::path::PathBuf;
 use hilewm::plan::cem::{gaussian, PlanShape, Solution};
 use hilewm::plan::icem::Icem;
 use hilewm::plan::mppi::Mppi;
 use hilewm::plan::rng::{streams, Purpose};
-use hilewm::backend::WorldModel as _;
 use hilewm::plan::{Bounds, CemConfig, IcemConfig, MppiConfig};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::exceptions::PyValueError;
@@ -25,16 +30,42 @@ enum Kind {
     Other(Box<dyn hilewm::plan::Solver + Send>),
 }
 
+/// The empirical-macro high level and the envs its streams were started for.
+struct High {
+    level: HighLevel,
+    envs: usize,
+}
+
+impl High {
+    /// The p_hi rollout of the first macro of a plan from `ctx` toward `goal`: the subgoal.
+    fn subgoal(&mut self, wm: &mut dyn WorldModel, ctx: &Latents, goal: &Latents) -> hilewm::Result<Latents> {
+        if self.envs != ctx.rows {
+            // Another batch size than the last solve: fresh streams for its envs.
+            self.level.reset(&env_ids(ctx.rows))?;
+            self.envs = ctx.rows;
+        }
+        let plan = self.level.plan(wm, ctx, goal)?;
+        let mut w = self.level.waypoints(wm, ctx, &plan, 1)?;
+        w.pop().ok_or_else(|| hilewm::Error::input("the high level rolled out no subgoal"))
+    }
+}
+
+fn env_ids(envs: usize) -> Vec<u64> {
+    (0..envs as u64).collect()
+}
+
 struct State {
     kind: Kind,
+    high: Option<High>,
     shape: Option<PlanShape>,
     /// One stream per env, advancing over the solves of an episode batch.
     rngs: Vec<ChaCha8Rng>,
     seed: u64,
 }
 
-/// A solve's plan `[E, horizon, dim]` and lowest cost per env `[E]`.
-type PlanAndCosts<'py> = (Bound<'py, PyArrayDyn<f32>>, Bound<'py, PyArrayDyn<f32>>);
+/// A solve's plan `[E, horizon, dim]`, lowest cost per env `[E]` and (with a high level) the
+/// subgoal latents `[E, D]` the low level planned toward.
+type PlanAndCosts<'py> = (Bound<'py, PyArrayDyn<f32>>, Bound<'py, PyArrayDyn<f32>>, Option<Bound<'py, PyArrayDyn<f32>>>);
 
 #[pyclass(module = "hilewm._hilewm", name = "Solver")]
 pub struct Solver {
@@ -76,7 +107,25 @@ impl Solver {
             Kind::Cem(_) => "cem".to_string(),
             Kind::Other(s) => s.name().to_string(),
         };
-        Ok(Solver { state: Mutex::new(State { kind, shape: None, rngs: vec![], seed }), name })
+        Ok(Solver { state: Mutex::new(State { kind, high: None, shape: None, rngs: vec![], seed }), name })
+    }
+
+    /// Puts Hi-LeWM-C's high level in front: the `[high]` config of `preset`'s hilewm-c cell
+    /// with `sets`, its empirical macro bank built from `bank` (else `dataset`) as `eval`
+    /// builds it, seeded by this solver's seed. Needs a Hi-LeWM `model`.
+    #[pyo3(signature = (model, preset, sets, dataset, bank=None))]
+    fn set_macro_high(&self, py: Python<'_>, model: PyRef<'_, Model>, preset: &str, sets: Vec<String>, dataset: PathBuf, bank: Option<PathBuf>) -> PyResult<()> {
+        let seed = self.state.lock().unwrap_or_else(|p| p.into_inner()).seed;
+        let cfg = cell("hilewm-c", preset, sets, None, Some(seed), model.lock().precision())?;
+        let high_cfg = cfg.high.clone().ok_or_else(|| PyValueError::new_err("preset: the hilewm-c cell has no [high] config"))?;
+        let level = on_cell(py, "set_macro_high", &model, &cfg, (dataset, bank), |wm, data| {
+            let stats = action_stats(wm, &data.episodes)?;
+            let bank = cell_bank(&cfg, wm, data, &stats)?;
+            HighLevel::new(wm, high_cfg, bank, seed)
+        })?;
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        st.high = Some(High { level, envs: 0 });
+        Ok(())
     }
 
     /// Starts a batch of `envs` episodes planning `horizon` steps of `dim` (normalized action
@@ -93,7 +142,11 @@ impl Solver {
         if let Kind::Other(s) = &mut st.kind {
             lib("configure", s.configure(shape, bounds))?;
         }
-        st.rngs = streams(st.seed, Purpose::Low, &(0..envs as u64).collect::<Vec<_>>());
+        st.rngs = streams(st.seed, Purpose::Low, &env_ids(envs));
+        if let Some(h) = &mut st.high {
+            lib("configure", h.level.reset(&env_ids(envs)))?;
+            h.envs = envs;
+        }
         st.shape = Some(shape);
         Ok(())
     }
@@ -129,31 +182,50 @@ impl Solver {
                 return Err(PyValueError::new_err(format!("init: expected shape {:?}, got {s:?}", [envs, shape.horizon, shape.dim])));
             }
         }
-        let sol: PyResult<Solution> = compute(py, "solve", || {
+        let sol: PyResult<(Solution, Option<Latents>)> = compute(py, "solve", || {
             let mut guard = model.lock();
             let mut wm = Interruptible::new(guard.as_mut());
-            let mut cost = |c: &[f32], s| wm.low_costs(&ctx, &goal, c, s);
-            let rngs = &mut st.rngs[..envs];
-            let r = match &mut st.kind {
-                Kind::Cem(cfg) => gaussian(cfg, shape, init.map(|(i, _)| i), rngs, &mut cost),
-                Kind::Other(s) => {
-                    // A batch of another size than the last solve cannot reuse its warm start.
-                    if shape != full {
-                        s.configure(shape, None).and_then(|_| s.solve(rngs, &mut cost))
-                    } else {
-                        match executed {
-                            Some(n) => s.shift(n),
-                            None => s.forget(),
-                        }
-                        s.solve(rngs, &mut cost)
-                    }
-                }
-            };
+            let r = solve_toward(st, &mut wm, &ctx, &goal, shape, full, init.map(|(i, _)| i), executed);
             wm.result(lib("solve", r))
         });
-        let sol = sol?;
+        let (sol, subgoal) = sol?;
         let plan = out(py, vec![envs, shape.horizon, shape.dim], sol.plan)?;
-        Ok((plan, out(py, vec![envs], sol.best_cost)?))
+        let subgoal = subgoal.map(|z| out(py, vec![z.rows, z.dim], z.data)).transpose()?;
+        Ok((plan, out(py, vec![envs], sol.best_cost)?, subgoal))
     }
 }
 
+/// One solve of `st` on `wm`: the high level's subgoal first when there is one, then the low
+/// level toward it (else toward `goal`).
+#[allow(clippy::too_many_arguments)]
+fn solve_toward(
+    st: &mut State,
+    wm: &mut dyn WorldModel,
+    ctx: &Latents,
+    goal: &Latents,
+    shape: PlanShape,
+    full: PlanShape,
+    init: Option<&[f32]>,
+    executed: Option<usize>,
+) -> hilewm::Result<(Solution, Option<Latents>)> {
+    let subgoal = st.high.as_mut().map(|h| h.subgoal(wm, ctx, goal)).transpose()?;
+    let target = subgoal.as_ref().unwrap_or(goal);
+    let mut cost = |c: &[f32], s| wm.low_costs(ctx, target, c, s);
+    let rngs = &mut st.rngs[..shape.envs];
+    let sol = match &mut st.kind {
+        Kind::Cem(cfg) => gaussian(cfg, shape, init, rngs, &mut cost),
+        Kind::Other(s) => {
+            // A batch of another size than the last solve cannot reuse its warm start.
+            if shape != full {
+                s.configure(shape, None).and_then(|_| s.solve(rngs, &mut cost))
+            } else {
+                match executed {
+                    Some(n) => s.shift(n),
+                    None => s.forget(),
+                }
+                s.solve(rngs, &mut cost)
+            }
+        }
+    }?;
+    Ok((sol, subgoal))
+}

@@ -86,8 +86,9 @@ def test_cem_plans_what_the_library_cem_plans_on_the_same_latents(tiny):
     got = np.asarray(s.solve(info())["actions"])
     native = Native("cem", '{"samples": 16, "iterations": 3, "topk": 4, "var_scale": 1.0}', 5)
     native.configure(ENVS, HORIZON, 2 * BLOCK)
-    plan, best = native.solve(tiny._m, tiny.encode(info()["pixels"]), tiny.encode(info()["goal"]))
+    plan, best, subgoal = native.solve(tiny._m, tiny.encode(info()["pixels"]), tiny.encode(info()["goal"]))
     np.testing.assert_array_equal(got, plan)
+    assert subgoal is None  # no high level
 
 
 def test_cem_starts_from_init_action_and_its_best_cost_is_a_real_cost(tiny):
@@ -178,3 +179,54 @@ def test_ctrl_c_stops_a_long_solve_between_iterations(tiny):
     t.join()
     # the solver is usable afterwards
     assert np.asarray(configured(swm.CEMSolver, tiny).solve(info())["actions"]).shape == (ENVS, HORIZON, 10)
+
+
+# A small Hi-LeWM-C high level on the tiny fixture: its bank of 256 entries builds in ms.
+MACRO_HIGH = {"high.solver.samples": 8, "high.solver.iterations": 2, "high.solver.topk": 3, "high.solver.bank_size": 256}
+
+
+def macro_solver(model, horizon=2, **kw):
+    s = swm.EmpiricalMacroSolver(model=model, num_samples=8, n_steps=2, topk=3, seed=7, overrides=MACRO_HIGH, **kw)
+    s.configure(action_space=space(), n_envs=ENVS, config=plan_config(horizon=horizon))
+    return s
+
+
+def test_the_empirical_macro_solver_satisfies_the_protocol_and_plans_every_env(tiny):
+    assert isinstance(swm.EmpiricalMacroSolver(model=tiny, overrides=MACRO_HIGH), Solver), "before configure too"
+    s = macro_solver(tiny)
+    assert isinstance(s, Solver) and (s.n_envs, s.horizon, s.action_dim) == (ENVS, 2, 2 * BLOCK)
+    out = s.solve(info())
+    actions = np.asarray(out["actions"])
+    assert actions.shape == (ENVS, 2, 2 * BLOCK) and np.isfinite(actions).all()
+    assert out["subgoal"].shape == (ENVS, tiny.latent_dim) and len(out["costs"]) == ENVS
+    np.testing.assert_array_equal(np.asarray(macro_solver(tiny).solve(info())["actions"]), actions)
+    # a second solve warm-starts and plans again; a subset of envs plans on fresh streams
+    assert np.asarray(s.solve(info(), init_action=actions[:, 1:])["actions"]).shape == actions.shape
+    assert np.asarray(s.solve({k: v[:2] for k, v in info().items()})["actions"]).shape == (2, 2, 2 * BLOCK)
+    # configure again (a new episode batch): the streams restart, the bank is kept
+    s.configure(action_space=space(), n_envs=ENVS, config=plan_config(horizon=2))
+    np.testing.assert_array_equal(np.asarray(s.solve(info())["actions"]), actions)
+
+
+def test_the_empirical_macro_solver_plans_what_a_hilewm_c_planner_plans_first(tiny):
+    """Its first solve is the CLI's hilewm-c first step: the same bank, high-level solve and
+    subgoal, then the same low-level CEM (h_l = 2 blocks) toward it."""
+    i = info()
+    plan = np.asarray(macro_solver(tiny).solve(i)["actions"])
+    low = {"low.cem.samples": 8, "low.cem.iterations": 2, "low.cem.topk": 3}
+    planner = hilewm.Planner("hilewm-c", "pusht-d25", {**low, **MACRO_HIGH}, weights=tiny, seed=7)
+    assert planner.config["low"]["horizon"] == 2
+    planner.reset(i["goal"])
+    stats = tiny.config["action_stats"]
+    first = plan[:, 0, :2] * np.float32(stats["std"]) + np.float32(stats["mean"])
+    np.testing.assert_array_equal(planner.act(i["pixels"]), first)
+
+
+def test_the_empirical_macro_solver_names_a_lewm_file_and_bad_high_settings(tiny):
+    with raises(ValueError, "model", "Hi-LeWM file", "LeWM"):
+        swm.EmpiricalMacroSolver(model=hilewm.load(fixture("tiny-lewm", "model"), threads=1))
+    bad = {"overrides": {**MACRO_HIGH, "high.solver.nope": 1}, "preset": "pusht-d0"}
+    for (key, value), words in zip(bad.items(), [("overrides", "unknown field `nope`"), ("preset", "pusht-d0")]):
+        with raises(ValueError, *words):
+            swm.EmpiricalMacroSolver(model=tiny, **{"overrides": MACRO_HIGH, key: value}).configure(
+                action_space=space(), n_envs=ENVS, config=plan_config())

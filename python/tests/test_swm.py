@@ -1,8 +1,12 @@
 """hilewm.swm's solvers against stable-worldmodel 0.1.1's Solver protocol (copied below, so
 these tests need neither stable-worldmodel nor torch; scripts/swm_client.py drives them with
 the real package) and the library's CEM."""
+import contextlib
+import dis
+import linecache
 import os
 import signal
+import sys
 import threading
 from types import SimpleNamespace
 from typing import Any, Protocol, runtime_checkable
@@ -160,25 +164,77 @@ def test_bad_solver_arguments_and_info_dicts_are_named(tiny):
         s.solve(info(), init_action=np.full((ENVS, 2, 10), np.nan, np.float32))
 
 
-def test_ctrl_c_stops_a_long_solve_between_iterations(tiny):
-    """A solve of a billion iterations ends with KeyboardInterrupt once SIGINT arrives: the
-    solver looks at Python's signals before every cost call."""
+def _inside(frame, code, marker):
+    """Whether `frame` runs `code` at a call instruction on the line holding `marker`: its thread
+    is then inside the function called there (between instructions, or in Python code below,
+    a thread shows another offset or another frame)."""
+    if frame is None or frame.f_code is not code or marker not in linecache.getline(code.co_filename, frame.f_lineno):
+        return False
+    at = [i for i in dis.get_instructions(code) if i.offset == frame.f_lasti]
+    # CPython 3.11's specialized PRECALL makes some calls itself; 3.12 has CALL alone.
+    return bool(at) and at[0].opname.startswith(("CALL", "PRECALL"))
+
+
+@contextlib.contextmanager
+def interrupted_inside(code, marker, work=lambda: None):
+    """Expects KeyboardInterrupt from the body: another thread waits until the main thread is
+    inside the native call on `code`'s `marker` line, runs `work()` and then sends SIGINT. An
+    alarm fails the test if that thread never gets there (a safety net against a hang, not a
+    time limit)."""
+    main, done = threading.get_ident(), threading.Event()
+
+    def other():
+        while not done.is_set():
+            if _inside(sys._current_frames().get(main), code, marker):
+                work()
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+
+    def held(*_):
+        raise TimeoutError("no other thread ran while the main thread was inside the native call: was the GIL held?")
+
+    previous = signal.signal(signal.SIGALRM, held)
+    signal.alarm(300)
+    t = threading.Thread(target=other)
+    t.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+        done.set()
+        t.join()
+
+
+def long_solver(tiny):
+    """A solve of a billion iterations: it ends only by Ctrl-C."""
     s = swm.CEMSolver(model=tiny, num_samples=4, n_steps=10**9, topk=2)
     s.configure(action_space=space(), n_envs=ENVS, config=plan_config())
-    started = threading.Event()
+    return s
 
-    def interrupt():
-        started.wait()
-        os.kill(os.getpid(), signal.SIGINT)
 
-    t = threading.Thread(target=interrupt)
-    t.start()
-    with pytest.raises(KeyboardInterrupt):
-        started.set()
+NATIVE_SOLVE = (swm._Solver.solve.__code__, "self._native.solve(")
+
+
+def test_ctrl_c_stops_a_long_solve_between_iterations(tiny):
+    """A never-ending solve ends with KeyboardInterrupt once SIGINT arrives: the solver looks at
+    Python's signals before every cost call."""
+    s = long_solver(tiny)
+    with interrupted_inside(*NATIVE_SOLVE):
         s.solve(info())
-    t.join()
     # the solver is usable afterwards
     assert np.asarray(configured(swm.CEMSolver, tiny).solve(info())["actions"]).shape == (ENVS, HORIZON, 10)
+
+
+def test_other_python_threads_run_while_a_solve_computes(tiny):
+    """The GIL is released during a solve: once the main thread is inside a never-ending native
+    solve, another thread appends 1,000 items (each needs the GIL) and only then sends SIGINT,
+    the one way that solve returns. Were the GIL held, that thread could not run."""
+    progress = []
+    with interrupted_inside(*NATIVE_SOLVE, work=lambda: [progress.append(i) for i in range(1000)]):
+        long_solver(tiny).solve(info())
+    assert progress == list(range(1000))
 
 
 # A small Hi-LeWM-C high level on the tiny fixture: its bank of 256 entries builds in ms.

@@ -5,7 +5,7 @@ per plan (one batched solve of every env that replans) and the success rate of e
 
 Not in CI (the venv is ~3 GB: torch, torchvision, the env extras). Run it in the venv that
 scripts/swm_client.sh makes, at low priority on a shared machine:
-    VENV/bin/python scripts/swm_cem_vs_torch.py [--envs 4] [--steps 50] [--samples 100] [--iterations 10]
+    VENV/bin/python scripts/swm_cem_vs_torch.py [--envs 4] [--steps 50] [--samples 100] [--iterations 10] [--threads 1]
 The PyTorch model is train/hilewm_train's twin of the Rust model (the parity tests hold them
 equal), wrapped as stable-worldmodel's Costable: `get_cost(info_dict, action_candidates)`
 encodes the frames once per solve (the info_dict is the same object every iteration) and
@@ -94,13 +94,17 @@ def main():
     ap.add_argument("--topk", type=int, default=10)
     ap.add_argument("--horizon", type=int, default=5, help="plan horizon in blocks of 5 env steps")
     ap.add_argument("--seed", type=int, default=0)
+    # One thread each by default: on a shared machine torch's OpenMP threads spin-wait on each
+    # other (a 40-candidate cost call took 34 s on 2 threads, 0.5 s on 1, at load 10 on 2 cores).
+    ap.add_argument("--threads", type=int, default=1, help="threads of torch and of hilewm's CPU backend")
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     weights = hilewm.shipped("lewm.safetensors")
     budget = dict(num_samples=args.samples, n_steps=args.iterations, topk=args.topk, seed=args.seed)
     print(f"torch {torch.__version__} ({torch.get_num_threads()} threads), stable-worldmodel {version('stable-worldmodel')}, "
           f"CEM {args.samples} samples x {args.iterations} iterations, top {args.topk}, horizon {args.horizon}; "
           f"{args.envs} episodes of {args.steps} steps, seed {args.seed}", flush=True)
-    model = hilewm.load(weights)
+    model = hilewm.load(weights, threads=args.threads)
     run("stable-worldmodel CEMSolver + PyTorch LeWM (fp32)", TorchCEMSolver(TorchLeWM(weights), batch_size=args.envs, **budget), args,
         model.image_size)
     run("hilewm.swm.CEMSolver (CPU backend, f32)", hilewm.swm.CEMSolver(model=model, **budget), args, model.image_size)

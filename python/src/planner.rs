@@ -52,6 +52,7 @@ impl Planner {
     /// (else `dataset`) the hilewm-c macro bank, built here as `eval` builds it.
     #[new]
     #[pyo3(signature = (model, variant, preset, sets, seed, dataset, bank=None))]
+    #[allow(clippy::too_many_arguments)] // the Python constructor's, as evaluate's
     fn new(py: Python<'_>, model: Bound<'_, Model>, variant: &str, preset: &str, sets: Vec<String>, seed: Option<u64>, dataset: PathBuf, bank: Option<PathBuf>) -> PyResult<Self> {
         let precision = model.borrow().lock().precision();
         let cfg = cell(variant, preset, sets, None, seed, precision)?;

@@ -1,8 +1,12 @@
 """hilewm.swm's solvers against stable-worldmodel 0.1.1's Solver protocol (copied below, so
 these tests need neither stable-worldmodel nor torch; scripts/swm_client.py drives them with
 the real package) and the library's CEM."""
+import contextlib
+import dis
+import linecache
 import os
 import signal
+import sys
 import threading
 from types import SimpleNamespace
 from typing import Any, Protocol, runtime_checkable
@@ -86,8 +90,9 @@ def test_cem_plans_what_the_library_cem_plans_on_the_same_latents(tiny):
     got = np.asarray(s.solve(info())["actions"])
     native = Native("cem", '{"samples": 16, "iterations": 3, "topk": 4, "var_scale": 1.0}', 5)
     native.configure(ENVS, HORIZON, 2 * BLOCK)
-    plan, best = native.solve(tiny._m, tiny.encode(info()["pixels"]), tiny.encode(info()["goal"]))
+    plan, best, subgoal = native.solve(tiny._m, tiny.encode(info()["pixels"]), tiny.encode(info()["goal"]))
     np.testing.assert_array_equal(got, plan)
+    assert subgoal is None  # no high level
 
 
 def test_cem_starts_from_init_action_and_its_best_cost_is_a_real_cost(tiny):
@@ -159,22 +164,125 @@ def test_bad_solver_arguments_and_info_dicts_are_named(tiny):
         s.solve(info(), init_action=np.full((ENVS, 2, 10), np.nan, np.float32))
 
 
-def test_ctrl_c_stops_a_long_solve_between_iterations(tiny):
-    """A solve of a billion iterations ends with KeyboardInterrupt once SIGINT arrives: the
-    solver looks at Python's signals before every cost call."""
+def _inside(frame, code, marker):
+    """Whether `frame` runs `code` at a call instruction on the line holding `marker`: its thread
+    is then inside the function called there (between instructions, or in Python code below,
+    a thread shows another offset or another frame)."""
+    if frame is None or frame.f_code is not code or marker not in linecache.getline(code.co_filename, frame.f_lineno):
+        return False
+    at = [i for i in dis.get_instructions(code) if i.offset == frame.f_lasti]
+    # CPython 3.11's specialized PRECALL makes some calls itself; 3.12 has CALL alone.
+    return bool(at) and at[0].opname.startswith(("CALL", "PRECALL"))
+
+
+@contextlib.contextmanager
+def interrupted_inside(code, marker, work=lambda: None):
+    """Expects KeyboardInterrupt from the body: another thread waits until the main thread is
+    inside the native call on `code`'s `marker` line, runs `work()` and then sends SIGINT. An
+    alarm fails the test if that thread never gets there (a safety net against a hang, not a
+    time limit)."""
+    main, done = threading.get_ident(), threading.Event()
+
+    def other():
+        while not done.is_set():
+            if _inside(sys._current_frames().get(main), code, marker):
+                work()
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+
+    def held(*_):
+        raise TimeoutError("no other thread ran while the main thread was inside the native call: was the GIL held?")
+
+    previous = signal.signal(signal.SIGALRM, held)
+    signal.alarm(300)
+    t = threading.Thread(target=other)
+    t.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+        done.set()
+        t.join()
+
+
+def long_solver(tiny):
+    """A solve of a billion iterations: it ends only by Ctrl-C."""
     s = swm.CEMSolver(model=tiny, num_samples=4, n_steps=10**9, topk=2)
     s.configure(action_space=space(), n_envs=ENVS, config=plan_config())
-    started = threading.Event()
+    return s
 
-    def interrupt():
-        started.wait()
-        os.kill(os.getpid(), signal.SIGINT)
 
-    t = threading.Thread(target=interrupt)
-    t.start()
-    with pytest.raises(KeyboardInterrupt):
-        started.set()
+NATIVE_SOLVE = (swm._Solver.solve.__code__, "self._native.solve(")
+
+
+def test_ctrl_c_stops_a_long_solve_between_iterations(tiny):
+    """A never-ending solve ends with KeyboardInterrupt once SIGINT arrives: the solver looks at
+    Python's signals before every cost call."""
+    s = long_solver(tiny)
+    with interrupted_inside(*NATIVE_SOLVE):
         s.solve(info())
-    t.join()
     # the solver is usable afterwards
     assert np.asarray(configured(swm.CEMSolver, tiny).solve(info())["actions"]).shape == (ENVS, HORIZON, 10)
+
+
+def test_other_python_threads_run_while_a_solve_computes(tiny):
+    """The GIL is released during a solve: once the main thread is inside a never-ending native
+    solve, another thread appends 1,000 items (each needs the GIL) and only then sends SIGINT,
+    the one way that solve returns. Were the GIL held, that thread could not run."""
+    progress = []
+    with interrupted_inside(*NATIVE_SOLVE, work=lambda: [progress.append(i) for i in range(1000)]):
+        long_solver(tiny).solve(info())
+    assert progress == list(range(1000))
+
+
+# A small Hi-LeWM-C high level on the tiny fixture: its bank of 256 entries builds in ms.
+MACRO_HIGH = {"high.solver.samples": 8, "high.solver.iterations": 2, "high.solver.topk": 3, "high.solver.bank_size": 256}
+
+
+def macro_solver(model, horizon=2, **kw):
+    s = swm.EmpiricalMacroSolver(model=model, num_samples=8, n_steps=2, topk=3, seed=7, overrides=MACRO_HIGH, **kw)
+    s.configure(action_space=space(), n_envs=ENVS, config=plan_config(horizon=horizon))
+    return s
+
+
+def test_the_empirical_macro_solver_satisfies_the_protocol_and_plans_every_env(tiny):
+    assert isinstance(swm.EmpiricalMacroSolver(model=tiny, overrides=MACRO_HIGH), Solver), "before configure too"
+    s = macro_solver(tiny)
+    assert isinstance(s, Solver) and (s.n_envs, s.horizon, s.action_dim) == (ENVS, 2, 2 * BLOCK)
+    out = s.solve(info())
+    actions = np.asarray(out["actions"])
+    assert actions.shape == (ENVS, 2, 2 * BLOCK) and np.isfinite(actions).all()
+    assert out["subgoal"].shape == (ENVS, tiny.latent_dim) and len(out["costs"]) == ENVS
+    np.testing.assert_array_equal(np.asarray(macro_solver(tiny).solve(info())["actions"]), actions)
+    # a second solve warm-starts and plans again; a subset of envs plans on fresh streams
+    assert np.asarray(s.solve(info(), init_action=actions[:, 1:])["actions"]).shape == actions.shape
+    assert np.asarray(s.solve({k: v[:2] for k, v in info().items()})["actions"]).shape == (2, 2, 2 * BLOCK)
+    # configure again (a new episode batch): the streams restart, the bank is kept
+    s.configure(action_space=space(), n_envs=ENVS, config=plan_config(horizon=2))
+    np.testing.assert_array_equal(np.asarray(s.solve(info())["actions"]), actions)
+
+
+def test_the_empirical_macro_solver_plans_what_a_hilewm_c_planner_plans_first(tiny):
+    """Its first solve is the CLI's hilewm-c first step: the same bank, high-level solve and
+    subgoal, then the same low-level CEM (h_l = 2 blocks) toward it."""
+    i = info()
+    plan = np.asarray(macro_solver(tiny).solve(i)["actions"])
+    low = {"low.cem.samples": 8, "low.cem.iterations": 2, "low.cem.topk": 3}
+    planner = hilewm.Planner("hilewm-c", "pusht-d25", {**low, **MACRO_HIGH}, weights=tiny, seed=7)
+    assert planner.config["low"]["horizon"] == 2
+    planner.reset(i["goal"])
+    stats = tiny.config["action_stats"]
+    first = plan[:, 0, :2] * np.float32(stats["std"]) + np.float32(stats["mean"])
+    np.testing.assert_array_equal(planner.act(i["pixels"]), first)
+
+
+def test_the_empirical_macro_solver_names_a_lewm_file_and_bad_high_settings(tiny):
+    with raises(ValueError, "model", "Hi-LeWM file", "LeWM"):
+        swm.EmpiricalMacroSolver(model=hilewm.load(fixture("tiny-lewm", "model"), threads=1))
+    bad = {"overrides": {**MACRO_HIGH, "high.solver.nope": 1}, "preset": "pusht-d0"}
+    for (key, value), words in zip(bad.items(), [("overrides", "unknown field `nope`"), ("preset", "pusht-d0")]):
+        with raises(ValueError, *words):
+            swm.EmpiricalMacroSolver(model=tiny, **{"overrides": MACRO_HIGH, key: value}).configure(
+                action_space=space(), n_envs=ENVS, config=plan_config())

@@ -11,7 +11,7 @@ use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
 use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{Renderer, Snapshot, State};
 use crate::model::config::ActionStats;
-use crate::plan::config::SolverConfig;
+use crate::plan::config::{CodeSource, SolverConfig};
 use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
 use crate::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
 use crate::plan::rng::{stream, Purpose};
@@ -45,7 +45,15 @@ impl EvalData {
 
 /// Checks the cell against the model and the data before any work starts.
 pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<Vec<EvalEpisode>> {
-    let ds = &data.episodes;
+    check_planner(cfg, wm, data)?;
+    let eps = sample_eval_episodes(&data.episodes, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)?;
+    super::memory::check_cell(cfg, wm)?;
+    Ok(eps)
+}
+
+/// The checks of [`check_cell`] that need no episodes: the config, the model's precision and
+/// levels, the bank's span (for a front that runs the cell's policy on its own envs).
+pub fn check_planner(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Result<()> {
     cfg.validate()?;
     if cfg.precision != wm.precision() {
         return Err(Error::config(format!(
@@ -69,9 +77,7 @@ pub fn check_cell(cfg: &CellConfig, wm: &dyn WorldModel, data: &EvalData) -> Res
             }
         }
     }
-    let eps = sample_eval_episodes(ds, cfg.offset, cfg.episodes, cfg.seed, cfg.legacy_offset)?;
-    super::memory::check_cell(cfg, wm)?;
-    Ok(eps)
+    Ok(())
 }
 
 pub fn dataset_stats(ds: &Dataset) -> Result<ActionStats> {
@@ -111,19 +117,8 @@ fn policy(cfg: &CellConfig, wm: &dyn WorldModel, stats: ActionStats, bank: Optio
 /// hilewm-c, goal latents, oracle waypoints.
 pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: &[EvalEpisode], ids: Vec<u64>) -> Result<(Box<dyn Policy>, Episodes)> {
     let ds = &data.episodes;
-    let stats = action_stats(wm, ds)?;
+    let policy = cell_policy(cfg, wm, data)?;
     let renderer = Renderer::new(wm.config().encoder.image_size())?;
-    let bank = match (&cfg.high, cfg.variant) {
-        (Some(h), Variant::HilewmC) => match &h.solver {
-            SolverConfig::Empirical(e) => {
-                let spec = BankSpec { entries: e.bank_size, stages: h.horizon, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
-                let mut rng = stream(cfg.seed, Purpose::Bank, 0);
-                Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, &stats, &mut rng)?))
-            }
-            _ => None,
-        },
-        _ => None,
-    };
     let goals: Vec<_> = eps.iter().map(|e| e.goal).collect();
     let goal_z = wm.encode(&PushtBatch::render(&renderer, &goals))?;
     let mut episodes = Episodes::new(goal_z, ids)?;
@@ -131,7 +126,31 @@ pub fn prepare(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, eps: 
         let w = oracle_states(cfg, ds, eps).iter().map(|states| wm.encode(&PushtBatch::render(&renderer, states))).collect::<Result<_>>()?;
         episodes.waypoints = Some(w);
     }
-    Ok((policy(cfg, wm, stats, bank)?, episodes))
+    Ok((policy, episodes))
+}
+
+/// The cell's policy, with the action statistics and (hilewm-c) macro bank `eval` gives it:
+/// also for a front that runs it on its own envs (the Python `Planner`).
+pub fn cell_policy(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData) -> Result<Box<dyn Policy>> {
+    let stats = action_stats(wm, &data.episodes)?;
+    let bank = cell_bank(cfg, wm, data, &stats)?;
+    policy(cfg, wm, stats, bank)
+}
+
+/// The empirical macro bank of a hilewm-c cell (None for the other variants), drawn from the
+/// bank's trajectories with the cell's seed: also for a front's own empirical-macro solver.
+pub fn cell_bank(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, stats: &ActionStats) -> Result<Option<Arc<MacroBank>>> {
+    let Some(h) = &cfg.high else { return Ok(None) };
+    let (entries, chunk_len) = match (&h.solver, cfg.variant) {
+        (SolverConfig::Empirical(e), Variant::HilewmC) => (e.bank_size, e.chunk_len),
+        // The discrete solver's bank source draws the code sequences of the same bank (a VQ
+        // model's macros are its codebook rows).
+        (SolverConfig::Discrete(d), _) if d.source == CodeSource::Bank => (d.bank_size, d.chunk_len),
+        _ => return Ok(None),
+    };
+    let spec = BankSpec { entries, stages: h.horizon, chunk_len, frameskip: wm.config().frameskip };
+    let mut rng = stream(cfg.seed, Purpose::Bank, 0);
+    Ok(Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, stats, &mut rng)?)))
 }
 
 /// The oracle's stage targets as dataset states, one list per stage: stage k's target is the

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The representation table (issue 38, item 5): each high level of train/repr_recipe.sh at d = 50
+# and d = 75, 20 held-out episodes of seed 42 (the start states of results/hier-screen/ and of
+# the simulator rows in results/ceiling/hier/, so the planner's ceiling sits beside each row),
+# staged execution, low-level CEM 100 x 10 as in the hierarchy screen. Each variant runs its
+# natural high-level planner on its own bank: the continuous ones empirical-macro CEM
+# (Hi-LeWM-C, the best hierarchical row of the screen), the VQ ones the discrete solver over the
+# bank's code sequences. The reference is the shipped high level.
+# usage: bash results/repr/runs.sh [VARIANT ...]; REPR_WORK: train/repr_recipe.sh's WORK_DIR.
+DIR=${DIR:-results/repr}
+REPR_WORK=${REPR_WORK:-/work/runs}
+. "$(dirname "$0")/../cell.sh"
+C100="--set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10 --set retire_solved=true"
+DISCRETE="--set high.solver.kind=discrete --set high.solver.source=bank --set high.solver.samples=300 --set high.solver.iterations=10 --set high.solver.topk=30"
+export EPISODES=20
+VARIANTS=("$@")
+[ ${#VARIANTS[@]} -gt 0 ] || VARIANTS=(reference vq128 stride vq16 stride-d8)
+for v in "${VARIANTS[@]}"; do
+  w=$REPR_WORK/repr-$v/ship/hilewm.safetensors
+  [ "$v" = reference ] && w=weights/pusht/hilewm.safetensors
+  [ -f "$w" ] || { echo "== $v: no $w (train it with train/repr_recipe.sh)"; continue; }
+  for d in 50 75; do
+    case $v in
+      vq*) VARIANT=hilewm run d$d-$v-staged-discrete-bank --preset pusht-d$d-staged --weights "$w" $DISCRETE $C100 ;;
+      *) VARIANT=hilewm-c run d$d-$v-staged-empirical --preset pusht-d$d-staged --weights "$w" $C100 ;;
+    esac
+  done
+done
+echo "== $(date -u +%H:%M:%S) all done"

@@ -1,40 +1,91 @@
 //! Every `hilewm ...` command quoted in README.md and docs/ names a subcommand that exists and
 //! only flags that subcommand takes, so a doc example cannot rot silently when a flag is
-//! renamed (`--adapter`, `--h_h`). Commands are read from code blocks (with `\` continuation
+//! renamed (`--adapter`, `--h_h`); `docs_run` runs them. Commands are read from code blocks (with `\` continuation
 //! lines joined) and inline code; `[--flag X]` and `a|b` usage forms count as their flags.
 use super::reliability::hilewm;
 use std::collections::HashMap;
 use std::path::Path;
 
-/// Every `hilewm ...` command of a markdown text.
-fn commands(md: &str) -> Vec<String> {
+/// One `hilewm ...` command quoted in a markdown text, at its (first) line; or, with `setup`,
+/// a code block's `mkdir` line, which the commands after it rely on.
+pub(super) struct Quoted {
+    pub(super) line: usize,
+    pub(super) text: String,
+    pub(super) setup: Option<String>,
+}
+
+/// Every `hilewm ...` command of a markdown text (`cargo run --release -- ...` counts as one),
+/// with the `mkdir` lines of its code blocks.
+pub(super) fn quoted_commands(md: &str) -> Vec<Quoted> {
     let mut out = Vec::new();
     let mut in_block = false;
-    let mut pending = String::new();
-    for line in md.lines() {
+    let (mut pending, mut start) = (String::new(), 0);
+    let mut prose: Vec<(usize, &str)> = Vec::new();
+    for (n, line) in md.lines().enumerate() {
         if line.trim_start().starts_with("```") {
             in_block = !in_block;
+            out.extend(inline_commands(&std::mem::take(&mut prose)));
             continue;
         }
         if in_block {
             let l = line.trim();
-            if !pending.is_empty() || l.starts_with("hilewm ") {
+            if pending.is_empty() && l.starts_with("mkdir ") {
+                out.push(Quoted { line: n + 1, text: l.to_string(), setup: Some(l.to_string()) });
+            }
+            if !pending.is_empty() || l.starts_with("hilewm ") || l.starts_with("cargo run --release -- ") {
+                if pending.is_empty() {
+                    start = n + 1;
+                }
                 pending.push_str(l.trim_end_matches('\\'));
                 pending.push(' ');
                 if !l.ends_with('\\') {
-                    out.push(std::mem::take(&mut pending));
+                    out.push(Quoted { line: start, text: std::mem::take(&mut pending), setup: None });
                 }
             }
             continue;
         }
-        // Inline code spans.
-        for (i, span) in line.split('`').enumerate() {
-            if i % 2 == 1 && span.starts_with("hilewm ") {
-                out.push(span.to_string());
-            }
+        prose.push((n + 1, line));
+        if line.trim().is_empty() {
+            out.extend(inline_commands(&std::mem::take(&mut prose)));
         }
     }
+    out.extend(inline_commands(&prose));
+    out.sort_by_key(|q| q.line);
     out
+}
+
+/// The `hilewm ...` inline code spans of a paragraph's lines (a span may wrap a line).
+fn inline_commands(lines: &[(usize, &str)]) -> Vec<Quoted> {
+    let mut text = String::new();
+    let mut starts = Vec::new();
+    for (n, l) in lines {
+        starts.push((text.len(), *n));
+        text.push_str(l);
+        text.push(' ');
+    }
+    let line_at = |offset: usize| starts.iter().rev().find(|(o, _)| *o <= offset).map_or(0, |(_, n)| *n);
+    let mut offset = 0;
+    let mut out = Vec::new();
+    for (i, span) in text.split('`').enumerate() {
+        if i % 2 == 1 && span.starts_with("hilewm ") {
+            out.push(Quoted { line: line_at(offset), text: span.trim_end().to_string(), setup: None });
+        }
+        offset += span.len() + 1;
+    }
+    out
+}
+
+/// The `hilewm ...` commands of a markdown text.
+fn commands(md: &str) -> Vec<String> {
+    quoted_commands(md).into_iter().filter(|q| q.setup.is_none()).map(|q| q.text.replacen("cargo run --release -- ", "hilewm ", 1)).collect()
+}
+
+/// README.md and docs/*.md, in order.
+pub(super) fn doc_files() -> Vec<std::path::PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut docs: Vec<_> = std::fs::read_dir(root.join("docs")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "md")).collect();
+    docs.sort();
+    std::iter::once(root.join("README.md")).chain(docs).collect()
 }
 
 /// The subcommand and the flags of one command (none after a bare `--`, which passes the rest on).
@@ -59,10 +110,7 @@ const GPU_ONLY: [&str; 3] = ["info", "profile", "parity"];
 #[test]
 fn every_documented_command_names_real_subcommands_and_flags() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut files = vec![root.join("README.md")];
-    let mut docs: Vec<_> = std::fs::read_dir(root.join("docs")).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "md")).collect();
-    docs.sort();
-    files.extend(docs);
+    let files = doc_files();
     let mut help: HashMap<String, (bool, String)> = HashMap::new();
     let (mut checked, mut problems) = (0, Vec::new());
     for f in &files {

@@ -9,3 +9,4 @@ mod progress;
 mod reliability_round2_results;
 mod rough_edges;
 mod docs_commands;
+mod docs_run;

@@ -10,7 +10,8 @@ use super::{run_batch_with, CellConfig, EnvBatch, GoalStatus, RunOptions};
 use super::pictures::{draw_text, GLYPH, LINE};
 use super::pusht::PushtBatch;
 use super::run::{check_cell, prepare, EvalData};
-use crate::backend::{Frames, WorldModel};
+use crate::backend::cpu_precision::{check, Bf16Support};
+use crate::backend::{Frames, Precision, WorldModel};
 use crate::env::pusht::geometry::{block_world_parts, AGENT_RADIUS, WORLD_SIZE};
 use crate::env::pusht::{Renderer, State};
 use crate::{Error, Result};
@@ -98,6 +99,26 @@ pub fn replay(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, picks:
 /// one cell key run with another model is another GIF, never kept in place of this one.
 pub fn gif_name(key: &str, drawn_from: &str, episode: usize) -> String {
     format!("{key}-{drawn_from}-ep{episode}.gif")
+}
+
+/// Whether `path` is a GIF of panels of `size` pixels already written (`--keep-videos` keeps it).
+pub fn is_written(path: &Path, size: usize) -> bool {
+    let (w, h) = gif_size(size);
+    image::image_dimensions(path).is_ok_and(|d| d == (w as u32, h as u32))
+}
+
+/// Why this process cannot re-run an episode of a cell that ran at `precision` (None: it can).
+/// A re-run plans at its cell's precision, so a bf16 cell re-runs only on a CPU with
+/// AVX512-BF16; its GIF is then described in words, not drawn.
+pub fn rerun_refusal(precision: Precision) -> Option<String> {
+    if precision != Precision::Bf16 {
+        return None;
+    }
+    let why = |e: Error| match e {
+        Error::Input(m) | Error::Config(m) => m,
+        other => other.to_string(),
+    };
+    check(precision, Bf16Support::detect()).err().map(|e| format!("its cell ran in bf16 and a re-run plans at the cell's precision: {}", why(e)))
 }
 
 /// The frame around and between a GIF's two panels, in pixels.

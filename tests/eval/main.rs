@@ -10,3 +10,4 @@ mod reliability_round2_results;
 mod rough_edges;
 mod docs_commands;
 mod docs_run;
+mod trust;

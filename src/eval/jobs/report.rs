@@ -66,7 +66,15 @@ pub fn run(req: &ReportRequest, on: &mut dyn FnMut(Event)) -> Result<ReportOutco
     let tags = rerun_tags(&m, &picks, req, [weights.as_deref(), flat_weights.as_deref()])?;
     let mut media = report::Media::default();
     for ((i, eps), tag) in picks.iter().zip(&tags) {
-        media.gifs.extend(eps.iter().map(|&e| (video::gif_name(&m.records[*i].key, tag, e), *i, e)));
+        // An episode this machine cannot re-run is described in words, unless its GIF is kept.
+        let refusal = video::rerun_refusal(m.records[*i].result.config.precision);
+        for &e in eps {
+            let name = video::gif_name(&m.records[*i].key, tag, e);
+            match &refusal {
+                Some(why) if !(req.keep_videos && video::is_written(&out_dir.join(&name), req.video_size)) => media.unmade.push((*i, e, why.clone())),
+                _ => media.gifs.push((name, *i, e)),
+            }
+        }
     }
     media.pictures = req.pictures.iter().map(|p| relative_to(p, out_dir).within(format!("--picture {}", p.display()))).collect::<Result<_>>()?;
     let models = planning_models(&mut m, &[weights.as_deref(), flat_weights.as_deref()])?;
@@ -79,6 +87,10 @@ pub fn run(req: &ReportRequest, on: &mut dyn FnMut(Event)) -> Result<ReportOutco
     if req.keep_videos {
         picks = without_kept_videos(&m, picks, out_dir, req.video_size, &mut gifs);
         gifs.iter().for_each(|g| on(Event::Gif(g)));
+    }
+    picks.retain(|((i, _), _)| video::rerun_refusal(m.records[*i].result.config.precision).is_none());
+    for (i, e, why) in &media.unmade {
+        on(Event::Note(format!("--video {}:{e}: no GIF, report.md says why: {why}", m.records[*i].key)));
     }
     rerun_videos(req, &m, picks, [weights.as_deref(), flat_weights.as_deref()], &mut gifs, on)?;
     for f in &report_files {
@@ -169,13 +181,12 @@ fn planning_models(m: &mut Merged, files: &[Option<&Path>]) -> Result<report::co
 /// The picks whose GIF is not yet in `out_dir` at the panel size `size` (a re-run episode is
 /// several minutes of planning); the kept ones go to `kept`.
 fn without_kept_videos(m: &Merged, picks: Vec<Pick>, out_dir: &Path, size: usize, kept: &mut Vec<Gif>) -> Vec<Pick> {
-    let (w, h) = video::gif_size(size);
     let mut left = Vec::new();
     for ((i, eps), tag) in picks {
         let mut run = Vec::new();
         for e in eps {
             let path = out_dir.join(video::gif_name(&m.records[i].key, &tag, e));
-            if image::image_dimensions(&path).is_ok_and(|d| d == (w as u32, h as u32)) {
+            if video::is_written(&path, size) {
                 kept.push(Gif::Kept { path });
             } else {
                 run.push(e);

@@ -21,6 +21,9 @@ pub struct ReportFile {
 pub struct Media {
     /// (file, record index in the merged records, episode).
     pub gifs: Vec<(String, usize, usize)>,
+    /// (record index, episode, why): asked for, but not drawn, since this machine cannot re-run
+    /// the episode (a bf16 cell on a CPU without AVX512-BF16); report.md says so in words.
+    pub unmade: Vec<(usize, usize, String)>,
     pub pictures: Vec<String>,
 }
 
@@ -70,6 +73,18 @@ Backends and precisions of the results files: {}. The files record neither the C
     s
 }
 
+/// The list item naming one episode of record `i` and how it ended, as its record says.
+fn episode_item(m: &Merged, i: usize, ep: usize) -> String {
+    let r = &m.records[i];
+    let c = &r.result.config;
+    let outcome = match r.result.records.get(ep) {
+        Some(e) if e.success => format!("success (first at env step {})", e.first_success_step.map_or("?".into(), |v| v.to_string())),
+        Some(e) => format!("failure (final position error {:.1} px)", e.final_pos_error),
+        None => "no record".into(),
+    };
+    format!("- **{} d = {}** ({}), seed {}, episode {ep}: {outcome}", method(c).0, c.offset, describe(c), c.seed)
+}
+
 /// The table, then the models the rows ran on, then the findings section when any finding
 /// could be tested on these rows, then the media.
 fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Media, models: &compute::PlanningModels) -> String {
@@ -78,21 +93,17 @@ fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Med
     if f.iter().any(|x| !x.comparisons.is_empty()) {
         s = format!("{s}\n{}", findings::markdown(f));
     }
-    if !media.gifs.is_empty() {
+    if !media.gifs.is_empty() || !media.unmade.is_empty() {
         s.push_str(
             "\n## Episodes\n\nEach GIF re-runs one recorded episode of a cell. Its header names the method, offset, seed and episode, the env step of the budget and, \
              from the first success on, the success; the scene is on the left, the goal state on the right, this episode's goal pose outlined in red on both \
              (the green T is PushT's fixed marking, drawn in every frame for the models, not the goal); the frame turns green once the success test passes.\n\n",
         );
         for (file, i, ep) in &media.gifs {
-            let r = &m.records[*i];
-            let c = &r.result.config;
-            let outcome = match r.result.records.get(*ep) {
-                Some(e) if e.success => format!("success (first at env step {})", e.first_success_step.map_or("?".into(), |v| v.to_string())),
-                Some(e) => format!("failure (final position error {:.1} px)", e.final_pos_error),
-                None => "no record".into(),
-            };
-            let _ = write!(s, "- **{} d = {}** ({}), seed {}, episode {ep}: {outcome}\n\n  ![{} episode {ep}]({file})\n\n", method(c).0, c.offset, describe(c), c.seed, r.key);
+            let _ = write!(s, "{}\n\n  ![{} episode {ep}]({file})\n\n", episode_item(m, *i, *ep), m.records[*i].key);
+        }
+        for (i, ep, why) in &media.unmade {
+            let _ = write!(s, "{}\n\n  No GIF: {why}.\n\n", episode_item(m, *i, *ep));
         }
     }
     if !media.pictures.is_empty() {

@@ -106,7 +106,9 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             check_output(&out, &[]).context("--out")?;
             let cfg = ModelConfig::preset(&preset)?;
             let params = random_params(&cfg, seed);
-            model_file(&cfg, &params, f16)?.write(&out)?;
+            let mut file = model_file(&cfg, &params, f16)?;
+            file.metadata.insert(hilewm::model::load::RANDOM_INIT.into(), format!("preset {preset}, seed {seed}"));
+            file.write(&out)?;
             println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
             Ok(())
         }

@@ -154,7 +154,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
     let rates: Vec<f64> = outcome.runs.iter().map(|r| r.result.summary.success_rate).collect();
     let (k, n) = outcome.runs.iter().fold((0, 0), |(k, n), r| (k + r.result.summary.successes, n + r.result.summary.episodes));
     if let Some(first) = outcome.runs.first() {
-        println!("{}", hilewm::eval::report::summary(&first.result.config, preset, &rates, k, n));
+        let random = req.weights.as_deref().is_some_and(hilewm::eval::identity::written_by_init_random);
+        println!("{}", hilewm::eval::report::summary(&first.result.config, preset, random, &rates, k, n));
     }
     Ok(())
 }

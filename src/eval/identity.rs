@@ -130,7 +130,27 @@ pub fn fingerprint(path: &Path) -> Result<String> {
         return Ok(format!("dir-{:016x}", checksum(all.as_bytes())));
     }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    Ok(format!("{:016x}-{}", checksum(&bytes), bytes.len()))
+    let random = if marked_random(&bytes) { RANDOM_SUFFIX } else { "" };
+    Ok(format!("{:016x}-{}{random}", checksum(&bytes), bytes.len()))
+}
+
+/// The end of the fingerprint of a model file `init-random` wrote, so that a results header
+/// says its records ran on random weights.
+const RANDOM_SUFFIX: &str = "-random";
+
+/// Whether a file's bytes are a safetensors file with the `init-random` marker.
+fn marked_random(bytes: &[u8]) -> bool {
+    safetensors::SafeTensors::read_metadata(bytes).is_ok_and(|(_, m)| m.metadata().as_ref().is_some_and(|m| m.contains_key(crate::model::load::RANDOM_INIT)))
+}
+
+/// Whether a fingerprint (as a results header records it) is of random weights.
+pub fn is_random(fingerprint: &str) -> bool {
+    fingerprint.ends_with(RANDOM_SUFFIX)
+}
+
+/// Whether the model file at `path` holds random weights written by `init-random`.
+pub fn written_by_init_random(path: &Path) -> bool {
+    std::fs::read(path).is_ok_and(|b| marked_random(&b))
 }
 
 #[cfg(test)]

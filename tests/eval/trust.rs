@@ -21,3 +21,29 @@ fn a_gif_this_machine_cannot_rerun_is_described_in_words() {
     assert!(md.contains("No GIF: its cell ran in bf16") && !md.contains(".gif)"), "{md}");
     assert!(!std::fs::read_dir(&d).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().ends_with(".gif")));
 }
+
+/// `init-random` marks its file, the results header's model fingerprint carries the mark, and
+/// neither `eval`'s summary nor the report's table puts the paper's number beside a row on it;
+/// the same config on an unmarked model (the parity fixture) is compared as before.
+#[test]
+fn rows_on_random_weights_get_no_paper_number() {
+    let s = setup();
+    let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/tiny/model.safetensors");
+    let small = ["--set", "low.cem.samples=4", "--set", "low.cem.iterations=1", "--set", "low.cem.topk=2", "--set", "budget=2"];
+    for (model, random) in [(s.model.as_str(), true), (fixture, false)] {
+        let out = fresh(if random { "random-eval.jsonl" } else { "fixture-eval.jsonl" });
+        let args = [&["eval", "--weights", model, "--dataset", &s.dataset, "--variant", "flat", "--preset", "pusht-d25", "--episodes", "1", "--threads", "1", "--out", out.to_str().unwrap()][..], &small].concat();
+        let (ok, t) = hilewm_env(&args, &[]);
+        assert!(ok, "{t}");
+        let summary = t.lines().last().unwrap();
+        assert_eq!(summary.contains("random weights (init-random): no paper number"), random, "{t}");
+        assert!(summary.contains("(differs from the paper's preset: budget=2 low.cem.iterations=1 low.cem.samples=4 low.cem.topk=2") && !summary.contains("(paper "), "{t}");
+        let header = std::fs::read_to_string(&out).unwrap().lines().next().unwrap().to_string();
+        assert_eq!(header.contains("-random\""), random, "{header}");
+        let d = fresh(if random { "random-report" } else { "fixture-report" });
+        let (ok, t) = hilewm_env(&["report", out.to_str().unwrap(), "--out-dir", d.to_str().unwrap()], &[]);
+        assert!(ok, "{t}");
+        let md = std::fs::read_to_string(d.join("report.md")).unwrap();
+        assert_eq!(md.contains("low.cem.topk=2; random weights (init-random): no paper number |"), random, "{md}");
+    }
+}

@@ -5,7 +5,7 @@ use super::rows::{describe, method};
 use std::fmt::Write as _;
 use super::merge::{has_learned, Merged};
 use crate::model::config::{EncoderConfig, ModelConfig};
-use super::rows::rows;
+use super::rows::rows_on;
 use super::svg::svg;
 use super::table::{cells_csv, csv, markdown};
 
@@ -56,7 +56,8 @@ fn models_markdown(m: &Merged, models: &compute::PlanningModels) -> String {
             let (Some(fp), true) = (fp, if what == "flat" { flat } else { hier }) else { continue };
             if !seen.contains(&(what, fp.clone())) {
                 seen.push((what, fp.clone()));
-                let _ = writeln!(s, "| {what} | model {fp} | {} |", kind(cfg));
+                let random = if crate::eval::identity::is_random(fp) { "random weights (init-random), " } else { "" };
+                let _ = writeln!(s, "| {what} | model {fp} | {random}{} |", kind(cfg));
             }
         }
     }
@@ -119,7 +120,8 @@ fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Med
 /// success against offset (the markdown with the paper's findings tested, and `media`); when the records carry compute, success against compute (learned
 /// cells priced in FLOPs with `models`) and, for simulator cells, the ceiling table.
 pub fn report_files(m: &Merged, models: &compute::PlanningModels, media: &Media) -> Vec<ReportFile> {
-    let rows = rows(&m.records);
+    let random: Vec<bool> = (0..m.records.len()).map(|i| m.on_random_weights(i)).collect();
+    let rows = rows_on(&m.records, &random);
     let title = match m.grids.as_slice() {
         [h] => format!("PushT success rate vs goal offset ({})", h.grid),
         _ => "PushT success rate vs goal offset".to_string(),

@@ -122,6 +122,9 @@ pub enum PaperComparison {
     Same(f64),
     /// The preset has a paper number, but these fields (`key=value`) differ from it.
     Differs(Vec<String>),
+    /// The preset has a paper number, but the model's weights are random (`init-random`); the
+    /// fields that differ from the preset besides (maybe none).
+    RandomWeights(Vec<String>),
     /// No paper number for this preset and variant (or the preset is unknown, or the planner's
     /// world model is the simulator, which the paper never planned with).
     None,
@@ -142,6 +145,28 @@ pub fn paper_comparison(cfg: &CellConfig, preset: &str) -> PaperComparison {
     }
 }
 
+/// What a row on random weights shows in place of the paper's number.
+pub const RANDOM_WEIGHTS: &str = "random weights (init-random): no paper number";
+
+/// "random weights ...", after the fields that differ from the preset when there are any.
+pub fn random_weights_text(differs: &[String]) -> String {
+    if differs.is_empty() {
+        RANDOM_WEIGHTS.to_string()
+    } else {
+        format!("differs from the paper's preset: {}; {RANDOM_WEIGHTS}", differs.join(" "))
+    }
+}
+
+/// [`paper_comparison`] of a cell that ran on a model with `random_weights` (written by
+/// `init-random`): a random model's success is no trained model's, whatever its config.
+pub fn paper_comparison_on(cfg: &CellConfig, preset: &str, random_weights: bool) -> PaperComparison {
+    match paper_comparison(cfg, preset) {
+        PaperComparison::Same(_) if random_weights => PaperComparison::RandomWeights(Vec::new()),
+        PaperComparison::Differs(f) if random_weights => PaperComparison::RandomWeights(f),
+        p => p,
+    }
+}
+
 impl PaperComparison {
     /// The paper's number when the configuration is its row's.
     pub fn number(&self) -> Option<f64> {
@@ -156,6 +181,7 @@ impl PaperComparison {
         match self {
             PaperComparison::Same(p) => format!(" (paper {p:.1})"),
             PaperComparison::Differs(f) => format!(" (differs from the paper's preset: {})", f.join(" ")),
+            PaperComparison::RandomWeights(f) => format!(" ({})", random_weights_text(f)),
             PaperComparison::None => String::new(),
         }
     }
@@ -164,7 +190,7 @@ impl PaperComparison {
 /// The summary line of a configuration over its seeds, by the report's one rule: "hilewm
 /// staged, ..., f32 pusht-d25: 70.0 % (35 / 50) [56.3, 80.9] (wilson), std n/a over 1 seed
 /// (paper 90.7)".
-pub fn summary(cfg: &CellConfig, preset: &str, rates: &[f64], successes: usize, episodes: usize) -> String {
+pub fn summary(cfg: &CellConfig, preset: &str, random_weights: bool, rates: &[f64], successes: usize, episodes: usize) -> String {
     let e = super::stats::Estimate::of(rates, successes, episodes);
     let seeds = if rates.len() == 1 { "1 seed".to_string() } else { format!("{} seeds", rates.len()) };
     format!(
@@ -175,7 +201,7 @@ pub fn summary(cfg: &CellConfig, preset: &str, rates: &[f64], successes: usize, 
         e.ci.1,
         e.ci_kind,
         e.std_text(),
-        paper_comparison(cfg, preset).suffix()
+        paper_comparison_on(cfg, preset, random_weights).suffix()
     )
 }
 
@@ -229,6 +255,12 @@ mod tests {
         let sim = CellConfig { simulator: true, ..c.clone() };
         assert!(label(&sim).starts_with("simulator: flat online"), "{}", label(&sim));
         assert_eq!(paper_comparison(&sim, "pusht-d25"), PaperComparison::None);
+        // Random weights: never the paper's number, with or without other differences.
+        assert_eq!(paper_comparison_on(&c, "pusht-d25", true).suffix(), " (random weights (init-random): no paper number)");
+        let mut small = c.clone();
+        small.low.cem.samples = 16;
+        assert_eq!(paper_comparison_on(&small, "pusht-d25", true).suffix(), " (differs from the paper's preset: low.cem.samples=16; random weights (init-random): no paper number)");
+        assert_eq!(paper_comparison_on(&sim, "pusht-d25", true), PaperComparison::None);
         assert_eq!(paper_comparison(&c, "no-such-preset"), PaperComparison::None);
     }
 
@@ -236,7 +268,7 @@ mod tests {
     fn the_summary_uses_the_reports_rule() {
         let c = cell("pusht-d25", Variant::Flat);
         assert_eq!(
-            summary(&c, "pusht-d25", &[86.0], 43, 50),
+            summary(&c, "pusht-d25", false, &[86.0], 43, 50),
             format!("{} pusht-d25: 86.0 % (43 / 50) [73.8, 93.0] (wilson), std n/a over 1 seed (paper 94.0)", label(&c))
         );
     }

@@ -14,6 +14,17 @@ pub struct Merged {
     pub notes: Vec<String>,
 }
 
+impl Merged {
+    /// Whether record `i` ran on random weights: its file's header records the fingerprint of
+    /// an `init-random` model for its kind of cell (flat or hierarchical).
+    pub fn on_random_weights(&self, i: usize) -> bool {
+        let Some(id) = self.origins[i].and_then(|g| self.grids[g].identity.as_ref()) else { return false };
+        let c = &self.records[i].result.config;
+        let model = if c.variant == crate::eval::cell::Variant::Flat || c.simulator { id.flat_model() } else { id.weights.as_ref() };
+        model.is_some_and(|f| crate::eval::identity::is_random(f))
+    }
+}
+
 /// Refuses files whose records one report could not tell apart. Rows are keyed by their whole
 /// configuration (the simulator model and the precision included), but not by the model file
 /// or the episodes, so every file must share the dataset and macro bank, and the files' learned

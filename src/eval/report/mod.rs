@@ -21,7 +21,7 @@ pub use files::{report_files, Media, ReportFile};
 pub use merge::{check_mergeable, has_learned, merge, Merged};
 pub use findings::{compare, findings, markdown as findings_markdown, Claim, Comparison, Finding, Verdict, INCONCLUSIVE_WIDTH};
 pub use stats::{independent_difference, interval, paired_difference, t975, wilson, Difference, Estimate, T_MIN_SEEDS};
-pub use label::{changes, label, paper_comparison, summary, PaperComparison};
+pub use label::{changes, label, paper_comparison, paper_comparison_on, summary, PaperComparison};
 pub use rows::{best, describe, method, rows, Row};
 pub use table::{cells_csv, csv, markdown};
 pub use svg::{svg};

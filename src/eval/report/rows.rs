@@ -91,23 +91,34 @@ pub struct Row {
     /// The fields (`key=value`) that keep the preset's paper number from this row: the preset
     /// has one, but this configuration is not the preset's. Empty otherwise.
     pub paper_differs: Vec<String>,
+    /// The row ran on random weights (`init-random`): no paper number, whatever its config.
+    pub random_weights: bool,
     pub wall_seconds_per_step: f64,
     pub keys: Vec<String>,
     /// The configuration of its first seed's cell.
     pub cell: CellConfig,
 }
 
-/// Groups records into rows (configuration without the seed), sorted by offset, method, the
-/// preset's place in the paper's tables, then config.
+/// [`rows_on`] of records none of which ran on random weights.
 pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
+    rows_on(records, &[])
+}
+
+/// Groups records into rows (configuration without the seed), sorted by offset, method, the
+/// preset's place in the paper's tables, then config. `random[i]`: record i ran on random
+/// weights (a row of such records gets no paper number).
+pub fn rows_on(records: &[SweepRecord], random: &[bool]) -> Vec<Row> {
     let mut groups: BTreeMap<(String, u64), Vec<&SweepRecord>> = BTreeMap::new();
-    for r in records {
-        groups.entry((r.preset.clone(), row_hash(&r.result.config))).or_default().push(r);
+    let mut on_random: BTreeMap<(String, u64), bool> = BTreeMap::new();
+    for (r, &rnd) in records.iter().zip(random.iter().chain(std::iter::repeat(&false))) {
+        let key = (r.preset.clone(), row_hash(&r.result.config));
+        *on_random.entry(key.clone()).or_default() |= rnd;
+        groups.entry(key).or_default().push(r);
     }
     let order: HashMap<String, usize> = crate::eval::presets::names().into_iter().enumerate().map(|(i, n)| (n, i)).collect();
     let mut out: Vec<(usize, Row)> = groups
-        .into_values()
-        .map(|mut g| {
+        .into_iter()
+        .map(|(key, mut g)| {
             g.sort_by_key(|r| r.result.config.seed);
             let cfg = &g[0].result.config;
             let (name, rank) = method(cfg);
@@ -116,7 +127,7 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
             let rates: Vec<f64> = outcomes.iter().map(|o| o.success_rate).collect();
             let est = Estimate::of(&rates, outcomes.iter().map(|o| o.successes).sum(), outcomes.iter().map(|o| o.episodes).sum());
             let preset = g[0].preset.clone();
-            let paper = super::label::paper_comparison(cfg, &preset);
+            let paper = super::label::paper_comparison_on(cfg, &preset, on_random[&key]);
             let row = Row {
                 d: cfg.offset,
                 method: name.to_string(),
@@ -130,7 +141,9 @@ pub fn rows(records: &[SweepRecord]) -> Vec<Row> {
                 episodes_per_seed: cfg.episodes,
                 est,
                 paper: paper.number(),
+                random_weights: matches!(paper, super::label::PaperComparison::RandomWeights(_)),
                 paper_differs: match paper {
+                    super::label::PaperComparison::RandomWeights(f) => f,
                     super::label::PaperComparison::Differs(f) => f,
                     _ => Vec::new(),
                 },

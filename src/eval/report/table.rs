@@ -15,7 +15,13 @@ fn opt(v: Option<f64>) -> String {
 
 /// The paper's number, or why it is not shown beside this row.
 fn paper_cell(r: &Row) -> String {
-    if r.paper_differs.is_empty() { opt(r.paper) } else { format!("differs from the paper's preset: {}", r.paper_differs.join(" ")) }
+    if r.random_weights {
+        super::label::random_weights_text(&r.paper_differs)
+    } else if r.paper_differs.is_empty() {
+        opt(r.paper)
+    } else {
+        format!("differs from the paper's preset: {}", r.paper_differs.join(" "))
+    }
 }
 
 /// The markdown report: provenance, the full table, the best-per-method table, notes.

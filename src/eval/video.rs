@@ -11,6 +11,7 @@ use super::pictures::{draw_text, GLYPH, LINE};
 use super::pusht::PushtBatch;
 use super::run::{check_cell, prepare, EvalData};
 use crate::backend::cpu_precision::{check, Bf16Support};
+use crate::model::gemm_bf16::BF16_ENV;
 use crate::backend::{Frames, Precision, WorldModel};
 use crate::env::pusht::geometry::{block_world_parts, AGENT_RADIUS, WORLD_SIZE};
 use crate::env::pusht::{Renderer, State};
@@ -114,11 +115,12 @@ pub fn rerun_refusal(precision: Precision) -> Option<String> {
     if precision != Precision::Bf16 {
         return None;
     }
-    let why = |e: Error| match e {
-        Error::Input(m) | Error::Config(m) => m,
-        other => other.to_string(),
-    };
-    check(precision, Bf16Support::detect()).err().map(|e| format!("its cell ran in bf16 and a re-run plans at the cell's precision: {}", why(e)))
+    let cpu = Bf16Support::detect();
+    check(precision, cpu).err().map(|_| {
+        // report.md keeps the reason: it names the machine that wrote it, not the reader's.
+        let why = if cpu.avx512_bf16 { format!("{BF16_ENV}=off turned that kernel off") } else { cpu.describe().replacen("this CPU", "the CPU that wrote this report", 1) };
+        format!("its cell ran in bf16, and a re-run plans at its cell's precision, which the CPU backend runs only with AVX512-BF16 ({why})")
+    })
 }
 
 /// The frame around and between a GIF's two panels, in pixels.

@@ -127,7 +127,8 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         _ => {}
     })?;
-    if let Some(line) = outcome.summary(preset) {
+    let random = req.weights.as_deref().is_some_and(hilewm::eval::identity::written_by_init_random);
+    if let Some(line) = outcome.summary(preset, random) {
         println!("{line}");
     }
     Ok(())

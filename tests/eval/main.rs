@@ -10,3 +10,5 @@ mod reliability_round2_results;
 mod rough_edges;
 mod docs_commands;
 mod discrete_cells;
+mod docs_run;
+mod trust;

@@ -117,11 +117,12 @@ impl EvalOutcome {
         mean_std(&self.runs.iter().map(|r| r.result.summary.success_rate).collect::<Vec<_>>())
     }
 
-    /// The closing line over every seed (`crate::eval::report::summary`); None without a run.
-    pub fn summary(&self, preset: &str) -> Option<String> {
+    /// The closing line over every seed (`crate::eval::report::summary`; `random`: the
+    /// weights were written by init-random, so no paper number); None without a run.
+    pub fn summary(&self, preset: &str, random: bool) -> Option<String> {
         let rates: Vec<f64> = self.runs.iter().map(|r| r.result.summary.success_rate).collect();
         let (k, n) = self.runs.iter().fold((0, 0), |(k, n), r| (k + r.result.summary.successes, n + r.result.summary.episodes));
-        self.runs.first().map(|first| crate::eval::report::summary(&first.result.config, preset, &rates, k, n))
+        self.runs.first().map(|first| crate::eval::report::summary(&first.result.config, preset, random, &rates, k, n))
     }
 }
 

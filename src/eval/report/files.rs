@@ -5,7 +5,7 @@ use super::rows::{describe, method};
 use std::fmt::Write as _;
 use super::merge::{has_learned, Merged};
 use crate::model::config::{EncoderConfig, ModelConfig};
-use super::rows::rows;
+use super::rows::rows_on;
 use super::svg::svg;
 use super::table::{cells_csv, csv, markdown};
 
@@ -21,6 +21,9 @@ pub struct ReportFile {
 pub struct Media {
     /// (file, record index in the merged records, episode).
     pub gifs: Vec<(String, usize, usize)>,
+    /// (record index, episode, why): asked for, but not drawn, since this machine cannot re-run
+    /// the episode (a bf16 cell on a CPU without AVX512-BF16); report.md says so in words.
+    pub unmade: Vec<(usize, usize, String)>,
     pub pictures: Vec<String>,
 }
 
@@ -53,7 +56,8 @@ fn models_markdown(m: &Merged, models: &compute::PlanningModels) -> String {
             let (Some(fp), true) = (fp, if what == "flat" { flat } else { hier }) else { continue };
             if !seen.contains(&(what, fp.clone())) {
                 seen.push((what, fp.clone()));
-                let _ = writeln!(s, "| {what} | model {fp} | {} |", kind(cfg));
+                let random = if crate::eval::identity::is_random(fp) { "random weights (init-random), " } else { "" };
+                let _ = writeln!(s, "| {what} | model {fp} | {random}{} |", kind(cfg));
             }
         }
     }
@@ -70,6 +74,18 @@ Backends and precisions of the results files: {}. The files record neither the C
     s
 }
 
+/// The list item naming one episode of record `i` and how it ended, as its record says.
+fn episode_item(m: &Merged, i: usize, ep: usize) -> String {
+    let r = &m.records[i];
+    let c = &r.result.config;
+    let outcome = match r.result.records.get(ep) {
+        Some(e) if e.success => format!("success (first at env step {})", e.first_success_step.map_or("?".into(), |v| v.to_string())),
+        Some(e) => format!("failure (final position error {:.1} px)", e.final_pos_error),
+        None => "no record".into(),
+    };
+    format!("- **{} d = {}** ({}), seed {}, episode {ep}: {outcome}", method(c).0, c.offset, describe(c), c.seed)
+}
+
 /// The table, then the models the rows ran on, then the findings section when any finding
 /// could be tested on these rows, then the media.
 fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Media, models: &compute::PlanningModels) -> String {
@@ -78,21 +94,17 @@ fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Med
     if f.iter().any(|x| !x.comparisons.is_empty()) {
         s = format!("{s}\n{}", findings::markdown(f));
     }
-    if !media.gifs.is_empty() {
+    if !media.gifs.is_empty() || !media.unmade.is_empty() {
         s.push_str(
             "\n## Episodes\n\nEach GIF re-runs one recorded episode of a cell. Its header names the method, offset, seed and episode, the env step of the budget and, \
              from the first success on, the success; the scene is on the left, the goal state on the right, this episode's goal pose outlined in red on both \
              (the green T is PushT's fixed marking, drawn in every frame for the models, not the goal); the frame turns green once the success test passes.\n\n",
         );
         for (file, i, ep) in &media.gifs {
-            let r = &m.records[*i];
-            let c = &r.result.config;
-            let outcome = match r.result.records.get(*ep) {
-                Some(e) if e.success => format!("success (first at env step {})", e.first_success_step.map_or("?".into(), |v| v.to_string())),
-                Some(e) => format!("failure (final position error {:.1} px)", e.final_pos_error),
-                None => "no record".into(),
-            };
-            let _ = write!(s, "- **{} d = {}** ({}), seed {}, episode {ep}: {outcome}\n\n  ![{} episode {ep}]({file})\n\n", method(c).0, c.offset, describe(c), c.seed, r.key);
+            let _ = write!(s, "{}\n\n  ![{} episode {ep}]({file})\n\n", episode_item(m, *i, *ep), m.records[*i].key);
+        }
+        for (i, ep, why) in &media.unmade {
+            let _ = write!(s, "{}\n\n  No GIF: {why}.\n\n", episode_item(m, *i, *ep));
         }
     }
     if !media.pictures.is_empty() {
@@ -108,7 +120,8 @@ fn full_markdown(m: &Merged, table: String, f: &[findings::Finding], media: &Med
 /// success against offset (the markdown with the paper's findings tested, and `media`); when the records carry compute, success against compute (learned
 /// cells priced in FLOPs with `models`) and, for simulator cells, the ceiling table.
 pub fn report_files(m: &Merged, models: &compute::PlanningModels, media: &Media) -> Vec<ReportFile> {
-    let rows = rows(&m.records);
+    let random: Vec<bool> = (0..m.records.len()).map(|i| m.on_random_weights(i)).collect();
+    let rows = rows_on(&m.records, &random);
     let title = match m.grids.as_slice() {
         [h] => format!("PushT success rate vs goal offset ({})", h.grid),
         _ => "PushT success rate vs goal offset".to_string(),

@@ -61,7 +61,7 @@ class TorchLeWM:
     criterion = get_cost
 
 
-def run(name, solver, args, image_size):
+def run(name, solver, args, image_size, scaler):
     """One World.evaluate with `solver`; every solve timed."""
     times = []
     inner = solver.solve
@@ -76,7 +76,8 @@ def run(name, solver, args, image_size):
     solver.solve = timed
     cfg = PlanConfig(horizon=args.horizon, receding_horizon=1, action_block=5)
     world = swm.World("swm/PushT-v1", num_envs=args.envs, image_shape=(image_size, image_size), max_episode_steps=args.steps)
-    world.set_policy(WorldModelPolicy(solver, cfg))
+    # Both solvers return z-scored actions; the policy turns them back into env units.
+    world.set_policy(WorldModelPolicy(solver, cfg, process={"action": scaler}))
     t0 = time.perf_counter()
     result = world.evaluate(episodes=args.envs, seed=args.seed)
     wall = time.perf_counter() - t0
@@ -105,9 +106,10 @@ def main():
           f"CEM {args.samples} samples x {args.iterations} iterations, top {args.topk}, horizon {args.horizon}; "
           f"{args.envs} episodes of {args.steps} steps, seed {args.seed}", flush=True)
     model = hilewm.load(weights, threads=args.threads)
+    scaler = hilewm.swm.ActionScaler(model)
     run("stable-worldmodel CEMSolver + PyTorch LeWM (fp32)", TorchCEMSolver(TorchLeWM(weights), batch_size=args.envs, **budget), args,
-        model.image_size)
-    run("hilewm.swm.CEMSolver (CPU backend, f32)", hilewm.swm.CEMSolver(model=model, **budget), args, model.image_size)
+        model.image_size, scaler)
+    run("hilewm.swm.CEMSolver (CPU backend, f32)", hilewm.swm.CEMSolver(model=model, **budget), args, model.image_size, scaler)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,9 @@ assert isinstance(solver, Solver), "hilewm.swm.CEMSolver must satisfy stable-wor
 
 # LeWM plans blocks of 5 env steps (A = 5 x 2); no image transform: hilewm encodes raw frames.
 cfg = PlanConfig(horizon=5, receding_horizon=1, action_block=5)
-policy = WorldModelPolicy(solver, cfg)
+# The solver's actions are z-scored by the model's action statistics: the policy's action
+# process turns them back into env units before each env step.
+policy = WorldModelPolicy(solver, cfg, process={"action": hilewm.swm.ActionScaler(model)})
 world = swm.World("swm/PushT-v1", num_envs=ENVS, image_shape=(model.image_size, model.image_size),
                   max_episode_steps=STEPS)
 world.set_policy(policy)

@@ -24,7 +24,40 @@ import numpy as np
 
 from . import WorldModel, _checks, load
 
-__all__ = ["CEMSolver", "ICEMSolver", "MPPISolver", "EmpiricalMacroSolver"]
+__all__ = ["CEMSolver", "ICEMSolver", "MPPISolver", "EmpiricalMacroSolver", "ActionScaler"]
+
+
+class ActionScaler:
+    """The model's action normalization as stable-worldmodel's `Transformable`: give it to
+    `WorldModelPolicy(solver, config, process={"action": ActionScaler(model)})`. The solvers
+    return normalized actions (the model's `action_stats` z-score, what its action encoder
+    reads); the policy's `inverse_transform` turns each env action back into env units before
+    `env.step`, as it does with the dataset scaler of stable-worldmodel's own LeWM. Without it
+    the env receives z-scores, about 1 / std (here ~6.6) times too large."""
+
+    def __init__(self, model):
+        if not isinstance(model, WorldModel):
+            raise TypeError(f"model: expected a hilewm.WorldModel, got {type(model).__name__}")
+        stats = model.config.get("action_stats")
+        if not stats:
+            raise ValueError("model: its config has no action_stats, so its actions are not normalized "
+                             "(give WorldModelPolicy no action process)")
+        self.mean = np.asarray(stats["mean"], dtype=np.float64)
+        self.std = np.asarray(stats["std"], dtype=np.float64)
+
+    def _width(self, name, x):
+        x = np.asarray(x, dtype=np.float64)
+        if x.shape[-1:] != self.mean.shape:
+            raise ValueError(f"{name}: expected actions [..., {self.mean.shape[0]}], got shape {x.shape}")
+        return x
+
+    def transform(self, x):
+        """Env-unit actions [..., A] -> normalized."""
+        return ((self._width("transform", x) - self.mean) / self.std).astype(np.float32)
+
+    def inverse_transform(self, x):
+        """Normalized actions [..., A] -> env units."""
+        return (self._width("inverse_transform", x) * self.std + self.mean).astype(np.float32)
 
 
 def _world_model(model, cost, weights, backend, threads):

@@ -16,7 +16,7 @@ import pytest
 
 import hilewm
 from hilewm import swm
-from conftest import fixture
+from conftest import ROOT, fixture
 from test_errors import raises
 
 
@@ -286,3 +286,20 @@ def test_the_empirical_macro_solver_names_a_lewm_file_and_bad_high_settings(tiny
         with raises(ValueError, *words):
             swm.EmpiricalMacroSolver(model=tiny, **{"overrides": MACRO_HIGH, key: value}).configure(
                 action_space=space(), n_envs=ENVS, config=plan_config())
+
+
+def test_the_action_scaler_undoes_the_models_normalization():
+    # The shipped LeWM: its actions are z-scored by the exploration data's statistics.
+    model = hilewm.load(str(ROOT / "weights" / "pusht" / "lewm.safetensors"), threads=1)
+    stats = model.config["action_stats"]
+    scaler = swm.ActionScaler(model)
+    env = np.array([[0.1, -0.2], [0.0, 0.0]])
+    z = scaler.transform(env)
+    np.testing.assert_allclose(z[1], -np.array(stats["mean"]) / np.array(stats["std"]), rtol=1e-6)
+    np.testing.assert_allclose(scaler.inverse_transform(z), env, atol=1e-6)
+    # A normalized action of 1 is one std in env units.
+    np.testing.assert_allclose(scaler.inverse_transform(np.ones((1, 2))), [np.add(stats["mean"], stats["std"])], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"expected actions \[\.\.\., 2\], got shape \(3,\)"):
+        scaler.inverse_transform(np.zeros(3))
+    with pytest.raises(TypeError, match="model: expected a hilewm.WorldModel"):
+        swm.ActionScaler("lewm.safetensors")

@@ -287,7 +287,8 @@ fn leaf_paths(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
 /// instead of merging into it: the old kind's fields (`return_best` of a gaussian preset under
 /// `kind = "discrete"`) do not exist in the new one, and its budget is not the new solver's.
 fn drop_switched_high_solver(base: &mut toml::Table, overrides: &toml::Table) {
-    let kind_of = |t: &toml::Table| t.get("high")?.get("solver")?.get("kind")?.as_str().map(str::to_owned);
+    // `cem` is Gaussian CEM's other name: the same kind.
+    let kind_of = |t: &toml::Table| t.get("high")?.get("solver")?.get("kind")?.as_str().map(|k| if k == "cem" { "gaussian" } else { k }.to_owned());
     if let (Some(new), Some(old)) = (kind_of(overrides), kind_of(base)) {
         if new != old {
             if let Some(toml::Value::Table(high)) = base.get_mut("high") {

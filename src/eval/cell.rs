@@ -283,18 +283,19 @@ fn leaf_paths(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
     }
 }
 
-/// `--set high.solver.kind=K` naming another kind than the cell's replaces the solver table
-/// instead of merging into it: the old kind's fields (`return_best` of a gaussian preset under
-/// `kind = "discrete"`) do not exist in the new one, and its budget is not the new solver's.
+/// `--set high.solver.kind=K` naming another kind than the cell's keeps only the budget every
+/// kind shares (`samples`, `iterations`, `topk`) of the preset's solver table: the old kind's
+/// other fields (`return_best` of a gaussian preset under `kind = "discrete"`) do not exist in
+/// the new one.
 fn drop_switched_high_solver(base: &mut toml::Table, overrides: &toml::Table) {
     // `cem` is Gaussian CEM's other name: the same kind.
     let kind_of = |t: &toml::Table| t.get("high")?.get("solver")?.get("kind")?.as_str().map(|k| if k == "cem" { "gaussian" } else { k }.to_owned());
-    if let (Some(new), Some(old)) = (kind_of(overrides), kind_of(base)) {
-        if new != old {
-            if let Some(toml::Value::Table(high)) = base.get_mut("high") {
-                high.remove("solver");
-            }
-        }
+    let (Some(new), Some(old)) = (kind_of(overrides), kind_of(base)) else { return };
+    if new == old {
+        return;
+    }
+    if let Some(toml::Value::Table(solver)) = base.get_mut("high").and_then(|h| h.get_mut("solver")) {
+        solver.retain(|k, _| ["kind", "samples", "iterations", "topk"].contains(&k.as_ref()));
     }
 }
 

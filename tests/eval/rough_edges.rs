@@ -25,9 +25,12 @@ fn switching_the_high_solver_kind_replaces_the_presets_solver_settings() {
     let c = gaussian.with_overrides(&CellConfig::parse_sets(&sets.map(String::from)).unwrap()).unwrap();
     let Some(SolverConfig::Discrete(d)) = c.high.map(|h| h.solver) else { panic!("not discrete") };
     assert_eq!((d.samples, d.iterations, d.topk), (20, 2, 4));
-    // The new kind's required settings are not taken from the old kind's table.
-    let e = gaussian.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=discrete".into()]).unwrap()).unwrap_err().to_string();
-    assert!(e.contains("missing field `samples`"), "{e}");
+    // Without a budget the new kind keeps the preset's (samples, iterations, top-k), only.
+    let c = gaussian.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=discrete".into()]).unwrap()).unwrap();
+    let (Some(SolverConfig::Discrete(d)), Some(SolverConfig::Gaussian(g))) = (c.high.map(|h| h.solver), gaussian.high.clone().map(|h| h.solver)) else {
+        panic!("not discrete over gaussian")
+    };
+    assert_eq!((d.samples, d.iterations, d.topk), (g.samples, g.iterations, g.topk));
     // The same kind merges as before.
     let c = gaussian.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=gaussian".into(), "high.solver.samples=7".into()]).unwrap()).unwrap();
     let Some(SolverConfig::Gaussian(g)) = c.high.map(|h| h.solver) else { panic!("not gaussian") };

@@ -194,6 +194,9 @@ def interrupted_inside(code, marker, work=lambda: None):
         raise TimeoutError("no other thread ran while the main thread was inside the native call: was the GIL held?")
 
     previous = signal.signal(signal.SIGALRM, held)
+    # Python raises KeyboardInterrupt on SIGINT only with its default handler installed, which it
+    # skips when started with SIGINT ignored (a background job of a non-interactive shell).
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.alarm(300)
     t = threading.Thread(target=other)
     t.start()
@@ -203,6 +206,7 @@ def interrupted_inside(code, marker, work=lambda: None):
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+        signal.signal(signal.SIGINT, previous_int)
         done.set()
         t.join()
 

@@ -89,8 +89,17 @@ fn flatten(prefix: &str, v: &serde_json::Value, out: &mut BTreeMap<String, Strin
             }
         }
         other => {
-            out.insert(prefix.to_string(), other.to_string().trim_matches('"').to_string());
+            out.insert(prefix.to_string(), value_text(other));
         }
+    }
+}
+
+/// A config value as a reader writes it: an f32 field widened to f64 (0.30000001192092896) in
+/// the f32's shortest form (0.3), strings without quotes.
+fn value_text(v: &serde_json::Value) -> String {
+    match v.as_f64() {
+        Some(f) if v.is_f64() && f64::from(f as f32) == f => (f as f32).to_string(),
+        _ => v.to_string().trim_matches('"').to_string(),
     }
 }
 
@@ -232,6 +241,14 @@ mod tests {
         assert_eq!(paper_comparison(&c, "pusht-d25").suffix(), " (differs from the paper's preset: staged=true)");
         assert!(label(&c).starts_with("hilewm-c staged, high empirical "), "{}", label(&c));
         assert_eq!(execution(&cell("pusht-d25", Variant::HilewmC)), "online");
+    }
+
+    #[test]
+    fn widened_f32_settings_read_as_written() {
+        assert_eq!(value_text(&serde_json::json!(0.3f32 as f64)), "0.3");
+        assert_eq!(value_text(&serde_json::json!(0.1)), "0.1");
+        assert_eq!(value_text(&serde_json::json!(900)), "900");
+        assert_eq!(value_text(&serde_json::json!("bank")), "bank");
     }
 
     #[test]

@@ -70,7 +70,12 @@ def init_codebook_from_data(model, actions: torch.Tensor, tau: torch.Tensor, gen
     enc_cfg = model.latent_action_encoder.config
     k = enc_cfg.vq.codebook_size
     chunks, lens = chunks_between(actions, tau, enc_cfg.max_seq_len)
+    # The rows are the deterministic encoder's latents: dropout off for this one call.
+    encoder = model.latent_action_encoder
+    was_training = encoder.training
+    encoder.eval()
     z_e = model.encode_macros_vq(chunks.flatten(0, 1), lens.flatten())["z_e"]
+    encoder.train(was_training)
     if z_e.shape[0] < k:
         raise ValueError(f"codebook init needs >= {k} chunks, the batch has {z_e.shape[0]}")
     rows = torch.randperm(z_e.shape[0], generator=generator)[:k].to(z_e.device)

@@ -113,6 +113,20 @@ def test_data_init_puts_every_code_on_a_distinct_chunk_latent():
     assert len({tuple(r.tolist()) for r in cb}) == k
 
 
+def test_data_init_takes_the_encoder_without_dropout_and_leaves_it_training():
+    torch.manual_seed(3)
+    m = h.build(tiny_vq_config())
+    m.train()
+    actions = torch.randn(8, 21, 10)
+    tau = fixed_stride_waypoints(8)
+    init_codebook_from_data(m, actions, tau, torch.Generator().manual_seed(0))
+    assert m.latent_action_encoder.training
+    with torch.no_grad():
+        z_e = m.eval().encode_macros_vq(*_flat_chunks(m, actions, tau))["z_e"]
+    cb = m.latent_action_encoder.codebook.weight
+    assert all(((z_e - row) ** 2).sum(-1).min().item() < 1e-9 for row in cb)
+
+
 def test_data_init_refuses_a_batch_smaller_than_the_codebook():
     m = h.build(tiny_vq_config()).eval()
     with pytest.raises(ValueError, match="needs >= 16 chunks"):

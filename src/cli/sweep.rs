@@ -104,6 +104,11 @@ pub struct ReportArgs {
     /// --video-size, instead of re-running the episode.
     #[arg(long)]
     pub keep_videos: bool,
+    /// The representation table (the paper's appendix) of the cells of several high levels,
+    /// one model file per variant, beside the simulator's cells for the planner's ceiling
+    /// (results/repr/README.md).
+    #[arg(long)]
+    pub representation: bool,
     #[command(flatten)]
     pub engine: EngineArgs,
 }
@@ -226,6 +231,7 @@ fn report_cmd(a: ReportArgs) -> Result<()> {
         video_size: a.video_size,
         keep_videos: a.keep_videos,
         engine: a.engine.engine(),
+        representation: a.representation,
     };
     let size = req.video_size;
     let outcome = jobs::report::run(&req, &mut |ev| match ev {

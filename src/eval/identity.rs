@@ -22,6 +22,43 @@ pub struct Identity {
     pub precision: String,
     /// "cpu" or "gpu".
     pub backend: String,
+    /// What the high level of the `weights` file is (None for a file without one, and in
+    /// headers written before it was recorded): the representation table tells its variants
+    /// apart by it without the model files, which stay out of the tree.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub high_level: Option<HighLevelKind>,
+}
+
+/// A high level in the terms the paper's representation variants differ in (`train_high.py
+/// --variant`): how its training drew waypoints, the macro latent's width d_l, and the VQ
+/// codebook's size.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HighLevelKind {
+    /// `random_sorted` or `fixed_stride`, as the file's training metadata records it (None
+    /// when it does not).
+    pub waypoints: Option<String>,
+    /// d_l.
+    pub macro_dim: usize,
+    /// Codes of the VQ codebook; None for continuous macro latents.
+    pub codebook: Option<usize>,
+}
+
+/// The metadata key `train/train_high.py` writes its run's facts under (JSON).
+pub const TRAIN_METADATA: &str = "hilewm_train";
+
+/// The [`HighLevelKind`] of the model file at `path`; None for a model without a high level.
+pub fn high_level_of(path: &Path) -> Result<Option<HighLevelKind>> {
+    let file = crate::weights::TensorFile::read(path)?;
+    let Some(high) = crate::model::load::config_of(&file, path)?.high else { return Ok(None) };
+    let waypoints = match file.metadata.get(TRAIN_METADATA) {
+        None => None,
+        Some(text) => {
+            let v: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::config(format!("{}: its metadata '{TRAIN_METADATA}' is not JSON: {e}", path.display())))?;
+            v.get("waypoints").and_then(|w| w.as_str()).map(String::from)
+        }
+    };
+    let m = &high.macro_encoder;
+    Ok(Some(HighLevelKind { waypoints, macro_dim: m.latent_dim, codebook: m.vq.as_ref().map(|q| q.codebook_size) }))
 }
 
 impl Identity {
@@ -167,7 +204,7 @@ mod tests {
         assert_eq!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
         std::fs::write(&b, b"other").unwrap();
         assert_ne!(fingerprint(&a).unwrap(), fingerprint(&b).unwrap());
-        let id = Identity { weights: Some("w1".into()), flat_weights: None, dataset: "d".into(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into() };
+        let id = Identity { weights: Some("w1".into()), flat_weights: None, dataset: "d".into(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into(), high_level: None };
         let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
         assert!(id.differences(&id).is_empty());
         assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);
@@ -182,7 +219,7 @@ mod tests {
             Fingerprinted::of(&d.join(n)).unwrap()
         };
         let (m, other, ds, bank) = (file("m", b"model"), file("o", b"other"), file("ds", b"data"), file("bank", b"bank"));
-        let id = Identity { weights: Some(m.fingerprint.clone()), flat_weights: None, dataset: ds.fingerprint.clone(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into() };
+        let id = Identity { weights: Some(m.fingerprint.clone()), flat_weights: None, dataset: ds.fingerprint.clone(), bank: None, binary: binary(), precision: "f32".into(), backend: "cpu".into(), high_level: None };
         let files = RerunFiles { model: Some(&m), dataset: &ds, bank: None };
         let tag = id.check_rerun(false, false, files).unwrap();
         assert_eq!(id.check_rerun(true, false, files).unwrap(), tag, "flat cells fall back to the main model");

@@ -4,7 +4,7 @@
 use crate::backend::Precision;
 use crate::data::read_dataset;
 use crate::eval::cell::Variant;
-use crate::eval::identity::{binary, fingerprint, Identity};
+use crate::eval::identity::{binary, fingerprint, high_level_of, Identity};
 use crate::eval::run::EvalData;
 use crate::eval::shipped;
 use crate::{Error, Result};
@@ -102,6 +102,7 @@ impl RunInputs {
             binary: binary(),
             precision: precision.name().into(),
             backend: backend.into(),
+            high_level: self.weights.as_deref().map(high_level_of).transpose()?.flatten(),
         })
     }
 }

@@ -37,6 +37,9 @@ pub struct ReportRequest {
     /// Keep a GIF already in `out_dir` at `video_size` instead of re-running its episode.
     pub keep_videos: bool,
     pub engine: Engine,
+    /// The representation table of several high levels' cells (`report::representation_files`)
+    /// instead of the report of one model's.
+    pub representation: bool,
 }
 
 /// What a report wrote.
@@ -61,6 +64,9 @@ impl ReportOutcome {
 pub fn run(req: &ReportRequest, on: &mut dyn FnMut(Event)) -> Result<ReportOutcome> {
     let (weights, flat_weights) = shipped_models(req.weights.clone(), req.flat_weights.clone());
     let files = req.results.iter().map(|p| sweep::read_results(p)).collect::<Result<Vec<_>>>()?;
+    if req.representation {
+        return representation(req, &files, [weights.as_deref(), flat_weights.as_deref()]);
+    }
     report::check_mergeable(&files)?;
     let mut m = report::merge(&files);
     if m.records.is_empty() {
@@ -107,6 +113,30 @@ pub fn run(req: &ReportRequest, on: &mut dyn FnMut(Event)) -> Result<ReportOutco
         crate::outfile::write_atomic(&out_dir.join(f.name), f.text.as_bytes())?;
     }
     Ok(ReportOutcome { files: report_files, gifs })
+}
+
+/// The representation report of `files`, the high levels of the given `models` files known by
+/// their fingerprints (for results headers that do not record theirs).
+fn representation(req: &ReportRequest, files: &[sweep::ResultsFile], models: [Option<&Path>; 2]) -> Result<ReportOutcome> {
+    if !req.videos.is_empty() || !req.pictures.is_empty() {
+        return Err(Error::input("--representation writes the representation table alone: --video and --picture belong to the report of one model's cells"));
+    }
+    let mut known = Vec::new();
+    for p in models.into_iter().flatten() {
+        if let Some(k) = crate::eval::identity::high_level_of(p)? {
+            known.push((fingerprint(p)?, k));
+        }
+    }
+    let out = report::representation_files(files, &known)?;
+    std::fs::create_dir_all(&req.out_dir).map_err(|e| Error::io(&req.out_dir, e))?;
+    let inputs: Vec<(&str, &Path)> = req.results.iter().map(|p| ("results file", p.as_path())).collect();
+    for f in &out {
+        crate::outfile::check_output(&req.out_dir.join(f.name), &inputs).within("--out-dir")?;
+    }
+    for f in &out {
+        crate::outfile::write_atomic(&req.out_dir.join(f.name), f.text.as_bytes())?;
+    }
+    Ok(ReportOutcome { files: out, gifs: Vec::new() })
 }
 
 /// A GIF request resolved: (record index, episode positions), and the tag of what its re-run

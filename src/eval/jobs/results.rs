@@ -34,6 +34,10 @@ impl ResultsTarget {
     /// The header a run of `grid` by `identity` writes, once the identity is shown to be the
     /// one of the file's records.
     pub fn header(&self, grid: &Grid, identity: Identity) -> Result<Header> {
+        // A file written before headers described the high level keeps the header it has (and
+        // its parts file theirs): the high level follows from the weights' fingerprint.
+        let older = self.resume.header.as_ref().and_then(|h| h.identity.as_ref()).is_some_and(|had| had.high_level.is_none());
+        let identity = if older { Identity { high_level: None, ..identity } } else { identity };
         sweep::check_identity(&self.path, &self.resume, &identity)?;
         Ok(Header::of_run(grid, identity))
     }

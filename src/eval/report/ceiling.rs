@@ -103,20 +103,15 @@ pub fn markdown(rows: &[Row]) -> Option<String> {
          |---|---|---|---|---|---|---|\n",
     );
     for r in learned {
-        let (protocol, low) = (Protocol::ceiling_of(&r.cell), Protocol::low_alone_of(&r.cell));
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {:.1} ({} / {}) | {} | {} | {} |",
-            r.d,
-            r.method,
-            r.config,
-            r.est.mean,
-            r.est.successes,
-            r.est.episodes,
-            cell(pick(rows, r, protocol, false), r),
-            cell(pick(rows, r, protocol, true), r),
-            cell(pick(rows, r, low, false), r)
-        );
+        let [same, latent, low] = cells(rows, r);
+        let _ = writeln!(s, "| {} | {} | {} | {:.1} ({} / {}) | {same} | {latent} | {low} |", r.d, r.method, r.config, r.est.mean, r.est.successes, r.est.episodes);
     }
     Some(s)
+}
+
+/// The ceiling cells of learned row `r` among the simulator rows of `rows`: its protocol on
+/// the simulator, the same scored by the model's latent cost, and its low level alone.
+pub(super) fn cells(rows: &[Row], r: &Row) -> [String; 3] {
+    let (protocol, low) = (Protocol::ceiling_of(&r.cell), Protocol::low_alone_of(&r.cell));
+    [cell(pick(rows, r, protocol, false), r), cell(pick(rows, r, protocol, true), r), cell(pick(rows, r, low, false), r)]
 }

@@ -10,5 +10,6 @@ mod reliability_round2_results;
 mod rough_edges;
 mod docs_commands;
 mod discrete_cells;
+mod repr_report;
 mod docs_run;
 mod trust;

@@ -5,11 +5,18 @@
 # staged execution, low-level CEM 100 x 10 as in the hierarchy screen. Each variant runs its
 # natural high-level planner on its own bank: the continuous ones empirical-macro CEM
 # (Hi-LeWM-C, the best hierarchical row of the screen), the VQ ones the discrete solver over the
-# bank's code sequences. The reference is the shipped high level.
+# bank's code sequences. The reference is the shipped high level; its d = 50 cell is the
+# hierarchy screen's (the same command, hence the same cell key: the file here links to it).
+# Every cell writes results/repr/NAME.jsonl, which `hilewm report --representation` reads (the
+# command is in results/repr/README.md); the last block adds the simulator's ceiling cells at
+# d = 75 to results/ceiling/hier/, beside the d = 50 ones.
 # usage: bash results/repr/runs.sh [VARIANT ...]; REPR_WORK: train/repr_recipe.sh's WORK_DIR.
 DIR=${DIR:-results/repr}
 REPR_WORK=${REPR_WORK:-/work/runs}
 . "$(dirname "$0")/../cell.sh"
+# The report tells a variant by what its results header records of the high level, which a
+# binary without `report --representation` does not write.
+$B report --help 2>/dev/null | grep -q -- --representation || { echo "== $B predates report --representation: rebuild it (its results headers would not name the high level)"; exit 1; }
 C100="--set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10 --set retire_solved=true"
 DISCRETE="--set high.solver.kind=discrete --set high.solver.source=bank --set high.solver.samples=300 --set high.solver.iterations=10 --set high.solver.topk=30"
 export EPISODES=20
@@ -26,4 +33,14 @@ for v in "${VARIANTS[@]}"; do
     esac
   done
 done
+# The planner's ceiling at d = 75 on the same 20 starts, as results/ceiling/runs.sh has it at
+# d = 50: the oracle of the staged schedule on the simulator, the same scored by the LeWM's
+# latent cost, and the hierarchical low level alone (flat h_l 2, r_l 1, the same 2 d budget);
+# retire_solved as in the rows above (it leaves every success as it is and saves the rest).
+DIR=results/ceiling/hier
+EVAL_ARGS=--simulator
+VARIANT=oracle run d75-oracle-staged-cem-100x10-e20 --preset pusht-d75-staged $C100
+run d75-low-alone-h2-r1-cem-100x10-e20 --preset pusht-d75 --set low.horizon=2 --set low.receding=1 $C100
+EVAL_ARGS="--simulator --latent-cost --weights weights/pusht/lewm.safetensors"
+VARIANT=oracle run d75-oracle-staged-cem-100x10-e20-latent-cost --preset pusht-d75-staged $C100
 echo "== $(date -u +%H:%M:%S) all done"

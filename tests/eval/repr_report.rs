@@ -137,6 +137,7 @@ fn the_table_has_a_row_per_variant_with_its_cells_the_papers_numbers_and_the_cei
     assert!(stride.ends_with(&format!("| 50.0 (1 / 2) | {:.1} ({k} / {n}; cem 8x1 k2) | - | - |", 100.0 * k as f64 / n as f64)), "{stride}");
     let vq = md.lines().find(|l| l.starts_with("| vq16 | 75 | Hi-LeWM staged | ")).unwrap_or_else(|| panic!("{md}"));
     assert!(vq.contains("high discrete 8x1 k2") && vq.ends_with("| - | - | - |"), "{vq}");
+    assert!(!md.contains("different start states"), "both cells ran seed 42's first 2 starts: {md}");
     // What each row ran on, told from the results header.
     assert!(md.contains("| stride-d8 | model ") && md.contains("random weights (init-random), fixed_stride waypoints, d_l = 8, continuous | results header |"), "{md}");
     assert!(md.contains("random_sorted waypoints, d_l = 8, VQ with 16 codes | results header |"), "{md}");

@@ -249,7 +249,7 @@ fn markdown(models: &[Model], sim: &[Row], notes: &[String]) -> String {
         );
         let _ = writeln!(s, "| variant | d | method | config | changes | success % (k / n) | same protocol, simulator | same protocol, simulator with the model's latent cost | low level alone, simulator |");
         let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
-        for (name, r) in best {
+        for &(name, r) in &best {
             let [same, latent, low] = ceiling::cells(sim, r);
             let changes = if r.changes.is_empty() { "-" } else { &r.changes };
             let _ = writeln!(s, "| {name} | {} | {} | {} | {changes} | {:.1} ({} / {}) | {same} | {latent} | {low} |", r.d, r.method, r.config, r.est.mean, r.est.successes, r.est.episodes);
@@ -262,7 +262,8 @@ fn markdown(models: &[Model], sim: &[Row], notes: &[String]) -> String {
         let random = if is_random(&m.fingerprint) { "random weights (init-random), " } else { "" };
         let _ = writeln!(s, "| {} | model {} | {random}{} | {} | {} |", m.name(), m.fingerprint, kind_text(&m.kind), m.told_from, m.files.join(", "));
     }
-    let all: Vec<String> = models.iter().flat_map(|m| m.notes.iter().map(move |n| format!("{}: {n}", m.name()))).chain(notes.iter().map(|n| format!("simulator: {n}"))).collect();
+    let mut all: Vec<String> = models.iter().flat_map(|m| m.notes.iter().map(move |n| format!("{}: {n}", m.name()))).chain(notes.iter().map(|n| format!("simulator: {n}"))).collect();
+    all.extend(starts_note(&best));
     if !all.is_empty() {
         let _ = writeln!(s, "\n## Notes\n");
         for n in all {
@@ -270,6 +271,17 @@ fn markdown(models: &[Model], sim: &[Row], notes: &[String]) -> String {
         }
     }
     s
+}
+
+/// A note when the table's rows ran on different start states (seeds and episode counts draw
+/// them from the one dataset), so their differences are not those of the variants alone.
+fn starts_note(best: &[(&str, &Row)]) -> Option<String> {
+    let starts = |r: &Row| format!("seeds {:?} x {} episodes", r.seeds, r.episodes_per_seed);
+    let first = starts(best.first()?.1);
+    best.iter().any(|(_, r)| starts(r) != first).then(|| {
+        let each: Vec<String> = best.iter().map(|(n, r)| format!("{n} d = {}: {}", r.d, starts(r))).collect();
+        format!("the rows ran on different start states, so they are not compared episode by episode: {}", each.join("; "))
+    })
 }
 
 /// The table as CSV: one line per variant and offset ("not run" lines have no numbers).

@@ -72,9 +72,13 @@ impl Identity {
         let a = serde_json::to_value(self).expect("identities serialize");
         let b = serde_json::to_value(other).expect("identities serialize");
         let (a, b) = (a.as_object().expect("an object"), b.as_object().expect("an object"));
-        a.iter()
-            .filter(|(k, v)| b.get(*k) != Some(*v))
-            .map(|(k, v)| format!("{k}: {} vs {}", show(v), b.get(k).map_or("absent".to_string(), show)))
+        let absent = |v: Option<&serde_json::Value>| v.map_or("absent".to_string(), show);
+        // A field one side lacks (`high_level` in an older header) differs too.
+        let only_b = b.keys().filter(|k| !a.contains_key(*k));
+        a.keys()
+            .chain(only_b)
+            .filter(|k| a.get(*k) != b.get(*k))
+            .map(|k| format!("{k}: {} vs {}", absent(a.get(k)), absent(b.get(k))))
             .collect()
     }
 }
@@ -208,6 +212,8 @@ mod tests {
         let other = Identity { weights: Some("w2".into()), backend: "gpu".into(), ..id.clone() };
         assert!(id.differences(&id).is_empty());
         assert_eq!(id.differences(&other), vec!["backend: cpu vs gpu".to_string(), "weights: w1 vs w2".to_string()]);
+        let described = Identity { high_level: Some(HighLevelKind { waypoints: None, macro_dim: 8, codebook: Some(16) }), ..id.clone() };
+        assert_eq!(id.differences(&described), vec![r#"high_level: absent vs {"codebook":16,"macro_dim":8,"waypoints":null}"#.to_string()]);
     }
 
     #[test]

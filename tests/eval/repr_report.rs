@@ -37,6 +37,13 @@ fn eval(out: &str, iterations: &str, args: &[&str]) {
     assert!(ok, "{text}");
 }
 
+const SMALL_HIGH: [&str; 8] = ["--set", "high.solver.samples=8", "--set", "high.solver.iterations=1", "--set", "high.solver.topk=2", "--set", "high.solver.bank_size=32"];
+
+/// The stride cells' eval arguments on `model` (besides the low level's iterations).
+fn stride_args(model: &str) -> Vec<&str> {
+    [&["--weights", model, "--variant", "hilewm-c", "--preset", "pusht-d50-staged"][..], &SMALL_HIGH[..]].concat()
+}
+
 fn cells() -> &'static Cells {
     static C: OnceLock<Cells> = OnceLock::new();
     C.get_or_init(|| {
@@ -47,12 +54,11 @@ fn cells() -> &'static Cells {
         let stride_model = stamped(&setup().model, &dir.join("stride-d8.safetensors"), "fixed_stride");
         let vq_model = stamped(&format!("{}/tests/fixtures/tiny-vq/model.safetensors", env!("CARGO_MANIFEST_DIR")), &dir.join("vq16.safetensors"), "random_sorted");
         let (stride, second, vq, sim) = (path("stride-d8.jsonl"), path("stride-d8-8x2.jsonl"), path("vq16.jsonl"), path("sim.jsonl"));
-        let small_high = ["--set", "high.solver.samples=8", "--set", "high.solver.iterations=1", "--set", "high.solver.topk=2", "--set", "high.solver.bank_size=32"];
-        let stride_args = [&["--weights", &stride_model, "--variant", "hilewm-c", "--preset", "pusht-d50-staged"][..], &small_high[..]].concat();
+        let stride_args = stride_args(&stride_model);
         eval(&stride, "low.cem.iterations=1", &stride_args);
         eval(&second, "low.cem.iterations=2", &stride_args);
         let discrete = ["--set", "high.solver.kind=discrete", "--set", "high.solver.source=bank"];
-        eval(&vq, "low.cem.iterations=1", &[&["--weights", &vq_model, "--variant", "hilewm", "--preset", "pusht-d75-staged"][..], &small_high[..], &discrete[..]].concat());
+        eval(&vq, "low.cem.iterations=1", &[&["--weights", &vq_model, "--variant", "hilewm", "--preset", "pusht-d75-staged"][..], &SMALL_HIGH[..], &discrete[..]].concat());
         eval(&sim, "low.cem.iterations=1", &["--simulator", "--variant", "oracle", "--preset", "pusht-d50-staged"]);
         let stride_best = solved(&second, &path("stride-d8-8x2-solved.jsonl"), 1, 40);
         Cells { dir, stride_model, stride, stride_best, vq, sim }
@@ -173,4 +179,22 @@ fn two_model_files_of_one_variant_or_other_episodes_are_refused() {
     assert!(!ok && text.contains("different episodes or macro banks"), "{text}");
     let (ok, text, _) = report(&[&c.sim], "simulator-only", &[]);
     assert!(!ok && text.contains("no hierarchical cell of a learned model"), "{text}");
+}
+
+#[test]
+fn a_results_file_from_before_high_level_was_recorded_resumes_with_its_header_as_it_is() {
+    let c = cells();
+    let older = with_header(&c.stride, "resumed.jsonl", |h| {
+        h["identity"].as_object_mut().unwrap().remove("high_level");
+    });
+    let before = std::fs::read_to_string(&older).unwrap();
+    // The same command again: its cell is done, and the run's identity (which now describes the
+    // high level) is checked against the file's before anything would be appended.
+    eval(&older, "low.cem.iterations=1", &stride_args(&c.stride_model));
+    assert_eq!(std::fs::read_to_string(&older).unwrap(), before);
+    // A file whose header records another high level is another model's: refused.
+    let other = with_header(&c.stride, "other-high-level.jsonl", |h| h["identity"]["high_level"]["macro_dim"] = 32.into());
+    let base = ["eval", "--dataset", &setup().dataset, "--episodes", "2", "--threads", "1", "--out", &other, "--set", "low.cem.iterations=1"];
+    let (ok, text) = hilewm(&[&base[..], &LOW[..], &stride_args(&c.stride_model)].concat());
+    assert!(!ok && text.contains("cannot resume") && text.contains("high_level"), "{text}");
 }

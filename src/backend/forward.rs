@@ -17,6 +17,18 @@ fn latents(f: &TensorFile, name: &str, d: usize) -> Result<Latents> {
     Latents::new(t.shape[0], d, t.data)
 }
 
+/// `hilewm forward`: the model file `weights` opened on `engine` (its notes to `note`), the
+/// outputs of the `inputs` file computed and written to `out`; returns their names.
+pub fn forward_files(engine: &super::select::Engine, weights: &std::path::Path, inputs: &std::path::Path, out: &std::path::Path, note: &mut dyn FnMut(String)) -> Result<Vec<String>> {
+    use crate::error::Within;
+    crate::outfile::check_output(out, &[("weights file", weights), ("inputs file", inputs)]).within("--out")?;
+    let w = crate::model::load::LoadedWeights::load(weights)?;
+    let mut be = engine.open(&w, note)?;
+    let written = forward(be.as_mut(), &TensorFile::read(inputs)?)?;
+    written.write(out)?;
+    Ok(written.tensors.keys().cloned().collect())
+}
+
 /// The `forward` contract: input tensor names -> output tensor names (see README).
 pub fn forward(be: &mut dyn WorldModel, inp: &TensorFile) -> Result<TensorFile> {
     let cfg = be.config().clone();

@@ -1,15 +1,11 @@
 //! `inspect`, `init-random`, `forward`: weight files and raw model outputs.
-use anyhow::{bail, Context, Result};
-use hilewm::outfile::check_output;
+use anyhow::{bail, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use hilewm::backend::forward::forward;
+use hilewm::backend::forward::forward_files;
 use hilewm::backend::select::{Choice, Engine};
 use hilewm::backend::Precision;
-use hilewm::model::config::ModelConfig;
-use hilewm::model::init::random_params;
+use hilewm::model::init::write_random_model;
 use hilewm::model::inspect::inspect;
-use hilewm::weights::TensorFile;
-use hilewm::model::load::{model_file, LoadedWeights};
 use std::path::PathBuf;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -50,11 +46,6 @@ impl EngineArgs {
             BackendKind::Auto => Choice::Auto,
         };
         Engine { choice, threads: self.threads, precision: self.precision }
-    }
-
-    /// Opens `w`, printing the engine's notes (a capped thread count, `auto`'s fallback).
-    pub fn open(self, w: &LoadedWeights) -> Result<Box<dyn hilewm::backend::WorldModel>> {
-        Ok(self.engine().open(w, &mut |n| eprintln!("{n}"))?)
     }
 }
 
@@ -109,22 +100,13 @@ pub fn run(cmd: EngineCmd) -> Result<()> {
             Ok(())
         }
         EngineCmd::InitRandom(InitRandomArgs { preset, seed, out, f16 }) => {
-            check_output(&out, &[]).context("--out")?;
-            let cfg = ModelConfig::preset(&preset)?;
-            let params = random_params(&cfg, seed);
-            let mut file = model_file(&cfg, &params, f16)?;
-            file.metadata.insert(hilewm::model::load::RANDOM_INIT.into(), format!("preset {preset}, seed {seed}"));
-            file.write(&out)?;
+            write_random_model(&preset, seed, f16, &out)?;
             println!("wrote {} ({preset}, seed {seed}, {})", out.display(), if f16 { "f16" } else { "f32" });
             Ok(())
         }
         EngineCmd::Forward(ForwardArgs { weights, inputs, out, engine }) => {
-            check_output(&out, &[("weights file", &weights), ("inputs file", &inputs)]).context("--out")?;
-            let w = LoadedWeights::load(&weights)?;
-            let mut be = engine.open(&w)?;
-            let written = forward(be.as_mut(), &TensorFile::read(&inputs)?)?;
-            written.write(&out)?;
-            println!("wrote {}: {}", out.display(), written.tensors.keys().cloned().collect::<Vec<_>>().join(", "));
+            let written = forward_files(&engine.engine(), &weights, &inputs, &out, &mut |n| eprintln!("{n}"))?;
+            println!("wrote {}: {}", out.display(), written.join(", "));
             Ok(())
         }
     }

@@ -1,12 +1,8 @@
 //! PushT subcommands: sim, render, collect, replay, expert-stats.
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Args;
-use hilewm::data::sim::{self, default_shard_episodes, expert_config, parse_state};
-use hilewm::data::{self, CollectOptions};
-use hilewm::env::pusht::Renderer;
-use hilewm::outfile::{check_output, require_extension, write_png as save_png};
+use hilewm::data::sim::{self, expert_config};
 
 #[derive(clap::Subcommand)]
 pub enum EnvCmd {
@@ -96,45 +92,22 @@ pub struct ExpertStatsArgs {
 pub fn run(cmd: EnvCmd) -> anyhow::Result<()> {
     match cmd {
         EnvCmd::Sim(a) => {
-            check_output(&a.out, &[("actions file", &a.actions)]).context("--out")?;
-            let states = sim::simulate(&parse_state(&a.state)?, &sim::read_actions(&a.actions)?, a.frames, &a.out)?;
+            let states = sim::simulate_file(&a.state, &a.actions, a.frames, &a.out)?;
             println!("{states} states -> {}", a.out.display());
-            Ok(())
         }
-        EnvCmd::Render(a) => {
-            require_extension(&a.out, "png", "render")?;
-            check_output(&a.out, &[]).context("--out")?;
-            let s = parse_state(&a.state)?;
-            Ok(save_png(&a.out, &Renderer::new(a.size)?.render(&s), a.size, a.size)?)
+        EnvCmd::Render(a) => sim::render_png(&a.state, a.size, &a.out)?,
+        EnvCmd::Collect(a) => {
+            let report = sim::collect_expert(&a.out, a.episodes, a.seed, a.image_size, a.shard_episodes, a.expert.as_deref())?;
+            println!("{}", report.summary(&a.out));
         }
-        EnvCmd::Collect(a) => collect(a),
         EnvCmd::Replay(a) => {
-            require_extension(&a.out, "gif", "replay")?;
-            check_output(&a.out, &[("dataset", &a.dataset)]).context("--out")?;
             let frames = sim::replay_gif(&a.dataset, a.episode, a.size, &a.out)?;
             println!("episode {}: {frames} frames -> {}", a.episode, a.out.display());
-            Ok(())
         }
-        EnvCmd::ExpertStats(a) => expert_stats(a),
+        EnvCmd::ExpertStats(a) => {
+            let stats = sim::expert_stats(a.episodes, a.seed, &a.offsets, &expert_config(a.expert.as_deref())?)?;
+            print!("{}", stats.markdown(a.seed));
+        }
     }
-}
-
-/// `hilewm collect`: the scripted expert's episodes as a dataset.
-fn collect(a: CollectArgs) -> anyhow::Result<()> {
-    let out = &a.out;
-    if out.extension().is_some_and(|e| e == "safetensors") {
-        check_output(out, &[]).context("--out")?;
-    }
-    let shard_episodes = a.shard_episodes.unwrap_or_else(|| default_shard_episodes(a.image_size));
-    let expert = expert_config(a.expert.as_deref())?;
-    let opts = CollectOptions { episodes: a.episodes, seed: a.seed, image_size: a.image_size, shard_episodes, expert, progress: true };
-    println!("{}", data::collect(out, &opts)?.summary(out));
-    Ok(())
-}
-
-/// `hilewm expert-stats`: how far the expert moves the block in d steps, as a markdown table.
-fn expert_stats(a: ExpertStatsArgs) -> anyhow::Result<()> {
-    let stats = sim::expert_stats(a.episodes, a.seed, &a.offsets, &expert_config(a.expert.as_deref())?)?;
-    print!("{}", stats.markdown(a.seed));
     Ok(())
 }

@@ -3,6 +3,8 @@
 //! expert's knobs from JSON and its statistics per goal offset.
 use crate::env::pusht::expert::{expert_episode, offset_stats, ExpertConfig, OffsetStats};
 use crate::env::pusht::{PushT, Renderer, State};
+use crate::error::Within;
+use crate::outfile::{check_output, require_extension};
 use crate::{Error, Result};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::HashMap;
@@ -62,8 +64,26 @@ pub fn simulate(start: &State, actions: &[[f32; 2]], frames: Option<usize>, out:
     Ok(states.len())
 }
 
-/// Writes episode `episode` of `dataset` (rendered from its states) as a GIF; returns its frames.
+/// `hilewm sim`: the `actions` file simulated from the state written as `state` (see
+/// [`parse_state`]) into `out` (see [`simulate`]); returns the number of states.
+pub fn simulate_file(state: &str, actions: &Path, frames: Option<usize>, out: &Path) -> Result<usize> {
+    check_output(out, &[("actions file", actions)]).within("--out")?;
+    simulate(&parse_state(state)?, &read_actions(actions)?, frames, out)
+}
+
+/// `hilewm render`: the state written as `state` rendered at `size` pixels into the PNG `out`.
+pub fn render_png(state: &str, size: usize, out: &Path) -> Result<()> {
+    require_extension(out, "png", "render")?;
+    check_output(out, &[]).within("--out")?;
+    let s = parse_state(state)?;
+    crate::outfile::write_png(out, &Renderer::new(size)?.render(&s), size, size)
+}
+
+/// `hilewm replay`: episode `episode` of `dataset` (rendered from its states) as the GIF `out`;
+/// returns its frames.
 pub fn replay_gif(dataset: &Path, episode: usize, size: usize, out: &Path) -> Result<usize> {
+    require_extension(out, "gif", "replay")?;
+    check_output(out, &[("dataset", dataset)]).within("--out")?;
     let ds = super::read_dataset(dataset)?;
     if episode >= ds.episodes() {
         return Err(Error::input(format!("{}: episode {episode} out of range (the dataset has {})", dataset.display(), ds.episodes())));
@@ -129,6 +149,18 @@ pub fn expert_stats(episodes: usize, seed: u64, offsets: &[usize], cfg: &ExpertC
     let refs: Vec<&[State]> = eps.iter().map(|e| e.states.as_slice()).collect();
     let offsets = offsets.iter().map(|&d| offset_stats(&refs, d)).collect::<Result<_>>()?;
     Ok(ExpertStats { lengths: eps.iter().map(|e| e.states.len()).collect(), offsets })
+}
+
+/// `hilewm collect`: `episodes` scripted-expert episodes of `seed` into `out` (a
+/// `.safetensors` file, or a resumable folder of shards of `shard_episodes`, by default
+/// [`default_shard_episodes`]), with the expert's knobs of `expert` (see [`expert_config`]).
+pub fn collect_expert(out: &Path, episodes: usize, seed: u64, image_size: Option<usize>, shard_episodes: Option<usize>, expert: Option<&Path>) -> Result<super::CollectReport> {
+    if out.extension().is_some_and(|e| e == "safetensors") {
+        check_output(out, &[]).within("--out")?;
+    }
+    let shard_episodes = shard_episodes.unwrap_or_else(|| default_shard_episodes(image_size));
+    let opts = super::CollectOptions { episodes, seed, image_size, shard_episodes, expert: expert_config(expert)?, progress: true };
+    super::collect(out, &opts)
 }
 
 /// Episodes per shard of `collect` when not given: 200, fewer with large frames, so that a

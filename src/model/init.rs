@@ -9,6 +9,17 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
 
+/// `hilewm init-random`: a random model of preset `preset` (seed `seed`, f16 or f32 tensors)
+/// written to `out`, marked as random in its metadata so that results on it get no paper number.
+pub fn write_random_model(preset: &str, seed: u64, f16: bool, out: &std::path::Path) -> crate::Result<()> {
+    use crate::error::Within;
+    crate::outfile::check_output(out, &[]).within("--out")?;
+    let cfg = ModelConfig::preset(preset)?;
+    let mut file = super::load::model_file(&cfg, &random_params(&cfg, seed), f16)?;
+    file.metadata.insert(super::load::RANDOM_INIT.into(), format!("preset {preset}, seed {seed}"));
+    file.write(out)
+}
+
 pub fn random_params(cfg: &ModelConfig, seed: u64) -> HashMap<String, Tensor> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = HashMap::new();

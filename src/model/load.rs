@@ -264,11 +264,11 @@ fn differing_keys(a: &serde_json::Value, b: &serde_json::Value) -> String {
     }
 }
 
-/// A weight file for `config` holding `params` (canonical names), f32 or f16.
 /// Metadata key of a model file whose weights are random (`hilewm init-random` writes it, with
 /// the preset and seed): results on it are no model's, and get no paper number.
 pub const RANDOM_INIT: &str = "hilewm_init_random";
 
+/// A weight file for `config` holding `params` (canonical names), f32 or f16.
 pub fn model_file(config: &ModelConfig, params: &HashMap<String, Tensor>, f16: bool) -> Result<TensorFile> {
     let mut f = TensorFile::new();
     for spec in expected_tensors(config) {

@@ -1,7 +1,7 @@
 //! What a running job tells its front, as values: the front decides how to show them.
 use crate::eval::sweep::{Part, SweepRecord};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// What a running job reports to its front.
 #[derive(Debug)]
@@ -88,6 +88,74 @@ pub fn plain_line(prefix: &str, pos: u64, len: u64, msg: &str, elapsed: Duration
     format!("{prefix}: {pos}/{len} steps ({pct} %), {msg}, {} elapsed, eta {eta}", human(elapsed))
 }
 
+/// Where a job's progress stands, for a front that draws it: which stretch of steps runs (a
+/// seed, a cell) and how far it is, and, where no bar can draw, when the next plain line is
+/// due. It keeps the state only; the front draws (the CLI with a bar, or the lines it hands
+/// back as text).
+#[derive(Debug)]
+pub struct ProgressState {
+    /// The interval of plain lines; None where a bar draws.
+    every: Option<Duration>,
+    prefix: String,
+    len: u64,
+    /// Episodes of the running cell (the "success k/n" of each step).
+    episodes: usize,
+    started: Option<Instant>,
+    last_line: Option<Instant>,
+}
+
+/// What a front draws for one event, as [`ProgressState::see`] reads it.
+#[derive(Debug)]
+pub enum Shown<'a> {
+    /// A new stretch of `len` steps named `prefix` starts.
+    Start { prefix: String, len: u64 },
+    /// The bar moves to step `pos`, with `msg` (the successes so far).
+    Move { pos: u64, msg: String },
+    /// A plain progress line is due (no bar draws).
+    Line(String),
+    /// A note for the user.
+    Note(String),
+    /// Nothing to draw now (a plain line is not due yet).
+    Nothing,
+    /// Not a progress event: the front's to show.
+    Other(Event<'a>),
+}
+
+impl ProgressState {
+    /// `every`: the interval of plain lines where no bar draws, None where one does.
+    pub fn new(every: Option<Duration>) -> Self {
+        ProgressState { every, prefix: String::new(), len: 0, episodes: 0, started: None, last_line: None }
+    }
+
+    /// Reads `ev`: `CellStart` starts a stretch named `prefix(index, of, label)`, `Step` moves
+    /// it, a `Note` is a note; every other event is handed back.
+    pub fn see<'a>(&mut self, ev: Event<'a>, prefix: &dyn Fn(usize, usize, &str) -> String) -> Shown<'a> {
+        match ev {
+            Event::CellStart { index, of, label, budget, episodes } => {
+                let prefix = prefix(index, of, label);
+                *self = ProgressState { every: self.every, prefix: prefix.clone(), len: budget as u64, episodes, started: Some(Instant::now()), last_line: None };
+                Shown::Start { prefix, len: budget as u64 }
+            }
+            Event::Step { step, successes, .. } => self.step(step as u64, format!("success {successes}/{}", self.episodes)),
+            Event::Note(n) => Shown::Note(n),
+            other => Shown::Other(other),
+        }
+    }
+
+    /// At step `pos` of the stretch: the bar's move, or a plain line once `every` has passed
+    /// since the last one (or the start).
+    fn step<'a>(&mut self, pos: u64, msg: String) -> Shown<'a> {
+        let Some(every) = self.every else { return Shown::Move { pos, msg } };
+        let now = Instant::now();
+        let started = *self.started.get_or_insert(now);
+        if now - self.last_line.unwrap_or(started) < every {
+            return Shown::Nothing;
+        }
+        self.last_line = Some(now);
+        Shown::Line(plain_line(&self.prefix, pos, self.len, &msg, now - started))
+    }
+}
+
 fn human(d: Duration) -> String {
     let s = d.as_secs();
     match s {
@@ -107,5 +175,22 @@ mod tests {
         assert_eq!(l, "flat pusht-d25 seed 42: 40/100 steps (40 %), success 1/10, 1 min 20 s elapsed, eta 2 min 0 s");
         assert!(plain_line("x", 0, 10, "m", Duration::ZERO).ends_with("eta unknown"));
         assert_eq!(human(Duration::from_secs(7322)), "2 h 2 min");
+    }
+
+    /// A cell of 4 steps over 2 episodes, then its first step, seen by `p`.
+    fn first_step(p: &mut ProgressState) -> String {
+        let start = p.see(Event::CellStart { index: 1, of: 3, label: "k", budget: 4, episodes: 2 }, &|i, n, l| format!("[{}/{n}] {l}", i + 1));
+        assert!(matches!(start, Shown::Start { ref prefix, len: 4 } if prefix == "[2/3] k"), "{start:?}");
+        format!("{:?}", p.see(Event::Step { index: 1, step: 1, budget: 4, successes: 1 }, &|_, _, l| l.into()))
+    }
+
+    #[test]
+    fn progress_moves_a_bar_or_writes_a_plain_line_when_one_is_due() {
+        assert_eq!(first_step(&mut ProgressState::new(None)), r#"Move { pos: 1, msg: "success 1/2" }"#);
+        let line = first_step(&mut ProgressState::new(Some(Duration::ZERO)));
+        assert!(line.starts_with(r#"Line("[2/3] k: 1/4 steps (25 %), success 1/2, 0 s elapsed"#), "{line}");
+        assert_eq!(first_step(&mut ProgressState::new(Some(Duration::from_secs(3600)))), "Nothing");
+        let note = ProgressState::new(None).see(Event::Note("n".into()), &|_, _, l| l.into());
+        assert!(matches!(note, Shown::Note(ref n) if n == "n"));
     }
 }

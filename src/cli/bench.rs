@@ -2,7 +2,7 @@
 use super::engine::EngineArgs;
 use anyhow::Result;
 use clap::Args;
-use hilewm::eval::bench::{BenchOptions, Figure};
+use hilewm::eval::bench::BenchOptions;
 use hilewm::eval::jobs::bench::BenchRequest;
 use hilewm::eval::jobs::{self, Event};
 use hilewm::model::predictor::Savings;
@@ -72,18 +72,12 @@ pub fn run(a: BenchArgs) -> Result<()> {
         high_horizon: a.high_horizon,
     };
     let req = BenchRequest { engine: a.engine.engine(), preset: a.preset, weights: a.weights, options, cpu_block: a.cpu_block, peak_tflops: a.peak_tflops, out: a.out };
-    let show = |f: &Figure| println!("{:<28} {:>12.2} {:<16} {}", f.name, f.value, f.unit, f.note);
     let outcome = jobs::bench::run(&req, &mut |ev| match ev {
         Event::Opened { backend, device, precision } => println!("backend: {backend} ({device}), precision {precision}"),
-        Event::Figure(f) => show(f),
+        Event::Figure(f) => println!("{}", f.line()),
         Event::Note(n) => eprintln!("{n}"),
         _ => {}
     })?;
-    if let Some(p) = outcome.predictor_of_ceiling {
-        println!("predictor at {p:.0} % of the GEMM ceiling");
-    }
-    if let Some(p) = &req.out {
-        println!("wrote {}", p.display());
-    }
+    print!("{}", outcome.closing_text(req.out.as_deref()));
     Ok(())
 }

@@ -100,9 +100,7 @@ impl EvalArgs {
 pub fn run(cmd: EvalCmd) -> Result<()> {
     let EvalCmd::Eval(a) = cmd;
     if a.list_presets {
-        for n in presets::names().into_iter().chain(presets::solver_names()) {
-            println!("{n}");
-        }
+        presets::all_names().iter().for_each(|n| println!("{n}"));
         return Ok(());
     }
     let req = a.request()?;
@@ -110,8 +108,6 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         print!("{}", req.dry_run()?);
         return Ok(());
     }
-    let preset = req.cell.preset.as_str();
-    let out_name = req.out.as_ref().map_or(String::new(), |p| p.display().to_string());
     let bar = Progress::new()?;
     let outcome = evaluate::run(&req, &mut |ev| match bar.show(ev, &|_, _, label| label.to_string()) {
         Some(Event::Recorded { path, what, episodes, rows }) => {
@@ -120,16 +116,10 @@ pub fn run(cmd: EvalCmd) -> Result<()> {
         }
         Some(Event::CellDone { record, resumed, .. }) => {
             bar.finish();
-            if resumed {
-                println!("seed {}: already in {out_name} (delete the file or give another --out to run it again)", record.result.config.seed);
-            }
-            println!("{}", evaluate::seed_line(record, preset));
+            println!("{}", req.cell_text(record, resumed));
         }
         _ => {}
     })?;
-    let random = req.weights.as_deref().is_some_and(hilewm::eval::identity::written_by_init_random);
-    if let Some(line) = outcome.summary(preset, random) {
-        println!("{line}");
-    }
+    req.summary_of(&outcome).into_iter().for_each(|l| println!("{l}"));
     Ok(())
 }

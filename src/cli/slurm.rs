@@ -1,11 +1,10 @@
 //! `hilewm slurm` (a sweep as an sbatch job array, shards balanced by FLOPs) and
 //! `hilewm sweep-status` (where such a run stands, from its directory alone).
 use super::engine::BackendKind;
-use super::sweep::{SweepArgs, SweepCmd};
+use super::sweep::SweepCmd;
 use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use hilewm::eval::jobs::slurm::{task_args, SlurmRequest};
-use hilewm::eval::jobs::sweep::grid_options;
 use hilewm::eval::jobs::{self};
 use hilewm::eval::slurm::{self, JobOptions};
 use std::path::PathBuf;
@@ -90,9 +89,7 @@ struct SweepLine {
 pub fn run(cmd: SlurmCmd) -> Result<()> {
     match cmd {
         SlurmCmd::SweepStatus(a) => {
-            let (plan, states) = slurm::status(&a.dir)?;
-            let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-            print!("{}", slurm::status_table(&plan, &states, now));
+            print!("{}", slurm::status_text(&a.dir)?);
             Ok(())
         }
         SlurmCmd::Slurm(a) => {
@@ -108,15 +105,13 @@ pub fn run(cmd: SlurmCmd) -> Result<()> {
 fn request(a: SlurmArgs) -> Result<SlurmRequest> {
     let line: Vec<String> = ["sweep".to_string(), a.grid.clone()].into_iter().chain(a.sweep_args.iter().cloned()).collect();
     let parsed = SweepLine::try_parse_from(&line).map_err(|e| anyhow::anyhow!("the sweep arguments after `--`: {}", e.render()))?;
-    let SweepCmd::Sweep(SweepArgs { weights, flat_weights, run, shard, plan, episodes, seeds, dry_run, list, .. }) = parsed.cmd else {
-        unreachable!("parsed as the sweep subcommand")
-    };
-    if run.out.is_some() || shard.is_some() || plan.is_some() || dry_run || list {
+    let SweepCmd::Sweep(sweep) = parsed.cmd else { unreachable!("parsed as the sweep subcommand") };
+    if sweep.run.out.is_some() || sweep.shard.is_some() || sweep.plan.is_some() || sweep.dry_run || sweep.list {
         bail!("after `--` give no --out, --shard, --plan, --dry-run or --list: each task's are set by the script");
     }
     let backend = a.backend.map(|b| b.to_possible_value().expect("no hidden variants").get_name().to_string());
     let task_args = task_args(a.sweep_args, backend.as_deref(), a.cpus)?;
     let job = JobOptions { job_name: a.job_name.unwrap_or_default(), partition: a.partition, time: a.time, cpus: a.cpus, gpus: a.gpus, mem: a.mem, requeue: a.requeue, warn_seconds: a.warn_seconds, extra: a.sbatch_options };
-    let options = grid_options(episodes, seeds, &run.sets, run.engine.precision)?;
-    Ok(SlurmRequest { grid: a.grid, options, weights, flat_weights, out: a.out, shards: a.shards, job, hilewm: a.hilewm, task_args, submit: a.submit })
+    let s = sweep.request()?;
+    Ok(SlurmRequest { grid: a.grid, options: s.options, weights: s.weights, flat_weights: s.flat_weights, out: a.out, shards: a.shards, job, hilewm: a.hilewm, task_args, submit: a.submit })
 }

@@ -8,7 +8,6 @@ use hilewm::eval::jobs::report::ReportRequest;
 use hilewm::eval::jobs::sweep::{cell_line, grid_options, shard_of, SweepPlan, SweepRequest};
 use hilewm::eval::jobs::diagnose::DiagnoseRequest;
 use hilewm::eval::jobs::{self, Event};
-use hilewm::eval::sweep::BUILTIN_GRIDS;
 use hilewm::eval::Variant;
 use std::path::PathBuf;
 
@@ -185,17 +184,12 @@ impl SweepArgs {
 /// `hilewm sweep`: the shard's pending cells, each appended to --out as it finishes.
 fn sweep_cmd(a: SweepArgs) -> Result<()> {
     if a.list {
-        for (n, what) in BUILTIN_GRIDS {
-            println!("{n}: {what}");
-        }
+        print!("{}", jobs::sweep::builtin_grids_text());
         return Ok(());
     }
     let req = a.request()?;
     if a.dry_run {
-        let plan = jobs::sweep::plan(&req)?;
-        for line in std::iter::once(plan.summary()).chain(plan.listing()) {
-            println!("{line}");
-        }
+        print!("{}", jobs::sweep::plan(&req)?.text());
         return Ok(());
     }
     let bar = Progress::new()?;
@@ -206,10 +200,7 @@ fn sweep_cmd(a: SweepArgs) -> Result<()> {
         _ => {}
     })?;
     bar.finish();
-    match outcome.appended {
-        0 => println!("nothing to run: every cell of this shard is in {}", outcome.out.display()),
-        n => println!("{n} cells appended to {}", outcome.out.display()),
-    }
+    println!("{}", outcome.summary());
     Ok(())
 }
 

@@ -24,6 +24,13 @@ pub struct Figure {
     pub note: String,
 }
 
+impl Figure {
+    /// The figure in a table row: name, value, unit, note.
+    pub fn line(&self) -> String {
+        format!("{:<28} {:>12.2} {:<16} {}", self.name, self.value, self.unit, self.note)
+    }
+}
+
 fn fig(name: &str, value: f64, unit: &str, note: String) -> Figure {
     Figure { name: name.into(), value, unit: unit.into(), note }
 }

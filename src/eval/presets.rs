@@ -137,6 +137,11 @@ pub fn solver_names() -> Vec<String> {
     [25, 50, 75].iter().flat_map(|d| [format!("pusht-d{d}-icem"), format!("pusht-d{d}-mppi")]).collect()
 }
 
+/// Every preset name, the paper's rows then the solver variants: `--list-presets`.
+pub fn all_names() -> Vec<String> {
+    names().into_iter().chain(solver_names()).collect()
+}
+
 pub fn find(name: &str) -> Result<Preset> {
     let alias = |d: usize, staged: bool| {
         // The best online row (same for both solvers at every d) or the staged row.

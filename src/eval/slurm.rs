@@ -485,6 +485,13 @@ pub fn flops_text(f: f64) -> String {
 }
 
 /// The status as a table.
+/// `hilewm sweep-status`: the [`status_table`] of the run directory `dir`, as of now.
+pub fn status_text(dir: &Path) -> Result<String> {
+    let (plan, states) = status(dir)?;
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    Ok(status_table(&plan, &states, now))
+}
+
 pub fn status_table(plan: &ShardPlan, states: &[ShardState], now_unix: u64) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "grid {} (hash {}): {} cells in {} shards", plan.grid, plan.grid_hash, plan.cells, plan.shards.len());

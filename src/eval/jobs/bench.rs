@@ -10,7 +10,7 @@ use crate::model::init::random_params;
 use crate::model::load::{model_file, LoadedWeights};
 use crate::model::predictor::Savings;
 use crate::{Error, Result, Within};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// One benchmark run.
 pub struct BenchRequest {
@@ -35,6 +35,14 @@ pub struct BenchOutcome {
     pub figures: Vec<Figure>,
     /// The predictor's GFLOP/s as a percentage of the GEMM ceiling, when both were measured.
     pub predictor_of_ceiling: Option<f64>,
+}
+
+impl BenchOutcome {
+    /// The closing lines: the predictor's share of the GEMM ceiling, and the JSON file `out`.
+    pub fn closing_text(&self, out: Option<&Path>) -> String {
+        let ceiling = self.predictor_of_ceiling.map(|p| format!("predictor at {p:.0} % of the GEMM ceiling\n"));
+        ceiling.into_iter().chain(out.map(|p| format!("wrote {}\n", p.display()))).collect()
+    }
 }
 
 impl BenchRequest {

@@ -145,6 +145,24 @@ pub fn seed_line(record: &SweepRecord, preset: &str) -> String {
 }
 
 impl EvalRequest {
+    /// The line of a finished cell: "already in" first when it was resumed from the results
+    /// file, then its [`seed_line`].
+    pub fn cell_text(&self, record: &SweepRecord, resumed: bool) -> String {
+        let seed = seed_line(record, &self.cell.preset);
+        if !resumed {
+            return seed;
+        }
+        let out = self.out.as_ref().map_or(String::new(), |p| p.display().to_string());
+        format!("seed {}: already in {out} (delete the file or give another --out to run it again)\n{seed}", record.result.config.seed)
+    }
+
+    /// The closing line over every seed of `outcome` ([`EvalOutcome::summary`], with no paper
+    /// number when the weights were written by init-random).
+    pub fn summary_of(&self, outcome: &EvalOutcome) -> Option<String> {
+        let random = self.weights.as_deref().is_some_and(crate::eval::identity::written_by_init_random);
+        outcome.summary(&self.cell.preset, random)
+    }
+
     /// The dry run: each resolved cell (one per seed, each with its own seed and key) as
     /// `# cell KEY` and its TOML.
     pub fn dry_run(&self) -> Result<String> {

@@ -86,6 +86,11 @@ impl SweepPlan {
         format!("grid {} (hash {}): {} cells; shard {si}/{sn}: {cells} cells, {} done, {todo} to run", g.name, g.hash(), g.cells.len(), cells - todo)
     }
 
+    /// The dry run's text: the summary line, then the listing, a line each.
+    pub fn text(&self) -> String {
+        std::iter::once(self.summary()).chain(self.listing()).map(|l| l + "\n").collect()
+    }
+
     /// The dry run's listing after the summary: a partial last line of the results file, then
     /// a line per cell with its state.
     pub fn listing(&self) -> Vec<String> {
@@ -126,6 +131,21 @@ pub struct SweepOutcome {
     /// Cells the run appended (0: every cell of the shard was already in the file).
     pub appended: usize,
     pub out: PathBuf,
+}
+
+impl SweepOutcome {
+    /// What the run did to its results file, in a line.
+    pub fn summary(&self) -> String {
+        match self.appended {
+            0 => format!("nothing to run: every cell of this shard is in {}", self.out.display()),
+            n => format!("{n} cells appended to {}", self.out.display()),
+        }
+    }
+}
+
+/// The built-in grids with what each holds, a line each (`hilewm sweep --list`).
+pub fn builtin_grids_text() -> String {
+    crate::eval::sweep::BUILTIN_GRIDS.iter().map(|(n, what)| format!("{n}: {what}\n")).collect()
 }
 
 impl SweepRequest {

@@ -199,10 +199,21 @@ impl CellConfig {
         Ok(())
     }
 
+    /// The JSON a cell's key is hashed from: its stored form with the low level in the older
+    /// layout (`LowConfig::legacy_form`), so that keys do not move with the stored spelling.
+    pub fn hash_form(&self) -> serde_json::Value {
+        let mut v = serde_json::to_value(self).expect("cell configs serialize");
+        v["low"] = serde_json::to_value(self.low.legacy_form()).expect("low configs serialize");
+        v
+    }
+
     /// Applies a TOML table of overrides (any subset of the fields, nested tables merge).
     pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self> {
-        let overrides = &stored_low_solver(overrides, self.low.solver)?;
-        let mut base = toml::Table::try_from(self).map_err(|e| Error::config(format!("cannot serialize the cell config: {e}")))?;
+        let overrides = &older_low_layout(overrides, self.low.solver)?;
+        let unwritable = |e: toml::ser::Error| Error::config(format!("cannot serialize the cell config: {e}"));
+        let mut base = toml::Table::try_from(self).map_err(unwritable)?;
+        // The overrides merge in the older layout, where every solver has its own table.
+        base.insert("low".into(), toml::Value::try_from(self.low.older_layout()).map_err(unwritable)?);
         if let (None, Some(toml::Value::Table(t))) = (base.get("high"), overrides.get("high")) {
             // Merged into nothing, a partial [high] would fail as "missing field `kind`".
             if !t.contains_key("solver") || !t.contains_key("horizon") {
@@ -312,10 +323,10 @@ fn merge(base: &mut toml::Table, over: &toml::Table) {
 
 /// The low level's solver in the one spelling of both levels, `[low.solver] kind = "icem"` with
 /// its fields beside `kind` (`--set low.solver.kind=icem --set low.solver.samples=64`),
-/// rewritten into the layout a `LowConfig` is stored (and hashed) in: `low.solver = "icem"`
-/// and the fields under `[low.icem]`. Without `kind` the fields go to the solver the cell
-/// runs. The stored spelling itself passes unchanged.
-fn stored_low_solver(overrides: &toml::Table, running: LowSolver) -> Result<toml::Table> {
+/// rewritten into the older layout that overrides merge in: `low.solver = "icem"` and the
+/// fields under `[low.icem]`. Without `kind` the fields go to the solver the cell runs. The
+/// older spelling itself passes unchanged.
+fn older_low_layout(overrides: &toml::Table, running: LowSolver) -> Result<toml::Table> {
     let Some(toml::Value::Table(low)) = overrides.get("low") else { return Ok(overrides.clone()) };
     let Some(toml::Value::Table(solver)) = low.get("solver") else { return Ok(overrides.clone()) };
     let mut fields = solver.clone();

@@ -75,9 +75,11 @@ fn check_var_scale(what: &str, var_scale: f32) -> Result<()> {
     Ok(())
 }
 
-/// Which solver the low level runs, in the layout its config is stored and hashed in: each
-/// reads its own table (`cem`, `icem`, `mppi`). Configs may spell it as the high level does,
-/// `[low.solver] kind = "icem"` (see `SolverConfig`); `eval::cell` rewrites that into this.
+/// Which solver the low level runs. It is stored and printed as the high level's is,
+/// `[low.solver] kind = "icem"` with the fields beside `kind` (see `SolverConfig`); the older
+/// layout, `low.solver = "icem"` with the fields under `[low.icem]` and a `[low.cem]` table
+/// always present, still reads, and is the form cell keys are hashed from
+/// ([`LowConfig::legacy_form`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum LowSolver {
@@ -112,31 +114,31 @@ fn is_default_bounds(b: &[f32; 2]) -> bool {
     *b == DEFAULT_ACTION_BOUNDS
 }
 
+/// The CEM table of every low level in the older layout whose solver is not CEM: the table
+/// was required there, unused, and every committed such cell carries the flat presets' one
+/// (300 x 30, top 30). The hash form writes it for them, so their keys stay as they were.
+pub const LEGACY_CEM: CemConfig = CemConfig { samples: 300, iterations: 30, topk: 30, var_scale: 1.0, min_std: None, return_best: false };
+
 /// The low-level planner: a solve over `horizon` action blocks, executing `receding` of them.
-/// Fields at their defaults are not serialized, so a CEM cell's config (and its hash in
-/// results files) reads as it did before the other solvers existed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// Stored as [`LowWire`] in the one solver spelling; `solver` with its own table (`cem`,
+/// `icem` or `mppi`) is how the policies read it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(try_from = "LowWire", into = "LowWire")]
 pub struct LowConfig {
     /// h (flat) or h_l (hierarchical), in action blocks.
     pub horizon: usize,
     /// r or r_l: blocks executed before the next replan.
     pub receding: usize,
     /// Start each solve from the previous plan shifted by `receding` blocks, zero-padded.
-    #[serde(default = "yes")]
     pub warm_start: bool,
-    #[serde(default, skip_serializing_if = "LowSolver::is_cem")]
     pub solver: LowSolver,
     pub cem: CemConfig,
-    /// iCEM's parameters when `solver = "icem"` (absent: `IcemConfig::default()`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// iCEM's parameters when the solver is iCEM (None: `IcemConfig::default()`).
     pub icem: Option<IcemConfig>,
-    /// MPPI's parameters when `solver = "mppi"` (absent: `MppiConfig::default()`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// MPPI's parameters when the solver is MPPI (None: `MppiConfig::default()`).
     pub mppi: Option<MppiConfig>,
     /// The env-unit box `[lo, hi]` of every action coordinate. iCEM and MPPI clip candidates to
     /// it (when their `clip` is on); CEM never clips (the reference does not).
-    #[serde(default = "default_bounds", skip_serializing_if = "is_default_bounds")]
     pub action_bounds: [f32; 2],
 }
 
@@ -153,6 +155,27 @@ impl LowConfig {
             LowSolver::Icem => SolverConfig::Icem(self.icem.clone().unwrap_or_default()),
             LowSolver::Mppi => SolverConfig::Mppi(self.mppi.clone().unwrap_or_default()),
         }
+    }
+
+    /// The older layout this level's cell key is hashed from, in one form per config: CEM's
+    /// table alone for CEM; otherwise `solver = "NAME"`, [`LEGACY_CEM`] and the solver's own
+    /// table. Tables of a solver it does not run are left out (the one spelling has no place
+    /// for them).
+    pub fn legacy_form(&self) -> LowWire {
+        let (cem, icem, mppi) = match self.solver {
+            LowSolver::Cem => (self.cem.clone(), None, None),
+            LowSolver::Icem => (LEGACY_CEM, Some(self.icem.clone().unwrap_or_default()), None),
+            LowSolver::Mppi => (LEGACY_CEM, None, Some(self.mppi.clone().unwrap_or_default())),
+        };
+        LowConfig { cem, icem, mppi, ..self.clone() }.older_layout()
+    }
+
+    /// This level in the older layout as it is held, every table included: what `--set`
+    /// overrides in either spelling merge into (`eval::cell`).
+    pub fn older_layout(&self) -> LowWire {
+        let solver = (!self.solver.is_cem()).then_some(SolverField::Name(self.solver));
+        let (cem, icem, mppi) = (Some(self.cem.clone()), self.icem.clone(), self.mppi.clone());
+        LowWire { horizon: self.horizon, receding: self.receding, warm_start: self.warm_start, solver, cem, icem, mppi, action_bounds: self.action_bounds }
     }
 
     pub fn validate(&self, what: &str) -> Result<()> {
@@ -178,6 +201,94 @@ impl LowConfig {
             c.validate(&format!("{what} (mppi)"))?;
         }
         self.solver_config().validate(what)
+    }
+}
+
+/// Two low levels are the same when they plan the same: a table of a solver the level does
+/// not run (and the CEM table beside another solver) makes no difference.
+impl PartialEq for LowConfig {
+    fn eq(&self, other: &Self) -> bool {
+        self.legacy_form() == other.legacy_form()
+    }
+}
+
+/// A low level as it is written: `solver` a table (`kind` and the solver's fields: the one
+/// spelling, which is written) or, in the older layout, a name with the fields under `cem`,
+/// `icem` or `mppi` (read, and hashed: [`LowConfig::legacy_form`]). Fields at their defaults
+/// are not written, so a CEM cell's hash form reads as it did before the other solvers existed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LowWire {
+    horizon: usize,
+    receding: usize,
+    #[serde(default = "yes")]
+    warm_start: bool,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    solver: Option<SolverField>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    cem: Option<CemConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    icem: Option<IcemConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    mppi: Option<MppiConfig>,
+    #[serde(default = "default_bounds", skip_serializing_if = "is_default_bounds")]
+    action_bounds: [f32; 2],
+}
+
+/// `low.solver`: a table of the one spelling, or the older layout's solver name.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(untagged)]
+enum SolverField {
+    Name(LowSolver),
+    Table(SolverConfig),
+}
+
+/// Read by hand rather than `untagged`, so that a bad table says what is wrong with it.
+impl<'de> Deserialize<'de> for SolverField {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = SolverField;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a solver table (kind = \"gaussian\", \"icem\" or \"mppi\" and its fields) or a solver name")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> std::result::Result<SolverField, E> {
+                LowSolver::deserialize(serde::de::value::StrDeserializer::new(v)).map(SolverField::Name)
+            }
+            fn visit_map<M: serde::de::MapAccess<'de>>(self, m: M) -> std::result::Result<SolverField, M::Error> {
+                SolverConfig::deserialize(serde::de::value::MapAccessDeserializer::new(m)).map(SolverField::Table)
+            }
+        }
+        d.deserialize_any(Visit)
+    }
+}
+
+impl From<LowConfig> for LowWire {
+    /// The one spelling: the solver's table under `solver`, and no other solver table.
+    fn from(c: LowConfig) -> Self {
+        let solver = Some(SolverField::Table(c.solver_config()));
+        LowWire { horizon: c.horizon, receding: c.receding, warm_start: c.warm_start, solver, cem: None, icem: None, mppi: None, action_bounds: c.action_bounds }
+    }
+}
+
+impl TryFrom<LowWire> for LowConfig {
+    type Error = String;
+    fn try_from(w: LowWire) -> std::result::Result<Self, String> {
+        let older_tables = w.cem.is_some() || w.icem.is_some() || w.mppi.is_some();
+        let (solver, cem, icem, mppi) = match w.solver {
+            Some(SolverField::Table(_)) if older_tables => {
+                return Err("low: give the solver as a [low.solver] table with its kind, or in the older layout (low.solver = \"icem\" with [low.icem], and [low.cem]), not both".into())
+            }
+            Some(SolverField::Table(table)) => match table {
+                SolverConfig::Gaussian(c) => (LowSolver::Cem, c, None, None),
+                SolverConfig::Icem(c) => (LowSolver::Icem, LEGACY_CEM, Some(c), None),
+                SolverConfig::Mppi(c) => (LowSolver::Mppi, LEGACY_CEM, None, Some(c)),
+                other => return Err(format!("low.solver kind = {:?}: the low level runs cem (gaussian), icem or mppi", other.kind_name())),
+            },
+            Some(SolverField::Name(name)) => (name, w.cem.ok_or("missing field `cem`")?, w.icem, w.mppi),
+            None => (LowSolver::Cem, w.cem.ok_or("missing field `cem`")?, w.icem, w.mppi),
+        };
+        Ok(LowConfig { horizon: w.horizon, receding: w.receding, warm_start: w.warm_start, solver, cem, icem, mppi, action_bounds: w.action_bounds })
     }
 }
 

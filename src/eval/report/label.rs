@@ -108,7 +108,7 @@ pub fn changes(cfg: &CellConfig, preset: &str) -> Option<String> {
     let base = preset_of(preset)?.cell(cfg.variant).ok()?;
     let norm = |c: &CellConfig| {
         let mut m = BTreeMap::new();
-        flatten("", &serde_json::to_value(CellConfig { seed: 0, episodes: 0, ..c.clone() }).expect("configs serialize"), &mut m);
+        flatten("", &CellConfig { seed: 0, episodes: 0, ..c.clone() }.hash_form(), &mut m);
         m
     };
     let (a, b) = (norm(cfg), norm(&base));

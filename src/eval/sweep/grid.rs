@@ -55,10 +55,9 @@ fn canonical(v: &serde_json::Value) -> String {
     }
 }
 
-/// A stable hash of a cell config (FNV-1a of its canonical JSON).
+/// A stable hash of a cell config (FNV-1a of the canonical JSON of its `hash_form`).
 pub fn config_hash(cfg: &CellConfig) -> u64 {
-    let v = serde_json::to_value(cfg).expect("cell configs serialize");
-    checksum(canonical(&v).as_bytes())
+    checksum(canonical(&cfg.hash_form()).as_bytes())
 }
 
 /// The hash of a config with its seed cleared: the same for every seed of one table row.
@@ -106,7 +105,8 @@ impl Grid {
 
     /// A hash of the whole grid (names, keys and configs of every cell in order).
     pub fn hash(&self) -> String {
-        let v = serde_json::to_value(&self.cells).expect("grid cells serialize");
+        // Each config in its hash form, as the cell keys are (`CellConfig::hash_form`).
+        let v = self.cells.iter().map(|c| serde_json::json!({"key": c.key, "preset": c.preset, "config": c.config.hash_form()})).collect();
         format!("{:016x}", checksum(format!("{}\n{}", self.name, canonical(&v)).as_bytes()))
     }
 
@@ -351,6 +351,38 @@ mod solver_spelling {
         // `cem` names Gaussian CEM on the high level too, and hashes as `gaussian`.
         let high = cell(Variant::Hilewm, &["high.solver.kind=cem"]).unwrap();
         assert_eq!(super::cell_key(&high), super::cell_key(&cell(Variant::Hilewm, &[]).unwrap()));
+    }
+
+    #[test]
+    fn the_low_level_is_stored_in_the_one_spelling_and_keyed_as_before() {
+        for sets in [&[][..], &["low.solver.kind=icem", "low.solver.samples=64"], &["low.solver=mppi", "low.mppi.topk=20"]] {
+            let c = cell(Variant::Flat, sets).unwrap();
+            let stored = serde_json::to_value(&c).unwrap();
+            let low = &stored["low"];
+            assert!(low["solver"]["kind"].is_string() && low.get("cem").is_none() && low.get("icem").is_none(), "{sets:?}: {low}");
+            // Read back, it is the same cell with the same key, and the older layout it was
+            // hashed from reads as the same cell too.
+            let back: CellConfig = serde_json::from_value(stored).unwrap();
+            assert_eq!((&back, super::cell_key(&back)), (&c, super::cell_key(&c)), "{sets:?}");
+            let older: CellConfig = serde_json::from_value(c.hash_form()).unwrap();
+            assert_eq!((&older, super::cell_key(&older)), (&c, super::cell_key(&c)), "{sets:?}");
+        }
+        // The older layout's iCEM cell carries a CEM table; the stored one holds iCEM's alone.
+        let icem = cell(Variant::Flat, &["low.solver.kind=icem"]).unwrap();
+        assert_eq!(icem.hash_form()["low"]["cem"], serde_json::to_value(crate::plan::config::LEGACY_CEM).unwrap());
+        assert_eq!(toml::to_string(&icem).unwrap().matches("[low.").collect::<Vec<_>>(), ["[low."], "one [low.solver] table");
+    }
+
+    #[test]
+    fn a_low_level_in_both_spellings_at_once_is_refused() {
+        let mut v = serde_json::to_value(cell(Variant::Flat, &[]).unwrap()).unwrap();
+        v["low"]["cem"] = serde_json::to_value(crate::plan::config::LEGACY_CEM).unwrap();
+        let e = serde_json::from_value::<CellConfig>(v).unwrap_err().to_string();
+        assert!(e.contains("give the solver as a [low.solver] table with its kind, or in the older layout"), "{e}");
+        let mut v = serde_json::to_value(cell(Variant::Flat, &[]).unwrap()).unwrap();
+        v["low"]["solver"] = serde_json::json!({"kind": "empirical", "samples": 10, "iterations": 2, "topk": 2});
+        let e = serde_json::from_value::<CellConfig>(v).unwrap_err().to_string();
+        assert!(e.contains("low.solver kind = \"empirical\": the low level runs cem (gaussian), icem or mppi"), "{e}");
     }
 
     #[test]

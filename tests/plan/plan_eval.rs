@@ -371,9 +371,9 @@ fn solver_presets_resolve_and_swap_only_the_low_solver() {
     let hc = find("pusht-d25").unwrap().cell(Variant::HilewmC).unwrap();
     let bad = hc.with_overrides(&CellConfig::parse_sets(&["high.solver.kind=mppi".into()]).unwrap());
     assert!(bad.is_err() || bad.unwrap().validate().is_err(), "hilewm-c needs the empirical solver");
-    // A CEM cell serializes as before (no new keys), so results-file hashes do not move.
+    // A CEM cell's hash form is as before (no new keys), so results-file hashes do not move.
     let flat = find("pusht-d25").unwrap().cell(Variant::Flat).unwrap();
-    let json = serde_json::to_string(&flat).unwrap();
+    let json = flat.hash_form().to_string();
     for k in ["solver", "icem", "mppi", "action_bounds"] {
         assert!(!json.contains(k), "{k} in {json}");
     }

@@ -168,7 +168,11 @@ fn icem_mppi_and_the_simulator_model_run_through_hilewm_eval() {
         if let Some(s) = steps {
             assert_eq!(low, *s, "{variant} {preset} {w}");
         }
-        let solver = line["config"]["low"]["solver"].as_str().unwrap_or("cem");
+        // Stored in the one spelling: `[low.solver] kind = ...`, Gaussian CEM as "gaussian".
+        let solver = match line["config"]["low"]["solver"]["kind"].as_str().unwrap() {
+            "gaussian" => "cem",
+            k => k,
+        };
         assert_eq!(solver, preset.rsplit_once('-').map(|(_, s)| if s == "icem" || s == "mppi" { s } else { "cem" }).unwrap());
     }
     // The same CEM cell on the learned model is another cell (the simulator is in its key),

@@ -28,13 +28,8 @@ pub struct EngineArgs {
     /// f32, bf16 or f16 GEMM (and, on the GPU, attention) operands, f32 accumulation either way.
     /// bf16 runs on the CPU backend where the CPU has AVX512-BF16; f16 on the GPU backend where
     /// the adapter has shader-f16.
-    #[arg(long, default_value = "f32", value_parser = parse_precision)]
+    #[arg(long, default_value = "f32", value_parser = Precision::parse)]
     pub precision: Precision,
-}
-
-/// `--precision` values.
-pub fn parse_precision(s: &str) -> std::result::Result<Precision, String> {
-    Precision::parse(s).map_err(|e| e.to_string())
 }
 
 impl EngineArgs {

@@ -52,7 +52,7 @@ pub struct ProfileArgs {
     #[arg(long)]
     adapter: Option<String>,
     /// f32 or f16 GEMM and attention operands (f16 needs shader-f16).
-    #[arg(long, default_value = "f32", value_parser = super::engine::parse_precision)]
+    #[arg(long, default_value = "f32", value_parser = Precision::parse)]
     precision: Precision,
     /// Chrome trace JSON (open in Perfetto or chrome://tracing).
     #[arg(long, default_value = "gpu-profile.json")]
@@ -80,7 +80,7 @@ pub struct ParityArgs {
     adapter: Option<String>,
     /// The GPU's precision. Below f32 it is also compared with the GPU in f32, and both
     /// comparisons use max |a - b| / max |b| per tensor (the f16 accuracy contract).
-    #[arg(long, default_value = "f32", value_parser = super::engine::parse_precision)]
+    #[arg(long, default_value = "f32", value_parser = Precision::parse)]
     precision: Precision,
     /// CPU threads (0 = all cores).
     #[arg(long, default_value_t = 0)]

@@ -306,7 +306,7 @@ fn drop_switched_high_solver(base: &mut toml::Table, overrides: &toml::Table) {
         return;
     }
     if let Some(toml::Value::Table(solver)) = base.get_mut("high").and_then(|h| h.get_mut("solver")) {
-        solver.retain(|k, _| ["kind", "samples", "iterations", "topk"].contains(&k.as_ref()));
+        solver.retain(|k, _| ["kind", "samples", "iterations", "topk"].contains(&k));
     }
 }
 

@@ -160,13 +160,13 @@ fn true_macro_errors(wm: &mut dyn WorldModel, z: &[Latents], macros: &[f32], h_h
 /// solver's bank drawn from `bank`).
 fn cem_waypoints(wm: &mut dyn WorldModel, spec: &ForecastSpec, bank: &Dataset, z: &[Latents], stats: &ActionStats) -> Result<Vec<Latents>> {
     let (h_h, n) = (spec.high.horizon, z[0].rows);
-    let bank = match &spec.high.solver {
-        SolverConfig::Empirical(e) => {
-            let bank_spec = BankSpec { entries: e.bank_size, stages: h_h, chunk_len: e.chunk_len, frameskip: wm.config().frameskip };
+    let bank = match spec.high.solver.macro_bank() {
+        Some((entries, chunk_len)) => {
+            let bank_spec = BankSpec { entries, stages: h_h, chunk_len, frameskip: wm.config().frameskip };
             let mut rng = stream(spec.seed, Purpose::Bank, 0);
             Some(Arc::new(build_bank(wm, &DatasetActions(bank), bank_spec, stats, &mut rng)?))
         }
-        _ => None,
+        None => None,
     };
     let mut planner = HighLevel::new(wm, spec.high.clone(), bank, spec.seed)?;
     planner.reset(&(0..n as u64).collect::<Vec<_>>())?;

@@ -11,7 +11,7 @@ use crate::data::{sample_eval_episodes, Dataset, EvalEpisode};
 use crate::env::pusht::expert::Episode;
 use crate::env::pusht::{Renderer, Snapshot, State};
 use crate::model::config::ActionStats;
-use crate::plan::config::{CodeSource, SolverConfig};
+use crate::plan::config::SolverConfig;
 use crate::plan::empirical::{build_bank, BankSpec, MacroBank};
 use crate::plan::policy::{Episodes, Flat, HighLevel, LowLevel, Online, Policy, Staged, Targets};
 use crate::plan::rng::{stream, Purpose};
@@ -141,13 +141,10 @@ pub fn cell_policy(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData) -
 /// bank's trajectories with the cell's seed: also for a front's own empirical-macro solver.
 pub fn cell_bank(cfg: &CellConfig, wm: &mut dyn WorldModel, data: &EvalData, stats: &ActionStats) -> Result<Option<Arc<MacroBank>>> {
     let Some(h) = &cfg.high else { return Ok(None) };
-    let (entries, chunk_len) = match (&h.solver, cfg.variant) {
-        (SolverConfig::Empirical(e), Variant::HilewmC) => (e.bank_size, e.chunk_len),
-        // The discrete solver's bank source draws the code sequences of the same bank (a VQ
-        // model's macros are its codebook rows).
-        (SolverConfig::Discrete(d), _) if d.source == CodeSource::Bank => (d.bank_size, d.chunk_len),
-        _ => return Ok(None),
-    };
+    let Some((entries, chunk_len)) = h.solver.macro_bank() else { return Ok(None) };
+    if matches!(h.solver, SolverConfig::Empirical(_)) && cfg.variant != Variant::HilewmC {
+        return Ok(None);
+    }
     let spec = BankSpec { entries, stages: h.horizon, chunk_len, frameskip: wm.config().frameskip };
     let mut rng = stream(cfg.seed, Purpose::Bank, 0);
     Ok(Some(Arc::new(build_bank(wm, &DatasetActions(data.bank()), spec, stats, &mut rng)?)))

@@ -506,6 +506,17 @@ impl SolverConfig {
         }
     }
 
+    /// The macro bank it draws from, as (entries, chunk length): the empirical solver's macro
+    /// latents, and the discrete solver's code sequences with `source = "bank"` (a VQ model's
+    /// macros are its codebook rows); None for the solvers that sample their own candidates.
+    pub fn macro_bank(&self) -> Option<(usize, usize)> {
+        match self {
+            SolverConfig::Empirical(e) => Some((e.bank_size, e.chunk_len)),
+            SolverConfig::Discrete(d) if d.source == CodeSource::Bank => Some((d.bank_size, d.chunk_len)),
+            _ => None,
+        }
+    }
+
     /// The `kind` it is spelled with.
     pub fn kind_name(&self) -> &'static str {
         match self {

@@ -143,8 +143,9 @@ pub fn run(req: &DiagnoseRequest, on: &mut dyn FnMut(Event)) -> Result<DiagnoseO
     let decoder = decoder.transpose()?;
     let mut be = req.engine.open(&w, &mut |n| on(Event::Note(n)))?;
     let ds = read_dataset(&dataset)?;
-    // Only Hi-LeWM-C draws a bank.
-    let bank_ds = if bank == dataset || !req.variants.contains(&Variant::HilewmC) { None } else { Some(read_dataset(&bank)?) };
+    // Only a high level that draws a macro bank (empirical, discrete over bank codes) reads one.
+    let draws = highs.iter().any(|h| h.solver.macro_bank().is_some());
+    let bank_ds = if bank == dataset || !draws { None } else { Some(read_dataset(&bank)?) };
     let mut runs = Vec::new();
     let mut plans = Vec::new();
     for (&v, high) in req.variants.iter().zip(highs) {

@@ -20,6 +20,8 @@ $B report --help 2>/dev/null | grep -q -- --representation || { echo "== $B pred
 C100="--set low.cem.samples=100 --set low.cem.iterations=10 --set low.cem.topk=10 --set retire_solved=true"
 DISCRETE="--set high.solver.kind=discrete --set high.solver.source=bank --set high.solver.samples=300 --set high.solver.iterations=10 --set high.solver.topk=30"
 export EPISODES=20
+# The continuous rows' high-level CEM per stage (pusht-d50-staged / pusht-d75-staged).
+declare -A MATCHED=([50]="--set high.solver.samples=1500 --set high.solver.iterations=40" [75]="--set high.solver.samples=1200 --set high.solver.iterations=60")
 VARIANTS=("$@")
 [ ${#VARIANTS[@]} -gt 0 ] || VARIANTS=(reference vq128 stride vq16 stride-d8)
 for v in "${VARIANTS[@]}"; do
@@ -28,7 +30,11 @@ for v in "${VARIANTS[@]}"; do
   [ -f "$w" ] || { echo "== $v: no $w (train it with train/repr_recipe.sh)"; continue; }
   for d in 50 75; do
     case $v in
-      vq*) VARIANT=hilewm run d$d-$v-staged-discrete-bank --preset pusht-d$d-staged --weights "$w" $DISCRETE $C100 ;;
+      vq*) VARIANT=hilewm run d$d-$v-staged-discrete-bank --preset pusht-d$d-staged --weights "$w" $DISCRETE $C100
+        # The same at the continuous variants' high-level budget and bank (the preset's samples x
+        # iterations, 65,536 bank chunks), to tell the VQ predictor's share from the budget's.
+        VARIANT=hilewm run d$d-$v-staged-discrete-bank-matched --preset pusht-d$d-staged --weights "$w" $DISCRETE \
+          ${MATCHED[$d]} --set high.solver.bank_size=65536 $C100 ;;
       *) VARIANT=hilewm-c run d$d-$v-staged-empirical --preset pusht-d$d-staged --weights "$w" $C100 ;;
     esac
   done

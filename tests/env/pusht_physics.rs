@@ -202,3 +202,22 @@ fn wild_actions_do_not_panic() {
         assert!(s.is_finite(), "{s:?}");
     }
 }
+
+/// The reference does not clip actions and its agent is kinematic, so a planner's outward action
+/// takes the agent through a wall and out of the arena, while the T stays inside: the success
+/// test's position error (agent and block together) can then exceed the arena's size.
+#[test]
+fn the_agent_passes_walls_and_the_block_does_not() {
+    let mut env = PushT::new();
+    env.set_state(&st([400.0, 300.0, 440.0, 260.0, 0.0, 0.0, 0.0]));
+    let goal = st([256.0, 256.0, 256.0, 256.0, 0.0, 0.0, 0.0]);
+    let mut s = env.state();
+    for _ in 0..20 {
+        s = env.step([3.0, 0.0]);
+    }
+    assert!(s.0[0] > 1000.0, "the agent went through the right wall: {s:?}");
+    let com = block_com_world(glam::DVec2::new(s.0[2], s.0[3]), s.0[4]);
+    assert!(com.max_element() < 504.0, "the block stayed inside: {s:?}");
+    let pos_error = (0..4).map(|i| (s.0[i] - goal.0[i]).powi(2)).sum::<f64>().sqrt();
+    assert!(pos_error > 512.0, "{pos_error}");
+}

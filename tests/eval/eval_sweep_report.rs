@@ -129,7 +129,7 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     }
     let m = merge(&[file("a.jsonl", recs)]);
     let f = findings(&rows(&m.records), &m.records);
-    assert_eq!(f.len(), 5);
+    assert_eq!(f.len(), 6);
     // 1: flat 25 vs 50, independent (90 % vs 40 %); d = 75 did not run.
     let c = &f[0].comparisons[0];
     assert_eq!((c.pairs, c.a_count, c.b_count), (0, (45, 50), (20, 50)));
@@ -162,6 +162,11 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
     // 5: oracle against staged rows that did not run: untested.
     assert!(f[4].comparisons.is_empty());
     assert_eq!(f[4].verdict(), "untested");
+    // 6: the oracle's 30 against flat's 20 on the same 50 starts: 10 only the oracle; d = 75
+    // did not run.
+    assert_eq!(f[5].comparisons[0].difference, paired_difference(20, 10, 0, 20));
+    assert!(f[5].comparisons[0].holds());
+    assert_eq!(f[5].verdict(), "holds where it ran; untested: Oracle subgoals (staged) vs LeWM at d = 75");
     let md = report::findings_markdown(&f);
     assert!(md.contains("| 1 | LeWM d = 25 (h=5 r=5; cem 300x30 k30; f32) | LeWM d = 50 (h=5 r=5; cem 300x30 k30; f32) | A beats B | 45 / 50 | 20 / 50 | 0 |"), "{md}");
 }

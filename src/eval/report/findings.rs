@@ -216,6 +216,9 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
             Claim::Beats,
             ranked(&[(ORACLE, HILEWM_STAGED, 50), (ORACLE, HILEWM_C_STAGED, 50)]),
         ),
+        // The paper's oracle row (73.3 against flat's 52.7 at d = 50): whether the protocol
+        // itself pays on these models, before any high level enters.
+        finding("oracle subgoals beat flat LeWM", Claim::Beats, ranked(&[(ORACLE, FLAT, 50), (ORACLE, FLAT, 75)])),
     ]
 }
 

@@ -30,14 +30,16 @@ for v in "${VARIANTS[@]}"; do
   [ -f "$w" ] || { echo "== $v: no $w (train it with train/repr_recipe.sh)"; continue; }
   for d in 50 75; do
     case $v in
-      vq*) VARIANT=hilewm run d$d-$v-staged-discrete-bank --preset pusht-d$d-staged --weights "$w" $DISCRETE $C100
-        # The same at the continuous variants' high-level budget and bank (the preset's samples x
-        # iterations, 65,536 bank chunks), to tell the VQ predictor's share from the budget's.
-        VARIANT=hilewm run d$d-$v-staged-discrete-bank-matched --preset pusht-d$d-staged --weights "$w" $DISCRETE \
-          ${MATCHED[$d]} --set high.solver.bank_size=65536 $C100 ;;
+      vq*) VARIANT=hilewm run d$d-$v-staged-discrete-bank --preset pusht-d$d-staged --weights "$w" $DISCRETE $C100 ;;
       *) VARIANT=hilewm-c run d$d-$v-staged-empirical --preset pusht-d$d-staged --weights "$w" $C100 ;;
     esac
   done
+  # The VQ cells again at the continuous variants' high-level budget and bank (the preset's
+  # samples x iterations, 65,536 bank chunks), to tell the VQ predictor's share from the budget's.
+  case $v in vq*) for d in 50 75; do
+    VARIANT=hilewm run d$d-$v-staged-discrete-bank-matched --preset pusht-d$d-staged --weights "$w" $DISCRETE \
+      ${MATCHED[$d]} --set high.solver.bank_size=65536 $C100
+  done ;; esac
 done
 # The planner's ceiling at d = 75 on the same 20 starts, as results/ceiling/runs.sh has it at
 # d = 50: the oracle of the staged schedule on the simulator, the same scored by the LeWM's

@@ -34,9 +34,9 @@ for v in "${VARIANTS[@]}"; do
       *) VARIANT=hilewm-c run d$d-$v-staged-empirical --preset pusht-d$d-staged --weights "$w" $C100 ;;
     esac
   done
-  # The VQ cells again at the continuous variants' high-level budget and bank (the preset's
-  # samples x iterations, 65,536 bank chunks), to tell the VQ predictor's share from the budget's.
-  case $v in vq*) for d in 50 75; do
+  # vq128's cells again at the continuous variants' high-level budget and bank (the preset's
+  # samples x iterations, 65,536 bank chunks), to tell its predictor's share from the budget's.
+  case $v in vq128) for d in 50 75; do
     VARIANT=hilewm run d$d-$v-staged-discrete-bank-matched --preset pusht-d$d-staged --weights "$w" $DISCRETE \
       ${MATCHED[$d]} --set high.solver.bank_size=65536 $C100
   done ;; esac

@@ -15,5 +15,6 @@ EPISODES=20 run d75-flat-cem-100x10 --preset pusht-d75 $C100
 EPISODES=20 VARIANT=oracle run d75-oracle-staged-cem-100x10 --preset pusht-d75-staged $C100
 EVAL_ARGS=--simulator EPISODES=50 run d50-flat-cem-100x10-e50-simulator --preset pusht-d50 $C100
 EVAL_ARGS=--simulator EPISODES=50 VARIANT=oracle run d50-oracle-staged-cem-100x10-e50-simulator --preset pusht-d50-staged $C100
+EPISODES=50 VARIANT=hilewm-c run d50-hilewm-c-staged-cem-100x10-e50 --preset pusht-d50-staged $C100
 EPISODES=20 VARIANT=hilewm run d50-hilewm-staged-new-cem-100x10 --preset pusht-d50-staged $C100
 echo "== $(date -u +%H:%M:%S) all done"

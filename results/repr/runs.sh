@@ -34,13 +34,13 @@ for v in "${VARIANTS[@]}"; do
       *) VARIANT=hilewm-c run d$d-$v-staged-empirical --preset pusht-d$d-staged --weights "$w" $C100 ;;
     esac
   done
-  # vq128's cells again at the continuous variants' high-level budget and bank (the preset's
-  # samples x iterations, 65,536 bank chunks), to tell its predictor's share from the budget's.
-  # vq128 online too (the high level replans every 5 steps; its discrete solver is cheap), the
+  # VQ ones online too (the high level replans every 5 steps; its discrete solver is cheap), the
   # paper's VQ advantage being at d = 75.
-  case $v in vq128) for d in 75 50; do
+  case $v in vq*) for d in 75 50; do
     VARIANT=hilewm run d$d-$v-online-discrete-bank --preset pusht-d$d --weights "$w" $DISCRETE $C100
   done ;; esac
+  # vq128's cells again at the continuous variants' high-level budget and bank (the preset's
+  # samples x iterations, 65,536 bank chunks), to tell its predictor's share from the budget's.
   case $v in vq128) for d in 50 75; do
     VARIANT=hilewm run d$d-$v-staged-discrete-bank-matched --preset pusht-d$d-staged --weights "$w" $DISCRETE \
       ${MATCHED[$d]} --set high.solver.bank_size=65536 $C100

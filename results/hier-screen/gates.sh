@@ -3,6 +3,7 @@
 # learned models and on PushT's simulator, the low level's CEM 100 x 10 (top 10) throughout.
 #   oracle staged >= flat + 10 points at d = 50: 50 held-out episodes of seed 42 each (their own
 #     50 starts: a cell's starts depend on its episode count, so these are not runs.sh's 20);
+#   the best Hi-LeWM-C row >= flat at d = 50: Hi-LeWM-C staged (the screen's best) on those 50;
 #   the best hierarchical row above flat at d = 75: flat and the oracle on the 20 starts of the
 #     representation table (results/repr/, whose Hi-LeWM-C rows they sit beside);
 #   Hi-LeWM-C above Hi-LeWM at d = 50: runs.sh's Hi-LeWM staged cell.

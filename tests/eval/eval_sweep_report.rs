@@ -172,6 +172,30 @@ fn findings_pair_episodes_on_the_same_starts_and_say_what_did_not_run() {
 }
 
 #[test]
+fn findings_compare_the_runs_that_pair_when_the_fullest_ones_do_not() {
+    // Hi-LeWM-C staged ran 50 episodes on starts of its own and 20 on Hi-LeWM staged's: the
+    // table shows its 50-episode run, and the finding pairs the two 20-episode runs.
+    let mut recs = vec![
+        record("pusht-d50-staged", Variant::HilewmC, 42, 50, 20),
+        record("pusht-d50-staged", Variant::HilewmC, 42, 20, 9),
+        record("pusht-d50-staged", Variant::Hilewm, 42, 20, 4),
+    ];
+    for e in &mut recs[0].result.records {
+        e.start_row += 1;
+    }
+    let m = merge(&[file("a.jsonl", recs)]);
+    let f = findings(&rows(&m.records), &m.records);
+    let c = &f[2].comparisons[0];
+    assert_eq!((c.pairs, c.a_count, c.b_count), (20, (9, 20), (4, 20)), "{c:?}");
+    assert_eq!(c.difference, paired_difference(4, 5, 0, 11));
+    // Without a run on the same starts, the fullest runs are compared as independent samples.
+    let m = merge(&[file("b.jsonl", vec![m.records[0].clone(), m.records[2].clone()])]);
+    let f = findings(&rows(&m.records), &m.records);
+    let c = &f[2].comparisons[0];
+    assert_eq!((c.pairs, c.a_count, c.b_count), (0, (20, 50), (4, 20)), "{c:?}");
+}
+
+#[test]
 fn report_rows_give_mean_sample_std_ci_and_the_papers_number() {
     let recs = vec![
         record("pusht-d50-staged", Variant::HilewmC, 42, 10, 6),

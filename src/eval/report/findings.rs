@@ -129,17 +129,23 @@ fn label(r: &Row) -> String {
     format!("{} d = {} ({})", r.method, r.d, r.config)
 }
 
-/// A against B: paired on their common episodes when those started from the same dataset rows,
-/// else independent over all of each.
-pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRecord>) -> Comparison {
+/// A's and B's (success of A, success of B) on their common episodes, when those started from
+/// the same dataset rows; None when they share no episode or started elsewhere.
+fn pairs(a: &Row, b: &Row, records: &HashMap<&str, &SweepRecord>) -> Option<Vec<(bool, bool)>> {
     let (oa, ob) = (outcomes(a, records), outcomes(b, records));
     let common: Vec<((usize, bool), (usize, bool))> = oa.iter().filter_map(|(k, x)| ob.get(k).map(|y| (*x, *y))).collect();
     let same_starts = !common.is_empty() && common.iter().all(|(x, y)| x.0 == y.0);
+    same_starts.then(|| common.iter().map(|(x, y)| (x.1, y.1)).collect())
+}
+
+/// A against B: paired on their common episodes when those started from the same dataset rows,
+/// else independent over all of each.
+pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRecord>) -> Comparison {
     let count = |o: &BTreeMap<(u64, usize), (usize, bool)>| (o.values().filter(|v| v.1).count(), o.len());
-    if same_starts {
+    if let Some(common) = pairs(a, b, records) {
         let mut t = [0usize; 4];
-        for (x, y) in &common {
-            t[match (x.1, y.1) {
+        for xy in &common {
+            t[match *xy {
                 (true, true) => 0,
                 (true, false) => 1,
                 (false, true) => 2,
@@ -157,9 +163,26 @@ pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRec
             difference: paired_difference(t[0], t[1], t[2], t[3]),
         }
     } else {
-        let (ca, cb) = (count(&oa), count(&ob));
+        let (ca, cb) = (count(&outcomes(a, records)), count(&outcomes(b, records)));
         Comparison { a: label(a), b: label(b), claim, a_count: ca, b_count: cb, pairs: 0, difference: independent_difference(ca.0, ca.1, cb.0, cb.1) }
     }
+}
+
+/// The runs of A's and B's configurations to compare: of every pair of their runs that started
+/// from the same dataset rows, the one with the most paired episodes (a paired difference is
+/// the sharper test of the same claim); (A, B) themselves when no runs pair.
+fn paired_runs<'a>(rows: &'a [Row], a: &'a Row, b: &'a Row, records: &HashMap<&str, &SweepRecord>) -> (&'a Row, &'a Row) {
+    let paired = |x: &Row, y: &Row| pairs(x, y, records).map_or(0, |p| p.len());
+    let mut chosen = (a, b, paired(a, b));
+    for x in rows.iter().filter(|x| x.same_configuration(a)) {
+        for y in rows.iter().filter(|y| y.same_configuration(b)) {
+            let n = paired(x, y);
+            if n > chosen.2 {
+                chosen = (x, y, n);
+            }
+        }
+    }
+    (chosen.0, chosen.1)
 }
 
 /// The five findings of the paper's PushT study, tested on `rows` (best row per method and
@@ -174,7 +197,10 @@ pub fn findings(rows: &[Row], records: &[SweepRecord]) -> Vec<Finding> {
         let mut f = Finding { statement, comparisons: Vec::new(), missing: Vec::new() };
         for (a, b, missing) in pairs {
             match (a, b) {
-                (Some(a), Some(b)) => f.comparisons.push(compare(a, b, claim, &recs)),
+                (Some(a), Some(b)) => {
+                    let (a, b) = paired_runs(rows, a, b, &recs);
+                    f.comparisons.push(compare(a, b, claim, &recs))
+                }
                 _ => f.missing.push(missing),
             }
         }

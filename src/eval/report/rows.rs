@@ -159,14 +159,21 @@ pub fn rows_on(records: &[SweepRecord], random: &[bool]) -> Vec<Row> {
     out.into_iter().map(|(_, r)| r).collect()
 }
 
+impl Row {
+    /// Whether `other` is a run of this row's configuration (at another episode count or seed
+    /// set, say): same method, offset, preset, planner config and changes.
+    pub fn same_configuration(&self, other: &Row) -> bool {
+        (self.rank, self.d, &self.preset, &self.config, &self.changes) == (other.rank, other.d, &other.preset, &other.config, &other.changes)
+    }
+}
+
 /// Per method and offset, the configuration with the highest mean (ties: the first in table
 /// order), and the best paper number among that method's rows at that offset. A configuration
 /// that ran at several episode counts (rows alike but for the episodes) is its row with the
 /// most episodes: the estimate of the same thing with the least noise, not the luckiest.
 pub fn best(rows: &[Row]) -> BTreeMap<(usize, usize), (&Row, Option<f64>)> {
     fn fullest<'a>(rows: &'a [Row], r: &'a Row) -> &'a Row {
-        let alike = |a: &Row| (a.rank, a.d, &a.preset, &a.config, &a.changes) == (r.rank, r.d, &r.preset, &r.config, &r.changes);
-        rows.iter().filter(|o| alike(o)).fold(r, |m, o| if o.est.episodes > m.est.episodes { o } else { m })
+        rows.iter().filter(|o| o.same_configuration(r)).fold(r, |m, o| if o.est.episodes > m.est.episodes { o } else { m })
     }
     let mut out: BTreeMap<(usize, usize), (&Row, Option<f64>)> = BTreeMap::new();
     for r in rows {

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A DAgger round from hierarchical episodes (weights/pusht/README.md, section 7): the shipped
+# A DAgger round from hierarchical episodes (weights/pusht/README.md, "What did not work"): the shipped
 # LeWM plans on the training split with the hierarchical low level (h_l 2, r_l 1, CEM 100 x 10),
 # its executed episodes and the probes of each solve are recorded, and the rollout objective
 # continues from the shipped LeWM on the exploration collection mixed half and half with them,

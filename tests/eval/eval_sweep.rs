@@ -24,6 +24,8 @@ fn setup() -> &'static Setup {
     static S: OnceLock<Setup> = OnceLock::new();
     S.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("hilewm-sweep-e2e-{}", std::process::id()));
+        // A recycled process id may find an earlier run's results here, which a sweep resumes.
+        let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let model = dir.join("tiny.safetensors");
         let ds = dir.join("ds.safetensors");

@@ -351,6 +351,7 @@ fn a_reduced_precision_is_recorded_in_the_cell_and_its_key() {
 #[test]
 fn a_cut_last_line_is_reported_and_left_out() {
     let dir = std::env::temp_dir().join(format!("hilewm-sweep-unit-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir); // an earlier run's files under a recycled process id
     std::fs::create_dir_all(&dir).unwrap();
     let g = builtin("pusht-paper", &GridOptions::default()).unwrap();
     let header = serde_json::to_string(&sweep::Header::of(&g)).unwrap();

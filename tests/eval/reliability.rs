@@ -35,6 +35,8 @@ pub(super) fn setup() -> &'static Setup {
     static S: OnceLock<Setup> = OnceLock::new();
     S.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("hilewm-reliability-{}", std::process::id()));
+        // A recycled process id may find an earlier run's results here, which a sweep resumes.
+        let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let path = |n: &str| dir.join(n).to_str().unwrap().to_string();
         let (model, other_model, dataset, grid) = (path("tiny.safetensors"), path("tiny-other.safetensors"), path("ds.safetensors"), path("grid.toml"));

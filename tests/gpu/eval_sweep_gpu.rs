@@ -16,6 +16,7 @@ fn sweep_report_and_diagnose_run_on_the_gpu_backend() {
         return;
     }
     let dir = std::env::temp_dir().join(format!("hilewm-sweep-gpu-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir); // an earlier run's results under a recycled process id
     std::fs::create_dir_all(&dir).unwrap();
     let (model, ds) = (dir.join("tiny.safetensors"), dir.join("ds.safetensors"));
     let (model, ds) = (model.to_str().unwrap(), ds.to_str().unwrap());

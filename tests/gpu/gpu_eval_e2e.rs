@@ -20,6 +20,7 @@ fn every_variant_runs_on_the_gpu_backend() {
         return;
     }
     let dir = std::env::temp_dir().join(format!("hilewm-gpu-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir); // an earlier run's results under a recycled process id
     std::fs::create_dir_all(&dir).unwrap();
     let (model, lewm, ds) = (dir.join("tiny.safetensors"), dir.join("tiny-lewm.safetensors"), dir.join("ds.safetensors"));
     let cfg = ModelConfig::tiny();

@@ -41,13 +41,12 @@ rec h1-flat-d25 flat 104 no --preset pusht-d25
 if [ -f "$R/f1/ckpt.pt" ]; then
     "$PY" "$HERE/train_predictor.py" --run "$R/f1" --resume --threads "$THREADS"
 else
-    x=$R
     "$PY" "$HERE/train_predictor.py" --encoder "$LEWM" --init-from "$LEWM" --data "$DATA" --run "$R/f1" \
         --rollout 5 --batch 64 --lr 5e-5 --warmup 0.03 --steps 1200 \
-        --extra-data "$x/h1-oracle-episodes.safetensors" "$x/h1-oracle-probes.safetensors" \
-            "$x/h1-hilewmc-episodes.safetensors" "$x/h1-hilewmc-probes.safetensors" \
-            "$x/h1-oracle-d25-episodes.safetensors" "$x/h1-oracle-d25-probes.safetensors" \
-            "$x/h1-flat-d25-episodes.safetensors" "$x/h1-flat-d25-episodes.safetensors" \
+        --extra-data "$R/h1-oracle-episodes.safetensors" "$R/h1-oracle-probes.safetensors" \
+            "$R/h1-hilewmc-episodes.safetensors" "$R/h1-hilewmc-probes.safetensors" \
+            "$R/h1-oracle-d25-episodes.safetensors" "$R/h1-oracle-d25-probes.safetensors" \
+            "$R/h1-flat-d25-episodes.safetensors" "$R/h1-flat-d25-episodes.safetensors" \
         --extra-fraction 0.5 --ema 0.999 --threads "$THREADS" --seed 21 --eval-every 100 --ckpt-every 25 \
         --export-every 100 --hilewm "$BIN"
 fi

@@ -113,7 +113,7 @@ impl Finding {
 }
 
 /// Each episode's (dataset row, success) of a row, keyed by (seed, episode).
-fn outcomes(row: &Row, records: &HashMap<&str, &SweepRecord>) -> BTreeMap<(u64, usize), (usize, bool)> {
+fn outcomes(row: &Row, records: &HashMap<&str, &SweepRecord>) -> Outcomes {
     let mut out = BTreeMap::new();
     for k in &row.keys {
         if let Some(r) = records.get(k.as_str()) {
@@ -129,10 +129,11 @@ fn label(r: &Row) -> String {
     format!("{} d = {} ({})", r.method, r.d, r.config)
 }
 
-/// A's and B's (success of A, success of B) on their common episodes, when those started from
-/// the same dataset rows; None when they share no episode or started elsewhere.
-fn pairs(a: &Row, b: &Row, records: &HashMap<&str, &SweepRecord>) -> Option<Vec<(bool, bool)>> {
-    let (oa, ob) = (outcomes(a, records), outcomes(b, records));
+type Outcomes = BTreeMap<(u64, usize), (usize, bool)>;
+
+/// (success of A, success of B) on their common episodes, when those started from the same
+/// dataset rows; None when they share no episode or started elsewhere.
+fn pairs(oa: &Outcomes, ob: &Outcomes) -> Option<Vec<(bool, bool)>> {
     let common: Vec<((usize, bool), (usize, bool))> = oa.iter().filter_map(|(k, x)| ob.get(k).map(|y| (*x, *y))).collect();
     let same_starts = !common.is_empty() && common.iter().all(|(x, y)| x.0 == y.0);
     same_starts.then(|| common.iter().map(|(x, y)| (x.1, y.1)).collect())
@@ -141,8 +142,9 @@ fn pairs(a: &Row, b: &Row, records: &HashMap<&str, &SweepRecord>) -> Option<Vec<
 /// A against B: paired on their common episodes when those started from the same dataset rows,
 /// else independent over all of each.
 pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRecord>) -> Comparison {
-    let count = |o: &BTreeMap<(u64, usize), (usize, bool)>| (o.values().filter(|v| v.1).count(), o.len());
-    if let Some(common) = pairs(a, b, records) {
+    let (oa, ob) = (outcomes(a, records), outcomes(b, records));
+    let count = |o: &Outcomes| (o.values().filter(|v| v.1).count(), o.len());
+    if let Some(common) = pairs(&oa, &ob) {
         let mut t = [0usize; 4];
         for xy in &common {
             t[match *xy {
@@ -163,7 +165,7 @@ pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRec
             difference: paired_difference(t[0], t[1], t[2], t[3]),
         }
     } else {
-        let (ca, cb) = (count(&outcomes(a, records)), count(&outcomes(b, records)));
+        let (ca, cb) = (count(&oa), count(&ob));
         Comparison { a: label(a), b: label(b), claim, a_count: ca, b_count: cb, pairs: 0, difference: independent_difference(ca.0, ca.1, cb.0, cb.1) }
     }
 }
@@ -172,7 +174,7 @@ pub fn compare(a: &Row, b: &Row, claim: Claim, records: &HashMap<&str, &SweepRec
 /// from the same dataset rows, the one with the most paired episodes (a paired difference is
 /// the sharper test of the same claim); (A, B) themselves when no runs pair.
 fn paired_runs<'a>(rows: &'a [Row], a: &'a Row, b: &'a Row, records: &HashMap<&str, &SweepRecord>) -> (&'a Row, &'a Row) {
-    let paired = |x: &Row, y: &Row| pairs(x, y, records).map_or(0, |p| p.len());
+    let paired = |x: &Row, y: &Row| pairs(&outcomes(x, records), &outcomes(y, records)).map_or(0, |p| p.len());
     let mut chosen = (a, b, paired(a, b));
     for x in rows.iter().filter(|x| x.same_configuration(a)) {
         for y in rows.iter().filter(|y| y.same_configuration(b)) {
